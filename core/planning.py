@@ -1,0 +1,460 @@
+"""The paper's planning steps (§4.1 plane placement, §4.2 texture resolution, the sample-ray
+set and its weights) as plain functions over numpy arrays. No bpy, no gpu.
+
+One function per step, in the order DESIGN.md numbers them; `plan_scene` strings them
+together into a `Plan` the GPU passes execute.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import List, Optional
+
+import numpy as np
+
+from .camera import orthonormal_basis, triangles_in_frustum
+from .scene_arrays import CameraArrays, MeshArrays, SceneArrays
+
+EPS = 1e-12
+
+
+@dataclass
+class Settings:
+    d_pix: float = 4.0            # plane spacing, in image pixels (eq. 1-3)
+    psi: float = 0.0              # angular footprint of one ray, radians; 0 = one pixel
+    phi: float = 0.0              # full lobe spread, radians; 0 = from shine and lobe_cutoff
+    lobe_cutoff: float = 0.01     # lobe value, relative to its peak, where the lobe ends
+    max_planes: int = 32
+    max_rays: int = 64
+    max_texture_size: int = 16384  # the GPU's limit; the glue passes the real one
+    texture_budget_mb: float = 512.0  # all sample textures of one render together
+    per_vertex: bool = False      # the paper's per-vertex texture coordinates (multi-pass)
+
+
+# ---------------------------------------------------------------- §4.1 bounding volume
+@dataclass
+class BoundingVolume:
+    lo: np.ndarray
+    hi: np.ndarray
+    center: np.ndarray
+    radius: float                 # λ: centre to farthest corner
+
+    def corners(self) -> np.ndarray:
+        return np.array([[x, y, z] for x in (self.lo[0], self.hi[0])
+                         for y in (self.lo[1], self.hi[1])
+                         for z in (self.lo[2], self.hi[2])])
+
+
+def bounding_volume(mesh: MeshArrays) -> Optional[BoundingVolume]:
+    b = mesh.bounds()
+    if b is None:
+        return None
+    lo, hi = b
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return None
+    c = (lo + hi) / 2.0
+    lam = float(np.linalg.norm(hi - c))
+    # A point-like target still needs a square of non-zero size.
+    lam = max(lam, 1e-9 * max(1.0, float(np.abs(c).max())))
+    return BoundingVolume(lo, hi, c, lam)
+
+
+# ---------------------------------------------------------- §4.1 visible reflector triangles
+def reflector_corner_rays(reflector: MeshArrays):
+    """Per-corner geometry of a reflector: (tris (T,3,3), normals (T,3,3), face normals (T,3)).
+    Zero-length or NaN corner normals fall back to the face normal."""
+    tris = reflector.triangles().astype(np.float64)
+    fn = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    fl = np.linalg.norm(fn, axis=1, keepdims=True)
+    fn = np.where(fl > 0, fn / np.maximum(fl, EPS), 0.0)
+    cn = reflector.normals.reshape(-1, 3, 3).astype(np.float64)
+    cl = np.linalg.norm(cn, axis=2, keepdims=True)
+    bad = ~np.isfinite(cl) | (cl < 1e-8)
+    cn = np.where(bad, fn[:, None, :], cn / np.where(bad, 1.0, cl))
+    return tris, cn, fn
+
+
+def subdivide_large(tris: np.ndarray, nrms: np.ndarray, size: float, max_level: int = 5):
+    """Split triangles longer than `size` into four, up to max_level times, so the per-vertex
+    visibility test of §4.1 also works on a reflector made of a few huge triangles."""
+    out_t, out_n = [], []
+    for _ in range(max_level):
+        edge = np.max(np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2), axis=1)
+        big = edge > size
+        out_t.append(tris[~big])
+        out_n.append(nrms[~big])
+        if not big.any():
+            tris = tris[:0]
+            nrms = nrms[:0]
+            break
+        tris, nrms = tris[big], nrms[big]
+        if len(tris) > 50000:       # enough samples for Ō and R̄; stop refining
+            break
+        mt = (tris + np.roll(tris, -1, axis=1)) / 2        # m01, m12, m20
+        mn = nrms + np.roll(nrms, -1, axis=1)
+        mn /= np.maximum(np.linalg.norm(mn, axis=2, keepdims=True), EPS)
+
+        def pick(src, mid):
+            a, b, c = src[:, 0], src[:, 1], src[:, 2]
+            m01, m12, m20 = mid[:, 0], mid[:, 1], mid[:, 2]
+            return np.concatenate([np.stack(s, axis=1) for s in
+                                   ((a, m01, m20), (m01, b, m12), (m20, m12, c), (m01, m12, m20))])
+        tris, nrms = pick(tris, mt), pick(nrms, mn)
+    out_t.append(tris)
+    out_n.append(nrms)
+    return np.concatenate(out_t), np.concatenate(out_n)
+
+
+@dataclass
+class Visibility:
+    count: int                       # n: reflector triangles whose three rays hit the square
+    mean_point: Optional[np.ndarray]  # Ō
+    mean_direction: Optional[np.ndarray]  # R̄
+
+
+def mirror(v: np.ndarray, n: np.ndarray) -> np.ndarray:
+    return v - 2.0 * np.sum(v * n, axis=-1, keepdims=True) * n
+
+
+def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
+                                bv: BoundingVolume) -> Visibility:
+    """§4.1 step 2: front-facing reflector triangles in the frustum whose three mirror rays
+    all hit the initial 2λ×2λ plane through c, perpendicular to c → reflector centre."""
+    pts, dirs, count = [], [], 0
+    all_lo = [r.bounds()[0] for r in reflectors if r.bounds() is not None]
+    if not all_lo:
+        return Visibility(0, None, None)
+    lo = np.min(all_lo, axis=0)
+    hi = np.max([r.bounds()[1] for r in reflectors if r.bounds() is not None], axis=0)
+    to_refl = (lo + hi) / 2 - bv.center
+    dist = np.linalg.norm(to_refl)
+    if not np.isfinite(dist) or dist < EPS:
+        # Reflector centred inside the target: any orientation; face the camera.
+        to_refl = cam.eye - bv.center
+        dist = np.linalg.norm(to_refl)
+        if dist < EPS:
+            to_refl, dist = np.array([0.0, 0.0, 1.0]), 1.0
+    plane_n = to_refl / dist
+    pt, pb = orthonormal_basis(plane_n)
+    for refl in reflectors:
+        if refl.triangle_count == 0:
+            continue
+        tris, cn, fn = reflector_corner_rays(refl)
+        finite = np.all(np.isfinite(tris), axis=(1, 2))
+        front = np.einsum("ij,ij->i", fn, cam.eye - tris[:, 0]) > 0
+        keep = finite & front & (np.linalg.norm(fn, axis=1) > 0)
+        keep &= triangles_in_frustum(np.where(finite[:, None, None], tris, 0.0), cam)
+        if not keep.any():
+            continue
+        st, sn = subdivide_large(tris[keep], cn[keep], bv.radius)
+        v = st - cam.eye
+        v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
+        r = mirror(v, sn)
+        denom = r @ plane_n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((bv.center - st) @ plane_n) / denom
+        hit = st + t[..., None] * r
+        rel = hit - bv.center
+        inside = (np.abs(rel @ pt) <= bv.radius) & (np.abs(rel @ pb) <= bv.radius)
+        ok = (np.abs(denom) > EPS) & (t > 0) & inside
+        ok_tri = ok.all(axis=1)
+        count += int(ok_tri.sum())
+        if ok_tri.any():
+            pts.append(st[ok_tri].reshape(-1, 3))
+            dirs.append(r[ok_tri].reshape(-1, 3))
+    if count == 0:
+        return Visibility(0, None, None)
+    o_bar = np.concatenate(pts).mean(axis=0)
+    r_sum = np.concatenate(dirs).mean(axis=0)
+    rn = np.linalg.norm(r_sum)
+    if rn < EPS:
+        return Visibility(0, None, None)
+    return Visibility(count, o_bar, r_sum / rn)
+
+
+# ------------------------------------------------------------------- §4.1 planes, eq. 1-3
+@dataclass
+class PlaneSet:
+    offsets: np.ndarray        # (P+1,) positions along R̄ relative to c: plane i..i+1 bound slab i
+    capped: bool               # the max_planes cap decided the spacing
+
+
+def plane_extent(bv: BoundingVolume, direction: np.ndarray):
+    """First and last plane offsets along R̄: through the extreme corners of B."""
+    s = (bv.corners() - bv.center) @ direction
+    return float(s.min()), float(s.max())
+
+
+def distance_to_plane(o_bar, bv, direction, offset) -> float:
+    """l_os: distance from Ō to the plane at `offset` along R̄ (clamped ≥ 0: a target cutting
+    through the reflector has planes behind Ō, which we treat as touching it)."""
+    return max(float((bv.center - o_bar) @ direction) + offset, 0.0)
+
+
+def plane_spacing(cam: CameraArrays, o_bar, bv, direction, settings: Settings) -> PlaneSet:
+    """Eq. 1-3: d_i = d_pix · y_i / y_pix with y_i = 2 l_i tan(θ/2), l_i = l_eo + l_osi."""
+    s_first, s_last = plane_extent(bv, direction)
+    s_d = s_last - s_first
+    if s_d <= 1e-9 * bv.radius:
+        return PlaneSet(np.array([s_first, s_last]), False)
+    l_eo = float(np.linalg.norm(cam.eye - o_bar))
+    per_length = max(settings.d_pix, 1e-12) * 2.0 * math.tan(cam.fov_y / 2.0) / cam.height
+    offsets = [s_first]
+    s = s_first
+    while s < s_last and len(offsets) <= settings.max_planes:
+        l_i = l_eo + distance_to_plane(o_bar, bv, direction, s)
+        s += max(per_length * l_i, 1e-12 * s_d)
+        offsets.append(min(s, s_last))
+    capped = s < s_last or (len(offsets) - 1) > settings.max_planes
+    if capped:
+        n = max(int(settings.max_planes), 1)
+        return PlaneSet(np.linspace(s_first, s_last, n + 1), True)
+    offsets[-1] = s_last
+    return PlaneSet(np.array(offsets), False)
+
+
+# ---------------------------------------------------------------- §4.2 texture resolution
+def default_psi(cam: CameraArrays) -> float:
+    return cam.fov_y / cam.height
+
+
+def texel_footprint(l_i: float, psi: float) -> float:
+    """w_i = 2 l_i tan(ψ/2)."""
+    return 2.0 * l_i * math.tan(psi / 2.0)
+
+
+def next_pow2(x: float) -> int:
+    if not np.isfinite(x) or x <= 1:
+        return 1
+    return 1 << int(math.ceil(math.log2(x) - 1e-9))
+
+
+def texture_resolutions(cam, o_bar, bv, direction, offsets, psi, max_size):
+    """Per slab: 2λ / w_i texels per side, next power of two, clamped to [8, max_size]."""
+    l_eo = float(np.linalg.norm(cam.eye - o_bar))
+    res, clamped = [], False
+    for s in offsets[:-1]:
+        w = texel_footprint(l_eo + distance_to_plane(o_bar, bv, direction, s), psi)
+        want = next_pow2(2.0 * bv.radius / max(w, EPS * bv.radius))
+        got = int(min(max(want, 8), max_size))
+        clamped |= got < want
+        res.append(got)
+    return res, clamped
+
+
+# --------------------------------------------------------------------- sample rays (§5)
+def lobe_half_angle(shine: float, cutoff: float) -> float:
+    """φ/2 where cos(φ/2)^shine = cutoff, computed as 2·asin(sqrt((1 - cos)/2)) with
+    1 - cos = -expm1(ln(cutoff)/shine) so shine up to 1e7 keeps its digits."""
+    cutoff = min(max(float(cutoff), 1e-300), 1.0 - 1e-12)
+    if shine <= 0:
+        return math.pi / 2
+    one_minus_cos = -math.expm1(math.log(cutoff) / shine)
+    return min(2.0 * math.asin(math.sqrt(min(one_minus_cos / 2.0, 1.0))), math.pi / 2)
+
+
+@dataclass
+class RaySet:
+    directions: np.ndarray      # (v,3) unit offsets in the lobe frame, z = mirror direction
+    weights: np.ndarray         # (v,) k_i, sum 1
+    half_angle: float           # φ/2 used
+    spacing: float              # δ used (radians)
+    spacing_wanted: float       # δ = w_0 / l_os0 before the max_rays cap
+    capped: bool
+    dropped: int                # rays removed by the weight cutoff
+
+
+def ring_pattern(half_angle: float, spacing: float, limit: int):
+    """Concentric rings at angles j·δ (j ≥ 1) inside the cone, ring j with
+    round(2π sin(jδ)/δ) rays, each ray with its solid angle. Returns (alpha, beta, omega)
+    or None when more than `limit` rays would be needed."""
+    alphas, betas, omegas = [0.0], [0.0], [2 * math.pi * (1 - math.cos(min(spacing / 2, half_angle)))]
+    j = 1
+    while j * spacing <= half_angle + 1e-12:
+        a = j * spacing
+        m = max(1, int(round(2 * math.pi * math.sin(a) / spacing)))
+        if len(alphas) + m > limit:
+            return None
+        lo, hi = a - spacing / 2, min(a + spacing / 2, half_angle)
+        ring_omega = 2 * math.pi * (math.cos(lo) - math.cos(hi))
+        phase = 0.5 * (j % 2) * 2 * math.pi / m
+        for k in range(m):
+            alphas.append(a)
+            betas.append(phase + 2 * math.pi * k / m)
+            omegas.append(ring_omega / m)
+        j += 1
+    return np.array(alphas), np.array(betas), np.array(omegas)
+
+
+def sample_rays(shine: float, settings: Settings, spacing: float) -> RaySet:
+    """The lobe's sample rays spaced by δ on concentric rings, capped at max_rays by widening
+    δ, weighted by the Phong lobe times each ray's solid angle (log space: stable to 1e7),
+    rays under lobe_cutoff · max k dropped."""
+    half = settings.phi / 2 if settings.phi > 0 else lobe_half_angle(shine, settings.lobe_cutoff)
+    half = float(min(max(half, 0.0), math.pi / 2))
+    limit = max(int(settings.max_rays), 1)
+    wanted = spacing if np.isfinite(spacing) and spacing > 0 else half
+    delta = max(wanted, 1e-12)
+    capped = False
+    pattern = ring_pattern(half, delta, limit) if delta <= half else None
+    if pattern is None and delta <= half:
+        capped = True
+        lo, hi = delta, half * 1.0001
+        for _ in range(60):               # smallest δ whose ring pattern fits the cap
+            mid = math.sqrt(lo * hi)
+            if ring_pattern(half, mid, limit) is None:
+                lo = mid
+            else:
+                hi = mid
+        delta = hi
+        pattern = ring_pattern(half, delta, limit)
+    if pattern is None or limit == 1:
+        pattern = (np.zeros(1), np.zeros(1), np.ones(1))
+        delta = max(delta, half)
+    alpha, beta, omega = pattern
+    log_w = np.log(np.maximum(omega, 1e-300)) + shine * np.log(np.maximum(np.cos(alpha), 1e-300))
+    log_w -= log_w.max()
+    k = np.exp(log_w)
+    k /= k.sum()
+    keep = k >= settings.lobe_cutoff * k.max()
+    dropped = int((~keep).sum())
+    alpha, beta, k = alpha[keep], beta[keep], k[keep] / k[keep].sum()
+    sa = np.sin(alpha)
+    dirs = np.stack([sa * np.cos(beta), sa * np.sin(beta), np.cos(alpha)], axis=1)
+    return RaySet(dirs, k, half, delta, wanted, capped, dropped)
+
+
+# ------------------------------------------------------------------------------ the plan
+@dataclass
+class TargetPlan:
+    name: str
+    skipped: bool
+    reason: str = ""
+    visible_triangles: int = 0
+    center: Optional[np.ndarray] = None
+    radius: float = 0.0
+    direction: Optional[np.ndarray] = None   # R̄
+    axis_u: Optional[np.ndarray] = None
+    axis_v: Optional[np.ndarray] = None
+    o_bar: Optional[np.ndarray] = None
+    offsets: Optional[np.ndarray] = None     # plane offsets along R̄ from c
+    resolutions: List[int] = field(default_factory=list)  # per slab; 0 = empty slab, no texture
+    planes_capped: bool = False
+    texture_clamped: bool = False
+    empty_slabs: int = 0
+    spacing: float = 0.0                     # δ this target asks of the rays
+
+    @property
+    def slab_count(self) -> int:
+        return 0 if self.offsets is None else len(self.offsets) - 1
+
+    def slabs(self):
+        """(index, near, far, resolution) of every non-empty slab."""
+        for i in range(self.slab_count):
+            if self.resolutions[i] > 0:
+                yield i, float(self.offsets[i]), float(self.offsets[i + 1]), self.resolutions[i]
+
+
+@dataclass
+class ReflectorPlan:
+    name: str
+    rays: RaySet
+
+
+@dataclass
+class Plan:
+    targets: List[TargetPlan]
+    reflectors: List[ReflectorPlan]
+    settings: Settings
+    psi: float
+    notes: List[str] = field(default_factory=list)
+
+    @property
+    def active_targets(self) -> List[TargetPlan]:
+        return [t for t in self.targets if not t.skipped]
+
+
+def occupied_slabs(mesh: MeshArrays, bv: BoundingVolume, direction, offsets) -> np.ndarray:
+    """Which slabs any triangle of the mesh reaches (from the mesh's extent along R̄)."""
+    s = ((mesh.triangles() - bv.center) @ direction)
+    s = s[np.all(np.isfinite(s), axis=1)]
+    tmin, tmax = np.sort(s.min(axis=1)), np.sort(s.max(axis=1))
+    pad = 1e-6 * bv.radius
+    near, far = offsets[:-1] - pad, offsets[1:] + pad
+    # A slab is occupied unless every triangle ends before it or starts after it.
+    ends_before = np.searchsorted(tmax, near, side="left")
+    starts_after = len(tmin) - np.searchsorted(tmin, far, side="right")
+    return (ends_before + starts_after) < len(tmin)
+
+
+def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: float) -> TargetPlan:
+    tp = TargetPlan(target.name, skipped=True)
+    if target.triangle_count == 0:
+        tp.reason = "empty mesh"
+        return tp
+    bv = bounding_volume(target)
+    if bv is None:
+        tp.reason = "mesh has no finite vertices"
+        return tp
+    tp.center, tp.radius = bv.center, bv.radius
+    vis = visible_reflector_triangles(reflectors, cam, bv)
+    tp.visible_triangles = vis.count
+    if vis.count == 0:
+        tp.reason = "no reflector triangle's mirror rays reach it (n = 0)"
+        return tp
+    tp.o_bar, tp.direction = vis.mean_point, vis.mean_direction
+    tp.axis_u, tp.axis_v = orthonormal_basis(tp.direction)
+    planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings)
+    tp.offsets, tp.planes_capped = planes.offsets, planes.capped
+    res, tp.texture_clamped = texture_resolutions(cam, tp.o_bar, bv, tp.direction, planes.offsets,
+                                                  psi, settings.max_texture_size)
+    occ = occupied_slabs(target, bv, tp.direction, planes.offsets)
+    tp.resolutions = [r if o else 0 for r, o in zip(res, occ)]
+    tp.empty_slabs = int((~occ).sum())
+    if not any(tp.resolutions):
+        tp.reason = "every slab is empty"
+        return tp
+    # δ = w_0 / l_os0: neighbouring rays' footprints must not overlap on the nearest plane.
+    l_eo = float(np.linalg.norm(cam.eye - tp.o_bar))
+    l_os0 = distance_to_plane(tp.o_bar, bv, tp.direction, planes.offsets[0])
+    w0 = texel_footprint(l_eo + l_os0, psi)
+    tp.spacing = w0 / l_os0 if l_os0 > 1e-9 * bv.radius else math.inf
+    tp.skipped = False
+    return tp
+
+
+def fit_texture_budget(targets: List[TargetPlan], budget_mb: float, bytes_per_texel: int = 8) -> bool:
+    """Halve the largest sample textures until all of them fit the budget. True if it bit.
+    All slabs share one texture array whose layers have the largest slab's size."""
+    bit = False
+    def total():
+        live = [t for t in targets if not t.skipped]
+        if not live:
+            return 0.0
+        layers = sum(1 for t in live for r in t.resolutions if r)
+        side = max(max(t.resolutions) for t in live)
+        return layers * side * side * bytes_per_texel / 2 ** 20
+    while targets and total() > budget_mb:
+        t = max((t for t in targets if not t.skipped), key=lambda t: max(t.resolutions))
+        top = max(t.resolutions)
+        if top <= 8:
+            break
+        t.resolutions = [r // 2 if r == top else r for r in t.resolutions]
+        t.texture_clamped = bit = True
+    return bit
+
+
+def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
+    cam = scene.camera
+    psi = settings.psi if settings.psi > 0 else default_psi(cam)
+    reflectors = scene.reflectors
+    targets = [plan_target(t, reflectors, cam, settings, psi) for t in scene.targets]
+    plan = Plan(targets, [], settings, psi)
+    if fit_texture_budget(targets, settings.texture_budget_mb):
+        plan.notes.append(f"sample textures halved to fit {settings.texture_budget_mb:g} MB")
+    # One ray set per reflector: its lobe, spaced by the finest δ any visible target needs.
+    spacings = [t.spacing for t in targets if not t.skipped]
+    spacing = min(spacings) if spacings else math.inf
+    for refl in reflectors:
+        plan.reflectors.append(ReflectorPlan(refl.name, sample_rays(refl.shine, settings, spacing)))
+    return plan

@@ -1,0 +1,120 @@
+"""The scene as plain arrays: what the Blender glue hands to the planner, the GPU passes
+and the Mitsuba export alike, so both renderers see the same numbers.
+
+No bpy here. Positions are world space, float64. Every mesh is "corner split": vertex k of
+triangle t is row 3*t + k, so per-corner normals, UVs and colours need no index buffer and
+flat and smooth shading both survive.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List, Optional
+
+import numpy as np
+
+ROLE_REFLECTOR = "REFLECTOR"
+ROLE_TARGET = "TARGET"
+ROLE_OTHER = "NONE"
+
+
+@dataclass
+class MeshArrays:
+    name: str
+    role: str                       # ROLE_REFLECTOR, ROLE_TARGET or ROLE_OTHER
+    positions: np.ndarray           # (3T, 3) float64, world space, corner split
+    normals: np.ndarray             # (3T, 3) float32, world space, unit (zero if unknown)
+    colors: np.ndarray              # (3T, 3) float32, linear RGB appearance per corner
+    uvs: Optional[np.ndarray] = None         # (3T, 2) float32, when an image gives the appearance
+    texture: Optional[np.ndarray] = None     # (H, W, 4) float32 linear RGBA, row 0 = bottom
+    texture_name: str = ""                   # file-safe name of the image, for exports
+    tint: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))  # reflector tint
+    shine: float = 100.0                     # reflector Phong exponent
+
+    @property
+    def triangle_count(self) -> int:
+        return len(self.positions) // 3
+
+    def triangles(self) -> np.ndarray:
+        """(T, 3, 3) corner positions."""
+        return self.positions.reshape(-1, 3, 3)
+
+    def bounds(self):
+        """World AABB as (lo, hi); None for an empty mesh."""
+        if len(self.positions) == 0:
+            return None
+        return self.positions.min(axis=0), self.positions.max(axis=0)
+
+
+@dataclass
+class CameraArrays:
+    eye: np.ndarray                 # (3,) float64 world position
+    rotation: np.ndarray            # (3, 3) camera-to-world rotation; camera looks along -Z, up +Y
+    fov_y: float                    # full vertical field of view, radians
+    width: int                      # image size in pixels
+    height: int
+    clip_start: float = 0.01
+    clip_end: float = 1000.0
+
+    @property
+    def forward(self) -> np.ndarray:
+        return -self.rotation[:, 2]
+
+    @property
+    def aspect(self) -> float:
+        return self.width / self.height
+
+
+@dataclass
+class WorldArrays:
+    """Constant colour, or an equirectangular map in Blender's convention: direction d maps to
+    u = atan2(d.y, -d.x) / (2 pi) + 0.5, v = atan2(d.z, hypot(d.x, d.y)) / pi + 0.5,
+    with v = 0 on row 0 (the bottom row, as Blender stores pixels)."""
+    color: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
+    envmap: Optional[np.ndarray] = None      # (H, W, 3) float32 linear RGB, row 0 = bottom
+    strength: float = 1.0
+    envmap_name: str = ""
+
+    @property
+    def is_black(self) -> bool:
+        return self.envmap is None and float(np.max(self.color) * self.strength) <= 0.0
+
+
+@dataclass
+class SceneArrays:
+    camera: CameraArrays
+    world: WorldArrays
+    meshes: List[MeshArrays]
+
+    def by_role(self, role: str) -> List[MeshArrays]:
+        return [m for m in self.meshes if m.role == role]
+
+    @property
+    def reflectors(self) -> List[MeshArrays]:
+        return self.by_role(ROLE_REFLECTOR)
+
+    @property
+    def targets(self) -> List[MeshArrays]:
+        return self.by_role(ROLE_TARGET)
+
+
+def envmap_lookup_direction(d: np.ndarray):
+    """(…,3) unit directions → (u, v) in [0,1] under WorldArrays' convention."""
+    u = np.arctan2(d[..., 1], -d[..., 0]) / (2 * np.pi) + 0.5
+    v = np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1])) / np.pi + 0.5
+    return u, v
+
+
+def phong_exponent_from_roughness(roughness: float) -> float:
+    """Blender roughness r → Phong exponent of the mirror-centred lobe.
+
+    Blender's microfacet alpha is r^2; Walter et al. (2007) match Beckmann alpha to a
+    half-vector Blinn exponent n_h = 2 / alpha^2 - 2, and a mirror-centred lobe is about four
+    times narrower in angle-squared than its half-vector lobe, so shine = n_h / 4 (the inverse
+    of DESIGN.md's alpha = sqrt(2 / (4 shine + 2))). Clamped to [0, 1e7]."""
+    alpha = max(float(roughness), 1e-4) ** 2
+    return float(min(max((2.0 / (alpha * alpha) - 2.0) / 4.0, 0.0), 1e7))
+
+
+def beckmann_alpha_from_shine(shine: float) -> float:
+    """DESIGN.md's approximate Beckmann roughness for a Phong exponent (not the reference)."""
+    return float(np.sqrt(2.0 / (4.0 * max(float(shine), 0.0) + 2.0)))

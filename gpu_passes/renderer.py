@@ -1,0 +1,372 @@
+"""Turns a Plan and the scene arrays into an image with Blender's gpu module.
+
+Passes (DESIGN.md §8-§10):
+  sample textures  one orthographic slab render per non-empty slab, into one texture array
+  reflect          fused: one fragment pass over the reflector that loops over rays and slabs;
+                   multi-pass: one reflect texture per sample ray, then its k-weighted blend
+                   with the environment into an accumulator (the paper's structure); with
+                   per_vertex, texture coordinates come from the vertices as in the paper
+  composite        background (only with a world), targets and other meshes, reflectors
+
+Never reads bpy.data. Every offscreen, framebuffer, texture and batch of a render is dropped
+in `finally`; only compiled shaders are cached (see shaders.py).
+"""
+from __future__ import annotations
+
+import time
+from typing import Dict, List
+
+import gpu
+import mathutils
+import numpy as np
+from gpu_extras.batch import batch_for_shader
+
+from ..core import camera as cam_math
+from ..core.planning import Plan
+from ..core.scene_arrays import ROLE_REFLECTOR, SceneArrays
+from . import shaders
+
+MODES = ("FUSED", "MULTIPASS")
+
+
+class RenderError(RuntimeError):
+    """A render that cannot run on this GPU; the message is for the user."""
+
+
+def _matrix(m: np.ndarray) -> mathutils.Matrix:
+    return mathutils.Matrix(m.tolist())
+
+
+def _float_buffer(a: np.ndarray):
+    a = np.ascontiguousarray(a, dtype=np.float32).ravel()
+    return gpu.types.Buffer("FLOAT", a.size, a)
+
+
+def _data_texture(rows: np.ndarray):
+    """(rows, width, 4) float32 → RGBA32F texture read with texelFetch(ivec2(x, row))."""
+    rows = np.asarray(rows, np.float32)
+    if rows.size == 0:
+        rows = np.zeros((1, 1, 4), np.float32)
+    h, w = rows.shape[:2]
+    return gpu.types.GPUTexture((w, h), format="RGBA32F", data=_float_buffer(rows))
+
+
+def _image_texture(img: np.ndarray):
+    h, w = img.shape[:2]
+    rgba = np.ones((h, w, 4), np.float32)
+    rgba[..., : img.shape[2]] = np.nan_to_num(img[..., :4], nan=0.0, posinf=0.0, neginf=0.0)
+    return gpu.types.GPUTexture((w, h), format="RGBA32F", data=_float_buffer(rgba))
+
+
+def read_rgba(fb, width: int, height: int) -> np.ndarray:
+    """Framebuffer → (H, W, 4) float32 with row 0 = top."""
+    buf = fb.read_color(0, 0, width, height, 4, 0, "FLOAT")
+    # The Buffer exposes Fortran-order strides over C-order memory: read it in memory order.
+    flat = np.ravel(np.asarray(buf), order="K")
+    return np.array(flat.reshape(height, width, 4)[::-1])
+
+
+def _sync(fb):
+    """Wait for the GPU so the pass timings are honest (a 1-pixel read is a full flush)."""
+    fb.read_color(0, 0, 1, 1, 4, 0, "FLOAT")
+
+
+class _Scope:
+    """Holds every GPU object of one render; `close` drops them all."""
+
+    def __init__(self):
+        self.offscreens = []
+        self.objects = []
+
+    def offscreen(self, w, h, fmt):
+        try:
+            off = gpu.types.GPUOffScreen(w, h, format=fmt)
+        except Exception as exc:  # the driver refuses the size or runs out of memory
+            raise RenderError(f"the GPU cannot allocate a {w}×{h} {fmt} buffer ({exc})") from exc
+        self.offscreens.append(off)
+        return off
+
+    def keep(self, obj):
+        self.objects.append(obj)
+        return obj
+
+    def close(self):
+        for off in self.offscreens:
+            off.free()
+        self.offscreens.clear()
+        self.objects.clear()
+
+
+class GpuScene:
+    """Vertex batches of every mesh, positions relative to `origin` (float64 → float32)."""
+
+    def __init__(self, scene: SceneArrays, scope: _Scope, origin: np.ndarray):
+        app = shaders.get("appearance")
+        refl = shaders.get("fused")
+        self.appearance, self.reflectors, self.images = {}, {}, {}
+        for mesh in scene.meshes:
+            if mesh.triangle_count == 0:
+                continue
+            pos = np.nan_to_num((mesh.positions - origin).astype(np.float32), nan=0.0)
+            if mesh.role == ROLE_REFLECTOR:
+                self.reflectors[mesh.name] = scope.keep(batch_for_shader(
+                    refl, "TRIS", {"pos": pos, "nrm": np.nan_to_num(mesh.normals.astype(np.float32))}))
+                continue
+            uv = mesh.uvs if mesh.uvs is not None else np.zeros((len(pos), 2), np.float32)
+            self.appearance[mesh.name] = scope.keep(batch_for_shader(app, "TRIS", {
+                "pos": pos, "col": np.nan_to_num(mesh.colors.astype(np.float32)),
+                "uv": uv.astype(np.float32)}))
+            if mesh.texture is not None:
+                self.images[mesh.name] = scope.keep(_image_texture(mesh.texture))
+        self.white = scope.keep(_image_texture(np.ones((1, 1, 4), np.float32)))
+
+    def draw_appearance(self, name, view_proj):
+        batch = self.appearance.get(name)
+        if batch is None:
+            return
+        sh = shaders.get("appearance")
+        sh.bind()
+        sh.uniform_float("view_proj", view_proj)
+        image = self.images.get(name)
+        sh.uniform_int("use_image", 1 if image is not None else 0)
+        sh.uniform_sampler("image", image if image is not None else self.white)
+        batch.draw(sh)
+
+
+def _slab_matrix(center, u, v, r, near, far, radius, origin) -> np.ndarray:
+    """Orthographic camera on the plane: clip x, y = (x - c)·u/λ, (x - c)·v/λ; depth maps
+    [near, far] along R̄ (nearest to the reflector first) onto [-1, 1]."""
+    c = center - origin
+    depth = max(far - near, 1e-12)
+    m = np.zeros((4, 4))
+    m[0, :3], m[0, 3] = u / radius, -(u @ c) / radius
+    m[1, :3], m[1, 3] = v / radius, -(v @ c) / radius
+    m[2, :3] = 2.0 * r / depth
+    m[2, 3] = -2.0 * (r @ c) / depth - 2.0 * near / depth - 1.0
+    m[3, 3] = 1.0
+    return m
+
+
+def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None):
+    """Run every pass. Returns (rgba (H, W, 4) float32 row 0 = top, per-pass seconds)."""
+    if mode not in MODES:
+        raise RenderError(f"unknown mode {mode!r}; use one of {MODES}")
+    cam = scene.camera
+    width, height = int(cam.width), int(cam.height)
+    origin = np.asarray(cam.eye, np.float64)
+    max_size = gpu.capabilities.max_texture_size_get()
+    if width > max_size or height > max_size:
+        raise RenderError(f"{width}×{height} exceeds this GPU's maximum texture size {max_size}")
+    timings: Dict[str, float] = {}
+    scope = _Scope()
+    gpu.state.blend_set("NONE")
+    gpu.state.face_culling_set("NONE")
+    try:
+        t0 = time.perf_counter()
+        gscene = GpuScene(scene, scope, origin)
+        timings["upload"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        slab_tex, layer_rows, target_rows, layer_size, slab_order = _sample_textures(
+            scene, plan, gscene, scope, origin, progress)
+        timings["sample_textures"] = time.perf_counter() - t0
+
+        view_proj = _matrix(cam_math.view_projection(cam, origin))
+        inv_view_proj = _matrix(np.linalg.inv(cam_math.view_projection(cam, origin)))
+        eye = (0.0, 0.0, 0.0)
+        layers_tex = scope.keep(_data_texture(layer_rows))
+        targets_tex = scope.keep(_data_texture(target_rows))
+        world = scene.world
+        env_tex = scope.keep(_image_texture(world.envmap) if world.envmap is not None
+                             else _image_texture(np.zeros((1, 1, 3), np.float32)))
+        world_color = (*[float(c) * world.strength for c in world.color], float(world.strength))
+        common_f = {"view_proj": view_proj, "eye": eye, "world_color": world_color,
+                    "layer_size": float(layer_size)}
+        common_i = {"target_count": len(target_rows), "use_envmap": int(world.envmap is not None)}
+        common_s = {"slabs": slab_tex, "layers": layers_tex, "targets": targets_tex, "envmap": env_tex}
+        refl_meshes = {m.name: m for m in scene.reflectors}
+        ray_tex = {rp.name: scope.keep(_data_texture(np.concatenate(
+            [rp.rays.directions, rp.rays.weights[:, None]], axis=1)[:, None, :]))
+            for rp in plan.reflectors}
+        ray_count = {rp.name: len(rp.rays.weights) for rp in plan.reflectors}
+
+        final = scope.offscreen(width, height, "RGBA32F")
+        accum = None
+        if mode == "MULTIPASS" and gscene.reflectors:
+            t0 = time.perf_counter()
+            accum = _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
+                               ray_tex, ray_count, slab_order, progress)
+            timings["reflect_and_blend"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        with final.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            if not world.is_black:
+                gpu.state.depth_test_set("NONE")
+                gpu.state.depth_mask_set(False)
+                sh = shaders.get("background")
+                sh.bind()
+                shaders.set_uniforms(sh, {"inv_view_proj": inv_view_proj, "eye": eye,
+                                          "world_color": world_color},
+                                     {"use_envmap": common_i["use_envmap"]}, {"envmap": env_tex})
+                scope.keep(batch_for_shader(sh, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]})).draw(sh)
+            _sync(fb)
+            timings["background"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            gpu.state.depth_test_set("LESS_EQUAL")
+            gpu.state.depth_mask_set(True)
+            for name in gscene.appearance:
+                gscene.draw_appearance(name, view_proj)
+            _sync(fb)
+            timings["targets_and_others"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            for name, batch in gscene.reflectors.items():
+                tint = (*[float(c) for c in refl_meshes[name].tint], 1.0)
+                if accum is not None:
+                    sh = shaders.get("accumulate")
+                    sh.bind()
+                    shaders.set_uniforms(sh, {"view_proj": view_proj, "eye": eye, "tint": tint},
+                                         samplers={"accum_tex": accum[name].texture_color})
+                else:
+                    sh = shaders.get("fused")
+                    sh.bind()
+                    shaders.set_uniforms(sh, {**common_f, "tint": tint},
+                                         {**common_i, "ray_count": ray_count[name], "ray_index": 0},
+                                         {**common_s, "rays": ray_tex[name]})
+                batch.draw(sh)
+            rgba = read_rgba(fb, width, height)
+            timings["reflectors" if accum is None else "accumulate"] = time.perf_counter() - t0
+        return rgba, timings
+    finally:
+        gpu.state.depth_test_set("NONE")
+        gpu.state.depth_mask_set(False)
+        gpu.state.blend_set("NONE")
+        scope.close()
+
+
+def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin, progress):
+    """§4.3: every non-empty slab of every active target into one texture-array layer."""
+    active = plan.active_targets[: shaders.MAX_TARGETS]
+    slabs = [(t, s) for t in active for s in t.slabs()]
+    layer_size = max([res for _, (_, _, _, res) in slabs], default=8)
+    max_layers = getattr(gpu.capabilities, "max_texture_layers_get", lambda: 256)()
+    if len(slabs) > max_layers:
+        raise RenderError(f"{len(slabs)} sample textures exceed this GPU's {max_layers} array layers;"
+                          " lower max_planes or raise d_pix")
+    n_layers = max(len(slabs), 1)
+    try:
+        tex = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), layers=n_layers, format="RGBA16F"))
+        depth = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), format="DEPTH_COMPONENT32F"))
+    except Exception as exc:
+        raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {layer_size}² ({exc})") from exc
+    layer_rows = np.zeros((n_layers, 4, 4), np.float32)
+    target_rows = np.zeros((len(active), 1, 4), np.float32)
+    order = []                                    # (distance from Ō, layer) for per-vertex mode
+    layer = 0
+    for j, t in enumerate(active):
+        target_rows[j, 0, :2] = (layer, sum(1 for _ in t.slabs()))
+        c_rel = t.center - origin
+        base = float((t.center - t.o_bar) @ t.direction)
+        for index, near, far, res in t.slabs():
+            pad = 1e-5 * t.radius
+            m = _slab_matrix(t.center, t.axis_u, t.axis_v, t.direction, near - pad, far + pad,
+                             t.radius, origin)
+            fb = gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots={"texture": tex, "layer": layer})
+            with fb.bind():
+                fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+                gpu.state.viewport_set(0, 0, res, res)
+                gpu.state.depth_test_set("LESS_EQUAL")
+                gpu.state.depth_mask_set(True)
+                gscene.draw_appearance(t.name, _matrix(m))
+            layer_rows[layer, 0] = (*c_rel, near)
+            layer_rows[layer, 1] = (*t.direction, far)
+            layer_rows[layer, 2] = (*t.axis_u, 1.0 / (2.0 * t.radius))
+            layer_rows[layer, 3] = (*t.axis_v, res)
+            order.append((base + 0.5 * (near + far), layer))
+            layer += 1
+            if progress:
+                progress("sample textures", layer / max(len(slabs), 1))
+    gpu.state.depth_test_set("NONE")
+    gpu.state.depth_mask_set(False)
+    slab_order = [l for _, l in sorted(order, reverse=True)]   # back to front
+    return tex, layer_rows, target_rows, layer_size, slab_order
+
+
+def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s, ray_tex,
+               ray_count, slab_order, progress) -> Dict[str, object]:
+    """One reflect texture per sample ray (fragment or per-vertex coordinates), each blended
+    with its weight and the environment into the reflector's accumulator."""
+    per_vertex = plan.settings.per_vertex
+    reflect = scope.offscreen(width, height, "RGBA16F")
+    accum = {}
+    total = sum(ray_count.values()) or 1
+    done = 0
+    for name, batch in gscene.reflectors.items():
+        acc = accum[name] = scope.offscreen(width, height, "RGBA32F")
+        with acc.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            _depth_prepass(gscene, common_f)
+        with reflect.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(depth=1.0)
+            _depth_prepass(gscene, common_f)
+        for i in range(ray_count.get(name, 0)):
+            with reflect.bind():
+                fb = gpu.state.active_framebuffer_get()
+                fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+                gpu.state.depth_test_set("LESS_EQUAL")
+                gpu.state.depth_mask_set(False)
+                if per_vertex:
+                    gpu.state.blend_set("ALPHA_PREMULT")
+                    sh = shaders.get("per_vertex")
+                    sh.bind()
+                    for layer in slab_order:
+                        shaders.set_uniforms(sh, {"view_proj": common_f["view_proj"], "eye": common_f["eye"],
+                                                  "layer_size": common_f["layer_size"]},
+                                             {"ray_index": i, "layer_index": layer},
+                                             {"slabs": common_s["slabs"], "layers": common_s["layers"],
+                                              "rays": ray_tex[name]})
+                        batch.draw(sh)
+                    gpu.state.blend_set("NONE")
+                else:
+                    sh = shaders.get("reflect")
+                    sh.bind()
+                    shaders.set_uniforms(sh, {**common_f, "tint": (1.0, 1.0, 1.0, 1.0)},
+                                         {**common_i, "ray_count": ray_count[name], "ray_index": i},
+                                         {**common_s, "rays": ray_tex[name]})
+                    batch.draw(sh)
+            with acc.bind():
+                gpu.state.depth_test_set("LESS_EQUAL")
+                gpu.state.depth_mask_set(False)
+                gpu.state.blend_set("ADDITIVE_PREMULT")
+                sh = shaders.get("blend")
+                sh.bind()
+                shaders.set_uniforms(sh, {**common_f, "tint": (1.0, 1.0, 1.0, 1.0)},
+                                     {**common_i, "ray_count": ray_count[name], "ray_index": i},
+                                     {**common_s, "rays": ray_tex[name], "reflect_tex": reflect.texture_color})
+                batch.draw(sh)
+                gpu.state.blend_set("NONE")
+            done += 1
+            if progress:
+                progress("reflect textures", done / total)
+        with acc.bind():
+            _sync(gpu.state.active_framebuffer_get())
+    gpu.state.depth_test_set("NONE")
+    return accum
+
+
+def _depth_prepass(gscene, common_f):
+    """Depth of every reflector, so each reflect pass keeps only the visible reflector."""
+    gpu.state.depth_test_set("LESS_EQUAL")
+    gpu.state.depth_mask_set(True)
+    gpu.state.color_mask_set(False, False, False, False)
+    sh = shaders.get("accumulate")
+    sh.bind()
+    shaders.set_uniforms(sh, {"view_proj": common_f["view_proj"], "eye": common_f["eye"],
+                              "tint": (0.0, 0.0, 0.0, 1.0)})
+    for batch in gscene.reflectors.values():
+        batch.draw(sh)
+    gpu.state.color_mask_set(True, True, True, True)
+    gpu.state.depth_mask_set(False)

@@ -1,0 +1,424 @@
+"""GLSL for every pass, compiled once per process through GPUShaderCreateInfo.
+
+Data the shaders read per render lives in small RGBA32F "data textures" rather than uniform
+arrays (no size limits, one upload):
+- `layers`  width 4, one row per sample texture (slab), in front-to-back order per target:
+    texel 0 = (c - origin, near offset), 1 = (R̄, far offset), 2 = (u axis, 1 / 2λ),
+    3 = (v axis, resolution of this slab in texels)
+- `targets` width 1, one row per target: (first layer, layer count, 0, 0)
+- `rays`    width 1, one row per sample ray: (offset direction in the lobe frame, k_i)
+All positions are relative to the render's origin (the camera eye).
+"""
+from __future__ import annotations
+
+import gpu
+
+MAX_TARGETS = 8
+
+FRAME = """
+const float PI = 3.14159265358979;
+
+void lobe_frame(vec3 n, out vec3 t, out vec3 b)
+{
+  /* Duff et al. 2017: continuous orthonormal frame without a reference axis. */
+  float s = n.z >= 0.0 ? 1.0 : -1.0;
+  float a = -1.0 / (s + n.z);
+  float c = n.x * n.y * a;
+  t = vec3(1.0 + s * n.x * n.x * a, s * c, -s * n.x);
+  b = vec3(c, s + n.y * n.y * a, -n.y);
+}
+"""
+
+WORLD = """
+vec3 world_radiance(vec3 d)
+{
+  if (use_envmap == 0) {
+    return world_color.rgb;
+  }
+  float u = atan(d.y, -d.x) / (2.0 * PI) + 0.5;
+  float v = atan(d.z, length(d.xy)) / PI + 0.5;
+  return textureLod(envmap, vec2(u, v), 0.0).rgb * world_color.a;
+}
+"""
+
+TRACE = """
+/* Front-to-back "over" of one target's slabs along the ray P + t q. Each slab's sample
+ * texture is read where the ray crosses the slab's middle. Returns premultiplied RGBA and,
+ * in t_hit, the distance to the first slab with coverage. */
+vec4 trace_target(int first, int count, vec3 P, vec3 q, out float t_hit)
+{
+  vec4 acc = vec4(0.0);
+  t_hit = 1e30;
+  for (int l = first; l < first + count; l++) {
+    vec4 c_near = texelFetch(layers, ivec2(0, l), 0);
+    vec4 r_far = texelFetch(layers, ivec2(1, l), 0);
+    vec4 u_ax = texelFetch(layers, ivec2(2, l), 0);
+    vec4 v_ax = texelFetch(layers, ivec2(3, l), 0);
+    float qd = dot(q, r_far.xyz);
+    if (qd <= 1e-6) {
+      break; /* running parallel to or away from the planes: they are never reached */
+    }
+    float sp = dot(P - c_near.xyz, r_far.xyz);
+    float t0 = (c_near.w - sp) / qd;
+    float t1 = (r_far.w - sp) / qd;
+    if (t1 <= 0.0) {
+      continue; /* slab behind the surface point (target touching the reflector) */
+    }
+    float tm = 0.5 * (max(t0, 0.0) + t1);
+    vec3 x = P + tm * q - c_near.xyz;
+    vec2 uv = vec2(dot(x, u_ax.xyz), dot(x, v_ax.xyz)) * u_ax.w + 0.5;
+    if (any(lessThan(uv, vec2(0.0))) || any(greaterThan(uv, vec2(1.0)))) {
+      continue;
+    }
+    float res = v_ax.w;
+    uv = clamp(uv, vec2(0.5 / res), vec2(1.0 - 0.5 / res)) * (res / layer_size);
+    vec4 s = textureLod(slabs, vec3(uv, float(l)), 0.0);
+    if (s.a > 0.0 && t_hit > 1e29) {
+      t_hit = max(t0, 0.0);
+    }
+    acc += (1.0 - acc.a) * s;
+    if (acc.a > 0.999) {
+      break;
+    }
+  }
+  return acc;
+}
+
+/* All targets along one ray, nearest first, so a nearer target hides a farther one. */
+vec4 trace_all(vec3 P, vec3 q)
+{
+  vec4 col[MAX_TARGETS];
+  float dist[MAX_TARGETS];
+  int n = min(target_count, MAX_TARGETS);
+  for (int j = 0; j < n; j++) {
+    vec4 range = texelFetch(targets, ivec2(0, j), 0);
+    col[j] = trace_target(int(range.x), int(range.y), P, q, dist[j]);
+  }
+  vec4 acc = vec4(0.0);
+  for (int k = 0; k < n; k++) {
+    int best = -1;
+    float best_d = 2e30;
+    for (int j = 0; j < n; j++) {
+      if (dist[j] < best_d) {
+        best_d = dist[j];
+        best = j;
+      }
+    }
+    if (best < 0) {
+      break;
+    }
+    acc += (1.0 - acc.a) * col[best];
+    dist[best] = 3e30;
+  }
+  return acc;
+}
+
+/* Lobe frame and the fragment's validity test shared by the fused and multi-pass shaders.
+ * The Phong lobe is zero below the shading horizon and for a view from behind, as in the
+ * Mitsuba plugin. */
+bool surface_frame(out vec3 P, out vec3 N, out vec3 R, out vec3 T, out vec3 B)
+{
+  P = wpos;
+  N = normalize(wnrm);
+  vec3 V = normalize(wpos - eye);
+  if (!gl_FrontFacing || dot(N, -V) <= 0.0 || any(isnan(N))) {
+    return false;
+  }
+  R = reflect(V, N);
+  lobe_frame(R, T, B);
+  return true;
+}
+
+vec3 ray_direction(int i, vec3 T, vec3 B, vec3 R, out float k)
+{
+  vec4 r = texelFetch(rays, ivec2(0, i), 0);
+  k = r.w;
+  return normalize(T * r.x + B * r.y + R * r.z);
+}
+"""
+
+REFLECTOR_VERT = """
+void main()
+{
+  wpos = pos;
+  wnrm = nrm;
+  gl_Position = view_proj * vec4(pos, 1.0);
+}
+"""
+
+FUSED_FRAG = """
+void main()
+{
+  vec3 P, N, R, T, B;
+  if (!surface_frame(P, N, R, T, B)) {
+    fragColor = vec4(0.0, 0.0, 0.0, 1.0);
+    return;
+  }
+  vec3 sum = vec3(0.0);
+  for (int i = 0; i < ray_count; i++) {
+    float k;
+    vec3 q = ray_direction(i, T, B, R, k);
+    if (dot(q, N) <= 0.0) {
+      continue;
+    }
+    vec4 hit = trace_all(P, q);
+    sum += k * (hit.rgb + (1.0 - hit.a) * world_radiance(q));
+  }
+  fragColor = vec4(tint.rgb * sum, 1.0);
+}
+"""
+
+# Multi-pass (the paper's structure): one reflect texture per sample ray, then its weighted
+# blend with the environment into an accumulator.
+REFLECT_FRAG = """
+void main()
+{
+  vec3 P, N, R, T, B;
+  if (!surface_frame(P, N, R, T, B)) {
+    fragColor = vec4(0.0, 0.0, 0.0, 1.0);
+    return;
+  }
+  float k;
+  vec3 q = ray_direction(ray_index, T, B, R, k);
+  fragColor = dot(q, N) <= 0.0 ? vec4(0.0, 0.0, 0.0, 1.0) : trace_all(P, q);
+}
+"""
+
+BLEND_FRAG = """
+void main()
+{
+  vec3 P, N, R, T, B;
+  if (!surface_frame(P, N, R, T, B)) {
+    fragColor = vec4(0.0);
+    return;
+  }
+  float k;
+  vec3 q = ray_direction(ray_index, T, B, R, k);
+  if (dot(q, N) <= 0.0) {
+    fragColor = vec4(0.0);
+    return;
+  }
+  vec4 refl = texelFetch(reflect_tex, ivec2(gl_FragCoord.xy), 0);
+  fragColor = vec4(k * (refl.rgb + (1.0 - refl.a) * world_radiance(q)), 0.0);
+}
+"""
+
+# The paper's per-vertex mode: the texture coordinate of one slab for one ray is computed at
+# the vertices and interpolated; a vertex whose ray misses the slab clamps to the border.
+PER_VERTEX_VERT = """
+void main()
+{
+  vec3 N = normalize(nrm);
+  vec3 V = normalize(pos - eye);
+  vec3 R = reflect(V, N);
+  vec3 T, B;
+  lobe_frame(R, T, B);
+  vec4 r = texelFetch(rays, ivec2(0, ray_index), 0);
+  vec3 q = normalize(T * r.x + B * r.y + R * r.z);
+  vec4 c_near = texelFetch(layers, ivec2(0, layer_index), 0);
+  vec4 r_far = texelFetch(layers, ivec2(1, layer_index), 0);
+  vec4 u_ax = texelFetch(layers, ivec2(2, layer_index), 0);
+  vec4 v_ax = texelFetch(layers, ivec2(3, layer_index), 0);
+  float qd = dot(q, r_far.xyz);
+  float sp = dot(pos - c_near.xyz, r_far.xyz);
+  float tm = 0.5 * (c_near.w + r_far.w) - sp;
+  vec2 uv = vec2(-1.0);
+  if (qd > 1e-6 && tm > 0.0) {
+    vec3 x = pos + (tm / qd) * q - c_near.xyz;
+    uv = vec2(dot(x, u_ax.xyz), dot(x, v_ax.xyz)) * u_ax.w + 0.5;
+  }
+  slab_uv = clamp(uv, vec2(0.0), vec2(1.0));
+  wpos = pos;
+  wnrm = nrm;
+  gl_Position = view_proj * vec4(pos, 1.0);
+}
+"""
+
+PER_VERTEX_FRAG = """
+void main()
+{
+  vec3 N = normalize(wnrm);
+  vec3 V = normalize(wpos - eye);
+  if (!gl_FrontFacing || dot(N, -V) <= 0.0) {
+    fragColor = vec4(0.0);
+    return;
+  }
+  float res = texelFetch(layers, ivec2(3, layer_index), 0).w;
+  vec2 uv = clamp(slab_uv, vec2(0.5 / res), vec2(1.0 - 0.5 / res)) * (res / layer_size);
+  fragColor = textureLod(slabs, vec3(uv, float(layer_index)), 0.0);
+}
+"""
+
+ACCUM_FRAG = """
+void main()
+{
+  vec3 N = normalize(wnrm);
+  vec3 V = normalize(wpos - eye);
+  if (!gl_FrontFacing || dot(N, -V) <= 0.0) {
+    fragColor = vec4(0.0, 0.0, 0.0, 1.0);
+    return;
+  }
+  fragColor = vec4(tint.rgb * texelFetch(accum_tex, ivec2(gl_FragCoord.xy), 0).rgb, 1.0);
+}
+"""
+
+APPEARANCE_VERT = """
+void main()
+{
+  v_color = col;
+  v_uv = uv;
+  gl_Position = view_proj * vec4(pos, 1.0);
+}
+"""
+
+APPEARANCE_FRAG = """
+void main()
+{
+  vec3 c = v_color;
+  if (use_image != 0) {
+    c *= texture(image, v_uv).rgb;
+  }
+  fragColor = vec4(c, 1.0);
+}
+"""
+
+BACKGROUND_VERT = """
+void main()
+{
+  ndc = pos;
+  gl_Position = vec4(pos, 1.0, 1.0);
+}
+"""
+
+BACKGROUND_FRAG = """
+void main()
+{
+  vec4 p = inv_view_proj * vec4(ndc, 1.0, 1.0);
+  vec3 d = normalize(p.xyz / p.w - eye);
+  fragColor = vec4(world_radiance(d), 1.0);
+}
+"""
+
+_cache = {}
+
+
+def _world_resources(info):
+    info.push_constant("VEC4", "world_color")
+    info.push_constant("INT", "use_envmap")
+    info.sampler(4, "FLOAT_2D", "envmap")
+
+
+def _trace_resources(info):
+    info.push_constant("INT", "target_count")
+    info.push_constant("FLOAT", "layer_size")
+    info.sampler(0, "FLOAT_2D_ARRAY", "slabs")
+    info.sampler(1, "FLOAT_2D", "layers")
+    info.sampler(2, "FLOAT_2D", "targets")
+    info.sampler(3, "FLOAT_2D", "rays")
+
+
+def _reflector_iface(name, extra=()):
+    iface = gpu.types.GPUStageInterfaceInfo(name)
+    iface.smooth("VEC3", "wpos")
+    iface.smooth("VEC3", "wnrm")
+    for kind, var in extra:
+        iface.smooth(kind, var)
+    return iface
+
+
+def _build(name):
+    info = gpu.types.GPUShaderCreateInfo()
+    info.define("MAX_TARGETS", str(MAX_TARGETS))
+    info.fragment_out(0, "VEC4", "fragColor")
+    keep = []
+    if name == "appearance":
+        iface = gpu.types.GPUStageInterfaceInfo("gp_appearance_iface")
+        iface.smooth("VEC3", "v_color")
+        iface.smooth("VEC2", "v_uv")
+        keep.append(iface)
+        info.vertex_in(0, "VEC3", "pos")
+        info.vertex_in(1, "VEC3", "col")
+        info.vertex_in(2, "VEC2", "uv")
+        info.vertex_out(iface)
+        info.push_constant("MAT4", "view_proj")
+        info.push_constant("INT", "use_image")
+        info.sampler(0, "FLOAT_2D", "image")
+        info.vertex_source(APPEARANCE_VERT)
+        info.fragment_source(APPEARANCE_FRAG)
+    elif name == "background":
+        iface = gpu.types.GPUStageInterfaceInfo("gp_background_iface")
+        iface.smooth("VEC2", "ndc")
+        keep.append(iface)
+        info.vertex_in(0, "VEC2", "pos")
+        info.vertex_out(iface)
+        info.push_constant("MAT4", "inv_view_proj")
+        info.push_constant("VEC3", "eye")
+        _world_resources(info)
+        info.vertex_source(BACKGROUND_VERT)
+        info.fragment_source(FRAME + WORLD + BACKGROUND_FRAG)
+    else:
+        per_vertex = name == "per_vertex"
+        iface = _reflector_iface("gp_%s_iface" % name, [("VEC2", "slab_uv")] if per_vertex else [])
+        keep.append(iface)
+        info.vertex_in(0, "VEC3", "pos")
+        info.vertex_in(1, "VEC3", "nrm")
+        info.vertex_out(iface)
+        info.push_constant("MAT4", "view_proj")
+        info.push_constant("VEC3", "eye")
+        if name == "accumulate":
+            info.push_constant("VEC4", "tint")
+            info.sampler(0, "FLOAT_2D", "accum_tex")
+            info.vertex_source(REFLECTOR_VERT)
+            info.fragment_source(ACCUM_FRAG)
+        elif per_vertex:
+            info.push_constant("INT", "ray_index")
+            info.push_constant("INT", "layer_index")
+            info.push_constant("FLOAT", "layer_size")
+            info.sampler(0, "FLOAT_2D_ARRAY", "slabs")
+            info.sampler(1, "FLOAT_2D", "layers")
+            info.sampler(3, "FLOAT_2D", "rays")
+            info.vertex_source(FRAME + PER_VERTEX_VERT)
+            info.fragment_source(PER_VERTEX_FRAG)
+        else:
+            _trace_resources(info)
+            _world_resources(info)
+            info.push_constant("VEC4", "tint")
+            info.push_constant("INT", "ray_count")
+            info.push_constant("INT", "ray_index")
+            if name == "blend":
+                info.sampler(5, "FLOAT_2D", "reflect_tex")
+            body = {"fused": FUSED_FRAG, "reflect": REFLECT_FRAG, "blend": BLEND_FRAG}[name]
+            info.vertex_source(REFLECTOR_VERT)
+            info.fragment_source(FRAME + WORLD + TRACE + body)
+    shader = gpu.shader.create_from_info(info)
+    return shader, keep
+
+
+def get(name):
+    """A compiled shader by name, cached for the life of the add-on."""
+    if name not in _cache:
+        _cache[name] = _build(name)
+    return _cache[name][0]
+
+
+def _has_uniform(shader, name) -> bool:
+    try:
+        return shader.uniform_from_name(name) != -1
+    except ValueError:
+        return False
+
+
+def set_uniforms(shader, floats=None, ints=None, samplers=None):
+    """Set what the compiled shader still uses; the GLSL compiler drops unused uniforms."""
+    for name, value in (floats or {}).items():
+        if _has_uniform(shader, name):
+            shader.uniform_float(name, value)
+    for name, value in (ints or {}).items():
+        if _has_uniform(shader, name):
+            shader.uniform_int(name, value)
+    for name, tex in (samplers or {}).items():
+        shader.uniform_sampler(name, tex)
+
+
+def free_all():
+    _cache.clear()

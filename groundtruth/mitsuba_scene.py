@@ -1,0 +1,508 @@
+"""Export a SceneArrays as a Mitsuba 3 scene: the ground truth of DESIGN.md's radiance model.
+
+DIR/scene.xml             Mitsuba 3 scene (version 3.0.0), `path` integrator, max_depth = 2
+DIR/meshes/*.ply          one binary PLY per mesh, corner split, normals, uv, vertex_color
+DIR/textures/*.pfm        image textures and the environment map (linear float)
+DIR/phong_plugin.py       the glossy_planes_phong BSDF (copied verbatim)
+DIR/render_groundtruth.py standalone renderer: python render_groundtruth.py --spp 256
+
+No mitsuba import here: the exporter runs anywhere numpy does.
+
+Conventions
+- Reflectors: `glossy_planes_phong` BSDF (shine, tint).
+- Targets and ROLE_OTHER meshes: area emitters whose radiance is their appearance (constant
+  `rgb`, a `mesh_attribute` "vertex_color" texture, or the image through the mesh's UVs as a
+  raw (linear) `bitmap`), with a black diffuse BSDF so they reflect nothing.
+  NOTE: Mitsuba's area emitters are one-sided: they emit only on the side their (geometric)
+  normal points to, i.e. the side from which the triangle winding is counter-clockwise.
+  The back of a target is black in the ground truth.
+  NOTE: Mitsuba 3.9's area emitter samples a spatially varying radiance through the
+  texture's UV parameterisation; for `mesh_attribute` that is wrong (measured: 2-5x too dark
+  with emitter sampling on), and for bitmaps it needs an injective UV layout inside [0, 1]^2.
+  Such emitters therefore get sampling_weight = 0: they are reached by BSDF sampling only
+  (unbiased; MIS gives those hits weight 1). Constant-colour emitters and the world keep
+  emitter sampling. If no emitter is left with a positive weight, a zero-intensity point
+  emitter is added (Mitsuba refuses an all-zero emitter distribution).
+- World: `constant` emitter (color * strength), or `envmap` with a to_world that makes a
+  world direction d fetch the same texel as WorldArrays' Blender convention; nothing when
+  the world is black.
+- Images in numpy are (H, W, 3) float32 linear, row 0 = top. MeshArrays.texture and
+  WorldArrays.envmap are row 0 = bottom (Blender); PFM is stored bottom row first too, so
+  they are written as they are.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+import unicodedata
+from typing import Dict, Iterable, List, Optional
+from xml.sax.saxutils import escape as _xml_escape
+
+import numpy as np
+
+try:  # inside the installed extension package
+    from ..core.scene_arrays import (ROLE_REFLECTOR, CameraArrays, MeshArrays, SceneArrays,
+                                     WorldArrays)
+except (ImportError, ValueError):  # repository root on sys.path (tests, tools)
+    from core.scene_arrays import (ROLE_REFLECTOR, CameraArrays, MeshArrays, SceneArrays,
+                                   WorldArrays)
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+PLUGIN_SOURCE = os.path.join(HERE, "phong_plugin.py")
+SCRIPT_SOURCE = os.path.join(HERE, "render_groundtruth_template.py")
+PLUGIN_NAME = "glossy_planes_phong"
+MAX_DEPTH = 2
+
+# World direction d -> Mitsuba envmap local direction l = M d, with
+#   l.x = -d.y, l.y = d.z, l.z = -d.x.
+# Mitsuba's envmap looks up u = atan2(l.x, -l.z) / 2pi (mod 1), v = acos(l.y) / pi with v = 0
+# the top row; this gives u = atan2(-d.y, d.x) / 2pi = atan2(d.y, -d.x) / 2pi + 0.5 (mod 1)
+# and v = 1 - (atan2(d.z, hypot(d.x, d.y)) / pi + 0.5) measured from the top, i.e. exactly
+# WorldArrays' (u, v) with v = 0 on the bottom row. to_world = M^T (a rotation, det = +1).
+ENVMAP_TO_WORLD = np.array([[0.0, 0.0, -1.0],
+                            [-1.0, 0.0, 0.0],
+                            [0.0, 1.0, 0.0]])
+
+# Above this height the envmap is written as it is (see envmap_for_mitsuba).
+ENVMAP_EXACT_MAX_HEIGHT = 1024
+
+_WINDOWS_RESERVED = {"con", "prn", "aux", "nul"} | {"com%d" % i for i in range(1, 10)} \
+    | {"lpt%d" % i for i in range(1, 10)}
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
+_XML_INVALID = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff]")
+
+
+# --------------------------------------------------------------------------- names, XML
+def _unique(names: Iterable[str], fold=str.lower) -> List[str]:
+    """Append _1, _2, ... to repeats (compared after `fold`)."""
+    out, seen = [], set()
+    for name in names:
+        cand, k = name, 1
+        while fold(cand) in seen:
+            cand = "%s_%d" % (name, k)
+            k += 1
+        seen.add(fold(cand))
+        out.append(cand)
+    return out
+
+
+def safe_names(names) -> List[str]:
+    """File-safe, unique (case-insensitively), ASCII names: [A-Za-z0-9_.-], no leading dot,
+    no path separators, no '..', no control characters, at most 64 characters."""
+    base = []
+    for name in names:
+        s = unicodedata.normalize("NFKD", str(name))
+        s = s.encode("ascii", "ignore").decode("ascii")
+        s = re.sub(r"[^A-Za-z0-9_.\-]", "_", s)
+        s = re.sub(r"\.{2,}", "_", s)
+        s = re.sub(r"_{2,}", "_", s)
+        s = s.strip(" ._")[:64].strip(" ._")
+        if not s:
+            s = "unnamed"
+        if s.split(".")[0].lower() in _WINDOWS_RESERVED:
+            s = "_" + s
+        base.append(s)
+    return _unique(base)
+
+
+def xml_escape(value) -> str:
+    """Text safe inside a double-quoted XML attribute (control characters dropped)."""
+    s = _XML_INVALID.sub("", str(value))
+    return _xml_escape(s, {'"': "&quot;", "'": "&apos;", "\n": "&#10;", "\r": "&#13;",
+                           "\t": "&#9;"})
+
+
+def _ids(names) -> List[str]:
+    """Unique XML ids that keep the user's names (escaped when written)."""
+    clean = [_CONTROL.sub("", str(n)) or "unnamed" for n in names]
+    return _unique(clean, fold=lambda s: s)
+
+
+def _fmt(x) -> str:
+    return repr(float(x)) if math.isfinite(float(x)) else "0.0"
+
+
+def _vec(v) -> str:
+    return ", ".join(_fmt(x) for x in np.asarray(v, dtype=np.float64).ravel())
+
+
+def _matrix(m4) -> str:
+    return " ".join(_fmt(x) for x in np.asarray(m4, dtype=np.float64).ravel())
+
+
+# --------------------------------------------------------------------------- files
+def _atomic_write(path: str, data: bytes) -> None:
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".gp_tmp_", dir=d)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def _face_normals(pos: np.ndarray) -> np.ndarray:
+    tri = pos.reshape(-1, 3, 3)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.where(ln > 0, n / np.where(ln > 0, ln, 1), np.array([0.0, 0.0, 1.0]))
+    return np.repeat(n, 3, axis=0)
+
+
+def write_ply(path, positions, normals, colors, uvs=None, flip_v: bool = True) -> None:
+    """Binary little-endian PLY of a corner-split mesh (faces = consecutive triples).
+
+    Vertex properties: x y z, nx ny nz, [u v], r g b (float). Mitsuba's PLY loader exposes
+    float r/g/b as the mesh attribute "vertex_color" unchanged (no sRGB decoding, no /255).
+    Zero or non-finite normals are replaced by the face normal.
+    UVs are Blender's (v = 0 at the image's bottom row). Mitsuba's PLY loader keeps v as it
+    is and its bitmap texture puts v = 0 on the top row, so v is written as 1 - v unless
+    flip_v is False."""
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    if len(pos) % 3:
+        raise ValueError("write_ply: positions must hold whole triangles (3T rows)")
+    count = len(pos)
+    fn = _face_normals(pos) if count else np.zeros((0, 3))
+    if normals is None:
+        nrm = fn
+    else:
+        nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+        if len(nrm) != count:
+            raise ValueError("write_ply: normals and positions differ in length")
+        ln = np.linalg.norm(nrm, axis=1, keepdims=True)
+        good = np.isfinite(ln) & (ln > 1e-12)
+        nrm = np.where(good, nrm / np.where(good, ln, 1.0), fn)
+    if colors is None:
+        col = np.ones((count, 3))
+    else:
+        col = np.asarray(colors, dtype=np.float64).reshape(count, -1)[:, :3]
+        col = np.nan_to_num(col, nan=0.0, posinf=0.0, neginf=0.0)
+    cols = [pos, nrm]
+    props = ["x", "y", "z", "nx", "ny", "nz"]
+    if uvs is not None:
+        uv = np.nan_to_num(np.asarray(uvs, dtype=np.float64).reshape(count, 2))
+        if flip_v:
+            uv = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)
+        cols.append(uv)
+        props += ["u", "v"]
+    cols.append(col)
+    props += ["r", "g", "b"]
+    verts = np.ascontiguousarray(np.hstack(cols).astype("<f4"))
+    header = ["ply", "format binary_little_endian 1.0",
+              "comment Glossy Planes export (corner split: face t = vertices 3t, 3t+1, 3t+2)",
+              "element vertex %d" % count]
+    header += ["property float %s" % p for p in props]
+    header += ["element face %d" % (count // 3),
+               "property list uchar int vertex_indices", "end_header"]
+    faces = np.empty(count // 3, dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    faces["n"] = 3
+    faces["i"] = np.arange(count, dtype=np.int32).reshape(-1, 3)
+    data = ("\n".join(header) + "\n").encode("ascii") + verts.tobytes() + faces.tobytes()
+    _atomic_write(str(path), data)
+
+
+def write_pfm(path, rgb, origin: str = "bottom") -> None:
+    """Little-endian colour PFM. `rgb` is (H, W, 3|4) or (H, W); `origin` says where its
+    row 0 is ("bottom": MeshArrays/WorldArrays; "top": rendered images). PFM stores the
+    bottom row first, and Mitsuba flips it back on load."""
+    a = np.asarray(rgb, dtype=np.float32)
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if a.ndim != 3 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise ValueError("write_pfm: expected an (H, W, C) image, got %r" % (a.shape,))
+    if a.shape[2] == 1:
+        a = np.repeat(a, 3, axis=2)
+    a = a[:, :, :3]
+    if origin == "top":
+        a = a[::-1]
+    elif origin != "bottom":
+        raise ValueError("write_pfm: origin must be 'bottom' or 'top'")
+    a = np.nan_to_num(a, nan=0.0, posinf=65504.0, neginf=0.0)
+    h, w = a.shape[:2]
+    data = b"PF\n%d %d\n-1.0\n" % (w, h) + np.ascontiguousarray(a.astype("<f4")).tobytes()
+    _atomic_write(str(path), data)
+
+
+def read_pfm(path) -> np.ndarray:
+    """(H, W, 3) float32 with row 0 = bottom (as stored). For tests and tools."""
+    with open(path, "rb") as f:
+        kind = f.readline().strip()
+        w, h = (int(x) for x in f.readline().split())
+        scale = float(f.readline())
+        ch = 3 if kind == b"PF" else 1
+        a = np.frombuffer(f.read(), dtype="<f4" if scale < 0 else ">f4")
+    return a.reshape(h, w, ch).astype(np.float32)
+
+
+def envmap_for_mitsuba(envmap: np.ndarray) -> np.ndarray:
+    """Rows to write (bottom first) so that Mitsuba's envmap interpolates like Blender.
+
+    Blender (and a GL texture with linear filtering) puts row r's centre at
+    v = (r + 0.5) / H, interpolates linearly between centres and clamps within half a texel of
+    the poles. Mitsuba's envmap puts its R rows at v = k / (R - 1), poles included. With
+    R = 2H + 1 every Blender centre is a Mitsuba row, the rows between are exact midpoints
+    and the pole rows the clamped values, so both piecewise-linear functions agree exactly.
+    Horizontally both use texel centres and wrap, so columns are kept. Maps taller than
+    ENVMAP_EXACT_MAX_HEIGHT are passed through (a <= half-texel shift towards the poles)."""
+    a = np.asarray(envmap, dtype=np.float32)
+    if a.ndim == 2:
+        a = a[:, :, None]
+    a = a[:, :, :3] if a.shape[2] >= 3 else np.repeat(a[:, :, :1], 3, axis=2)
+    h = a.shape[0]
+    if h > ENVMAP_EXACT_MAX_HEIGHT:
+        return a
+    y = np.clip(np.arange(2 * h + 1) / 2.0 - 0.5, 0.0, h - 1)
+    y0 = np.floor(y).astype(int)
+    y1 = np.minimum(y0 + 1, h - 1)
+    w = (y - y0).astype(np.float32)[:, None, None]
+    return (a[y0] * (1 - w) + a[y1] * w).astype(np.float32)
+
+
+# --------------------------------------------------------------------------- camera
+def camera_to_world(camera: CameraArrays) -> np.ndarray:
+    """4x4 Mitsuba sensor to_world. Mitsuba's camera frame is (+X left, +Y up, +Z forward);
+    CameraArrays' is (+X right, +Y up, -Z forward), so the X and Z columns flip."""
+    r = np.asarray(camera.rotation, dtype=np.float64).reshape(3, 3)
+    m = np.eye(4)
+    m[:3, 0] = -r[:, 0]
+    m[:3, 1] = r[:, 1]
+    m[:3, 2] = -r[:, 2]
+    m[:3, 3] = np.asarray(camera.eye, dtype=np.float64).reshape(3)
+    return m
+
+
+def _sensor_xml(camera: CameraArrays, spp_default: int) -> str:
+    fov = math.degrees(float(camera.fov_y))
+    if not (0.0 < fov < 180.0):
+        raise ValueError("camera fov_y must be in (0, pi), got %r" % camera.fov_y)
+    near = max(float(camera.clip_start), 1e-6)
+    far = max(float(camera.clip_end), near * 1.0001)
+    return "\n".join([
+        '    <sensor type="perspective" id="camera">',
+        '        <string name="fov_axis" value="y"/>',
+        '        <float name="fov" value="%s"/>' % _fmt(fov),
+        '        <float name="near_clip" value="%s"/>' % _fmt(near),
+        '        <float name="far_clip" value="%s"/>' % _fmt(far),
+        '        <transform name="to_world">',
+        '            <matrix value="%s"/>' % _matrix(camera_to_world(camera)),
+        '        </transform>',
+        '        <sampler type="independent">',
+        '            <integer name="sample_count" value="$spp"/>',
+        '        </sampler>',
+        '        <film type="hdrfilm">',
+        '            <integer name="width" value="%d"/>' % int(camera.width),
+        '            <integer name="height" value="%d"/>' % int(camera.height),
+        '            <string name="pixel_format" value="rgb"/>',
+        '            <string name="component_format" value="float32"/>',
+        '            <rfilter type="box"/>',
+        '        </film>',
+        '    </sensor>'])
+
+
+# --------------------------------------------------------------------------- scene
+def _is_constant(colors: np.ndarray) -> bool:
+    return len(colors) == 0 or bool(np.all(np.abs(colors - colors[0]) <= 1e-7))
+
+
+def _uses_texture(mesh: MeshArrays) -> bool:
+    return (mesh.texture is not None and mesh.uvs is not None
+            and np.asarray(mesh.texture).ndim in (2, 3) and np.asarray(mesh.texture).size > 0)
+
+
+def _shape_xml(mesh: MeshArrays, sid: str, ply: str, tex: Optional[str]) -> str:
+    lines = ['    <shape type="ply" id="%s">' % xml_escape(sid),
+             '        <string name="filename" value="%s"/>' % xml_escape(ply)]
+    if mesh.role == ROLE_REFLECTOR:
+        shine = float(mesh.shine)
+        shine = 1e7 if not math.isfinite(shine) else min(max(shine, 0.0), 1e7)
+        lines += ['        <bsdf type="%s">' % PLUGIN_NAME,
+                  '            <float name="shine" value="%s"/>' % _fmt(shine),
+                  '            <rgb name="tint" value="%s"/>' % _vec(np.asarray(mesh.tint)[:3]),
+                  '        </bsdf>']
+    else:
+        # Targets and other objects emit their appearance and reflect nothing.
+        # Mitsuba's area emitters are one-sided (front = geometric normal side).
+        lines += ['        <bsdf type="diffuse">',
+                  '            <rgb name="reflectance" value="0, 0, 0"/>',
+                  '        </bsdf>',
+                  '        <emitter type="area">']
+        colors = np.asarray(mesh.colors, dtype=np.float64).reshape(-1, 3)
+        if tex is not None:
+            # The image is the appearance (linear, no sRGB decoding, Blender's REPEAT).
+            # Per-corner colours are not multiplied in (Mitsuba has no product texture).
+            lines += ['            <texture name="radiance" type="bitmap">',
+                      '                <string name="filename" value="%s"/>' % xml_escape(tex),
+                      '                <boolean name="raw" value="true"/>',
+                      '                <string name="filter_type" value="bilinear"/>',
+                      '                <string name="wrap_mode" value="repeat"/>',
+                      '            </texture>']
+        elif _is_constant(colors):
+            c = colors[0] if len(colors) else np.ones(3)
+            lines += ['            <rgb name="radiance" value="%s"/>' % _vec(np.maximum(c, 0))]
+        else:
+            lines += ['            <texture name="radiance" type="mesh_attribute">',
+                      '                <string name="name" value="vertex_color"/>',
+                      '            </texture>']
+        if tex is not None or not _is_constant(colors):
+            lines += ['            <float name="sampling_weight" value="0"/>']
+        lines += ['        </emitter>']
+    lines.append('    </shape>')
+    return "\n".join(lines)
+
+
+def _world_xml(world: WorldArrays, envmap: Optional[str]) -> str:
+    if envmap is not None and world.envmap is not None:
+        m = np.eye(4)
+        m[:3, :3] = ENVMAP_TO_WORLD
+        return "\n".join([
+            '    <emitter type="envmap" id="world">',
+            '        <string name="filename" value="%s"/>' % xml_escape(envmap),
+            '        <float name="scale" value="%s"/>' % _fmt(world.strength),
+            '        <transform name="to_world">',
+            '            <matrix value="%s"/>' % _matrix(m),
+            '        </transform>',
+            '    </emitter>'])
+    if world.is_black:
+        return "    <!-- world is black: no environment emitter -->"
+    c = np.asarray(world.color, dtype=np.float64)[:3] * float(world.strength)
+    return "\n".join(['    <emitter type="constant" id="world">',
+                      '        <rgb name="radiance" value="%s"/>' % _vec(np.maximum(c, 0)),
+                      '    </emitter>'])
+
+
+def scene_xml(scene: SceneArrays, files: Dict, spp: int = 256) -> str:
+    """The Mitsuba 3 XML for `scene`.
+
+    files: {"meshes": [PLY path relative to scene.xml, or None to leave a mesh out],
+            "textures": [PFM path or None] (per mesh, optional),
+            "envmap": PFM path or None}. The sample count is the XML default `$spp`."""
+    meshes = list(scene.meshes)
+    plys = list(files.get("meshes") or [None] * len(meshes))
+    texs = list(files.get("textures") or [None] * len(meshes))
+    if len(plys) != len(meshes) or len(texs) != len(meshes):
+        raise ValueError("scene_xml: files['meshes'/'textures'] must have one entry per mesh")
+    ids = _ids([m.name for m in meshes])
+    out = ['<?xml version="1.0" encoding="utf-8"?>',
+           '<!-- Glossy Planes ground truth (DESIGN.md "The radiance model"). Render with',
+           '     python render_groundtruth.py --spp 256 (needs phong_plugin.py beside it). -->',
+           '<scene version="3.0.0">',
+           '    <default name="spp" value="%d"/>' % max(int(spp), 1),
+           '    <integrator type="path">',
+           '        <integer name="max_depth" value="%d"/>' % MAX_DEPTH,
+           '        <boolean name="hide_emitters" value="false"/>',
+           '    </integrator>',
+           _sensor_xml(scene.camera, spp),
+           _world_xml(scene.world, files.get("envmap"))]
+    sampled = not scene.world.is_black or files.get("envmap") is not None
+    unsampled = False
+    for mesh, sid, ply, tex in zip(meshes, ids, plys, texs):
+        if ply is None:
+            continue
+        out.append(_shape_xml(mesh, sid, ply, tex))
+        if mesh.role != ROLE_REFLECTOR:
+            colors = np.asarray(mesh.colors, dtype=np.float64).reshape(-1, 3)
+            if tex is None and _is_constant(colors):
+                sampled = True
+            else:
+                unsampled = True
+    if unsampled and not sampled:
+        out += ['    <!-- every emitter has sampling_weight 0: a black point emitter keeps',
+                '         Mitsuba\'s emitter distribution valid; it adds no light -->',
+                '    <emitter type="point" id="glossy_planes_no_light">',
+                '        <point name="position" value="%s"/>' % _vec(scene.camera.eye),
+                '        <rgb name="intensity" value="0, 0, 0"/>',
+                '        <float name="sampling_weight" value="1"/>',
+                '    </emitter>']
+    out.append('</scene>')
+    return "\n".join(out) + "\n"
+
+
+def _check_writable(directory: str) -> None:
+    try:
+        os.makedirs(directory, exist_ok=True)
+    except OSError as e:
+        raise type(e)(e.errno, "Mitsuba export: cannot create directory %r: %s"
+                      % (directory, e.strerror)) from e
+    if not os.path.isdir(directory):
+        raise NotADirectoryError("Mitsuba export: %r is not a directory" % directory)
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".gp_probe_", dir=directory)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise PermissionError(e.errno, "Mitsuba export: directory %r is not writable: %s"
+                              % (directory, e.strerror)) from e
+
+
+def export_scene(scene: SceneArrays, directory, spp: int = 256) -> Dict:
+    """Write DIR/scene.xml, DIR/meshes/*.ply, DIR/textures/*.pfm, DIR/phong_plugin.py and
+    DIR/render_groundtruth.py. Only those files are replaced; nothing else is touched.
+
+    Returns {"directory", "scene", "meshes", "textures", "envmap", "plugin", "script",
+    "skipped": [(mesh name, reason)], "files": [every path written]} (absolute paths).
+    Raises PermissionError / OSError with a message when DIR cannot be written."""
+    directory = os.path.abspath(os.fspath(directory))
+    _check_writable(directory)
+    for sub in ("meshes", "textures"):
+        _check_writable(os.path.join(directory, sub))
+    meshes = list(scene.meshes)
+    mesh_names = safe_names([m.name for m in meshes])
+    tex_names = safe_names([(m.texture_name or m.name + "_tex") for m in meshes]
+                           + [scene.world.envmap_name or "world"])
+    written: List[str] = []
+    plys: List[Optional[str]] = []
+    texs: List[Optional[str]] = []
+    skipped = []
+    mesh_paths, tex_paths = [], []
+    for i, (mesh, name) in enumerate(zip(meshes, mesh_names)):
+        pos = np.asarray(mesh.positions).reshape(-1, 3)
+        if len(pos) < 3 or len(pos) % 3 or not np.all(np.isfinite(pos)):
+            plys.append(None)
+            texs.append(None)
+            skipped.append((mesh.name, "empty or invalid geometry"))
+            continue
+        rel = "meshes/%s.ply" % name
+        tex_rel = None
+        uvs = mesh.uvs if mesh.uvs is not None and len(mesh.uvs) == len(pos) else None
+        if mesh.role != ROLE_REFLECTOR and uvs is not None and _uses_texture(mesh):
+            tex_rel = "textures/%s.pfm" % tex_names[i]
+            write_pfm(os.path.join(directory, tex_rel), mesh.texture, origin="bottom")
+            written.append(os.path.join(directory, tex_rel))
+            tex_paths.append(os.path.join(directory, tex_rel))
+        write_ply(os.path.join(directory, rel), pos, mesh.normals, mesh.colors, uvs)
+        written.append(os.path.join(directory, rel))
+        mesh_paths.append(os.path.join(directory, rel))
+        plys.append(rel)
+        texs.append(tex_rel)
+    env_rel = None
+    if scene.world.envmap is not None:
+        env_rel = "textures/%s.pfm" % tex_names[-1]
+        write_pfm(os.path.join(directory, env_rel), envmap_for_mitsuba(scene.world.envmap),
+                  origin="bottom")
+        written.append(os.path.join(directory, env_rel))
+    xml = scene_xml(scene, {"meshes": plys, "textures": texs, "envmap": env_rel}, spp=spp)
+    scene_path = os.path.join(directory, "scene.xml")
+    _atomic_write(scene_path, xml.encode("utf-8"))
+    written.append(scene_path)
+    plugin = os.path.join(directory, "phong_plugin.py")
+    script = os.path.join(directory, "render_groundtruth.py")
+    with open(PLUGIN_SOURCE, "rb") as f:
+        _atomic_write(plugin, f.read())
+    with open(SCRIPT_SOURCE, "rb") as f:
+        _atomic_write(script, f.read())
+    try:
+        os.chmod(script, 0o755)
+    except OSError:
+        pass
+    written += [plugin, script]
+    return {"directory": directory, "scene": scene_path, "meshes": mesh_paths,
+            "textures": tex_paths,
+            "envmap": os.path.join(directory, env_rel) if env_rel else None,
+            "plugin": plugin, "script": script, "skipped": skipped, "files": written}

@@ -1,0 +1,198 @@
+"""Glossy Planes: the normalised Phong lobe around the mirror direction as a Mitsuba 3 BSDF.
+
+    f * cos(theta_o) = tint * (shine + 1) / (2 pi) * max(p . wo, 0) ^ shine   (cos(theta_o) > 0)
+                     = 0                                                     (otherwise)
+
+with p the mirror image of wi about the shading normal. Sampling draws wo exactly from the
+lobe pdf (shine + 1) / (2 pi) * cos(alpha) ^ shine on the sphere around p (alpha = angle
+between wo and p), so the sample weight is exactly `tint` above the horizon; samples that
+fall below the horizon get weight 0 and keep their lobe pdf. eval/pdf are 0 below it.
+Front side only (wi below the surface gives 0), glossy reflection.
+
+Numerics: cos(alpha) ^ shine is exp(shine * log(cos alpha)) with log(cos alpha) =
+log1p(-h), h = 1 - cos(alpha) = |p - wo|^2 / 2 computed from the difference vector, so the
+lobe stays finite and smooth from shine = 0 to shine = 1e7 in single precision.
+
+Self-contained on purpose (imports only mitsuba and drjit): the Glossy Planes exporter copies
+this file verbatim next to every exported scene. Usage:
+
+    import mitsuba as mi
+    mi.set_variant("llvm_ad_rgb")
+    import phong_plugin; phong_plugin.register()
+    # <bsdf type="glossy_planes_phong"><float name="shine" value="100"/>
+    #                                  <rgb name="tint" value="1, 1, 1"/></bsdf>
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import mitsuba as mi
+
+PLUGIN_NAME = "glossy_planes_phong"
+MAX_SHINE = 1.0e7
+
+# Variants registered in this process. Kept on the mitsuba module so that two copies of this
+# file (the package's and an exported one) do not register the plugin twice.
+_REG_ATTR = "_glossy_planes_phong_registered"
+
+
+def _log1m(h):
+    """log(1 - h) for h in [0, 1), accurate for tiny h."""
+    series = -h * (1.0 + h * (0.5 + h * (1.0 / 3.0 + h * 0.25)))
+    return dr.select(h < 1e-2, series, dr.log(dr.maximum(1.0 - h, 1e-30)))
+
+
+def _neg_expm1(t):
+    """1 - exp(t) for t <= 0, accurate for tiny |t|."""
+    series = -t * (1.0 + t * (0.5 + t * (1.0 / 6.0 + t * (1.0 / 24.0))))
+    return dr.select(t > -1e-2, series, 1.0 - dr.exp(t))
+
+
+def _color(value, default):
+    """A property value (float, list, Color3f, or a constant texture) as a Python triple."""
+    if value is None:
+        return list(default)
+    if isinstance(value, (int, float)):
+        return [float(value)] * 3
+    if isinstance(value, mi.Texture):
+        si = dr.zeros(mi.SurfaceInteraction3f)
+        c = value.eval(si)
+        return [float(dr.mean(c[i])) if dr.width(c[i]) > 1 else float(c[i][0] if hasattr(c[i], "__len__") else c[i]) for i in range(3)]
+    try:
+        vals = [float(v) for v in value]
+    except TypeError:
+        return list(default)
+    if len(vals) == 1:
+        vals = vals * 3
+    return vals[:3]
+
+
+def _make_class():
+    class GlossyPlanesPhong(mi.BSDF):
+        """Normalised mirror-centred Phong lobe (see module docstring)."""
+
+        def __init__(self, props):
+            mi.BSDF.__init__(self, props)
+            shine = float(props.get("shine", 100.0)) if props.has_property("shine") else 100.0
+            if not math.isfinite(shine):
+                shine = MAX_SHINE
+            shine = min(max(shine, 0.0), MAX_SHINE)
+            tint = _color(props.get("tint", None) if props.has_property("tint") else None,
+                          (1.0, 1.0, 1.0))
+            self.shine = mi.Float(shine)
+            self.tint = mi.Color3f(tint[0], tint[1], tint[2])
+            flags = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
+            self.m_components = [flags]
+            self.m_flags = flags
+
+        # -- lobe -----------------------------------------------------------------------
+        def _lobe(self, si, wo):
+            """(lobe pdf over the sphere around p, valid mask) for local directions."""
+            wi = si.wi
+            p = mi.Vector3f(-wi.x, -wi.y, wi.z)
+            p = dr.normalize(p)
+            w = dr.normalize(wo)
+            d = p - w
+            h = dr.clip(0.5 * dr.squared_norm(d), 0.0, 2.0)   # 1 - cos(alpha)
+            n = dr.clip(self.shine, 0.0, MAX_SHINE)
+            inside = h < 1.0
+            hh = dr.select(inside, h, 0.0)
+            cos_n = dr.exp(n * _log1m(hh))
+            pdf = (n + 1.0) * dr.inv_two_pi * cos_n
+            valid = inside & (wi.z > 0) & (wo.z > 0)
+            return pdf, valid
+
+        def _enabled(self, ctx):
+            return ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 0)
+
+        def eval(self, ctx, si, wo, active=True):
+            if not self._enabled(ctx):
+                return dr.zeros(mi.Color3f)
+            pdf, valid = self._lobe(si, wo)
+            return dr.select(active & valid, self.tint * pdf, 0.0)
+
+        def pdf(self, ctx, si, wo, active=True):
+            if not self._enabled(ctx):
+                return dr.zeros(mi.Float)
+            pdf, valid = self._lobe(si, wo)
+            return dr.select(active & valid, pdf, 0.0)
+
+        def eval_pdf(self, ctx, si, wo, active=True):
+            if not self._enabled(ctx):
+                return dr.zeros(mi.Color3f), dr.zeros(mi.Float)
+            pdf, valid = self._lobe(si, wo)
+            ok = active & valid
+            return dr.select(ok, self.tint * pdf, 0.0), dr.select(ok, pdf, 0.0)
+
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            bs = dr.zeros(mi.BSDFSample3f)
+            if not self._enabled(ctx):
+                return bs, dr.zeros(mi.Color3f)
+            wi = si.wi
+            p = dr.normalize(mi.Vector3f(-wi.x, -wi.y, wi.z))
+            n = dr.clip(self.shine, 0.0, MAX_SHINE)
+            # cos(alpha) = u^(1/(n+1)), u in (0, 1]; t = log(cos alpha) <= 0
+            u = dr.maximum(1.0 - sample2.x, 1e-30)
+            t = dr.log(u) / (n + 1.0)
+            h = dr.clip(_neg_expm1(t), 0.0, 1.0)              # 1 - cos(alpha)
+            cos_a = 1.0 - h
+            sin_a = dr.sqrt(dr.maximum(h * (2.0 - h), 0.0))
+            s, c = dr.sincos(dr.two_pi * sample2.y)
+            local = mi.Vector3f(sin_a * c, sin_a * s, cos_a)
+            wo = dr.normalize(mi.Frame3f(p).to_world(local))
+            pdf = (n + 1.0) * dr.inv_two_pi * dr.exp(n * t)
+            ok = active & (wi.z > 0)
+            above = ok & (wo.z > 0)
+            bs.wo = wo
+            bs.pdf = dr.select(ok, pdf, 0.0)
+            bs.eta = 1.0
+            bs.sampled_type = mi.UInt32(+mi.BSDFFlags.GlossyReflection)
+            bs.sampled_component = mi.UInt32(0)
+            weight = dr.select(above, self.tint, 0.0)
+            return bs, weight
+
+        def eval_attribute(self, name, si, active=True):
+            return dr.zeros(mi.Color3f)
+
+        def traverse(self, callback):
+            callback.put("shine", self.shine, mi.ParamFlags.NonDifferentiable)
+            callback.put("tint", self.tint, mi.ParamFlags.Differentiable)
+
+        def parameters_changed(self, keys=[]):
+            self.shine = dr.clip(self.shine, 0.0, MAX_SHINE)
+
+        def to_string(self):
+            return ("GlossyPlanesPhong[\n  shine = %s,\n  tint = %s\n]"
+                    % (self.shine, self.tint))
+
+    return GlossyPlanesPhong
+
+
+def register():
+    """Register the plugin as "glossy_planes_phong" for the current Mitsuba variant.
+
+    Idempotent (per variant, per process). Call mi.set_variant(...) first."""
+    variant = mi.variant()
+    if variant is None:
+        raise RuntimeError("glossy_planes_phong: call mitsuba.set_variant(...) before register()")
+    done = getattr(mi, _REG_ATTR, None)
+    if done is None:
+        done = {}
+        try:
+            setattr(mi, _REG_ATTR, done)
+        except Exception:  # pragma: no cover - exotic module objects
+            pass
+    if variant in done:
+        return done[variant]
+    cls = _make_class()
+    mi.register_bsdf(PLUGIN_NAME, lambda props: cls(props))
+    done[variant] = cls
+    return cls
+
+
+if __name__ == "__main__":  # quick smoke test
+    mi.set_variant("scalar_rgb")
+    register()
+    b = mi.load_dict({"type": PLUGIN_NAME, "shine": 10.0, "tint": [0.5, 0.6, 0.7]})
+    print(b)

@@ -1,0 +1,126 @@
+"""One function runs the whole pipeline for the operator, the render engine and the tools:
+scene → arrays → plan → passes → image, plus the GPU-context bootstrap for background mode."""
+from __future__ import annotations
+
+import time
+
+import bpy
+import gpu
+import numpy as np
+
+from ..core import planning, stats as stats_mod
+from ..gpu_passes import renderer
+from . import scene_reader
+
+RESULT_IMAGE = "Glossy Planes"
+_state = {"gpu_ready": False, "bootstrapping": False}
+
+
+class RenderFailed(RuntimeError):
+    """A clear, user-facing reason a render could not run."""
+
+
+def gpu_available() -> bool:
+    try:
+        gpu.types.GPUOffScreen(1, 1).free()
+        return True
+    except Exception:
+        return False
+
+
+def ensure_gpu_context(scene):
+    """Blender's gpu module has no context in background mode until a RenderEngine with
+    bl_use_gpu_context has rendered once; run one empty render of our engine to get it. The
+    scene's engine is restored afterwards."""
+    if _state["gpu_ready"] or gpu_available():
+        _state["gpu_ready"] = True
+        return
+    engine = scene.render.engine
+    _state["bootstrapping"] = True
+    try:
+        scene.render.engine = "GLOSSY_PLANES"
+        bpy.ops.render.render(scene=scene.name)
+    finally:
+        _state["bootstrapping"] = False
+        scene.render.engine = engine
+    if not gpu_available():
+        raise RenderFailed("Blender's gpu module is not available here (no OpenGL/EGL driver?)")
+    _state["gpu_ready"] = True
+
+
+def settings_for(scene) -> planning.Settings:
+    return scene.glossy_planes.to_settings(max_texture_size=gpu.capabilities.max_texture_size_get())
+
+
+def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None):
+    """(rgba row 0 = top, stats dict) for scene arrays; raises RenderFailed."""
+    t0 = time.perf_counter()
+    plan = planning.plan_scene(arrays, settings)
+    t_plan = time.perf_counter() - t0
+    if len(plan.active_targets) > renderer.shaders.MAX_TARGETS:
+        raise RenderFailed(f"{len(plan.active_targets)} visible targets; at most "
+                           f"{renderer.shaders.MAX_TARGETS} are supported per render")
+    try:
+        rgba, timings = renderer.render(arrays, plan, mode=mode, progress=progress)
+    except renderer.RenderError as exc:
+        raise RenderFailed(str(exc)) from exc
+    timings = {"plan": t_plan, **timings}
+    total = time.perf_counter() - t0
+    if not np.all(np.isfinite(rgba)):
+        rgba = np.nan_to_num(rgba, nan=0.0, posinf=0.0, neginf=0.0)
+        timings["nonfinite_pixels_zeroed"] = 1.0
+    return rgba, stats_mod.plan_stats(plan, timings, total, mode)
+
+
+def render_scene(scene, depsgraph, progress=None):
+    """The shared entry: read the evaluated scene, plan, draw. Stores the stats JSON."""
+    t0 = time.perf_counter()
+    try:
+        arrays = scene_reader.read_scene(scene, depsgraph)
+    except scene_reader.SceneError as exc:
+        raise RenderFailed(str(exc)) from exc
+    t_read = time.perf_counter() - t0
+    rgba, stats = render_arrays(arrays, settings_for(scene), scene.glossy_planes.mode, progress)
+    stats["passes"] = {"read_scene": round(t_read, 6), **stats["passes"]}
+    stats["total_seconds"] = round(time.perf_counter() - t0, 6)
+    scene.glossy_planes.last_stats_json = stats_mod.to_json(stats)
+    return rgba, stats
+
+
+def store_result(rgba: np.ndarray):
+    """The linear float result in bpy.data.images['Glossy Planes'] (Blender rows bottom-up)."""
+    h, w = rgba.shape[:2]
+    img = bpy.data.images.get(RESULT_IMAGE)
+    if img is not None and (tuple(img.size) != (w, h) or not img.is_float):
+        bpy.data.images.remove(img)
+        img = None
+    if img is None:
+        img = bpy.data.images.new(RESULT_IMAGE, w, h, alpha=True, float_buffer=True)
+        img.colorspace_settings.name = "Linear Rec.709"
+    img.pixels.foreach_set(np.ascontiguousarray(rgba[::-1], np.float32).ravel())
+    img.update()
+    return img
+
+
+def write_image(rgba: np.ndarray, filepath: str):
+    """.exr linear float (through Blender's writer), .png display-encoded sRGB."""
+    import os
+    from ..core.image_io import write_png
+    ext = os.path.splitext(filepath)[1].lower()
+    directory = os.path.dirname(os.path.abspath(filepath))
+    os.makedirs(directory, exist_ok=True)
+    if ext == ".png":
+        write_png(filepath, rgba)
+    elif ext == ".exr":
+        h, w = rgba.shape[:2]
+        tmp = bpy.data.images.new("Glossy Planes (export)", w, h, alpha=True, float_buffer=True)
+        try:
+            tmp.colorspace_settings.name = "Linear Rec.709"
+            tmp.pixels.foreach_set(np.ascontiguousarray(rgba[::-1], np.float32).ravel())
+            tmp.filepath_raw = filepath
+            tmp.file_format = "OPEN_EXR"
+            tmp.save()
+        finally:
+            bpy.data.images.remove(tmp)
+    else:
+        raise RenderFailed(f"unsupported output type '{ext}': use .exr or .png")

@@ -1,0 +1,85 @@
+"""bpy.ops.glossy_planes.render and the small role/shine helpers of the panel."""
+import os
+
+import bpy
+from bpy.props import EnumProperty, StringProperty
+
+from ..properties import ROLE_ITEMS, shine_from_material
+from . import pipeline
+
+
+class GLOSSY_PLANES_OT_render(bpy.types.Operator):
+    """Render the scene camera with glossy reflections by sample planes"""
+    bl_idname = "glossy_planes.render"
+    bl_label = "Render Glossy Planes"
+    bl_options = {"REGISTER"}  # no undo step: rendering changes no user data
+
+    filepath: StringProperty(name="File", subtype="FILE_PATH", default="",
+                             description="Also write the result here (.exr linear, .png display)")
+
+    def execute(self, context):
+        scene = context.scene
+        if self.filepath:
+            ext = os.path.splitext(self.filepath)[1].lower()
+            if ext not in {".exr", ".png"}:
+                self.report({"ERROR"}, f"unsupported output type '{ext}': use .exr or .png")
+                return {"CANCELLED"}
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        try:
+            pipeline.ensure_gpu_context(scene)
+            depsgraph = context.evaluated_depsgraph_get()
+            rgba, stats = pipeline.render_scene(
+                scene, depsgraph, lambda stage, f: wm.progress_update(int(100 * f)))
+            pipeline.store_result(rgba)
+            if self.filepath:
+                pipeline.write_image(rgba, bpy.path.abspath(self.filepath))
+        except pipeline.RenderFailed as exc:
+            self.report({"ERROR"}, f"Glossy Planes: {exc}")
+            return {"CANCELLED"}
+        except OSError as exc:
+            self.report({"ERROR"}, f"Glossy Planes: cannot write '{self.filepath}': {exc.strerror or exc}")
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+        skipped = [t["name"] for t in stats["targets"] if t["skipped"]]
+        msg = f"Glossy Planes: rendered in {stats['total_seconds'] * 1000:.0f} ms"
+        if skipped:
+            msg += f"; skipped {', '.join(skipped)} (no reflector sees it)"
+        self.report({"INFO"}, msg)
+        return {"FINISHED"}
+
+
+class GLOSSY_PLANES_OT_set_role(bpy.types.Operator):
+    """Give the selected objects a Glossy Planes role"""
+    bl_idname = "glossy_planes.set_role"
+    bl_label = "Set Role"
+    bl_options = {"REGISTER", "UNDO"}
+
+    role: EnumProperty(name="Role", items=ROLE_ITEMS)
+
+    def execute(self, context):
+        objs = [o for o in context.selected_objects if o.type in {"MESH", "CURVE", "SURFACE", "META", "FONT"}]
+        if not objs:
+            self.report({"ERROR"}, "select one or more geometry objects first")
+            return {"CANCELLED"}
+        for o in objs:
+            o.glossy_planes.role = self.role
+        return {"FINISHED"}
+
+
+class GLOSSY_PLANES_OT_shine_from_roughness(bpy.types.Operator):
+    """Set the reflector's shine from its material's Principled Roughness"""
+    bl_idname = "glossy_planes.shine_from_roughness"
+    bl_label = "Shine from Roughness"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        ob = context.active_object
+        shine = shine_from_material(ob) if ob is not None else None
+        if shine is None:
+            self.report({"ERROR"}, "the active object has no Principled BSDF to read a roughness from")
+            return {"CANCELLED"}
+        ob.glossy_planes.shine = shine
+        self.report({"INFO"}, f"shine = {shine:.1f}")
+        return {"FINISHED"}

@@ -1,0 +1,254 @@
+"""The only place that walks bpy data: the evaluated scene → SceneArrays.
+
+Meshes come from the evaluated depsgraph (modifiers applied in memory, never on the user's
+objects), through foreach_get into numpy, triangulated and corner split. Nothing is written.
+"""
+from __future__ import annotations
+
+import math
+from typing import List, Optional
+
+import bpy
+import numpy as np
+
+from ..core.image_io import srgb_to_linear
+from ..core.scene_arrays import (ROLE_OTHER, ROLE_REFLECTOR, ROLE_TARGET, CameraArrays, MeshArrays,
+                                 SceneArrays, WorldArrays)
+
+GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT"}
+
+
+class SceneError(ValueError):
+    """Bad input, with a message for the user."""
+
+
+def _matrix(m) -> np.ndarray:
+    return np.array([list(row) for row in m], dtype=np.float64)
+
+
+def _image_pixels(image) -> Optional[np.ndarray]:
+    """(H, W, 4) linear float, row 0 = bottom; None if the image has no pixels."""
+    if image is None or image.size[0] == 0 or image.size[1] == 0:
+        return None
+    w, h = image.size
+    px = np.empty(w * h * image.channels, np.float32)
+    image.pixels.foreach_get(px)
+    px = px.reshape(h, w, image.channels)
+    rgba = np.ones((h, w, 4), np.float32)
+    rgba[..., : min(4, image.channels)] = px[..., :4]
+    if not image.is_float and image.colorspace_settings.name == "sRGB":
+        rgba[..., :3] = srgb_to_linear(rgba[..., :3])
+    return rgba
+
+
+def _linked_image(socket):
+    if socket is None or not socket.is_linked:
+        return None
+    node = socket.links[0].from_node
+    if node.type in {"TEX_IMAGE", "TEX_ENVIRONMENT"}:
+        return node.image
+    return None
+
+
+def material_appearance(mat):
+    """(rgb constant, image or None) of DESIGN.md's radiance model for one material."""
+    if mat is None:
+        return np.ones(3, np.float32), None
+    if mat.use_nodes and mat.node_tree is not None:
+        nodes = mat.node_tree.nodes
+        for node in nodes:
+            if node.type == "BSDF_PRINCIPLED":
+                sock = node.inputs["Base Color"]
+                return np.array(sock.default_value[:3], np.float32), _linked_image(sock)
+        for node in nodes:
+            if node.type == "EMISSION":
+                sock = node.inputs["Color"]
+                strength = node.inputs["Strength"].default_value
+                return np.array(sock.default_value[:3], np.float32) * strength, _linked_image(sock)
+    return np.array(mat.diffuse_color[:3], np.float32), None
+
+
+def _lights(depsgraph):
+    """(kind, position, direction towards the light for suns, rgb power) of each light."""
+    out = []
+    for inst in depsgraph.object_instances:
+        ob = inst.object
+        if ob.type != "LIGHT":
+            continue
+        m = _matrix(inst.matrix_world)
+        data = ob.data
+        rgb = np.array(data.color[:3]) * data.energy
+        if data.type == "SUN":
+            out.append(("SUN", None, m[:3, 2] / np.linalg.norm(m[:3, 2]), rgb))
+        else:
+            out.append(("POINT", m[:3, 3], None, rgb / (4 * math.pi * math.pi)))
+    return out
+
+
+def lambert_term(positions, normals, lights) -> np.ndarray:
+    """Per corner Σ light · max(n·l, 0), no shadows. Point lights: W / (4π²r²), Blender's
+    radiometric convention for a point light's irradiance; suns: strength."""
+    total = np.zeros((len(positions), 3), np.float32)
+    for kind, pos, direction, rgb in lights:
+        if kind == "SUN":
+            cos = np.clip(normals @ direction, 0.0, None)
+            total += cos[:, None] * rgb[None, :]
+        else:
+            d = pos - positions
+            r2 = np.maximum(np.sum(d * d, axis=1), 1e-12)
+            cos = np.clip(np.sum(normals * d, axis=1) / np.sqrt(r2), 0.0, None)
+            total += (cos / r2)[:, None] * rgb[None, :]
+    return total
+
+
+def mesh_arrays(ob_eval, matrix_world, role: str, lights=None) -> MeshArrays:
+    me = ob_eval.to_mesh()
+    try:
+        me.calc_loop_triangles()
+        nt = len(me.loop_triangles)
+        name = ob_eval.name
+        if nt == 0:
+            z = np.zeros((0, 3))
+            return MeshArrays(name, role, z, z.astype(np.float32), z.astype(np.float32))
+        tri_verts = np.empty(nt * 3, np.int32)
+        me.loop_triangles.foreach_get("vertices", tri_verts)
+        tri_loops = np.empty(nt * 3, np.int32)
+        me.loop_triangles.foreach_get("loops", tri_loops)
+        mat_index = np.empty(nt, np.int32)
+        me.loop_triangles.foreach_get("material_index", mat_index)
+        co = np.empty(len(me.vertices) * 3, np.float32)
+        me.vertices.foreach_get("co", co)
+        co = co.reshape(-1, 3).astype(np.float64)
+        cn = np.empty(len(me.loops) * 3, np.float32)
+        me.corner_normals.foreach_get("vector", cn)
+        cn = cn.reshape(-1, 3)
+        uvs = None
+        if me.uv_layers.active is not None:
+            uv_all = np.empty(len(me.loops) * 2, np.float32)
+            me.uv_layers.active.data.foreach_get("uv", uv_all)
+            uvs = uv_all.reshape(-1, 2)[tri_loops]
+        m = _matrix(matrix_world)
+        lin = m[:3, :3]
+        pos = co[tri_verts] @ lin.T + m[:3, 3]
+        try:
+            nmat = np.linalg.inv(lin).T
+        except np.linalg.LinAlgError:
+            nmat = np.zeros((3, 3))
+        nrm = cn[tri_loops].astype(np.float64) @ nmat.T
+        ln = np.linalg.norm(nrm, axis=1, keepdims=True)
+        nrm = np.where(ln > 1e-20, nrm / np.maximum(ln, 1e-300), 0.0)
+        # Mirrored objects: keep front faces front by swapping the winding.
+        flip = np.linalg.det(lin) < 0
+        order = np.arange(nt * 3).reshape(-1, 3)
+        if flip:
+            order = order[:, [0, 2, 1]]
+        order = order.ravel()
+        pos, nrm = pos[order], nrm[order]
+        if uvs is not None:
+            uvs = uvs[order]
+        colors = np.ones((nt * 3, 3), np.float32)
+        texture = None
+        tint = np.ones(3, np.float32)
+        mats = [slot.material for slot in ob_eval.material_slots] or [None]
+        looks = [material_appearance(mt) for mt in mats]
+        per_tri = np.array([looks[min(i, len(looks) - 1)][0] for i in range(len(looks))], np.float32)
+        tri_color = per_tri[np.clip(mat_index, 0, len(looks) - 1)]
+        image = next((img for _, img in looks if img is not None), None)
+        if image is not None and uvs is not None:
+            texture = _image_pixels(image)
+        if texture is None:
+            colors = np.repeat(tri_color, 3, axis=0)
+        if role == ROLE_REFLECTOR:
+            tint = looks[0][0]
+            colors = np.repeat(tri_color, 3, axis=0)
+            texture = None
+        elif lights:
+            colors = colors * lambert_term(pos, nrm, lights)
+        return MeshArrays(name, role, pos, nrm.astype(np.float32), colors.astype(np.float32),
+                          uvs=uvs if texture is not None else None, texture=texture,
+                          texture_name=image.name if texture is not None else "",
+                          tint=tint, shine=float(ob_eval.original.glossy_planes.shine))
+    finally:
+        ob_eval.to_mesh_clear()
+
+
+def _hidden_for_render(ob) -> bool:
+    if ob.hide_render:
+        return True
+    return any(c.hide_render for c in ob.users_collection)
+
+
+def read_camera(scene) -> CameraArrays:
+    cam = scene.camera
+    if cam is None:
+        raise SceneError("the scene has no camera: add one and make it the active camera")
+    if cam.type != "CAMERA":
+        raise SceneError(f"the scene camera '{cam.name}' is not a camera object")
+    data = cam.data
+    if data.type != "PERSP":
+        raise SceneError(f"camera '{cam.name}' is {data.type.lower()}: only perspective cameras are supported")
+    r = scene.render
+    w = max(int(round(r.resolution_x * r.resolution_percentage / 100)), 1)
+    h = max(int(round(r.resolution_y * r.resolution_percentage / 100)), 1)
+    aspect = (w * r.pixel_aspect_x) / (h * r.pixel_aspect_y)
+    fit = data.sensor_fit
+    if fit == "AUTO":
+        fit = "HORIZONTAL" if aspect >= 1 else "VERTICAL"
+        sensor = data.sensor_width
+    else:
+        sensor = data.sensor_width if fit == "HORIZONTAL" else data.sensor_height
+    half = math.atan(sensor / (2.0 * data.lens))
+    fov_y = 2 * math.atan(math.tan(half) / aspect) if fit == "HORIZONTAL" else 2 * half
+    m = _matrix(cam.matrix_world)
+    rot = m[:3, :3] / np.linalg.norm(m[:3, :3], axis=0, keepdims=True)
+    return CameraArrays(eye=m[:3, 3].copy(), rotation=rot, fov_y=fov_y, width=w, height=h,
+                        clip_start=data.clip_start, clip_end=data.clip_end)
+
+
+def read_world(scene) -> WorldArrays:
+    world = scene.world
+    if world is None:
+        return WorldArrays()
+    if world.use_nodes and world.node_tree is not None:
+        for node in world.node_tree.nodes:
+            if node.type == "BACKGROUND":
+                color = np.array(node.inputs["Color"].default_value[:3], np.float32)
+                strength = float(node.inputs["Strength"].default_value)
+                img = _linked_image(node.inputs["Color"])
+                env = _image_pixels(img) if img is not None else None
+                return WorldArrays(color=color if env is None else np.ones(3, np.float32),
+                                   envmap=None if env is None else env[..., :3].copy(),
+                                   strength=strength, envmap_name=img.name if env is not None else "")
+    return WorldArrays(color=np.array(world.color[:3], np.float32))
+
+
+def read_scene(scene, depsgraph) -> SceneArrays:
+    """Everything the renderers need; SceneError with a message on bad input."""
+    camera = read_camera(scene)
+    lights = _lights(depsgraph) if scene.glossy_planes.use_lights else None
+    meshes: List[MeshArrays] = []
+    for ob in scene.objects:
+        role = ob.glossy_planes.role
+        if role != "NONE" and ob.type not in GEOMETRY_TYPES:
+            raise SceneError(f"'{ob.name}' is a {ob.type.lower()} object: only geometry can be a "
+                             f"{role.lower()}")
+    seen = set()
+    for inst in depsgraph.object_instances:
+        ob = inst.object
+        if ob.type not in GEOMETRY_TYPES:
+            continue
+        orig = ob.original
+        if _hidden_for_render(orig):
+            continue
+        role = orig.glossy_planes.role
+        role = {"REFLECTOR": ROLE_REFLECTOR, "TARGET": ROLE_TARGET}.get(role, ROLE_OTHER)
+        name = orig.name if not inst.is_instance else f"{orig.name}.{len(seen)}"
+        seen.add(name)
+        mesh = mesh_arrays(ob, inst.matrix_world.copy(), role, lights)
+        mesh.name = name
+        meshes.append(mesh)
+    if not any(m.role == ROLE_REFLECTOR for m in meshes):
+        raise SceneError("no visible reflector: set an object's Glossy Planes role to Reflector")
+    if not any(m.role == ROLE_TARGET for m in meshes):
+        raise SceneError("no visible target: set an object's Glossy Planes role to Target")
+    return SceneArrays(camera, read_world(scene), meshes)

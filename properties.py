@@ -1,0 +1,78 @@
+"""Settings stored in the .blend: per object (role, shine) and per scene (quality)."""
+import math
+
+import bpy
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
+                       StringProperty)
+
+from .core.planning import Settings
+from .core.scene_arrays import phong_exponent_from_roughness
+
+ROLE_ITEMS = [
+    ("NONE", "None", "Drawn as seen, not reflected by the fast method"),
+    ("REFLECTOR", "Reflector", "A glossy Phong reflector that shows the targets"),
+    ("TARGET", "Target", "An object reflected in the reflectors"),
+]
+
+MODE_ITEMS = [
+    ("FUSED", "Fused", "One fragment pass over the reflector loops over all sample rays and slabs"),
+    ("MULTIPASS", "Multi-pass", "The paper's structure: one reflect texture per sample ray, then a blend"),
+]
+
+
+class GlossyPlanesObjectSettings(bpy.types.PropertyGroup):
+    role: EnumProperty(name="Role", items=ROLE_ITEMS, default="NONE")
+    shine: FloatProperty(name="Shine", description="Phong exponent of the reflector's lobe",
+                         default=100.0, min=0.0, max=1e7, soft_max=1e4)
+
+
+class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
+    d_pix: FloatProperty(name="Plane spacing (px)", default=4.0, min=1e-3, soft_min=0.5, soft_max=64.0,
+                         description="Distance between sample planes, in image pixels at the plane (eq. 1-3)")
+    psi: FloatProperty(name="Ray footprint", default=0.0, min=0.0, max=math.pi / 4, subtype="ANGLE",
+                       description="Angular footprint of one ray; 0 = the angle of one image pixel")
+    phi: FloatProperty(name="Lobe spread", default=0.0, min=0.0, max=math.pi, subtype="ANGLE",
+                       description="Full angle of the sampled lobe; 0 = from shine and the lobe cutoff")
+    lobe_cutoff: FloatProperty(name="Lobe cutoff", default=0.01, min=1e-6, max=0.9,
+                               description="Lobe value, relative to its peak, where sampling stops")
+    max_planes: IntProperty(name="Max planes", default=32, min=1, max=1024)
+    max_rays: IntProperty(name="Max rays", default=64, min=1, max=4096)
+    mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="FUSED")
+    per_vertex: BoolProperty(name="Per-vertex coordinates", default=False,
+                             description="The paper's per-vertex texture coordinates (multi-pass only)")
+    use_lights: BoolProperty(name="Lambert from lights", default=False,
+                             description="Multiply appearance by a per-vertex Lambert term of the scene's lights")
+    last_stats_json: StringProperty(name="Last render statistics", default="")
+
+    def to_settings(self, max_texture_size=16384) -> Settings:
+        return Settings(d_pix=self.d_pix, psi=self.psi, phi=self.phi, lobe_cutoff=self.lobe_cutoff,
+                        max_planes=self.max_planes, max_rays=self.max_rays,
+                        max_texture_size=max_texture_size,
+                        per_vertex=self.per_vertex and self.mode == "MULTIPASS")
+
+
+def shine_from_material(obj) -> float:
+    """The Phong exponent matching the Roughness of the object's Principled BSDF."""
+    mat = obj.active_material
+    if mat is None or not mat.use_nodes or mat.node_tree is None:
+        return None
+    for node in mat.node_tree.nodes:
+        if node.type == "BSDF_PRINCIPLED":
+            return phong_exponent_from_roughness(node.inputs["Roughness"].default_value)
+    return None
+
+
+classes = (GlossyPlanesObjectSettings, GlossyPlanesSceneSettings)
+_register, _unregister = bpy.utils.register_classes_factory(classes)
+
+
+def register():
+    _register()
+    bpy.types.Object.glossy_planes = PointerProperty(type=GlossyPlanesObjectSettings)
+    bpy.types.Scene.glossy_planes = PointerProperty(type=GlossyPlanesSceneSettings)
+
+
+def unregister():
+    del bpy.types.Scene.glossy_planes
+    del bpy.types.Object.glossy_planes
+    _unregister()

@@ -1,0 +1,125 @@
+"""core.report: files, shapes and the equal-error speed-up (no bpy, no mitsuba)."""
+import csv
+import json
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from core import metrics, report  # noqa: E402
+from core.report import Run  # noqa: E402
+
+
+def _run(method, setting, seconds, flip, relmse=None, **extra):
+    relmse = flip * 0.5 if relmse is None else relmse
+    return Run(method, setting, seconds, rmse=flip * 0.2, relmse=relmse, psnr=30.0, ssim=0.9,
+               flip=flip, extra=extra)
+
+
+def _runs():
+    return [
+        _run("glossy_planes", "d_pix=4", 0.05, 0.12, image="gp_dpix4.png", flip_reflector=0.2),
+        _run("glossy_planes", "d_pix=1", 0.4, 0.05, image="gp_dpix1.png", flip_reflector=0.09),
+        _run("glossy_planes", "d_pix=2", 0.15, 0.08, image="gp_dpix2.png", flip_reflector=0.12),
+        _run("mitsuba", "spp=1", 1.0, 0.4),
+        _run("mitsuba", "spp=16", 10.0, 0.1),
+        _run("mitsuba", "spp=256", 100.0, 0.025, peak_memory_mb=812.5),
+        _run("cycles", "spp=8", 3.0, 0.3),
+        _run("cycles", "spp=128", 30.0, float("nan")),      # a failed metric survives as null
+    ]
+
+
+META = {"scene": "test scene", "resolution": [64, 48], "reference_spp": 4096,
+        "reference_noise_relmse": 1.5e-4, "reference_image": "reference.png"}
+
+
+def test_write_report_files(tmp_path):
+    paths = report.write_report(tmp_path / "out", _runs(), META)
+    assert set(paths) == {"json", "md", "csv", "png"}
+    for p in paths.values():
+        assert os.path.isfile(p) and os.path.getsize(p) > 0
+
+    doc = json.load(open(paths["json"]))             # strict JSON (no NaN tokens)
+    assert doc["meta"]["reference_spp"] == 4096
+    assert len(doc["runs"]) == 8
+    for r in doc["runs"]:
+        assert {"method", "setting", "seconds", "rmse", "relmse", "psnr", "flip", "ssim"} <= set(r)
+    assert doc["runs"][0]["flip_reflector"] == 0.2 and doc["runs"][0]["image"] == "gp_dpix4.png"
+    assert doc["runs"][7]["flip"] is None
+    assert "NaN" not in open(paths["json"]).read()
+
+    rows = list(csv.DictReader(open(paths["csv"], newline="")))
+    assert len(rows) == 8
+    assert rows[3]["method"] == "mitsuba" and float(rows[3]["seconds"]) == 1.0
+    assert rows[5]["peak_memory_mb"] == "812.5" and rows[0]["peak_memory_mb"] == ""
+
+    md = open(paths["md"]).read()
+    for s in ("## glossy_planes", "## mitsuba", "## cycles", "reference_spp", "4096",
+              "[gp_dpix1.png](gp_dpix1.png)", "[reference.png](reference.png)",
+              "error_vs_time.png", "Equal-error speed-up"):
+        assert s in md, s
+    # per-method table sorted by time: d_pix=4 (0.05 s) before d_pix=2 (0.15 s)
+    assert md.index("d_pix=4") < md.index("d_pix=2") < md.index("d_pix=1")
+
+    from PIL import Image
+    with Image.open(paths["png"]) as im:
+        assert im.size == report.PLOT_SIZE_PX
+        px = np.asarray(im.convert("RGB"))
+    assert px.std() > 5                                # not blank
+
+
+def test_run_from_metrics_and_clash():
+    ref = np.full((16, 16, 3), 0.5, np.float32)
+    m = metrics.all_metrics(ref + 0.1, ref, mask=np.ones((16, 16), bool), return_maps=True)
+    r = Run.from_metrics("glossy_planes", "d_pix=1", 0.2, m, image="x.png")
+    assert r.rmse == pytest.approx(0.1, rel=1e-5) and r.extra["image"] == "x.png"
+    assert "flip_reflector" in r.extra and "flip_map" not in r.extra
+    assert set(r.to_dict()) >= set(report.CORE_FIELDS)
+    with pytest.raises(ValueError):
+        Run("a", "b", 1.0, 0, 0, 0, 0, 0, extra={"flip": 1.0})
+
+
+def test_equal_error_speedup_hand_computed():
+    other = [_run("mitsuba", "spp=1", 1.0, 0.4),
+             _run("mitsuba", "spp=256", 100.0, 0.025),     # given out of order on purpose
+             _run("mitsuba", "spp=16", 10.0, 0.1)]
+    ours = _run("glossy_planes", "x", 0.5, 0.05)
+    # 0.05 lies between (10 s, 0.1) and (100 s, 0.025): log-fraction ln2/ln4 = 1/2,
+    # so T = 10^(1 + 1/2) = 31.623 s and the speed-up is 31.623 / 0.5 = 63.246
+    s = report.equal_error_speedup(ours, other)
+    assert s == pytest.approx(10 ** 1.5 / 0.5, rel=1e-9)
+    # exactly on a measured point
+    assert report.equal_error_speedup(_run("glossy_planes", "y", 2.0, 0.1), other) == pytest.approx(5.0)
+    # another metric (relmse = flip / 2 here): same geometry
+    assert report.equal_error_speedup(ours, other, metric="relmse") == pytest.approx(10 ** 1.5 / 0.5)
+
+
+def test_equal_error_speedup_out_of_range_is_none():
+    other = [_run("mitsuba", "spp=1", 1.0, 0.4), _run("mitsuba", "spp=16", 10.0, 0.1)]
+    assert report.equal_error_speedup(_run("glossy_planes", "x", 0.5, 0.01), other) is None  # never reached
+    assert report.equal_error_speedup(_run("glossy_planes", "x", 0.5, 0.9), other) is None   # before its fastest
+    assert report.equal_error_speedup(_run("glossy_planes", "x", 0.5, float("nan")), other) is None
+    assert report.equal_error_speedup(_run("glossy_planes", "x", 0.5, 0.2), []) is None
+    with pytest.raises(ValueError):
+        report.equal_error_speedup(_run("glossy_planes", "x", 0.5, 0.2), other, metric="psnr")
+    with pytest.raises(ValueError):
+        report.equal_error_speedup(_run("glossy_planes", "x", 0.5, 0.2),
+                                   other + [_run("cycles", "spp=1", 1.0, 0.3)])
+
+
+def test_equal_error_speedup_non_monotonic_uses_first_crossing():
+    other = [_run("m", "a", 1.0, 0.4), _run("m", "b", 10.0, 0.1), _run("m", "c", 100.0, 0.3),
+             _run("m", "d", 1000.0, 0.01)]
+    ours = _run("glossy_planes", "x", 1.0, 0.2)
+    # first crossing of 0.2 is between (1, 0.4) and (10, 0.1): fraction ln2/ln4 = 1/2 -> 10^0.5
+    assert report.equal_error_speedup(ours, other) == pytest.approx(10 ** 0.5)
+
+
+def test_report_with_no_positive_errors(tmp_path):
+    runs = [_run("glossy_planes", "a", 0.1, 0.0, relmse=0.0)]
+    paths = report.write_report(tmp_path, runs, {})
+    assert os.path.getsize(paths["png"]) > 0
