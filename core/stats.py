@@ -26,7 +26,9 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str) -
     reflectors = [{"name": r.name, "rays": int(len(r.rays.weights)), "rays_capped": r.rays.capped,
                    "rays_dropped": r.rays.dropped, "half_angle": r.rays.half_angle,
                    "ray_spacing": r.rays.spacing} for r in plan.reflectors]
+    layers = sum(1 for t in plan.active_targets for r in t.resolutions if r)
     return {"mode": mode, "psi": plan.psi, "targets": targets, "reflectors": reflectors,
+            "sample_texture_layers": layers,
             "passes": {k: round(v, 6) for k, v in timings.items()}, "total_seconds": round(total, 6),
             "notes": list(plan.notes)}
 

@@ -260,13 +260,16 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
         depth = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), format="DEPTH_COMPONENT32F"))
     except Exception as exc:
         raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {layer_size}² ({exc})") from exc
-    layer_rows = np.zeros((n_layers, 4, 4), np.float32)
-    target_rows = np.zeros((len(active), 1, 4), np.float32)
+    layer_rows = np.zeros((n_layers, 1, 4), np.float32)
+    target_rows = np.zeros((len(active), 5, 4), np.float32)
     order = []                                    # (distance from Ō, layer) for per-vertex mode
     layer = 0
     for j, t in enumerate(active):
-        target_rows[j, 0, :2] = (layer, sum(1 for _ in t.slabs()))
-        c_rel = t.center - origin
+        target_rows[j, 0, :3] = (layer, sum(1 for _ in t.slabs()), 1.0 / (2.0 * t.radius))
+        target_rows[j, 1, :3] = t.center - origin
+        target_rows[j, 2] = (*t.direction, t.offsets[0])
+        target_rows[j, 3] = (*t.axis_u, t.offsets[-1])
+        target_rows[j, 4, :3] = t.axis_v
         base = float((t.center - t.o_bar) @ t.direction)
         for index, near, far, res in t.slabs():
             pad = 1e-5 * t.radius
@@ -279,17 +282,14 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
                 gpu.state.depth_test_set("LESS_EQUAL")
                 gpu.state.depth_mask_set(True)
                 gscene.draw_appearance(t.name, _matrix(m))
-            layer_rows[layer, 0] = (*c_rel, near)
-            layer_rows[layer, 1] = (*t.direction, far)
-            layer_rows[layer, 2] = (*t.axis_u, 1.0 / (2.0 * t.radius))
-            layer_rows[layer, 3] = (*t.axis_v, res)
-            order.append((base + 0.5 * (near + far), layer))
+            layer_rows[layer, 0, :3] = (near, far, res)
+            order.append((base + 0.5 * (near + far), layer, j))
             layer += 1
             if progress:
                 progress("sample textures", layer / max(len(slabs), 1))
     gpu.state.depth_test_set("NONE")
     gpu.state.depth_mask_set(False)
-    slab_order = [l for _, l in sorted(order, reverse=True)]   # back to front
+    slab_order = [(l, j) for _, l, j in sorted(order, reverse=True)]   # back to front
     return tex, layer_rows, target_rows, layer_size, slab_order
 
 
@@ -322,12 +322,12 @@ def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
                     gpu.state.blend_set("ALPHA_PREMULT")
                     sh = shaders.get("per_vertex")
                     sh.bind()
-                    for layer in slab_order:
+                    for layer, target in slab_order:
                         shaders.set_uniforms(sh, {"view_proj": common_f["view_proj"], "eye": common_f["eye"],
                                                   "layer_size": common_f["layer_size"]},
-                                             {"ray_index": i, "layer_index": layer},
+                                             {"ray_index": i, "layer_index": layer, "target_index": target},
                                              {"slabs": common_s["slabs"], "layers": common_s["layers"],
-                                              "rays": ray_tex[name]})
+                                              "targets": common_s["targets"], "rays": ray_tex[name]})
                         batch.draw(sh)
                     gpu.state.blend_set("NONE")
                 else:

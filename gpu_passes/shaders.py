@@ -2,10 +2,11 @@
 
 Data the shaders read per render lives in small RGBA32F "data textures" rather than uniform
 arrays (no size limits, one upload):
-- `layers`  width 4, one row per sample texture (slab), in front-to-back order per target:
-    texel 0 = (c - origin, near offset), 1 = (R̄, far offset), 2 = (u axis, 1 / 2λ),
-    3 = (v axis, resolution of this slab in texels)
-- `targets` width 1, one row per target: (first layer, layer count, 0, 0)
+- `targets` width 5, one row per target: texel 0 = (first layer, layer count, 1 / 2λ, 0),
+    1 = (c - origin, 0), 2 = (R̄, first plane offset), 3 = (u axis, last plane offset),
+    4 = (v axis, 0); offsets are along R̄ from c
+- `layers`  width 1, one row per sample texture (slab), front to back within each target:
+    (near offset, far offset, resolution of this slab in texels, 0)
 - `rays`    width 1, one row per sample ray: (offset direction in the lobe frame, k_i)
 All positions are relative to the render's origin (the camera eye).
 """
@@ -42,39 +43,54 @@ vec3 world_radiance(vec3 d)
 """
 
 TRACE = """
-/* Front-to-back "over" of one target's slabs along the ray P + t q. Each slab's sample
+/* Front-to-back "over" of target j's slabs along the ray P + t q. Each slab's sample
  * texture is read where the ray crosses the slab's middle. Returns premultiplied RGBA and,
  * in t_hit, the distance to the first slab with coverage. */
-vec4 trace_target(int first, int count, vec3 P, vec3 q, out float t_hit)
+vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
 {
-  vec4 acc = vec4(0.0);
   t_hit = 1e30;
-  for (int l = first; l < first + count; l++) {
-    vec4 c_near = texelFetch(layers, ivec2(0, l), 0);
-    vec4 r_far = texelFetch(layers, ivec2(1, l), 0);
-    vec4 u_ax = texelFetch(layers, ivec2(2, l), 0);
-    vec4 v_ax = texelFetch(layers, ivec2(3, l), 0);
-    float qd = dot(q, r_far.xyz);
-    if (qd <= 1e-6) {
-      break; /* running parallel to or away from the planes: they are never reached */
-    }
-    float sp = dot(P - c_near.xyz, r_far.xyz);
-    float t0 = (c_near.w - sp) / qd;
-    float t1 = (r_far.w - sp) / qd;
+  vec4 head = texelFetch(targets, ivec2(0, j), 0);
+  vec4 r4 = texelFetch(targets, ivec2(2, j), 0);
+  float qd = dot(q, r4.xyz);
+  if (qd <= 1e-6) {
+    return vec4(0.0); /* parallel to or away from the planes: they are never reached */
+  }
+  vec3 c = texelFetch(targets, ivec2(1, j), 0).xyz;
+  vec4 u4 = texelFetch(targets, ivec2(3, j), 0);
+  vec3 v = texelFetch(targets, ivec2(4, j), 0).xyz;
+  vec3 d = P - c;
+  float sp = dot(d, r4.xyz);
+  float inv_qd = 1.0 / qd;
+  float ta = max((r4.w - sp) * inv_qd, 0.0);
+  float tb = (u4.w - sp) * inv_qd;
+  if (tb <= 0.0) {
+    return vec4(0.0); /* the whole target lies behind the surface point */
+  }
+  vec2 puv = vec2(dot(d, u4.xyz), dot(d, v)) * head.z + 0.5;
+  vec2 quv = vec2(dot(q, u4.xyz), dot(q, v)) * head.z;
+  vec2 ua = puv + ta * quv;
+  vec2 ub = puv + tb * quv;
+  if (max(ua.x, ub.x) < 0.0 || min(ua.x, ub.x) > 1.0 || max(ua.y, ub.y) < 0.0 || min(ua.y, ub.y) > 1.0) {
+    return vec4(0.0); /* the ray passes beside the planes' square */
+  }
+  vec4 acc = vec4(0.0);
+  int first = int(head.x);
+  int last = first + int(head.y);
+  for (int l = first; l < last; l++) {
+    vec4 slab = texelFetch(layers, ivec2(0, l), 0); /* near, far, resolution */
+    float t1 = (slab.y - sp) * inv_qd;
     if (t1 <= 0.0) {
       continue; /* slab behind the surface point (target touching the reflector) */
     }
-    float tm = 0.5 * (max(t0, 0.0) + t1);
-    vec3 x = P + tm * q - c_near.xyz;
-    vec2 uv = vec2(dot(x, u_ax.xyz), dot(x, v_ax.xyz)) * u_ax.w + 0.5;
+    float t0 = max((slab.x - sp) * inv_qd, 0.0);
+    vec2 uv = puv + (0.5 * (t0 + t1)) * quv;
     if (any(lessThan(uv, vec2(0.0))) || any(greaterThan(uv, vec2(1.0)))) {
       continue;
     }
-    float res = v_ax.w;
-    uv = clamp(uv, vec2(0.5 / res), vec2(1.0 - 0.5 / res)) * (res / layer_size);
+    uv = clamp(uv, vec2(0.5 / slab.z), vec2(1.0 - 0.5 / slab.z)) * (slab.z / layer_size);
     vec4 s = textureLod(slabs, vec3(uv, float(l)), 0.0);
     if (s.a > 0.0 && t_hit > 1e29) {
-      t_hit = max(t0, 0.0);
+      t_hit = t0;
     }
     acc += (1.0 - acc.a) * s;
     if (acc.a > 0.999) {
@@ -91,8 +107,7 @@ vec4 trace_all(vec3 P, vec3 q)
   float dist[MAX_TARGETS];
   int n = min(target_count, MAX_TARGETS);
   for (int j = 0; j < n; j++) {
-    vec4 range = texelFetch(targets, ivec2(0, j), 0);
-    col[j] = trace_target(int(range.x), int(range.y), P, q, dist[j]);
+    col[j] = trace_target(j, P, q, dist[j]);
   }
   vec4 acc = vec4(0.0);
   for (int k = 0; k < n; k++) {
@@ -215,17 +230,18 @@ void main()
   lobe_frame(R, T, B);
   vec4 r = texelFetch(rays, ivec2(0, ray_index), 0);
   vec3 q = normalize(T * r.x + B * r.y + R * r.z);
-  vec4 c_near = texelFetch(layers, ivec2(0, layer_index), 0);
-  vec4 r_far = texelFetch(layers, ivec2(1, layer_index), 0);
-  vec4 u_ax = texelFetch(layers, ivec2(2, layer_index), 0);
-  vec4 v_ax = texelFetch(layers, ivec2(3, layer_index), 0);
-  float qd = dot(q, r_far.xyz);
-  float sp = dot(pos - c_near.xyz, r_far.xyz);
-  float tm = 0.5 * (c_near.w + r_far.w) - sp;
+  vec4 head = texelFetch(targets, ivec2(0, target_index), 0);
+  vec3 c = texelFetch(targets, ivec2(1, target_index), 0).xyz;
+  vec3 rbar = texelFetch(targets, ivec2(2, target_index), 0).xyz;
+  vec3 u = texelFetch(targets, ivec2(3, target_index), 0).xyz;
+  vec3 v = texelFetch(targets, ivec2(4, target_index), 0).xyz;
+  vec4 slab = texelFetch(layers, ivec2(0, layer_index), 0);
+  float qd = dot(q, rbar);
+  float tm = 0.5 * (slab.x + slab.y) - dot(pos - c, rbar);
   vec2 uv = vec2(-1.0);
   if (qd > 1e-6 && tm > 0.0) {
-    vec3 x = pos + (tm / qd) * q - c_near.xyz;
-    uv = vec2(dot(x, u_ax.xyz), dot(x, v_ax.xyz)) * u_ax.w + 0.5;
+    vec3 x = pos + (tm / qd) * q - c;
+    uv = vec2(dot(x, u), dot(x, v)) * head.z + 0.5;
   }
   slab_uv = clamp(uv, vec2(0.0), vec2(1.0));
   wpos = pos;
@@ -243,7 +259,7 @@ void main()
     fragColor = vec4(0.0);
     return;
   }
-  float res = texelFetch(layers, ivec2(3, layer_index), 0).w;
+  float res = texelFetch(layers, ivec2(0, layer_index), 0).z;
   vec2 uv = clamp(slab_uv, vec2(0.5 / res), vec2(1.0 - 0.5 / res)) * (res / layer_size);
   fragColor = textureLod(slabs, vec3(uv, float(layer_index)), 0.0);
 }
@@ -373,9 +389,11 @@ def _build(name):
         elif per_vertex:
             info.push_constant("INT", "ray_index")
             info.push_constant("INT", "layer_index")
+            info.push_constant("INT", "target_index")
             info.push_constant("FLOAT", "layer_size")
             info.sampler(0, "FLOAT_2D_ARRAY", "slabs")
             info.sampler(1, "FLOAT_2D", "layers")
+            info.sampler(2, "FLOAT_2D", "targets")
             info.sampler(3, "FLOAT_2D", "rays")
             info.vertex_source(FRAME + PER_VERTEX_VERT)
             info.fragment_source(PER_VERTEX_FRAG)

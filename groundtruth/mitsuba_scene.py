@@ -390,8 +390,8 @@ def scene_xml(scene: SceneArrays, files: Dict, spp: int = 256) -> str:
         raise ValueError("scene_xml: files['meshes'/'textures'] must have one entry per mesh")
     ids = _ids([m.name for m in meshes])
     out = ['<?xml version="1.0" encoding="utf-8"?>',
-           '<!-- Glossy Planes ground truth (DESIGN.md "The radiance model"). Render with',
-           '     python render_groundtruth.py --spp 256 (needs phong_plugin.py beside it). -->',
+           '<!-- Glossy Planes ground truth (DESIGN.md, "The radiance model"). Render it with',
+           '     render_groundtruth.py next to this file (it registers phong_plugin.py). -->',
            '<scene version="3.0.0">',
            '    <default name="spp" value="%d"/>' % max(int(spp), 1),
            '    <integrator type="path">',

@@ -50,19 +50,19 @@ def _neg_expm1(t):
 
 
 def _color(value, default):
-    """A property value (float, list, Color3f, or a constant texture) as a Python triple."""
+    """A property value (number, sequence, Color3f, or a constant texture) as a triple."""
     if value is None:
         return list(default)
     if isinstance(value, (int, float)):
         return [float(value)] * 3
-    if isinstance(value, mi.Texture):
-        si = dr.zeros(mi.SurfaceInteraction3f)
-        c = value.eval(si)
-        return [float(dr.mean(c[i])) if dr.width(c[i]) > 1 else float(c[i][0] if hasattr(c[i], "__len__") else c[i]) for i in range(3)]
+    if isinstance(value, mi.Texture):   # e.g. <texture type="rgb"/>: its mean value
+        value = value.mean()
+        if isinstance(value, (int, float)) or getattr(value, "__len__", None) is None:
+            return [float(value)] * 3
     try:
         vals = [float(v) for v in value]
     except TypeError:
-        return list(default)
+        vals = [float(value)]
     if len(vals) == 1:
         vals = vals * 3
     return vals[:3]
@@ -74,12 +74,11 @@ def _make_class():
 
         def __init__(self, props):
             mi.BSDF.__init__(self, props)
-            shine = float(props.get("shine", 100.0)) if props.has_property("shine") else 100.0
+            shine = float(props.get("shine", 100.0))
             if not math.isfinite(shine):
                 shine = MAX_SHINE
             shine = min(max(shine, 0.0), MAX_SHINE)
-            tint = _color(props.get("tint", None) if props.has_property("tint") else None,
-                          (1.0, 1.0, 1.0))
+            tint = _color(props.get("tint", None), (1.0, 1.0, 1.0))
             self.shine = mi.Float(shine)
             self.tint = mi.Color3f(tint[0], tint[1], tint[2])
             flags = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide

@@ -67,12 +67,16 @@ def register_plugin(directory: str = HERE):
     return module
 
 
-def render_chunks(mi, scene, spp: int, seed: int = 0, chunk: int = 64, progress=None):
+def render_chunks(mi, scene, spp: int, seed: int = 0, chunk: int = 64, progress=None,
+                  max_samples_per_pass: int = 1 << 24):
     """Average of ceil(spp / chunk) renders with distinct seeds, weighted by their spp.
-    Returns an (H, W, 3) float32 numpy array, row 0 = top. progress(done, total, seconds)."""
+    A chunk is also capped so that width * height * chunk <= max_samples_per_pass (the JIT
+    variants hold one pass in memory). Returns an (H, W, 3) float32 numpy array, row 0 = top.
+    progress(done, total, seconds) after each chunk."""
     import numpy as np
     spp = max(int(spp), 1)
-    chunk = max(int(chunk), 1)
+    w, h = scene.sensors()[0].film().crop_size()
+    chunk = max(1, min(int(chunk), int(max_samples_per_pass) // max(int(w) * int(h), 1)))
     acc = None
     done = 0
     index = 0

@@ -33,7 +33,8 @@ def build_demo_scene(resolution=(512, 512), shine=200.0, scale=1.0, offset=(0.0,
     move the whole scene, for the precision tests."""
     scene = bpy.context.scene
     off = mathutils.Vector(offset)
-    bpy.ops.mesh.primitive_plane_add(size=8.0 * scale, location=off)
+    # A grid, not a 2-triangle plane: the paper's per-vertex mode needs vertices to interpolate.
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=48, y_subdivisions=48, size=14.0 * scale, location=off)
     floor = bpy.context.active_object
     floor.name = "Floor"
     floor.data.materials.append(_material("Floor", (0.9, 0.9, 0.9), roughness=0.2, metallic=1.0))
@@ -41,7 +42,7 @@ def build_demo_scene(resolution=(512, 512), shine=200.0, scale=1.0, offset=(0.0,
     floor.glossy_planes.shine = shine
     _box(scene, "RedBox", off + mathutils.Vector((0.0, 0.2, 0.5)) * scale,
          (0.8 * scale, 0.8 * scale, 1.0 * scale), (0.85, 0.1, 0.08))
-    _box(scene, "BlueBox", off + mathutils.Vector((0.9, 1.8, 0.9)) * scale,
+    _box(scene, "BlueBox", off + mathutils.Vector((0.55, 1.9, 0.9)) * scale,
          (0.9 * scale, 0.9 * scale, 1.8 * scale), (0.1, 0.25, 0.9))
     cam_data = bpy.data.cameras.new("Camera")
     cam_data.lens = 35.0
@@ -49,8 +50,8 @@ def build_demo_scene(resolution=(512, 512), shine=200.0, scale=1.0, offset=(0.0,
     cam_data.clip_end = 100.0 * scale
     cam = bpy.data.objects.new("Camera", cam_data)
     scene.collection.objects.link(cam)
-    cam.location = off + mathutils.Vector((0.6, -6.0, 2.4)) * scale
-    direction = (off + mathutils.Vector((0.3, 0.8, 0.15)) * scale) - cam.location
+    cam.location = off + mathutils.Vector((0.9, -4.4, 1.5)) * scale
+    direction = (off + mathutils.Vector((0.45, 0.9, 0.35)) * scale) - cam.location
     cam.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
     scene.camera = cam
     if scene.world is None:
@@ -61,4 +62,5 @@ def build_demo_scene(resolution=(512, 512), shine=200.0, scale=1.0, offset=(0.0,
     bg.inputs["Strength"].default_value = 1.0
     scene.render.resolution_x, scene.render.resolution_y = resolution
     scene.render.resolution_percentage = 100
+    bpy.context.view_layer.update()     # matrix_world of the new objects
     return scene

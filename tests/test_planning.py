@@ -1,0 +1,232 @@
+"""The paper's planning steps against cases worked out by hand. Plain numpy, no Blender."""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from core import camera, planning  # noqa: E402
+from core.scene_arrays import CameraArrays, MeshArrays, SceneArrays, WorldArrays  # noqa: E402
+
+
+def box_mesh(name, lo, hi, role="TARGET"):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    tris = []
+    for a, b, cc, d in faces:
+        tris += [(a, b, cc), (a, cc, d)]
+    pos = c[np.array(tris).ravel()]
+    return MeshArrays(name, role, pos, np.zeros_like(pos, np.float32), np.ones_like(pos, np.float32))
+
+
+def floor_mesh(size=4.0, z=0.0):
+    s = size / 2
+    pos = np.array([[-s, -s, z], [s, -s, z], [s, s, z], [-s, -s, z], [s, s, z], [-s, s, z]], float)
+    nrm = np.tile([0, 0, 1], (6, 1)).astype(np.float32)
+    return MeshArrays("Floor", "REFLECTOR", pos, nrm, np.ones_like(nrm), shine=100.0)
+
+
+def look_at(eye, target, width=100, height=100, fov_y=math.radians(50)):
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    f = target - eye
+    f /= np.linalg.norm(f)
+    up = np.array([0.0, 0.0, 1.0])
+    r = np.cross(f, up)
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    rot = np.stack([r, u, -f], axis=1)
+    return CameraArrays(eye, rot, fov_y, width, height, 0.01, 100.0)
+
+
+# ------------------------------------------------------------------------------ camera
+def test_projection_centre_and_up():
+    cam = look_at([0, -5, 0], [0, 0, 0], 200, 100)
+    px = camera.project_to_pixel(np.array([[0, 0, 0], [0, 0, 1]]), cam)
+    assert px[0] == pytest.approx([100, 50], abs=1e-9)
+    assert px[1, 1] < 50            # up in the world is up in the picture (row 0 = top)
+    # a point at the top edge of the vertical field of view lands on row 0
+    top = np.array([[0, 0, 5 * math.tan(cam.fov_y / 2)]])
+    assert camera.project_to_pixel(top, cam)[0, 1] == pytest.approx(0, abs=1e-6)
+
+
+@pytest.mark.parametrize("n", [[0, 0, 1], [0, 0, -1], [1, 0, 0], [0.3, -0.5, 0.81]])
+def test_orthonormal_basis(n):
+    n = np.asarray(n, float) / np.linalg.norm(n)
+    t, b = camera.orthonormal_basis(n)
+    m = np.stack([t, b, n])
+    assert np.allclose(m @ m.T, np.eye(3), atol=1e-12)
+    assert np.allclose(np.cross(t, b), n, atol=1e-12)
+
+
+def test_frustum_keeps_huge_triangle_covering_view():
+    cam = look_at([0, -5, 1], [0, 0, 0])
+    tri = np.array([[[-1e3, -1e3, 0], [1e3, -1e3, 0], [0, 1e3, 0]]])   # no corner in view
+    behind = np.array([[[0, -10, 0], [1, -10, 0], [0, -11, 0]]])
+    assert camera.triangles_in_frustum(tri, cam)[0]
+    assert not camera.triangles_in_frustum(behind, cam)[0]
+
+
+# ------------------------------------------------------------------------- §4.1 planes
+def test_bounding_volume():
+    bv = planning.bounding_volume(box_mesh("t", [0, 0, 0], [2, 2, 2]))
+    assert np.allclose(bv.center, [1, 1, 1])
+    assert bv.radius == pytest.approx(math.sqrt(3))
+
+
+def test_visibility_mirror_floor():
+    cam = look_at([0, -4, 2], [0, 1, 0])
+    target = box_mesh("t", [-0.5, 0.5, 0], [0.5, 1.5, 1])
+    bv = planning.bounding_volume(target)
+    vis = planning.visible_reflector_triangles([floor_mesh()], cam, bv)
+    assert vis.count > 0
+    # the mirror rays of a floor rise: R̄ points up and away from the camera
+    assert vis.mean_direction[2] > 0 and vis.mean_direction[1] > 0
+    assert vis.mean_point[2] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_target_below_floor_is_skipped():
+    cam = look_at([0, -4, 2], [0, 1, 0])
+    below = box_mesh("below", [-0.5, 0.5, -2], [0.5, 1.5, -1])
+    tp = planning.plan_target(below, [floor_mesh()], cam, planning.Settings(), 0.01)
+    assert tp.skipped and "n = 0" in tp.reason
+
+
+def test_plane_spacing_eq_1_3():
+    cam = look_at([0, -4, 2], [0, 1, 0], 100, 100, math.radians(60))
+    target = box_mesh("t", [-0.5, 0.5, 0], [0.5, 1.5, 1])
+    bv = planning.bounding_volume(target)
+    r = np.array([0.0, 0.0, 1.0])           # planes horizontal
+    o = np.array([0.0, 0.0, 0.0])
+    s = planning.Settings(d_pix=2.0, max_planes=100)
+    ps = planning.plane_spacing(cam, o, bv, r, s)
+    # first plane through the lowest corner (offset -0.5 from c), last through the highest
+    assert ps.offsets[0] == pytest.approx(-0.5) and ps.offsets[-1] == pytest.approx(0.5)
+    l_eo = np.linalg.norm(cam.eye - o)
+    l0 = l_eo + 0.0                          # plane 0 touches Ō's height: l_os0 = 0
+    d0 = 2.0 * 2 * l0 * math.tan(math.radians(30)) / 100
+    assert ps.offsets[1] - ps.offsets[0] == pytest.approx(d0)
+    d1 = 2.0 * 2 * (l_eo + d0) * math.tan(math.radians(30)) / 100
+    assert ps.offsets[2] - ps.offsets[1] == pytest.approx(d1)
+    # smallest n with Σ d_i > s_d: one step fewer would not reach the last plane
+    steps = np.diff(ps.offsets)
+    assert steps[:-1].sum() < 1.0 <= steps[:-1].sum() + 2.0 * 2 * (l_eo + steps[:-1].sum()) * math.tan(math.radians(30)) / 100
+    assert not ps.capped
+
+
+def test_plane_cap_bites():
+    cam = look_at([0, -4, 2], [0, 1, 0])
+    bv = planning.bounding_volume(box_mesh("t", [-0.5, 0.5, 0], [0.5, 1.5, 1]))
+    ps = planning.plane_spacing(cam, np.zeros(3), bv, np.array([0, 0, 1.0]),
+                                planning.Settings(d_pix=1e-6, max_planes=7))
+    assert ps.capped and len(ps.offsets) == 8
+
+
+def test_flat_target_one_plane():
+    cam = look_at([0, -4, 2], [0, 1, 0])
+    flat = box_mesh("t", [-0.5, 0.5, 1], [0.5, 1.5, 1])
+    bv = planning.bounding_volume(flat)
+    ps = planning.plane_spacing(cam, np.zeros(3), bv, np.array([0, 0, 1.0]), planning.Settings())
+    assert len(ps.offsets) == 2
+
+
+# ------------------------------------------------------------------------ §4.2 textures
+def test_texture_resolution_closed_form():
+    cam = look_at([0, -4, 2], [0, 1, 0])
+    bv = planning.BoundingVolume(np.zeros(3), np.ones(3), np.full(3, 0.5), 1.0)
+    o = np.array([0.5, 0.5, -1.0])                   # Ō one unit below c along R̄ = +z
+    l_eo = np.linalg.norm(cam.eye - o)
+    psi = 1e-3
+    res, clamped = planning.texture_resolutions(cam, o, bv, np.array([0, 0, 1.0]),
+                                                np.array([0.0, 0.5]), psi, 1 << 20)
+    w = 2 * (l_eo + 1.0) * math.tan(psi / 2)
+    assert res == [planning.next_pow2(2.0 / w)] and not clamped
+    res, clamped = planning.texture_resolutions(cam, o, bv, np.array([0, 0, 1.0]),
+                                                np.array([0.0, 0.5]), psi, 256)
+    assert res == [256] and clamped
+
+
+def test_next_pow2():
+    assert [planning.next_pow2(x) for x in (0.3, 1, 2, 3, 1024, 1025)] == [1, 1, 2, 4, 1024, 2048]
+
+
+def test_empty_slab_detected_from_extent():
+    a = box_mesh("a", [0, 0, 0], [1, 1, 0.15])
+    b = box_mesh("b", [0, 0, 0.85], [1, 1, 1])
+    both = MeshArrays("ab", "TARGET", np.concatenate([a.positions, b.positions]),
+                      np.concatenate([a.normals, b.normals]), np.concatenate([a.colors, b.colors]))
+    bv = planning.bounding_volume(both)
+    occ = planning.occupied_slabs(both, bv, np.array([0, 0, 1.0]), np.linspace(-0.5, 0.5, 6))
+    assert occ.tolist() == [True, False, False, False, True]
+
+
+def test_texture_budget_halves_largest():
+    t = planning.TargetPlan("t", skipped=False, resolutions=[2048, 1024, 0])
+    assert planning.fit_texture_budget([t], budget_mb=16.0)
+    assert max(t.resolutions) ** 2 * 2 * 8 / 2 ** 20 <= 16.0 and t.resolutions[2] == 0
+
+
+# --------------------------------------------------------------------------- rays, weights
+def test_lobe_half_angle_closed_form():
+    assert planning.lobe_half_angle(1.0, 0.5) == pytest.approx(math.pi / 3)
+    assert planning.lobe_half_angle(0.0, 0.01) == pytest.approx(math.pi / 2)
+    # small-angle limit: cos^n(a) = c  ->  a ≈ sqrt(2 ln(1/c) / n)
+    assert planning.lobe_half_angle(1e7, 0.01) == pytest.approx(math.sqrt(2 * math.log(100) / 1e7), rel=1e-6)
+
+
+def test_ring_pattern_counts():
+    a, b, w = planning.ring_pattern(0.02, 0.01, 1000)
+    # centre + ring 1 (round(2π sin δ / δ) = 6) + ring 2 (round(2π sin 2δ / δ) = 13)
+    assert len(a) == 1 + 6 + 13
+    # the solid angles tile the cone up to the last ring's outer edge
+    assert w.sum() == pytest.approx(2 * math.pi * (1 - math.cos(0.02)), rel=1e-9)
+
+
+def test_sample_rays_weights_and_cap():
+    s = planning.Settings(max_rays=64, lobe_cutoff=0.01)
+    rays = planning.sample_rays(100.0, s, spacing=1e-4)
+    assert rays.capped and len(rays.weights) <= 64
+    assert rays.weights.sum() == pytest.approx(1.0)
+    assert np.allclose(np.linalg.norm(rays.directions, axis=1), 1.0)
+    assert rays.directions[0] == pytest.approx([0, 0, 1])
+    # weight falls with the angle from the mirror direction
+    ang = np.arccos(np.clip(rays.directions[:, 2], -1, 1))
+    per_omega = rays.weights / np.maximum(np.sin(ang), 1e-9)
+    inner, outer = per_omega[ang > 0][np.argsort(ang[ang > 0])][[0, -1]]
+    assert inner > outer
+
+
+@pytest.mark.parametrize("shine", [0.0, 1.0, 5.0, 1e3, 1e5, 1e7])
+def test_sample_rays_stable(shine):
+    rays = planning.sample_rays(shine, planning.Settings(max_rays=64), spacing=2e-3)
+    assert np.all(np.isfinite(rays.weights)) and np.all(np.isfinite(rays.directions))
+    assert rays.weights.sum() == pytest.approx(1.0)
+    if shine >= 1e7:
+        assert len(rays.weights) == 1          # narrower than one ray spacing: the mirror ray
+
+
+def test_max_rays_one_is_mirror():
+    rays = planning.sample_rays(10.0, planning.Settings(max_rays=1), spacing=1e-3)
+    assert len(rays.weights) == 1 and rays.directions[0] == pytest.approx([0, 0, 1])
+
+
+def test_weight_cutoff_drops_rays():
+    s = planning.Settings(max_rays=400, lobe_cutoff=0.2, phi=math.radians(40))
+    rays = planning.sample_rays(50.0, s, spacing=math.radians(2))
+    assert rays.dropped > 0
+    assert rays.weights.min() >= 0.2 * rays.weights.max() * (1 - 1e-9) * rays.weights.sum()
+
+
+# ------------------------------------------------------------------------------ the plan
+def test_plan_scene_skips_unseen_and_plans_seen():
+    cam = look_at([0, -4, 2], [0, 1, 0], 64, 64)
+    seen = box_mesh("seen", [-0.5, 0.5, 0], [0.5, 1.5, 1])
+    hidden = box_mesh("hidden", [-0.5, 0.5, -3], [0.5, 1.5, -2])
+    scene = SceneArrays(cam, WorldArrays(), [floor_mesh(), seen, hidden])
+    plan = planning.plan_scene(scene, planning.Settings())
+    by = {t.name: t for t in plan.targets}
+    assert not by["seen"].skipped and by["seen"].slab_count >= 1
+    assert by["hidden"].skipped
+    assert len(plan.reflectors) == 1 and len(plan.reflectors[0].rays.weights) >= 1

@@ -1,0 +1,117 @@
+"""The fast renderer inside bpy on llvmpipe: reflections where geometry puts them, sharper
+with higher shine, unseen targets cost nothing, fused and multi-pass agree."""
+import math
+import os
+
+import numpy as np
+import pytest
+
+from blender_helpers import edge_width, image_rgba, mirror_pixel, render
+
+
+def _separate_targets(bpy):
+    blue = bpy.data.objects["BlueBox"]
+    blue.location.x = 2.2
+    return bpy.data.objects["RedBox"], blue
+
+
+def test_reflection_where_geometry_says(demo):
+    import bpy
+    red, blue = _separate_targets(bpy)
+    bpy.data.objects["Floor"].glossy_planes.shine = 5000.0
+    rgba, stats = render()
+    assert np.all(np.isfinite(rgba))
+    for ob, channel in ((red, 0), (blue, 2)):
+        x, y = mirror_pixel(demo, ob.location)
+        assert 0 <= x < rgba.shape[1] and 0 <= y < rgba.shape[0]
+        px = rgba[int(y), int(x), :3]
+        others = [c for c in range(3) if c != channel]
+        # the floor tint is 0.9: the reflection shows the target's colour, not the world's
+        assert px[channel] > 0.5, (ob.name, px)
+        assert px[channel] > 2.5 * px[others].max(), (ob.name, px)
+    assert all(not t["skipped"] for t in stats["targets"])
+
+
+def test_higher_shine_is_sharper(demo):
+    import bpy
+    red, _ = _separate_targets(bpy)
+    x, y = mirror_pixel(demo, red.location)
+    widths = {}
+    for shine in (30.0, 3000.0):
+        bpy.data.objects["Floor"].glossy_planes.shine = shine
+        rgba, _ = render()
+        row = rgba[int(y), : int(x), 0]          # left edge of the red reflection
+        widths[shine] = edge_width(row)
+    assert widths[3000.0] < widths[30.0], widths
+    assert widths[3000.0] <= 3
+
+
+def test_unseen_target_costs_no_pass(demo):
+    import bpy
+    bpy.ops.mesh.primitive_cube_add(size=0.5, location=(0.0, 1.0, -3.0))   # under the floor
+    hidden = bpy.context.active_object
+    hidden.name = "Buried"
+    hidden.glossy_planes.role = "TARGET"
+    rgba, stats = render()
+    by = {t["name"]: t for t in stats["targets"]}
+    assert by["Buried"]["skipped"] and "n = 0" in by["Buried"]["reason"]
+    assert "planes" not in by["Buried"] and "textures" not in by["Buried"]
+    seen = sum(t["textures"] for t in stats["targets"] if not t["skipped"])
+    assert stats["sample_texture_layers"] == seen
+    assert np.all(np.isfinite(rgba))
+
+
+def test_fused_and_multipass_agree(demo):
+    import bpy
+    settings = demo.glossy_planes
+    settings.mode = "FUSED"
+    fused, _ = render()
+    settings.mode = "MULTIPASS"
+    multi, stats = render()
+    assert stats["mode"] == "MULTIPASS"
+    diff = np.abs(fused[..., :3] - multi[..., :3])
+    assert diff.mean() < 2e-3 and np.percentile(diff, 99.5) < 0.02
+
+
+def test_per_vertex_mode_close_to_per_fragment(demo):
+    settings = demo.glossy_planes
+    settings.mode = "MULTIPASS"
+    frag, _ = render()
+    settings.per_vertex = True
+    vert, _ = render()
+    diff = np.abs(frag[..., :3] - vert[..., :3])
+    # interpolated coordinates on a 48×48 floor grid: same picture, softer details
+    assert diff.mean() < 0.02
+    assert np.all(np.isfinite(vert))
+
+
+def test_render_engine_matches_operator(demo, tmp_path):
+    import bpy
+    op, _ = render()
+    demo.render.engine = "GLOSSY_PLANES"
+    demo.render.image_settings.file_format = "OPEN_EXR"
+    demo.render.filepath = str(tmp_path / "engine_")
+    bpy.ops.render.render(write_still=True)
+    out = [f for f in os.listdir(tmp_path) if f.endswith(".exr")]
+    assert out, os.listdir(tmp_path)
+    img = bpy.data.images.load(str(tmp_path / out[0]))
+    try:
+        w, h = img.size
+        px = np.empty(w * h * img.channels, np.float32)
+        img.pixels.foreach_get(px)
+        eng = px.reshape(h, w, img.channels)[::-1, :, :3]
+    finally:
+        bpy.data.images.remove(img)
+    assert eng.shape == op[..., :3].shape
+    assert np.abs(eng - op[..., :3]).max() < 1e-3
+
+
+def test_writes_png_and_exr(demo, tmp_path):
+    import bpy
+    for name in ("out.png", "out.exr"):
+        render(filepath=str(tmp_path / name))
+        assert (tmp_path / name).stat().st_size > 100
+    # an ERROR report surfaces as RuntimeError in background bpy.ops calls
+    with pytest.raises(RuntimeError, match="unsupported output type"):
+        bpy.ops.glossy_planes.render(filepath=str(tmp_path / "out.tiff"))
+    assert not (tmp_path / "out.tiff").exists()
