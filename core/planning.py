@@ -339,6 +339,7 @@ class TargetPlan:
     o_bar: Optional[np.ndarray] = None
     offsets: Optional[np.ndarray] = None     # plane offsets along R̄ from c
     resolutions: List[int] = field(default_factory=list)  # per slab; 0 = empty slab, no texture
+    content_rects: Optional[np.ndarray] = None  # (slabs, 4) uv bounds (umin, vmin, umax, vmax) of what a slab holds
     planes_capped: bool = False
     texture_clamped: bool = False
     empty_slabs: int = 0
@@ -372,6 +373,27 @@ class Plan:
     @property
     def active_targets(self) -> List[TargetPlan]:
         return [t for t in self.targets if not t.skipped]
+
+
+def slab_content_rects(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_v,
+                       offsets) -> np.ndarray:
+    """Per slab, the uv rectangle (in the planes' [0,1]² square) of the triangles that reach
+    it: conservative, so a ray whose crossing lies outside it sees nothing in that slab."""
+    tris = mesh.triangles()
+    tris = tris[np.all(np.isfinite(tris), axis=(1, 2))]
+    rel = tris - bv.center
+    s = rel @ direction
+    u = rel @ axis_u / (2 * bv.radius) + 0.5
+    v = rel @ axis_v / (2 * bv.radius) + 0.5
+    smin, smax = s.min(axis=1), s.max(axis=1)
+    pad = 1e-6 * bv.radius
+    rects = np.tile(np.array([1.0, 1.0, 0.0, 0.0]), (len(offsets) - 1, 1))   # empty: min > max
+    umin, umax, vmin, vmax = u.min(axis=1), u.max(axis=1), v.min(axis=1), v.max(axis=1)
+    for i in range(len(offsets) - 1):
+        hit = (smax >= offsets[i] - pad) & (smin <= offsets[i + 1] + pad)
+        if hit.any():
+            rects[i] = (umin[hit].min(), vmin[hit].min(), umax[hit].max(), vmax[hit].max())
+    return np.clip(rects, 0.0, 1.0)
 
 
 def occupied_slabs(mesh: MeshArrays, bv: BoundingVolume, direction, offsets) -> np.ndarray:
@@ -410,6 +432,8 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
                                                   psi, settings.max_texture_size)
     occ = occupied_slabs(target, bv, tp.direction, planes.offsets)
     tp.resolutions = [r if o else 0 for r, o in zip(res, occ)]
+    tp.content_rects = slab_content_rects(target, bv, tp.direction, tp.axis_u, tp.axis_v,
+                                          planes.offsets)
     tp.empty_slabs = int((~occ).sum())
     if not any(tp.resolutions):
         tp.reason = "every slab is empty"

@@ -147,8 +147,9 @@ def _slab_matrix(center, u, v, r, near, far, radius, origin) -> np.ndarray:
     return m
 
 
-def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None):
-    """Run every pass. Returns (rgba (H, W, 4) float32 row 0 = top, per-pass seconds)."""
+def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, want_mask=False):
+    """Run every pass. Returns (rgba (H, W, 4) float32 row 0 = top, per-pass seconds, and
+    the visible reflector pixels as a (H, W) bool mask when asked, else None)."""
     if mode not in MODES:
         raise RenderError(f"unknown mode {mode!r}; use one of {MODES}")
     cam = scene.camera
@@ -237,7 +238,21 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None):
                 batch.draw(sh)
             rgba = read_rgba(fb, width, height)
             timings["reflectors" if accum is None else "accumulate"] = time.perf_counter() - t0
-        return rgba, timings
+            mask = None
+            if want_mask:
+                # The depth buffer holds every surface: reflector fragments that pass EQUAL
+                # are the visible reflector pixels.
+                fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+                gpu.state.depth_test_set("LESS_EQUAL")
+                gpu.state.depth_mask_set(False)
+                sh = shaders.get("flat")
+                sh.bind()
+                sh.uniform_float("view_proj", view_proj)
+                sh.uniform_float("color", (1.0, 1.0, 1.0, 1.0))
+                for batch in gscene.reflectors.values():
+                    batch.draw(sh)
+                mask = read_rgba(fb, width, height)[..., 0] > 0.5
+        return rgba, timings, mask
     finally:
         gpu.state.depth_test_set("NONE")
         gpu.state.depth_mask_set(False)
@@ -260,8 +275,8 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
         depth = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), format="DEPTH_COMPONENT32F"))
     except Exception as exc:
         raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {layer_size}² ({exc})") from exc
-    layer_rows = np.zeros((n_layers, 1, 4), np.float32)
-    target_rows = np.zeros((len(active), 5, 4), np.float32)
+    layer_rows = np.zeros((n_layers, 2, 4), np.float32)
+    target_rows = np.zeros((len(active), 6, 4), np.float32)
     order = []                                    # (distance from Ō, layer) for per-vertex mode
     layer = 0
     for j, t in enumerate(active):
@@ -270,6 +285,7 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
         target_rows[j, 2] = (*t.direction, t.offsets[0])
         target_rows[j, 3] = (*t.axis_u, t.offsets[-1])
         target_rows[j, 4, :3] = t.axis_v
+        union = np.array([1.0, 1.0, 0.0, 0.0])
         base = float((t.center - t.o_bar) @ t.direction)
         for index, near, far, res in t.slabs():
             pad = 1e-5 * t.radius
@@ -283,6 +299,12 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
                 gpu.state.depth_mask_set(True)
                 gscene.draw_appearance(t.name, _matrix(m))
             layer_rows[layer, 0, :3] = (near, far, res)
+            # one texel wider than the triangles: bilinear reads reach that far
+            rect = t.content_rects[index] + np.array([-1.0, -1.0, 1.0, 1.0]) / res
+            layer_rows[layer, 1] = np.clip(rect, 0.0, 1.0)
+            union = np.concatenate([np.minimum(union[:2], layer_rows[layer, 1, :2]),
+                                    np.maximum(union[2:], layer_rows[layer, 1, 2:])])
+            target_rows[j, 5] = union
             order.append((base + 0.5 * (near + far), layer, j))
             layer += 1
             if progress:

@@ -4,9 +4,10 @@ Data the shaders read per render lives in small RGBA32F "data textures" rather t
 arrays (no size limits, one upload):
 - `targets` width 5, one row per target: texel 0 = (first layer, layer count, 1 / 2λ, 0),
     1 = (c - origin, 0), 2 = (R̄, first plane offset), 3 = (u axis, last plane offset),
-    4 = (v axis, 0); offsets are along R̄ from c
-- `layers`  width 1, one row per sample texture (slab), front to back within each target:
-    (near offset, far offset, resolution of this slab in texels, 0)
+    4 = (v axis, 0), 5 = uv rectangle of everything the slabs hold; offsets along R̄ from c
+- `layers`  width 2, one row per sample texture (slab), front to back within each target:
+    texel 0 = (near offset, far offset, resolution in texels, 0), 1 = uv rectangle of the
+    slab's content (umin, vmin, umax, vmax), so empty space costs no texture read
 - `rays`    width 1, one row per sample ray: (offset direction in the lobe frame, k_i)
 All positions are relative to the render's origin (the camera eye).
 """
@@ -70,8 +71,9 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
   vec2 quv = vec2(dot(q, u4.xyz), dot(q, v)) * head.z;
   vec2 ua = puv + ta * quv;
   vec2 ub = puv + tb * quv;
-  if (max(ua.x, ub.x) < 0.0 || min(ua.x, ub.x) > 1.0 || max(ua.y, ub.y) < 0.0 || min(ua.y, ub.y) > 1.0) {
-    return vec4(0.0); /* the ray passes beside the planes' square */
+  vec4 box = texelFetch(targets, ivec2(5, j), 0);
+  if (any(lessThan(max(ua, ub), box.xy)) || any(greaterThan(min(ua, ub), box.zw))) {
+    return vec4(0.0); /* the ray passes beside everything the target's slabs hold */
   }
   vec4 acc = vec4(0.0);
   int first = int(head.x);
@@ -84,7 +86,8 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
     }
     float t0 = max((slab.x - sp) * inv_qd, 0.0);
     vec2 uv = puv + (0.5 * (t0 + t1)) * quv;
-    if (any(lessThan(uv, vec2(0.0))) || any(greaterThan(uv, vec2(1.0)))) {
+    vec4 rect = texelFetch(layers, ivec2(1, l), 0);
+    if (any(lessThan(uv, rect.xy)) || any(greaterThan(uv, rect.zw))) {
       continue;
     }
     uv = clamp(uv, vec2(0.5 / slab.z), vec2(1.0 - 0.5 / slab.z)) * (slab.z / layer_size);
@@ -298,6 +301,20 @@ void main()
 }
 """
 
+FLAT_VERT = """
+void main()
+{
+  gl_Position = view_proj * vec4(pos, 1.0);
+}
+"""
+
+FLAT_FRAG = """
+void main()
+{
+  fragColor = color;
+}
+"""
+
 BACKGROUND_VERT = """
 void main()
 {
@@ -361,6 +378,12 @@ def _build(name):
         info.sampler(0, "FLOAT_2D", "image")
         info.vertex_source(APPEARANCE_VERT)
         info.fragment_source(APPEARANCE_FRAG)
+    elif name == "flat":
+        info.vertex_in(0, "VEC3", "pos")
+        info.push_constant("MAT4", "view_proj")
+        info.push_constant("VEC4", "color")
+        info.vertex_source(FLAT_VERT)
+        info.fragment_source(FLAT_FRAG)
     elif name == "background":
         iface = gpu.types.GPUStageInterfaceInfo("gp_background_iface")
         iface.smooth("VEC2", "ndc")

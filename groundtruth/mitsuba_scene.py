@@ -13,9 +13,10 @@ Conventions
 - Targets and ROLE_OTHER meshes: area emitters whose radiance is their appearance (constant
   `rgb`, a `mesh_attribute` "vertex_color" texture, or the image through the mesh's UVs as a
   raw (linear) `bitmap`), with a black diffuse BSDF so they reflect nothing.
-  NOTE: Mitsuba's area emitters are one-sided: they emit only on the side their (geometric)
-  normal points to, i.e. the side from which the triangle winding is counter-clockwise.
-  The back of a target is black in the ground truth.
+  NOTE: Mitsuba's area emitters are one-sided: they emit only to the side their normals
+  point to (the PLY's per-corner normals, i.e. MeshArrays.normals; where those are zero the
+  face normal of the counter-clockwise winding). The back of a target is black in the
+  ground truth. Likewise a reflector reflects on the side of its normals only.
   NOTE: Mitsuba 3.9's area emitter samples a spatially varying radiance through the
   texture's UV parameterisation; for `mesh_attribute` that is wrong (measured: 2-5x too dark
   with emitter sampling on), and for bitmaps it needs an injective UV layout inside [0, 1]^2.
@@ -255,6 +256,9 @@ def envmap_for_mitsuba(envmap: np.ndarray) -> np.ndarray:
     if a.ndim == 2:
         a = a[:, :, None]
     a = a[:, :, :3] if a.shape[2] >= 3 else np.repeat(a[:, :, :1], 3, axis=2)
+    a = np.maximum(np.nan_to_num(a, nan=0.0, posinf=65504.0, neginf=0.0), 0.0)
+    if a.shape[1] < 2:                  # Mitsuba needs two columns; u is constant anyway
+        a = np.repeat(a, 2, axis=1)
     h = a.shape[0]
     if h > ENVMAP_EXACT_MAX_HEIGHT:
         return a
@@ -270,6 +274,8 @@ def camera_to_world(camera: CameraArrays) -> np.ndarray:
     """4x4 Mitsuba sensor to_world. Mitsuba's camera frame is (+X left, +Y up, +Z forward);
     CameraArrays' is (+X right, +Y up, -Z forward), so the X and Z columns flip."""
     r = np.asarray(camera.rotation, dtype=np.float64).reshape(3, 3)
+    u, _, vt = np.linalg.svd(r)          # nearest rotation: drops any object scale
+    r = u @ vt
     m = np.eye(4)
     m[:3, 0] = -r[:, 0]
     m[:3, 1] = r[:, 1]
@@ -328,7 +334,7 @@ def _shape_xml(mesh: MeshArrays, sid: str, ply: str, tex: Optional[str]) -> str:
                   '        </bsdf>']
     else:
         # Targets and other objects emit their appearance and reflect nothing.
-        # Mitsuba's area emitters are one-sided (front = geometric normal side).
+        # Mitsuba's area emitters are one-sided: they emit to the side of their normals.
         lines += ['        <bsdf type="diffuse">',
                   '            <rgb name="reflectance" value="0, 0, 0"/>',
                   '        </bsdf>',
@@ -351,13 +357,24 @@ def _shape_xml(mesh: MeshArrays, sid: str, ply: str, tex: Optional[str]) -> str:
                       '                <string name="name" value="vertex_color"/>',
                       '            </texture>']
         if tex is not None or not _is_constant(colors):
+            # Mitsuba samples spatially varying area emitters through their UVs, which is
+            # wrong for mesh_attribute: reach them by BSDF sampling only (unbiased).
             lines += ['            <float name="sampling_weight" value="0"/>']
         lines += ['        </emitter>']
     lines.append('    </shape>')
     return "\n".join(lines)
 
 
+def _world_is_black(world: WorldArrays) -> bool:
+    if world.envmap is not None:
+        e = np.nan_to_num(np.asarray(world.envmap, dtype=np.float64))
+        return e.size == 0 or float(e.max()) * float(world.strength) <= 0.0
+    return world.is_black
+
+
 def _world_xml(world: WorldArrays, envmap: Optional[str]) -> str:
+    if _world_is_black(world):
+        return "    <!-- world is black: no environment emitter -->"
     if envmap is not None and world.envmap is not None:
         m = np.eye(4)
         m[:3, :3] = ENVMAP_TO_WORLD
@@ -369,8 +386,6 @@ def _world_xml(world: WorldArrays, envmap: Optional[str]) -> str:
             '            <matrix value="%s"/>' % _matrix(m),
             '        </transform>',
             '    </emitter>'])
-    if world.is_black:
-        return "    <!-- world is black: no environment emitter -->"
     c = np.asarray(world.color, dtype=np.float64)[:3] * float(world.strength)
     return "\n".join(['    <emitter type="constant" id="world">',
                       '        <rgb name="radiance" value="%s"/>' % _vec(np.maximum(c, 0)),
@@ -400,7 +415,7 @@ def scene_xml(scene: SceneArrays, files: Dict, spp: int = 256) -> str:
            '    </integrator>',
            _sensor_xml(scene.camera, spp),
            _world_xml(scene.world, files.get("envmap"))]
-    sampled = not scene.world.is_black or files.get("envmap") is not None
+    sampled = not _world_is_black(scene.world)
     unsampled = False
     for mesh, sid, ply, tex in zip(meshes, ids, plys, texs):
         if ply is None:
@@ -482,7 +497,7 @@ def export_scene(scene: SceneArrays, directory, spp: int = 256) -> Dict:
         plys.append(rel)
         texs.append(tex_rel)
     env_rel = None
-    if scene.world.envmap is not None:
+    if scene.world.envmap is not None and not _world_is_black(scene.world):
         env_rel = "textures/%s.pfm" % tex_names[-1]
         write_pfm(os.path.join(directory, env_rel), envmap_for_mitsuba(scene.world.envmap),
                   origin="bottom")

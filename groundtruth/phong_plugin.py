@@ -151,9 +151,6 @@ def _make_class():
             weight = dr.select(above, self.tint, 0.0)
             return bs, weight
 
-        def eval_attribute(self, name, si, active=True):
-            return dr.zeros(mi.Color3f)
-
         def traverse(self, callback):
             callback.put("shine", self.shine, mi.ParamFlags.NonDifferentiable)
             callback.put("tint", self.tint, mi.ParamFlags.Differentiable)

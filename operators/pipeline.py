@@ -2,6 +2,7 @@
 scene → arrays → plan → passes → image, plus the GPU-context bootstrap for background mode."""
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import bpy
@@ -52,24 +53,41 @@ def settings_for(scene) -> planning.Settings:
     return scene.glossy_planes.to_settings(max_texture_size=gpu.capabilities.max_texture_size_get())
 
 
-def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None):
-    """(rgba row 0 = top, stats dict) for scene arrays; raises RenderFailed."""
+def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None, supersample=1,
+                  want_mask=False):
+    """(rgba row 0 = top, stats dict[, reflector mask]) for scene arrays; RenderFailed on
+    bad input. `supersample` k renders k×k samples per pixel and box-filters them, as
+    Mitsuba's box filter does; the plan (ψ, d_pix) stays in output pixels."""
     t0 = time.perf_counter()
     plan = planning.plan_scene(arrays, settings)
     t_plan = time.perf_counter() - t0
     if len(plan.active_targets) > renderer.shaders.MAX_TARGETS:
         raise RenderFailed(f"{len(plan.active_targets)} visible targets; at most "
                            f"{renderer.shaders.MAX_TARGETS} are supported per render")
+    k = max(int(supersample), 1)
+    draw = arrays
+    if k > 1:
+        cam = dataclasses.replace(arrays.camera, width=arrays.camera.width * k,
+                                  height=arrays.camera.height * k)
+        draw = dataclasses.replace(arrays, camera=cam)
     try:
-        rgba, timings = renderer.render(arrays, plan, mode=mode, progress=progress)
+        rgba, timings, mask = renderer.render(draw, plan, mode=mode, progress=progress,
+                                              want_mask=want_mask)
     except renderer.RenderError as exc:
         raise RenderFailed(str(exc)) from exc
+    if k > 1:
+        h, w = arrays.camera.height, arrays.camera.width
+        rgba = rgba.reshape(h, k, w, k, 4).mean(axis=(1, 3))
+        if mask is not None:
+            mask = mask.reshape(h, k, w, k).mean(axis=(1, 3)) > 0.5
     timings = {"plan": t_plan, **timings}
     total = time.perf_counter() - t0
     if not np.all(np.isfinite(rgba)):
         rgba = np.nan_to_num(rgba, nan=0.0, posinf=0.0, neginf=0.0)
         timings["nonfinite_pixels_zeroed"] = 1.0
-    return rgba, stats_mod.plan_stats(plan, timings, total, mode)
+    stats = stats_mod.plan_stats(plan, timings, total, mode)
+    stats["supersample"] = k
+    return (rgba, stats, mask) if want_mask else (rgba, stats)
 
 
 def render_scene(scene, depsgraph, progress=None):

@@ -162,7 +162,9 @@ def mesh_arrays(ob_eval, matrix_world, role: str, lights=None) -> MeshArrays:
             tint = looks[0][0]
             colors = np.repeat(tri_color, 3, axis=0)
             texture = None
-        elif lights:
+        elif lights and texture is None:
+            # Mitsuba's area emitter takes one texture: an image and a per-vertex Lambert
+            # factor cannot be multiplied there, so textured meshes keep the image alone.
             colors = colors * lambert_term(pos, nrm, lights)
         return MeshArrays(name, role, pos, nrm.astype(np.float32), colors.astype(np.float32),
                           uvs=uvs if texture is not None else None, texture=texture,

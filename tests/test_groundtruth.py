@@ -442,8 +442,22 @@ def test_vertex_color_emitter_unbiased(mi, tmp_path):
     cols[[2, 4], 2] = 1.0          # corner (+,+): blue -> top right
     sq = quad((0, 0, 0), (0, 0, 1), 1.6, "sq", ROLE_TARGET, colors=cols)
     img = render(SceneArrays(cam2, WorldArrays(), [sq]), tmp_path / "d", 16)
-    assert img[26, 5, 0] > 0.6 and img[26, 5, 2] < 0.1
-    assert img[5, 26, 2] > 0.6 and img[5, 26, 0] < 0.1
+    # expected: barycentric interpolation at the pixel centres (colour is linear inside a
+    # triangle, so the box-filtered pixel equals it where the pixel lies in one triangle)
+    half = 5.0 * math.tan(cam2.fov_y / 2)
+    ys, xs = np.mgrid[0:32, 0:32] + 0.5
+    wx, wy = (xs / 16 - 1) * half, (1 - ys / 16) * half
+    a, b = (wx + 0.8) / 1.6, (wy + 0.8) / 1.6            # quad coordinates in [0, 1]
+    lower = b < a                                        # triangle (00, 10, 11)
+    red = np.where(lower, 1 - a, 1 - b)
+    blue = np.where(lower, b, a)
+    px = 2 * half / 32                                   # pixel size in world units
+    safe = (np.abs(a - b) * 1.6 > 1.5 * px) & (a * 1.6 > px) & (a * 1.6 < 1.6 - px) \
+        & (b * 1.6 > px) & (b * 1.6 < 1.6 - px)
+    assert safe.sum() > 300
+    np.testing.assert_allclose(img[..., 0][safe], red[safe], atol=0.02)
+    np.testing.assert_allclose(img[..., 2][safe], blue[safe], atol=0.02)
+    assert img[28, 3, 0] > 0.8 and img[3, 28, 2] > 0.8   # red bottom left, blue top right
 
 
 # --------------------------------------------------------------------------- export

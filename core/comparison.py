@@ -1,0 +1,93 @@
+"""Error against run time: score timed renders against a reference and write the report.
+
+Renderers come in as callables, so this module needs neither bpy nor mitsuba:
+    fast(name) -> (image, stats)      one Glossy Planes render at a preset
+    mitsuba(spp, seed) -> image       one Mitsuba render
+Timing is warm wall clock: one untimed call first (shader compilation, JIT), then the median
+of `repeats` timed calls.
+"""
+from __future__ import annotations
+
+import os
+import re
+import statistics
+import time
+from typing import Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from . import image_io, metrics
+from .report import Run, write_report
+
+
+def warm_time(fn: Callable, repeats: int = 3):
+    """(last result, median seconds of `repeats` calls after one warm-up call)."""
+    fn()
+    times, result = [], None
+    for _ in range(max(int(repeats), 1)):
+        t0 = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t0)
+    return result, statistics.median(times)
+
+
+def _file_label(method: str, setting: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.=-]+", "_", f"{method}_{setting}")
+
+
+def score(method: str, setting: str, seconds: float, image: np.ndarray, reference: np.ndarray,
+          directory: str, mask: Optional[np.ndarray] = None, **extra) -> Run:
+    """Metrics of one image against the reference; writes its PNG and FLIP error map."""
+    rgb = np.asarray(image, np.float32)[..., :3]
+    m = metrics.all_metrics(rgb, reference, mask=mask, return_maps=True)
+    flip_map = m.pop("flip_map")
+    m.pop("ssim_map")
+    label = _file_label(method, setting)
+    os.makedirs(os.path.join(directory, "images"), exist_ok=True)
+    image_io.write_png(os.path.join(directory, "images", label + ".png"), rgb)
+    image_io.write_error_map_png(os.path.join(directory, "images", label + "_flip.png"), flip_map)
+    return Run.from_metrics(method, setting, seconds, m, image=f"images/{label}.png",
+                            error_map=f"images/{label}_flip.png", **extra)
+
+
+def reference_noise(ref_a: np.ndarray, ref_b: np.ndarray) -> Dict[str, float]:
+    """The reference's own noise: its error against a second reference of another seed."""
+    m = metrics.all_metrics(ref_b, ref_a)
+    return {k: m[k] for k in ("rmse", "relmse", "psnr", "flip")}
+
+
+def run(directory: str, reference: np.ndarray, fast: Callable, presets: Sequence[str],
+        mitsuba: Optional[Callable], spp_sweep: Sequence[int], meta: dict,
+        mask: Optional[np.ndarray] = None, repeats: int = 3, progress=None) -> Dict[str, str]:
+    """Time and score every preset and every spp, write images, strip and report."""
+    runs: List[Run] = []
+    steps = len(presets) + len(spp_sweep)
+    done = 0
+    shown = {}
+    for name in presets:
+        (image, stats), seconds = warm_time(lambda: fast(name), repeats)
+        runs.append(score("glossy_planes", name, seconds, image, reference, directory, mask,
+                          passes_seconds=stats.get("total_seconds")))
+        shown[name] = image
+        done += 1
+        if progress:
+            progress(f"glossy_planes {name}: {seconds * 1000:.0f} ms", done / steps)
+    for spp in spp_sweep if mitsuba is not None else []:
+        image, seconds = warm_time(lambda: mitsuba(spp, 7), 1 if spp > 64 else repeats)
+        runs.append(score("mitsuba", f"spp={spp}", seconds, image, reference, directory, mask))
+        shown.setdefault(f"mitsuba spp={spp}", image)
+        done += 1
+        if progress:
+            progress(f"mitsuba spp={spp}: {seconds:.2f} s", done / steps)
+    image_io.write_png(os.path.join(directory, "images", "reference.png"), reference)
+    pick = [n for n in ("default",) if n in shown] + [k for k in shown if k.startswith("mitsuba")][-1:]
+    strip = [reference] + [shown[k] for k in pick]
+    best = next((r for r in runs if r.method == "glossy_planes" and r.setting == "default"), None)
+    labels = ["Mitsuba reference"] + [f"Glossy Planes {k}" if not k.startswith("mitsuba") else k
+                                      for k in pick]
+    if best is not None:
+        strip.append(image_io.read_png_linear(os.path.join(directory, best.extra["error_map"]))[..., :3])
+        labels.append("FLIP error (default)")
+    image_io.side_by_side_png(os.path.join(directory, "side_by_side.png"), strip, labels)
+    meta = dict(meta, side_by_side="side_by_side.png", reference_image="images/reference.png")
+    return write_report(directory, runs, meta)

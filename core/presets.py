@@ -1,0 +1,34 @@
+"""Quality presets: the sweep the comparison and the benchmark run, from draft to high.
+
+ψ is given in image pixels (multiples of the default one-pixel footprint), d_pix in pixels."""
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Dict, List, Tuple
+
+from .planning import Settings
+
+# name: (d_pix, psi in pixels, max_rays, max_planes, mode, per_vertex, supersample)
+PRESETS: Dict[str, Tuple] = {
+    "draft":   (16.0, 4.0, 16, 8, "FUSED", False, 1),
+    "low":     (8.0, 2.0, 32, 16, "FUSED", False, 1),
+    "default": (4.0, 1.0, 64, 32, "FUSED", False, 1),
+    "high":    (2.0, 0.5, 128, 64, "FUSED", False, 2),
+    "multipass": (4.0, 1.0, 64, 32, "MULTIPASS", False, 1),
+    "paper_per_vertex": (4.0, 1.0, 64, 32, "MULTIPASS", True, 1),
+}
+SWEEP = ["draft", "low", "default", "high"]
+EXTRA = ["multipass", "paper_per_vertex"]
+
+
+def preset(name: str, base: Settings, pixel_angle: float):
+    """(Settings, mode, supersample) for a preset, on top of `base` (lobe cutoff and caps
+    the user set stay)."""
+    d_pix, psi_px, rays, planes, mode, per_vertex, ss = PRESETS[name]
+    s = replace(base, d_pix=d_pix, psi=psi_px * pixel_angle, max_rays=rays, max_planes=planes,
+                per_vertex=per_vertex)
+    return s, mode, ss
+
+
+def names(include_extra=True) -> List[str]:
+    return SWEEP + (EXTRA if include_extra else [])

@@ -1,0 +1,99 @@
+"""The render-vs-Mitsuba comparison for a Blender scene: export, reference (cached by the
+exported scene's hash), our presets, Mitsuba's spp sweep, report. Shared by the Compare
+operator and tools/cli.py."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+
+import numpy as np
+
+from ..core import comparison, image_io, presets as presets_mod
+from . import pipeline, scene_reader
+
+DEFAULT_SPP_SWEEP = (1, 2, 4, 8, 16, 32, 64, 128, 256)
+
+
+def mitsuba_or_fail():
+    from ..groundtruth import reference
+    ok, message = reference.mitsuba_status()
+    if not ok:
+        raise pipeline.RenderFailed(message)
+    return reference
+
+
+def export(scene, depsgraph, directory: str, spp: int = 256):
+    """Scene arrays → Mitsuba scene files; RenderFailed with a message on bad input."""
+    from ..groundtruth.mitsuba_scene import export_scene
+    try:
+        arrays = scene_reader.read_scene(scene, depsgraph)
+    except scene_reader.SceneError as exc:
+        raise pipeline.RenderFailed(str(exc)) from exc
+    try:
+        return arrays, export_scene(arrays, directory, spp=spp)
+    except OSError as exc:
+        raise pipeline.RenderFailed(f"cannot export to '{directory}': {exc}") from exc
+
+
+def cached_reference(reference, scene_dir: str, cache_dir: str, spp: int, seed: int, progress=None):
+    """A reference render, read back from cache_dir when this exact scene was rendered at
+    this spp and seed before."""
+    key = reference.scene_hash(scene_dir)[:16]
+    path = os.path.join(cache_dir, f"reference_{key}_spp{spp}_seed{seed}.pfm")
+    if os.path.exists(path):
+        return image_io.read_pfm(path), True
+    img = reference.render_reference(scene_dir, spp, seed=seed, progress=progress)
+    os.makedirs(cache_dir, exist_ok=True)
+    image_io.write_pfm(path, img)
+    return img, False
+
+
+def compare(scene, depsgraph, directory: str, reference_spp: int = 1024,
+            spp_sweep=DEFAULT_SPP_SWEEP, preset_names=None, repeats: int = 3, progress=None):
+    """Run the whole comparison into `directory`; returns the report paths."""
+    reference = mitsuba_or_fail()
+    directory = os.path.abspath(directory)
+    scene_dir = os.path.join(directory, "mitsuba_scene")
+    say = progress or (lambda text, fraction: None)
+    say("exporting the Mitsuba scene", 0.0)
+    arrays, _ = export(scene, depsgraph, scene_dir)
+    t0 = time.perf_counter()
+    ref, cached = cached_reference(reference, scene_dir, os.path.join(directory, "cache"),
+                                   reference_spp, 0, lambda d, n: say(f"reference {d}/{n} spp", 0.05))
+    ref_seconds = time.perf_counter() - t0
+    say("second reference (noise estimate)", 0.1)
+    ref2, _ = cached_reference(reference, scene_dir, os.path.join(directory, "cache"),
+                               reference_spp, 1)
+    noise = comparison.reference_noise(ref, ref2)
+    pipeline.ensure_gpu_context(scene)
+    base = pipeline.settings_for(scene)
+    pixel = arrays.camera.fov_y / arrays.camera.height
+    names = list(preset_names or presets_mod.names())
+    mask_holder = {}
+
+    def fast(name):
+        settings, mode, ss = presets_mod.preset(name, base, pixel)
+        rgba, stats, mask = pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True)
+        mask_holder.setdefault("mask", mask)
+        return rgba, stats
+
+    fast("default")                              # the reflector mask for the metrics
+    reference.warm_up(scene_dir)
+
+    def mitsuba(spp, seed):
+        return reference.render_reference(scene_dir, spp, seed=seed)
+
+    meta = {
+        "scene": scene.name, "resolution": [arrays.camera.width, arrays.camera.height],
+        "reference_spp": reference_spp, "reference_seconds": None if cached else round(ref_seconds, 3),
+        "reference_cached": cached, "reference_noise": noise,
+        "mitsuba_variant": reference.variant_used(scene_dir),
+        "presets": {n: dict(zip(("d_pix", "psi_pixels", "max_rays", "max_planes", "mode",
+                                 "per_vertex", "supersample"), presets_mod.PRESETS[n])) for n in names},
+        "timing": f"warm wall clock, median of {repeats} after one untimed run",
+    }
+    return comparison.run(directory, ref, fast, names, mitsuba, list(spp_sweep), meta,
+                          mask=mask_holder.get("mask"), repeats=repeats,
+                          progress=lambda text, f: say(text, 0.15 + 0.85 * f))

@@ -1,0 +1,142 @@
+"""Glossy Planes from the command line (plain Python with the bpy wheel, or
+`blender -b --python tools/cli.py -- ARGS`).
+
+  python tools/cli.py render  --demo | --blend FILE.blend  --out image.png|.exr [--preset NAME]
+  python tools/cli.py export  --demo | --blend FILE.blend  --out DIR
+  python tools/cli.py compare --demo | --blend FILE.blend  --out DIR [--reference-spp N] [--max-spp N]
+  python tools/cli.py demo    --out DIR        (render + comparison of the built-in demo scene)
+"""
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
+
+
+def progress_line(text, fraction):
+    sys.stderr.write(f"\r[{fraction * 100:5.1f}%] {text[:70]:<70}")
+    sys.stderr.flush()
+    if fraction >= 1.0:
+        sys.stderr.write("\n")
+
+
+def open_scene(args):
+    import bpy
+    if getattr(args, "blend", None):
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(args.blend))
+    else:
+        bpy.ops.wm.read_homefile(use_empty=True)
+        from glossy_planes.operators.demo_scene import build_demo_scene
+        build_demo_scene((args.resolution, args.resolution), shine=args.shine)
+    return bpy.context.scene
+
+
+def apply_preset(scene, name):
+    """Write a preset into the scene's settings (ψ in pixels becomes radians for this camera;
+    the preset's supersampling is a comparison option and is not stored)."""
+    from glossy_planes.core import presets
+    from glossy_planes.operators.scene_reader import read_camera
+    d_pix, psi_px, rays, planes, mode, per_vertex, _ = presets.PRESETS[name]
+    s = scene.glossy_planes
+    s.d_pix, s.max_rays, s.max_planes, s.mode, s.per_vertex = d_pix, rays, planes, mode, per_vertex
+    cam = read_camera(scene)
+    s.psi = 0.0 if psi_px == 1.0 else psi_px * cam.fov_y / cam.height
+
+
+def cmd_render(args):
+    import bpy
+    scene = open_scene(args)
+    apply_preset(scene, args.preset)
+    t0 = time.perf_counter()
+    result = bpy.ops.glossy_planes.render(filepath=os.path.abspath(args.out))
+    stats = json.loads(scene.glossy_planes.last_stats_json)
+    from glossy_planes.core.stats import summary_lines
+    for line in summary_lines(stats):
+        print("  " + line)
+    print(f"{result} {args.out} in {time.perf_counter() - t0:.2f} s")
+    return 0 if result == {"FINISHED"} else 1
+
+
+def cmd_export(args):
+    import bpy
+    open_scene(args)
+    result = bpy.ops.glossy_planes.export_mitsuba(directory=os.path.abspath(args.out))
+    return 0 if result == {"FINISHED"} else 1
+
+
+def cmd_compare(args):
+    import bpy
+    scene = open_scene(args)
+    from glossy_planes.operators import compare_run, pipeline
+    sweep = [s for s in compare_run.DEFAULT_SPP_SWEEP if s <= args.max_spp]
+    try:
+        paths = compare_run.compare(scene, bpy.context.evaluated_depsgraph_get(), args.out,
+                                    reference_spp=args.reference_spp, spp_sweep=sweep,
+                                    repeats=args.repeats, progress=progress_line)
+    except pipeline.RenderFailed as exc:
+        print(f"\nerror: {exc}", file=sys.stderr)
+        return 1
+    progress_line("done", 1.0)
+    with open(paths["json"], encoding="utf-8") as f:
+        report = json.load(f)
+    for r in report["runs"]:
+        print(f"  {r['method']:<14} {r['setting']:<18} {r['seconds']:8.3f} s  FLIP {r['flip']:.4f}"
+              f"  relMSE {r['relmse']:.5f}")
+    print("report:", paths["md"])
+    return 0
+
+
+def cmd_demo(args):
+    os.makedirs(args.out, exist_ok=True)
+    args.blend = None
+    ns = argparse.Namespace(**vars(args))
+    ns.out = os.path.join(args.out, "demo_glossy_planes.png")
+    ns.preset = "default"
+    if cmd_render(ns):
+        return 1
+    ns.out = args.out
+    return cmd_compare(ns)
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if "--" in argv:
+        argv = argv[argv.index("--") + 1:]
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    def scene_args(p, with_blend=True):
+        if with_blend:
+            g = p.add_mutually_exclusive_group(required=True)
+            g.add_argument("--blend", help="a .blend file to open")
+            g.add_argument("--demo", action="store_true", help="build the built-in demo scene")
+        p.add_argument("--resolution", type=int, default=512, help="demo scene resolution")
+        p.add_argument("--shine", type=float, default=200.0, help="demo floor's Phong exponent")
+        p.add_argument("--out", required=True)
+
+    import addon_loader
+    addon_loader.load()
+    from glossy_planes.core import presets
+    p = sub.add_parser("render")
+    scene_args(p)
+    p.add_argument("--preset", default="default", choices=presets.names())
+    p.set_defaults(fn=cmd_render)
+    p = sub.add_parser("export")
+    scene_args(p)
+    p.set_defaults(fn=cmd_export)
+    for name, fn in (("compare", cmd_compare), ("demo", cmd_demo)):
+        p = sub.add_parser(name)
+        scene_args(p, with_blend=name == "compare")
+        p.add_argument("--reference-spp", type=int, default=1024)
+        p.add_argument("--max-spp", type=int, default=256)
+        p.add_argument("--repeats", type=int, default=3)
+        p.set_defaults(fn=fn)
+    args = ap.parse_args(argv)
+    return args.fn(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
