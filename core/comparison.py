@@ -17,6 +17,7 @@ from typing import Callable, Dict, List, Optional, Sequence
 import numpy as np
 
 from . import image_io, metrics
+from .presets import method_for
 from .report import Run, write_report
 
 
@@ -66,7 +67,7 @@ def run(directory: str, reference: np.ndarray, fast: Callable, presets: Sequence
     shown = {}
     for name in presets:
         (image, stats), seconds = warm_time(lambda: fast(name), repeats)
-        runs.append(score("glossy_planes", name, seconds, image, reference, directory, mask,
+        runs.append(score(method_for(name), name, seconds, image, reference, directory, mask,
                           passes_seconds=stats.get("total_seconds")))
         shown[name] = image
         done += 1
@@ -82,7 +83,7 @@ def run(directory: str, reference: np.ndarray, fast: Callable, presets: Sequence
     image_io.write_png(os.path.join(directory, "images", "reference.png"), reference)
     pick = [n for n in ("default",) if n in shown] + [k for k in shown if k.startswith("mitsuba")][-1:]
     strip = [reference] + [shown[k] for k in pick]
-    best = next((r for r in runs if r.method == "glossy_planes" and r.setting == "default"), None)
+    best = next((r for r in runs if r.setting == "default"), None)
     labels = ["Mitsuba reference"] + [f"Glossy Planes {k}" if not k.startswith("mitsuba") else k
                                       for k in pick]
     if best is not None:

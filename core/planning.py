@@ -146,7 +146,9 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
         keep &= triangles_in_frustum(np.where(finite[:, None, None], tris, 0.0), cam)
         if not keep.any():
             continue
-        st, sn = subdivide_large(tris[keep], cn[keep], bv.radius)
+        # A quarter of λ: the mirror image of a patch may be magnified a few times on the
+        # plane, and all three of a triangle's rays must land on the 2λ square.
+        st, sn = subdivide_large(tris[keep], cn[keep], bv.radius / 4, max_level=8)
         v = st - cam.eye
         v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
         r = mirror(v, sn)

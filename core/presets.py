@@ -32,3 +32,8 @@ def preset(name: str, base: Settings, pixel_angle: float):
 
 def names(include_extra=True) -> List[str]:
     return SWEEP + (EXTRA if include_extra else [])
+
+
+def method_for(name: str) -> str:
+    """Report method of a preset: the fused sweep is one curve, each other mode its own."""
+    return "glossy_planes" if name in SWEEP else f"glossy_planes_{name}"

@@ -258,7 +258,7 @@ def write_csv(path, runs: Sequence[Run]) -> str:
 
 
 def _speedup_table(groups: Dict[str, List[Run]], metric: str) -> List[str]:
-    others = [m for m in groups if m != OURS]
+    others = [m for m in groups if not m.startswith(OURS)]
     if OURS not in groups or not others:
         return []
     lines = [f"## Equal-error speed-up ({metric})", "",
@@ -339,16 +339,17 @@ def plot_error_vs_time(path, runs: Sequence[Run], title: Optional[str] = None,
             if not pts:
                 continue
             xs, ys, names = zip(*pts)
-            ours = method == OURS
-            ax.plot(xs, ys, marker=markers[i % len(markers)], linestyle="-",
-                    linewidth=2.2 if ours else 1.4, markersize=7 if ours else 5,
-                    color="C3" if ours else _OTHER_COLOURS[i % len(_OTHER_COLOURS)], label=method,
-                    zorder=3 if ours else 2)
+            ours = method.startswith(OURS)
+            main = method == OURS
+            ax.plot(xs, ys, marker=markers[i % len(markers)], linestyle="-" if len(xs) > 1 else "none",
+                    linewidth=2.2 if main else 1.4, markersize=7 if ours else 5,
+                    color="C3" if main else ("C1" if ours else _OTHER_COLOURS[i % len(_OTHER_COLOURS)]),
+                    label=method, zorder=3 if ours else 2)
             plotted = True
             if ours:
                 for x, y, n in zip(xs, ys, names):
                     ax.annotate(str(n), (x, y), textcoords="offset points", xytext=(5, 5),
-                                fontsize=8, color="C3")
+                                fontsize=8, color="C3" if main else "C1")
         if plotted:
             ax.set_xscale("log")
             ax.set_yscale("log")

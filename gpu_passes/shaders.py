@@ -241,10 +241,17 @@ void main()
   vec4 slab = texelFetch(layers, ivec2(0, layer_index), 0);
   float qd = dot(q, rbar);
   float tm = 0.5 * (slab.x + slab.y) - dot(pos - c, rbar);
-  vec2 uv = vec2(-1.0);
+  vec3 d = pos - c;
+  vec2 puv = vec2(dot(d, u), dot(d, v)) * head.z + 0.5;
+  vec2 quv = vec2(dot(q, u), dot(q, v));
+  vec2 uv;
   if (qd > 1e-6 && tm > 0.0) {
-    vec3 x = pos + (tm / qd) * q - c;
-    uv = vec2(dot(x, u), dot(x, v)) * head.z + 0.5;
+    uv = puv + (tm / qd) * quv * head.z;
+  }
+  else {
+    /* The ray never meets this plane: clamp to the border it heads for (the paper's
+     * "miss" case), so the interpolation does not sweep across the texture. */
+    uv = puv + quv * (1e4 / max(length(quv), 1e-12));
   }
   slab_uv = clamp(uv, vec2(0.0), vec2(1.0));
   wpos = pos;

@@ -61,7 +61,7 @@ def compare(scene, depsgraph, directory: str, reference_spp: int = 1024,
     arrays, _ = export(scene, depsgraph, scene_dir)
     t0 = time.perf_counter()
     ref, cached = cached_reference(reference, scene_dir, os.path.join(directory, "cache"),
-                                   reference_spp, 0, lambda d, n: say(f"reference {d}/{n} spp", 0.05))
+                                   reference_spp, 0, lambda d, n, sec: say(f"reference {d}/{n} spp, {sec:.1f} s", 0.05))
     ref_seconds = time.perf_counter() - t0
     say("second reference (noise estimate)", 0.1)
     ref2, _ = cached_reference(reference, scene_dir, os.path.join(directory, "cache"),
