@@ -456,6 +456,34 @@ def _check_writable(directory: str) -> None:
                               % (directory, e.strerror)) from e
 
 
+MANIFEST = "glossy_planes_export.json"
+
+
+def _check_not_foreign(directory: str, planned: List[str]) -> None:
+    """Refuse to replace a file this exporter did not write before (the manifest of the last
+    export into DIR lists what it wrote)."""
+    import json
+    own = set()
+    try:
+        with open(os.path.join(directory, MANIFEST), encoding="utf-8") as f:
+            own = set(json.load(f).get("files", []))
+    except (OSError, ValueError):
+        pass
+    foreign = [rel for rel in planned
+               if os.path.exists(os.path.join(directory, rel)) and rel not in own]
+    if foreign:
+        raise FileExistsError(17, "Mitsuba export: %s already exist(s) in %r and were not written "
+                              "by Glossy Planes; choose another directory"
+                              % (", ".join(foreign[:3]), directory))
+
+
+def _write_manifest(directory: str, written: List[str]) -> None:
+    import json
+    rel = sorted(os.path.relpath(p, directory).replace(os.sep, "/") for p in written)
+    _atomic_write(os.path.join(directory, MANIFEST),
+                  json.dumps({"files": rel}, indent=1).encode("utf-8"))
+
+
 def export_scene(scene: SceneArrays, directory, spp: int = 256) -> Dict:
     """Write DIR/scene.xml, DIR/meshes/*.ply, DIR/textures/*.pfm, DIR/phong_plugin.py and
     DIR/render_groundtruth.py. Only those files are replaced; nothing else is touched.
@@ -471,6 +499,10 @@ def export_scene(scene: SceneArrays, directory, spp: int = 256) -> Dict:
     mesh_names = safe_names([m.name for m in meshes])
     tex_names = safe_names([(m.texture_name or m.name + "_tex") for m in meshes]
                            + [scene.world.envmap_name or "world"])
+    planned = ["scene.xml", "phong_plugin.py", "render_groundtruth.py"]
+    planned += ["meshes/%s.ply" % n for n in mesh_names]
+    planned += ["textures/%s.pfm" % n for n in tex_names]
+    _check_not_foreign(directory, planned)
     written: List[str] = []
     plys: List[Optional[str]] = []
     texs: List[Optional[str]] = []
@@ -517,6 +549,7 @@ def export_scene(scene: SceneArrays, directory, spp: int = 256) -> Dict:
     except OSError:
         pass
     written += [plugin, script]
+    _write_manifest(directory, written)
     return {"directory": directory, "scene": scene_path, "meshes": mesh_paths,
             "textures": tex_paths,
             "envmap": os.path.join(directory, env_rel) if env_rel else None,

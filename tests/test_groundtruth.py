@@ -519,6 +519,14 @@ def test_export_only_replaces_own_files(tmp_path):
     assert (d / "meshes" / "other.ply").read_text() == "keep me too"
     names = {os.path.relpath(p, d) for p in info["files"]}
     assert names == {"scene.xml", "meshes/q.ply", "phong_plugin.py", "render_groundtruth.py"}
+    assert (d / ms.MANIFEST).exists()
+    # a scene.xml it did not write is not replaced
+    other = tmp_path / "theirs"
+    other.mkdir()
+    (other / "scene.xml").write_text("<scene/>")
+    with pytest.raises(FileExistsError, match="not written by Glossy Planes"):
+        ms.export_scene(sc, other)
+    assert (other / "scene.xml").read_text() == "<scene/>"
     assert not [f for f in os.listdir(d) if f.startswith(".gp_")]
 
 

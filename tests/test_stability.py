@@ -1,0 +1,379 @@
+"""Issue 4's matrix: stiff and extreme cases finish with a finite image or cancel with a clear
+ERROR; bad input changes nothing; repeated renders keep memory flat."""
+import gc
+import hashlib
+import json
+import math
+import os
+import resource
+import stat
+
+import numpy as np
+import pytest
+
+from blender_helpers import image_rgba, mirror_pixel, render
+
+
+def render_or_error(**kw):
+    """(image, stats, None) on success, (None, None, message) on a clean cancel."""
+    import bpy
+    try:
+        res = bpy.ops.glossy_planes.render(**kw)
+    except RuntimeError as exc:           # ERROR reports surface as RuntimeError in background
+        return None, None, str(exc)
+    assert res == {"FINISHED"}
+    img = image_rgba()
+    assert np.all(np.isfinite(img)), "non-finite pixels"
+    return img, json.loads(bpy.context.scene.glossy_planes.last_stats_json), None
+
+
+def small_demo(bpy, size=64, **kw):
+    bpy.ops.wm.read_homefile(use_empty=True)
+    from glossy_planes.operators.demo_scene import build_demo_scene
+    return build_demo_scene((size, size), **kw)
+
+
+# ------------------------------------------------------------------------------- lobes
+@pytest.mark.parametrize("shine", [0.0, 1.0, 5.0, 1e3, 1e5, 1e7])
+def test_lobe_extremes(bpy_empty, shine):
+    small_demo(bpy_empty, shine=shine)
+    img, stats, err = render_or_error()
+    assert err is None, err
+    rays = stats["reflectors"][0]["rays"]
+    if shine >= 1e5:
+        assert rays == 1                 # narrower than one ray spacing: the mirror ray alone
+    assert img[..., :3].max() > 0.0
+
+
+@pytest.mark.parametrize("phi", [0.0, math.radians(179.0)])
+def test_phi_limits(bpy_empty, phi):
+    scene = small_demo(bpy_empty, shine=5.0)
+    scene.glossy_planes.phi = phi
+    img, stats, err = render_or_error()
+    assert err is None, err
+    assert stats["reflectors"][0]["half_angle"] <= math.pi / 2 + 1e-9
+
+
+# ---------------------------------------------------------------------- ray geometry
+def test_grazing_view(bpy_empty):
+    scene = small_demo(bpy_empty)
+    cam = scene.camera
+    cam.location = (0.3, -6.0, 0.02)
+    cam.rotation_euler = (math.radians(89.9), 0, 0)
+    img, stats, err = render_or_error()
+    assert err is None, err
+
+
+def test_camera_inside_target_box(bpy_empty):
+    scene = small_demo(bpy_empty)
+    scene.camera.location = bpy_empty.data.objects["BlueBox"].location
+    img, stats, err = render_or_error()
+    assert err is None, err
+
+
+def test_eye_on_reflector(bpy_empty):
+    scene = small_demo(bpy_empty)
+    scene.camera.location.z = 0.0
+    img, stats, err = render_or_error()
+    assert err is None, err
+
+
+def test_target_cutting_through_reflector(bpy_empty):
+    scene = small_demo(bpy_empty)
+    red = bpy_empty.data.objects["RedBox"]
+    red.location.z = 0.0                 # half below the floor, touching it along a band
+    img, stats, err = render_or_error()
+    assert err is None, err
+    by = {t["name"]: t for t in stats["targets"]}
+    assert not by["RedBox"]["skipped"]
+
+
+def test_flat_and_huge_and_coincident_targets(bpy_empty):
+    scene = small_demo(bpy_empty)
+    bpy = bpy_empty
+    bpy.ops.mesh.primitive_plane_add(size=1.0, location=(-1.5, 1.0, 0.7))
+    flat = bpy.context.active_object
+    flat.name = "FlatCard"
+    flat.rotation_euler = (math.radians(90), 0, 0)
+    flat.glossy_planes.role = "TARGET"
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=bpy.data.objects["RedBox"].location)
+    twin = bpy.context.active_object
+    twin.scale = bpy.data.objects["RedBox"].scale
+    twin.glossy_planes.role = "TARGET"
+    img, stats, err = render_or_error()
+    assert err is None, err
+    # a target far larger than the view
+    bpy.ops.mesh.primitive_cube_add(size=200.0, location=(0, 150, 50))
+    bpy.context.active_object.glossy_planes.role = "TARGET"
+    img, stats, err = render_or_error()
+    assert err is None, err
+
+
+# ------------------------------------------------------------------------------ scale
+@pytest.mark.parametrize("scale,offset", [(1e-4, 0.0), (1e4, 0.0), (1.0, 1e5)])
+def test_scaled_and_translated_scene_matches(bpy_empty, scale, offset):
+    small_demo(bpy_empty, size=96)
+    base, _, err = render_or_error()
+    assert err is None
+    small_demo(bpy_empty, size=96, scale=scale, offset=(offset, -offset, offset * 0.5))
+    moved, stats, err = render_or_error()
+    assert err is None, err
+    diff = np.abs(moved[..., :3] - base[..., :3])
+    # Tolerance: float32 on the GPU relative to the camera; 0.5% of pixels may flip at
+    # silhouettes (a rasterisation tie), the rest agrees to 1e-3 on average.
+    assert np.mean(diff.max(axis=2) > 0.05) < 0.005, np.mean(diff.max(axis=2) > 0.05)
+    assert diff.mean() < 1e-3, diff.mean()
+
+
+# ------------------------------------------------------------------------------ meshes
+def _mesh_object(bpy, name, verts, faces, location=(0, 1.0, 0.6), role="TARGET"):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(verts, [], faces)
+    ob = bpy.data.objects.new(name, me)
+    ob.location = location
+    bpy.context.scene.collection.objects.link(ob)
+    ob.glossy_planes.role = role
+    return ob
+
+
+def test_degenerate_meshes(bpy_empty):
+    small_demo(bpy_empty)
+    bpy = bpy_empty
+    v = [(0, 0, 0), (0.5, 0, 0), (0.5, 0, 0.5), (0, 0, 0.5), (0.25, 0, 0.9)]
+    _mesh_object(bpy, "Degenerate", v + [(1, 0, 0), (1, 0, 0)],
+                 [(0, 1, 2), (0, 1, 2), (1, 5, 6), (0, 0, 1)], location=(-1.5, 1, 0.2))   # duplicate, zero-area
+    _mesh_object(bpy, "NGon", v, [(0, 1, 2, 4, 3)], location=(1.8, 1, 0.2))                # n-gon, open
+    _mesh_object(bpy, "OneTri", v[:3], [(0, 1, 2)], location=(-0.8, 2.5, 0.1))
+    _mesh_object(bpy, "Empty", [], [], location=(0, 0, 0))
+    _mesh_object(bpy, "NonManifold", v + [(0.25, 0.3, 0.25)], [(0, 1, 2), (0, 1, 5), (0, 1, 3)],
+                 location=(1.2, 2.5, 0.3))
+    img, stats, err = render_or_error()
+    assert err is None, err
+    by = {t["name"]: t for t in stats["targets"]}
+    assert by["Empty"]["skipped"] and by["Empty"]["reason"] == "empty mesh"
+
+
+def test_nan_and_zero_normals_in_arrays(addon):
+    """Corrupt normals can only come from arrays (Blender never hands them out): the planner
+    falls back to face normals and the GPU pass stays finite."""
+    import bpy
+    from glossy_planes.operators import pipeline, scene_reader
+    small_demo(bpy)
+    arrays = scene_reader.read_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get())
+    floor = arrays.reflectors[0]
+    floor.normals[::7] = np.nan
+    floor.normals[1::7] = 0.0
+    pipeline.ensure_gpu_context(bpy.context.scene)
+    rgba, stats = pipeline.render_arrays(arrays, pipeline.settings_for(bpy.context.scene), "FUSED")
+    assert np.all(np.isfinite(rgba))
+
+
+def test_million_triangles(bpy_empty):
+    import time
+    small_demo(bpy_empty, size=64)
+    bpy = bpy_empty
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=708, y_subdivisions=708, size=1.0, location=(-1.6, 1.2, 0.8))
+    grid = bpy.context.active_object
+    grid.rotation_euler = (math.radians(80), 0, 0)
+    grid.glossy_planes.role = "TARGET"
+    t0 = time.perf_counter()
+    img, stats, err = render_or_error()
+    seconds = time.perf_counter() - t0
+    assert err is None, err
+    assert len(grid.data.polygons) * 2 >= 1_000_000
+    print(f"1M-triangle target: {seconds:.1f} s, peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+    assert seconds < 120
+
+
+# ------------------------------------------------------------------------- parameters
+def test_parameter_limits(bpy_empty):
+    scene = small_demo(bpy_empty)
+    s = scene.glossy_planes
+    s.d_pix = 1e-3
+    s.max_planes = 12
+    img, stats, err = render_or_error()
+    assert err is None and all(t["planes_capped"] for t in stats["targets"] if not t["skipped"])
+    s.d_pix = 4.0
+    s.psi = 1e-7
+    img, stats, err = render_or_error()
+    assert err is None and all(t["texture_clamped"] for t in stats["targets"] if not t["skipped"])
+    s.psi = 0.0
+    s.max_rays = 1
+    img, stats, err = render_or_error()
+    assert err is None and stats["reflectors"][0]["rays"] == 1
+
+
+def test_resolution_limits(bpy_empty):
+    scene = small_demo(bpy_empty)
+    scene.render.resolution_x = scene.render.resolution_y = 1
+    img, stats, err = render_or_error()
+    assert err is None and img.shape[:2] == (1, 1)
+    scene.render.resolution_x = scene.render.resolution_y = 8192
+    scene.glossy_planes.max_rays = 1
+    scene.glossy_planes.max_planes = 4
+    img, stats, err = render_or_error()
+    # llvmpipe allocates it: a finished, finite 8192² image, or a clear allocation error
+    assert (err is None and img.shape[:2] == (8192, 8192)) or "cannot allocate" in err
+    del img
+    gc.collect()
+
+
+# -------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("case,needle", [
+    ("no_camera", "no camera"), ("ortho", "only perspective"), ("no_reflector", "no visible reflector"),
+    ("no_target", "no visible target"), ("non_mesh_role", "only geometry"),
+])
+def test_bad_input_cancels_clearly(bpy_empty, case, needle):
+    scene = small_demo(bpy_empty)
+    bpy = bpy_empty
+    if case == "no_camera":
+        scene.camera = None
+    elif case == "ortho":
+        scene.camera.data.type = "ORTHO"
+    elif case == "no_reflector":
+        bpy.data.objects["Floor"].glossy_planes.role = "NONE"
+    elif case == "no_target":
+        for n in ("RedBox", "BlueBox"):
+            bpy.data.objects[n].glossy_planes.role = "NONE"
+    elif case == "non_mesh_role":
+        scene.camera.glossy_planes.role = "TARGET"
+    img, stats, err = render_or_error()
+    assert err is not None and needle in err, err
+
+
+def test_disabled_collection_and_hidden_objects_are_ignored(bpy_empty):
+    scene = small_demo(bpy_empty)
+    bpy = bpy_empty
+    coll = bpy.data.collections.new("Off")
+    scene.collection.children.link(coll)
+    red = bpy.data.objects["RedBox"]
+    for c in red.users_collection:
+        c.objects.unlink(red)
+    coll.objects.link(red)
+    bpy.context.view_layer.layer_collection.children["Off"].exclude = True
+    bpy.data.objects["BlueBox"].hide_render = True
+    img, stats, err = render_or_error()
+    assert err is not None and "no visible target" in err
+
+
+# --------------------------------------------------------------------------- nothing lost
+def snapshot(bpy):
+    """Everything a render, export or compare must leave as it was."""
+    h = hashlib.sha256()
+    for ob in sorted(bpy.data.objects, key=lambda o: o.name):
+        h.update(ob.name.encode())
+        h.update(np.array(ob.matrix_world, np.float64).tobytes())
+        h.update(repr([(m.name, m.type) for m in ob.modifiers]).encode())
+        h.update(repr((ob.select_get(), ob.hide_render, ob.glossy_planes.role, ob.glossy_planes.shine)).encode())
+        if ob.type == "MESH":
+            co = np.empty(len(ob.data.vertices) * 3, np.float32)
+            ob.data.vertices.foreach_get("co", co)
+            h.update(co.tobytes())
+            h.update(str(len(ob.data.polygons)).encode())
+    for mat in sorted(bpy.data.materials, key=lambda m: m.name):
+        for node in mat.node_tree.nodes if mat.node_tree else []:
+            for sock in node.inputs:
+                if hasattr(sock, "default_value"):
+                    try:
+                        h.update(repr(tuple(sock.default_value)).encode())
+                    except TypeError:
+                        h.update(repr(sock.default_value).encode())
+    h.update(repr(sorted(i.name for i in bpy.data.images if i.name != "Glossy Planes")).encode())
+    r = bpy.context.scene.render
+    h.update(repr((r.engine, r.resolution_x, r.resolution_y, r.resolution_percentage, r.filepath,
+                   r.image_settings.file_format)).encode())
+    return h.hexdigest()
+
+
+def test_nothing_changes(bpy_empty, tmp_path, monkeypatch):
+    import bpy
+    scene = small_demo(bpy_empty, size=48)
+    bpy.ops.object.modifier_add(type="BEVEL")            # the active object: BlueBox
+    bpy.data.objects["RedBox"].select_set(True)
+    before = snapshot(bpy)
+    render_or_error()
+    assert snapshot(bpy) == before
+    bpy.ops.glossy_planes.export_mitsuba(directory=str(tmp_path / "export"))
+    assert snapshot(bpy) == before
+    bpy.ops.glossy_planes.compare(directory=str(tmp_path / "cmp"), reference_spp=16, max_spp=4, repeats=1)
+    assert snapshot(bpy) == before
+    report = json.loads((tmp_path / "cmp" / "report.json").read_text())
+    methods = {r["method"] for r in report["runs"]}
+    assert {"glossy_planes", "mitsuba"} <= methods
+    for r in report["runs"]:
+        assert set(("method", "setting", "seconds", "rmse", "relmse", "psnr", "flip")) <= set(r)
+        assert r["seconds"] > 0 and math.isfinite(r["flip"])
+    for name in ("report.md", "error_vs_time.csv", "error_vs_time.png", "side_by_side.png"):
+        assert (tmp_path / "cmp" / name).stat().st_size > 0
+    # a second compare reuses the cached reference
+    bpy.ops.glossy_planes.compare(directory=str(tmp_path / "cmp"), reference_spp=16, max_spp=1, repeats=1)
+    again = json.loads((tmp_path / "cmp" / "report.json").read_text())
+    assert again["meta"]["reference_cached"] is True
+
+
+def test_render_operators_push_no_undo_step(addon):
+    import bpy
+    for op in (addon.operators.render_op.GLOSSY_PLANES_OT_render,
+               addon.operators.export_op.GLOSSY_PLANES_OT_export_mitsuba,
+               addon.operators.compare_op.GLOSSY_PLANES_OT_compare):
+        assert "UNDO" not in op.bl_options
+
+
+def test_repeated_renders_keep_memory_flat(bpy_empty):
+    import gpu
+    small_demo(bpy_empty, size=48)
+    for _ in range(10):
+        render_or_error()
+    gc.collect()
+
+    def rss_mb():
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+
+    def gpu_objects():
+        return sum(1 for o in gc.get_objects()
+                   if isinstance(o, (gpu.types.GPUOffScreen, gpu.types.GPUTexture, gpu.types.GPUBatch,
+                                     gpu.types.GPUFrameBuffer)))
+    start, objs = rss_mb(), gpu_objects()
+    for _ in range(100):
+        render_or_error()
+    gc.collect()
+    grown = rss_mb() - start
+    # Bound: 30 MB over 100 renders of 48×48 (each allocates ~1 MB of GPU buffers and frees them).
+    assert grown < 30, f"resident memory grew {grown:.1f} MB over 100 renders"
+    assert gpu_objects() == objs
+
+
+# ---------------------------------------------------------------------- export corner cases
+def test_export_names_paths_and_existing_files(bpy_empty, tmp_path):
+    import bpy
+    small_demo(bpy_empty, size=32)
+    bpy.data.objects["RedBox"].name = 'a/b\\..<"q">&Würfel'
+    odd = tmp_path / "dir with spaces & ünïcode"
+    foreign = odd / "notes.txt"
+    odd.mkdir()
+    foreign.write_text("mine")
+    assert bpy.ops.glossy_planes.export_mitsuba(directory=str(odd)) == {"FINISHED"}
+    assert foreign.read_text() == "mine"
+    files = sorted(p.name for p in (odd / "meshes").iterdir())
+    assert all("/" not in f and "\\" not in f and ".." not in f for f in files)
+    import xml.etree.ElementTree as ET
+    ET.parse(odd / "scene.xml")                           # escaped: it parses
+    assert bpy.ops.glossy_planes.export_mitsuba(directory=str(odd)) == {"FINISHED"}   # over its own files
+    blocked = tmp_path / "blocked"
+    blocked.write_text("a file, not a directory")
+    with pytest.raises(RuntimeError, match="cannot export"):
+        bpy.ops.glossy_planes.export_mitsuba(directory=str(blocked / "sub"))
+
+
+def test_mitsuba_missing_fast_renderer_still_works(bpy_empty, tmp_path, monkeypatch):
+    import bpy
+    from glossy_planes.groundtruth import reference
+    monkeypatch.setattr(reference, "mitsuba_status",
+                        lambda: (False, "Mitsuba is not importable: pip install mitsuba==3.9.1"))
+    small_demo(bpy_empty, size=32)
+    img, stats, err = render_or_error()
+    assert err is None
+    with pytest.raises(RuntimeError, match="pip install mitsuba"):
+        bpy.ops.glossy_planes.compare(directory=str(tmp_path / "c"))
+    assert not (tmp_path / "c").exists()
