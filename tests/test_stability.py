@@ -205,9 +205,12 @@ def test_parameter_limits(bpy_empty):
 
 def test_resolution_limits(bpy_empty):
     scene = small_demo(bpy_empty)
-    scene.render.resolution_x = scene.render.resolution_y = 1
+    # Blender's smallest resolution is 4; 100 px at 1 % gives the 1×1 frame
+    scene.render.resolution_x = scene.render.resolution_y = 100
+    scene.render.resolution_percentage = 1
     img, stats, err = render_or_error()
     assert err is None and img.shape[:2] == (1, 1)
+    scene.render.resolution_percentage = 100
     scene.render.resolution_x = scene.render.resolution_y = 8192
     scene.glossy_planes.max_rays = 1
     scene.glossy_planes.max_planes = 4
