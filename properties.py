@@ -40,6 +40,9 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
     mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="FUSED")
     per_vertex: BoolProperty(name="Per-vertex coordinates", default=False,
                              description="The paper's per-vertex texture coordinates (multi-pass only)")
+    use_mipmaps: BoolProperty(name="Mip-mapped lookups", default=True,
+                              description="Read sample textures at the level of each ray's footprint, "
+                                          "so fewer rays give a smooth lobe")
     use_lights: BoolProperty(name="Lambert from lights", default=False,
                              description="Multiply appearance by a per-vertex Lambert term of the scene's lights")
     last_stats_json: StringProperty(name="Last render statistics", default="")
@@ -48,7 +51,8 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
         return Settings(d_pix=self.d_pix, psi=self.psi, phi=self.phi, lobe_cutoff=self.lobe_cutoff,
                         max_planes=self.max_planes, max_rays=self.max_rays,
                         max_texture_size=max_texture_size,
-                        per_vertex=self.per_vertex and self.mode == "MULTIPASS")
+                        per_vertex=self.per_vertex and self.mode == "MULTIPASS",
+                        use_mipmaps=self.use_mipmaps)
 
 
 def shine_from_material(obj) -> float:

@@ -29,6 +29,7 @@ class Settings:
     max_texture_size: int = 16384  # the GPU's limit; the glue passes the real one
     texture_budget_mb: float = 512.0  # all sample textures of one render together
     per_vertex: bool = False      # the paper's per-vertex texture coordinates (multi-pass)
+    use_mipmaps: bool = True      # look sample textures up at the level of each ray's footprint
 
 
 # ---------------------------------------------------------------- §4.1 bounding volume
@@ -449,9 +450,10 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     return tp
 
 
-def fit_texture_budget(targets: List[TargetPlan], budget_mb: float, bytes_per_texel: int = 8) -> bool:
+def fit_texture_budget(targets: List[TargetPlan], budget_mb: float, bytes_per_texel: int = 24) -> bool:
     """Halve the largest sample textures until all of them fit the budget. True if it bit.
-    All slabs share one texture array whose layers have the largest slab's size."""
+    All slabs share one texture array whose layers have the largest slab's size; RGBA16F
+    is 8 bytes a texel, and the level-0 array plus the 2S × S mip atlas make it 24."""
     bit = False
     def total():
         live = [t for t in targets if not t.skipped]

@@ -171,6 +171,13 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
         slab_tex, layer_rows, target_rows, layer_size, slab_order = _sample_textures(
             scene, plan, gscene, scope, origin, progress)
         timings["sample_textures"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        levels = 1
+        if plan.settings.use_mipmaps:
+            levels = max(1, min(shaders.MIP_LEVELS, int(np.log2(max(layer_size, 1))) + 1))
+        slab_tex = _mip_atlas(slab_tex, layer_size, [int(r) for r in layer_rows[:, 0, 2]] if len(slab_order) else [],
+                              scope, levels)
+        timings["mip_levels"] = time.perf_counter() - t0
 
         view_proj = _matrix(cam_math.view_projection(cam, origin))
         inv_view_proj = _matrix(np.linalg.inv(cam_math.view_projection(cam, origin)))
@@ -183,8 +190,10 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
         world_color = (*[float(c) * world.strength for c in world.color], float(world.strength))
         common_f = {"view_proj": view_proj, "eye": eye, "world_color": world_color,
                     "layer_size": float(layer_size)}
-        common_i = {"target_count": len(target_rows), "use_envmap": int(world.envmap is not None)}
+        common_i = {"target_count": len(target_rows), "use_envmap": int(world.envmap is not None),
+                    "mip_levels": levels}
         common_s = {"slabs": slab_tex, "layers": layers_tex, "targets": targets_tex, "envmap": env_tex}
+        spacing = {rp.name: float(rp.rays.spacing) for rp in plan.reflectors}
         refl_meshes = {m.name: m for m in scene.reflectors}
         ray_tex = {rp.name: scope.keep(_data_texture(np.concatenate(
             [rp.rays.directions, rp.rays.weights[:, None]], axis=1)[:, None, :]))
@@ -196,7 +205,7 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
         if mode == "MULTIPASS" and gscene.reflectors:
             t0 = time.perf_counter()
             accum = _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
-                               ray_tex, ray_count, slab_order, progress)
+                               ray_tex, ray_count, spacing, slab_order, progress)
             timings["reflect_and_blend"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -232,7 +241,7 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
                 else:
                     sh = shaders.get("fused")
                     sh.bind()
-                    shaders.set_uniforms(sh, {**common_f, "tint": tint},
+                    shaders.set_uniforms(sh, {**common_f, "tint": tint, "ray_spacing": spacing[name]},
                                          {**common_i, "ray_count": ray_count[name], "ray_index": 0},
                                          {**common_s, "rays": ray_tex[name]})
                 batch.draw(sh)
@@ -315,8 +324,40 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
     return tex, layer_rows, target_rows, layer_size, slab_order
 
 
+def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
+    """Every slab's box-filtered mip chain in one array texture 2S × S (S = layer size):
+    level 0 at x ∈ [0, S), level m ≥ 1 at x = S (2 - 2^(1-m)). One sampler and one read per
+    level keep the lookups branch-free (Blender's Python gpu module makes single-level
+    textures, so the chain is laid out by hand). Each level is filtered from level 0, so no
+    pass reads the texture it writes."""
+    n = max(len(resolutions), 1)
+    try:
+        atlas = scope.keep(gpu.types.GPUTexture((2 * size, size), layers=n, format="RGBA16F"))
+    except Exception as exc:
+        raise RenderError(f"the GPU cannot allocate the mip atlas ({n} × {2 * size}×{size}) ({exc})") from exc
+    sh = shaders.get("downsample")
+    quad = scope.keep(batch_for_shader(sh, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
+    gpu.state.depth_test_set("NONE")
+    gpu.state.blend_set("NONE")
+    for layer, res in enumerate(resolutions or [size]):
+        fb = gpu.types.GPUFrameBuffer(color_slots={"texture": atlas, "layer": layer})
+        with fb.bind():
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+            sh.bind()
+            sh.uniform_float("src_size", float(size))
+            sh.uniform_int("layer", layer)
+            sh.uniform_sampler("src", level0)
+            for m in range(levels):
+                side = max(int(res) >> m, 1)
+                x0 = 0 if m == 0 else int(round(size * (2.0 - 2.0 ** (1 - m))))
+                gpu.state.viewport_set(x0, 0, side, side)
+                sh.uniform_float("region", (float(x0), 0.0, float(res) / side, 0.0))
+                quad.draw(sh)
+    return atlas
+
+
 def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s, ray_tex,
-               ray_count, slab_order, progress) -> Dict[str, object]:
+               ray_count, spacing, slab_order, progress) -> Dict[str, object]:
     """One reflect texture per sample ray (fragment or per-vertex coordinates), each blended
     with its weight and the environment into the reflector's accumulator."""
     per_vertex = plan.settings.per_vertex
@@ -355,7 +396,8 @@ def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
                 else:
                     sh = shaders.get("reflect")
                     sh.bind()
-                    shaders.set_uniforms(sh, {**common_f, "tint": (1.0, 1.0, 1.0, 1.0)},
+                    shaders.set_uniforms(sh, {**common_f, "tint": (1.0, 1.0, 1.0, 1.0),
+                                              "ray_spacing": spacing[name]},
                                          {**common_i, "ray_count": ray_count[name], "ray_index": i},
                                          {**common_s, "rays": ray_tex[name]})
                     batch.draw(sh)

@@ -16,6 +16,10 @@ from __future__ import annotations
 import gpu
 
 MAX_TARGETS = 8
+# Fraction of a ray's cone (spacing δ times distance) that picks its mip level. Measured on the
+# demo scene against the Mitsuba reference (512², 16 and 64 rays): 1.0 and 0.5 blur more
+# than the lobe does; 0.25 lowers both FLIP and relMSE below the unfiltered lookups.
+MIP_FOOTPRINT = 0.25
 
 FRAME = """
 const float PI = 3.14159265358979;
@@ -44,6 +48,28 @@ vec3 world_radiance(vec3 d)
 """
 
 TRACE = """
+/* Mip level m of a slab, from the atlas layer: level 0 fills [0, S) × [0, S), level m ≥ 1
+ * sits at x = S (2 - 2^(1-m)); a slab of resolution res uses res / 2^m texels of each. */
+vec4 sample_level(int m, vec2 uv, float layer, float res)
+{
+  float r = max(floor(res / exp2(float(m))), 1.0);
+  float x0 = m == 0 ? 0.0 : layer_size * (2.0 - exp2(1.0 - float(m)));
+  vec2 t = clamp(uv, vec2(0.5 / r), vec2(1.0 - 0.5 / r)) * r;
+  return textureLod(slabs, vec3((x0 + t.x) / (2.0 * layer_size), t.y / layer_size, layer), 0.0);
+}
+
+/* Trilinear: between the two box-filtered levels around the ray's footprint. */
+vec4 sample_slab(vec2 uv, float layer, float res, float lod)
+{
+  int m = int(lod);
+  float f = lod - float(m);
+  vec4 a = sample_level(m, uv, layer, res);
+  if (f <= 0.01 || m + 1 >= mip_levels) {
+    return a;
+  }
+  return mix(a, sample_level(m + 1, uv, layer, res), f);
+}
+
 /* Front-to-back "over" of target j's slabs along the ray P + t q. Each slab's sample
  * texture is read where the ray crosses the slab's middle. Returns premultiplied RGBA and,
  * in t_hit, the distance to the first slab with coverage. */
@@ -90,8 +116,9 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
     if (any(lessThan(uv, rect.xy)) || any(greaterThan(uv, rect.zw))) {
       continue;
     }
-    uv = clamp(uv, vec2(0.5 / slab.z), vec2(1.0 - 0.5 / slab.z)) * (slab.z / layer_size);
-    vec4 s = textureLod(slabs, vec3(uv, float(l)), 0.0);
+    float texels = MIP_FOOTPRINT * ray_spacing * 0.5 * (t0 + t1) * head.z * slab.z;
+    float lod = clamp(log2(max(texels, 1.0)), 0.0, float(mip_levels - 1));
+    vec4 s = sample_slab(uv, float(l), slab.z, lod);
     if (s.a > 0.0 && t_hit > 1e29) {
       t_hit = t0;
     }
@@ -270,8 +297,8 @@ void main()
     return;
   }
   float res = texelFetch(layers, ivec2(0, layer_index), 0).z;
-  vec2 uv = clamp(slab_uv, vec2(0.5 / res), vec2(1.0 - 0.5 / res)) * (res / layer_size);
-  fragColor = textureLod(slabs, vec3(uv, float(layer_index)), 0.0);
+  vec2 t = clamp(slab_uv, vec2(0.5 / res), vec2(1.0 - 0.5 / res)) * res;
+  fragColor = textureLod(slabs, vec3(t.x / (2.0 * layer_size), t.y / layer_size, float(layer_index)), 0.0);
 }
 """
 
@@ -305,6 +332,31 @@ void main()
     c *= texture(image, v_uv).rgb;
   }
   fragColor = vec4(c, 1.0);
+}
+"""
+
+DOWNSAMPLE_FRAG = """
+void main()
+{
+  /* Texel (i, j) of level m is the box average of the 2^m × 2^m level-0 texels under it;
+   * each bilinear read between four texels averages a 2 × 2 group. */
+  vec2 ij = floor(gl_FragCoord.xy - region.xy);
+  float block = region.z;          /* level-0 texels per level-m texel along a side */
+  vec4 acc = vec4(0.0);
+  if (block <= 1.0) {
+    acc = texelFetch(src, ivec3(ij, layer), 0);
+  }
+  else {
+    int taps = int(block * 0.5);
+    for (int y = 0; y < taps; y++) {
+      for (int x = 0; x < taps; x++) {
+        vec2 p = ij * block + vec2(2.0 * float(x) + 1.0, 2.0 * float(y) + 1.0);
+        acc += textureLod(src, vec3(p / src_size, float(layer)), 0.0);
+      }
+    }
+    acc /= float(taps * taps);
+  }
+  fragColor = acc;
 }
 """
 
@@ -348,9 +400,14 @@ def _world_resources(info):
     info.sampler(4, "FLOAT_2D", "envmap")
 
 
+MIP_LEVELS = 6
+
+
 def _trace_resources(info):
     info.push_constant("INT", "target_count")
     info.push_constant("FLOAT", "layer_size")
+    info.push_constant("INT", "mip_levels")
+    info.push_constant("FLOAT", "ray_spacing")
     info.sampler(0, "FLOAT_2D_ARRAY", "slabs")
     info.sampler(1, "FLOAT_2D", "layers")
     info.sampler(2, "FLOAT_2D", "targets")
@@ -369,6 +426,7 @@ def _reflector_iface(name, extra=()):
 def _build(name):
     info = gpu.types.GPUShaderCreateInfo()
     info.define("MAX_TARGETS", str(MAX_TARGETS))
+    info.define("MIP_FOOTPRINT", repr(MIP_FOOTPRINT))
     info.fragment_out(0, "VEC4", "fragColor")
     keep = []
     if name == "appearance":
@@ -385,6 +443,14 @@ def _build(name):
         info.sampler(0, "FLOAT_2D", "image")
         info.vertex_source(APPEARANCE_VERT)
         info.fragment_source(APPEARANCE_FRAG)
+    elif name == "downsample":
+        info.vertex_in(0, "VEC2", "pos")
+        info.push_constant("FLOAT", "src_size")
+        info.push_constant("VEC4", "region")
+        info.push_constant("INT", "layer")
+        info.sampler(0, "FLOAT_2D_ARRAY", "src")
+        info.vertex_source("void main()\n{\n  gl_Position = vec4(pos, 0.0, 1.0);\n}\n")
+        info.fragment_source(DOWNSAMPLE_FRAG)
     elif name == "flat":
         info.vertex_in(0, "VEC3", "pos")
         info.push_constant("MAT4", "view_proj")

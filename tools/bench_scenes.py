@@ -1,0 +1,254 @@
+"""Scenes for tools/bench.py, built by code, and their conversion for Cycles and EEVEE.
+
+    build("demo" | "sphere" | "floor_low", resolution)    → bpy scene
+    build_triangle_scaling(subdivisions, resolution)     → demo scene, red box → ico-sphere
+    use_cycles(scene, samples) / use_eevee(scene, raytracing)
+
+The Cycles/EEVEE conversion edits only the materials of these code-built scenes: targets
+become Emission shaders (their base colour, strength 1), each reflector a metallic
+Principled BSDF with roughness mapped from its shine (see ROUGHNESS_MAPPING).
+"""
+from __future__ import annotations
+
+import math
+
+import bpy
+import mathutils
+
+SCENES = ("demo", "sphere", "floor_low")
+
+ROUGHNESS_MAPPING = ("Blender roughness r = sqrt(alpha), alpha = beckmann_alpha_from_shine(shine) "
+                     "= sqrt(2 / (4*shine + 2)) (DESIGN.md's Beckmann match; Blender's alpha = r^2); "
+                     "Principled BSDF, metallic 1, base colour = tint, distribution GGX")
+
+
+# ------------------------------------------------------------------ helpers
+
+def _material(name, rgb, roughness=0.5, metallic=0.0):
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    bsdf.inputs["Base Color"].default_value = (*rgb, 1.0)
+    bsdf.inputs["Roughness"].default_value = roughness
+    bsdf.inputs["Metallic"].default_value = metallic
+    mat.diffuse_color = (*rgb, 1.0)
+    return mat
+
+
+def _target(ob, name, rgb):
+    ob.name = name
+    ob.data.materials.append(_material(name, rgb))
+    ob.glossy_planes.role = "TARGET"
+    return ob
+
+
+def _box(name, location, size, rgb, rotation_z=0.0):
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=location, rotation=(0.0, 0.0, rotation_z))
+    ob = bpy.context.active_object
+    ob.scale = size
+    return _target(ob, name, rgb)
+
+
+def _cylinder(name, location, radius, depth, rgb):
+    bpy.ops.mesh.primitive_cylinder_add(vertices=32, radius=radius, depth=depth, location=location)
+    return _target(bpy.context.active_object, name, rgb)
+
+
+def _camera(scene, location, look_at, lens=35.0):
+    data = bpy.data.cameras.new("Camera")
+    data.lens = lens
+    data.clip_start = 0.05
+    data.clip_end = 100.0
+    cam = bpy.data.objects.new("Camera", data)
+    scene.collection.objects.link(cam)
+    cam.location = location
+    cam.rotation_euler = (mathutils.Vector(look_at) - cam.location).to_track_quat("-Z", "Y").to_euler()
+    scene.camera = cam
+    return cam
+
+
+def _world(scene, rgb=(0.05, 0.06, 0.08)):
+    if scene.world is None:
+        scene.world = bpy.data.worlds.new("World")
+    scene.world.use_nodes = True
+    bg = next(n for n in scene.world.node_tree.nodes if n.type == "BACKGROUND")
+    bg.inputs["Color"].default_value = (*rgb, 1.0)
+    bg.inputs["Strength"].default_value = 1.0
+
+
+def _finish(scene, resolution):
+    scene.render.resolution_x, scene.render.resolution_y = resolution
+    scene.render.resolution_percentage = 100
+    bpy.context.view_layer.update()
+    return scene
+
+
+def _fresh():
+    bpy.ops.wm.read_homefile(use_empty=True)
+    return bpy.context.scene
+
+
+# ------------------------------------------------------------------ scenes
+
+def build_demo(resolution):
+    _fresh()
+    from glossy_planes.operators.demo_scene import build_demo_scene
+    return build_demo_scene(tuple(resolution))
+
+
+def build_sphere(resolution, shine=300.0):
+    """A smooth UV sphere (the reflector) with a box close to it, between the sphere and the
+    camera, off to the side: its reflection covers a good part of the sphere."""
+    scene = _fresh()
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=96, ring_count=48, radius=1.0, location=(0, 0, 0))
+    sph = bpy.context.active_object
+    sph.name = "Sphere"
+    bpy.ops.object.shade_smooth()
+    sph.data.materials.append(_material("Sphere", (0.9, 0.9, 0.9), roughness=0.2, metallic=1.0))
+    sph.glossy_planes.role = "REFLECTOR"
+    sph.glossy_planes.shine = shine
+    _box("OrangeBox", (1.55, -0.35, 0.0), (0.4, 1.3, 1.3), (0.95, 0.45, 0.05), rotation_z=-0.35)
+    _camera(scene, (-0.3, -4.8, 0.7), (0.55, 0.0, 0.0), lens=42.0)
+    _world(scene)
+    return _finish(scene, resolution)
+
+
+def build_floor_low(resolution, shine=400.0):
+    """A glossy floor seen at a low angle (camera 0.45 m high, looking 4° down) with four
+    targets at 2.5 to 9 m."""
+    scene = _fresh()
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=48, y_subdivisions=48, size=24.0, location=(0, 7.0, 0))
+    floor = bpy.context.active_object
+    floor.name = "Floor"
+    floor.data.materials.append(_material("Floor", (0.9, 0.9, 0.9), roughness=0.2, metallic=1.0))
+    floor.glossy_planes.role = "REFLECTOR"
+    floor.glossy_planes.shine = shine
+    _box("RedBox", (-0.9, 2.5, 0.35), (0.6, 0.6, 0.7), (0.85, 0.1, 0.08), rotation_z=0.3)
+    _cylinder("GreenPillar", (0.7, 4.2, 0.8), 0.35, 1.6, (0.1, 0.75, 0.2))
+    _box("BlueBox", (-0.3, 6.5, 1.0), (1.2, 0.8, 2.0), (0.1, 0.25, 0.9), rotation_z=-0.4)
+    _box("YellowBox", (1.8, 9.0, 0.6), (1.0, 1.0, 1.2), (0.9, 0.8, 0.1), rotation_z=0.2)
+    _camera(scene, (0.0, -1.5, 0.45), (0.0, 6.0, -0.08), lens=35.0)
+    _world(scene)
+    return _finish(scene, resolution)
+
+
+def build(name, resolution=(512, 512)):
+    return {"demo": build_demo, "sphere": build_sphere, "floor_low": build_floor_low}[name](resolution)
+
+
+def build_triangle_scaling(subdivisions, resolution=(512, 512)):
+    """The demo scene with its red box replaced by an ico-sphere target of
+    20 * 4**(subdivisions-1) triangles, at the same place and size."""
+    scene = build_demo(resolution)
+    red = bpy.data.objects["RedBox"]
+    loc, size = red.location.copy(), red.scale.copy()
+    bpy.data.objects.remove(red, do_unlink=True)
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=subdivisions, radius=0.5, location=loc)
+    ob = bpy.context.active_object
+    ob.scale = size
+    _target(ob, "IcoTarget", (0.85, 0.1, 0.08))
+    bpy.context.view_layer.update()
+    return scene
+
+
+def triangle_count(scene, role="TARGET"):
+    dg = bpy.context.evaluated_depsgraph_get()
+    n = 0
+    for ob in scene.objects:
+        if ob.type == "MESH" and ob.glossy_planes.role == role:
+            me = ob.evaluated_get(dg).to_mesh()
+            me.calc_loop_triangles()
+            n += len(me.loop_triangles)
+            ob.evaluated_get(dg).to_mesh_clear()
+    return n
+
+
+# ------------------------------------------------------------------ other engines
+
+def roughness_for_shine(shine):
+    from glossy_planes.core.scene_arrays import beckmann_alpha_from_shine
+    return math.sqrt(beckmann_alpha_from_shine(shine))
+
+
+def _convert_materials(scene):
+    """Targets (and other non-reflectors) → Emission(base colour, strength 1); reflectors →
+    metallic Principled with mapped roughness. Returns {object: roughness} of reflectors."""
+    out = {}
+    done = set()
+    for ob in scene.objects:
+        if ob.type != "MESH":
+            continue
+        for slot in ob.material_slots:
+            mat = slot.material
+            if mat is None or mat.name in done:
+                continue
+            done.add(mat.name)
+            nodes, links = mat.node_tree.nodes, mat.node_tree.links
+            bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
+            outp = next(n for n in nodes if n.type == "OUTPUT_MATERIAL")
+            if ob.glossy_planes.role == "REFLECTOR":
+                r = roughness_for_shine(ob.glossy_planes.shine)
+                bsdf.inputs["Metallic"].default_value = 1.0
+                bsdf.inputs["Roughness"].default_value = r
+                bsdf.distribution = "GGX"
+                out[ob.name] = r
+            elif bsdf is not None:
+                rgb = tuple(bsdf.inputs["Base Color"].default_value)
+                em = nodes.new("ShaderNodeEmission")
+                em.inputs["Color"].default_value = rgb
+                em.inputs["Strength"].default_value = 1.0
+                links.new(em.outputs["Emission"], outp.inputs["Surface"])
+    return out
+
+
+def _common(scene, exr=True):
+    vs = scene.view_settings
+    vs.view_transform = "Standard"
+    vs.look = "None"
+    vs.exposure = 0.0
+    vs.gamma = 1.0
+    scene.render.film_transparent = False
+    scene.render.use_compositing = False
+    scene.render.use_sequencer = False
+    im = scene.render.image_settings
+    im.file_format = "OPEN_EXR"
+    im.color_depth = "32"
+    im.color_mode = "RGB"
+
+
+def use_cycles(scene, samples=16):
+    """Cycles CPU, one glossy bounce, box filter 1 px, no denoising, no adaptive sampling."""
+    rough = _convert_materials(scene)
+    scene.render.engine = "CYCLES"
+    c = scene.cycles
+    c.device = "CPU"
+    c.samples = samples
+    c.use_adaptive_sampling = False
+    c.use_denoising = False
+    c.pixel_filter_type = "BOX"
+    c.filter_width = 1.0
+    c.max_bounces = 1
+    c.glossy_bounces = 1
+    c.diffuse_bounces = 0
+    c.transmission_bounces = 0
+    c.volume_bounces = 0
+    c.transparent_max_bounces = 0
+    c.caustics_reflective = True
+    c.sample_clamp_direct = 0.0
+    c.sample_clamp_indirect = 0.0
+    c.seed = 0
+    _common(scene)
+    return rough
+
+
+def use_eevee(scene, raytracing=True, samples=16):
+    rough = _convert_materials(scene)
+    scene.render.engine = "BLENDER_EEVEE"
+    e = scene.eevee
+    e.taa_render_samples = samples
+    e.use_raytracing = bool(raytracing)
+    e.ray_tracing_method = "SCREEN"
+    e.ray_tracing_options.trace_max_roughness = 0.5
+    scene.render.filter_size = 1.0
+    _common(scene)
+    return rough
