@@ -54,7 +54,7 @@ def material_appearance(mat):
     """(rgb constant, image or None) of DESIGN.md's radiance model for one material."""
     if mat is None:
         return np.ones(3, np.float32), None
-    if mat.use_nodes and mat.node_tree is not None:
+    if mat.node_tree is not None and getattr(mat, "use_nodes", True):
         nodes = mat.node_tree.nodes
         for node in nodes:
             if node.type == "BSDF_PRINCIPLED":
@@ -211,7 +211,7 @@ def read_world(scene) -> WorldArrays:
     world = scene.world
     if world is None:
         return WorldArrays()
-    if world.use_nodes and world.node_tree is not None:
+    if world.node_tree is not None and getattr(world, "use_nodes", True):
         for node in world.node_tree.nodes:
             if node.type == "BACKGROUND":
                 color = np.array(node.inputs["Color"].default_value[:3], np.float32)

@@ -1,0 +1,89 @@
+"""The panels draw against a recording layout with a real bpy context, and show what the
+last render did; the role and shine helpers work on real objects."""
+import json
+
+import pytest
+
+from blender_helpers import render
+
+
+class RecordingLayout:
+    """Stands in for bpy.types.UILayout: records every prop, operator and label."""
+
+    def __init__(self, log=None):
+        self.log = [] if log is None else log
+        self.enabled = True
+
+    def _child(self, *a, **k):
+        return RecordingLayout(self.log)
+
+    row = column = box = split = _child
+
+    def prop(self, data, name, **kw):
+        assert hasattr(data, name), name           # a misspelt property fails here
+        self.log.append(("prop", name))
+
+    def operator(self, idname, **kw):
+        self.log.append(("operator", idname))
+
+        class Props:
+            pass
+        return Props()
+
+    def label(self, text="", **kw):
+        self.log.append(("label", text))
+
+    def separator(self, **kw):
+        pass
+
+
+def draw(panel_cls, context):
+    """Call the panel's own draw() with a recording layout (bpy Panel instances cannot be
+    built outside Blender's UI, so `self` is a stand-in holding the layout)."""
+    layout = RecordingLayout()
+    stand_in = type("P", (), {"layout": layout})()
+    panel_cls.draw(stand_in, context)
+    return layout.log
+
+
+def test_sidebar_and_render_panels_draw(demo):
+    import bpy
+    from glossy_planes.ui import panel
+    bpy.context.view_layer.objects.active = bpy.data.objects["Floor"]
+    log = draw(panel.VIEW3D_PT_glossy_planes, bpy.context)
+    props = {n for kind, n in log if kind == "prop"}
+    assert {"role", "shine", "d_pix", "psi", "phi", "lobe_cutoff", "max_planes", "max_rays", "mode"} <= props
+    ops = {n for kind, n in log if kind == "operator"}
+    assert {"glossy_planes.render", "glossy_planes.export_mitsuba", "glossy_planes.compare",
+            "glossy_planes.set_role", "glossy_planes.shine_from_roughness"} <= ops
+    assert ("label", "No render yet") in draw(panel.VIEW3D_PT_glossy_planes_stats, bpy.context)
+    bpy.ops.mesh.primitive_cube_add(size=0.5, location=(0, 1, -3))
+    bpy.context.active_object.name = "Buried"
+    bpy.context.active_object.glossy_planes.role = "TARGET"
+    render()
+    labels = [t for kind, t in draw(panel.VIEW3D_PT_glossy_planes_stats, bpy.context) if kind == "label"]
+    assert any(l.startswith("RedBox:") and "planes" in l for l in labels)
+    assert any(l.startswith("Buried: skipped") for l in labels)
+    assert any(l.startswith("Floor:") and "rays" in l for l in labels)
+    assert any(l.startswith("sample_textures:") and l.endswith("ms") for l in labels)
+    log = draw(panel.RENDER_PT_glossy_planes, bpy.context)
+    assert ("prop", "d_pix") in log and any(k == "label" for k, _ in log)
+
+
+def test_role_and_shine_operators(demo):
+    import bpy
+    for ob in bpy.context.selected_objects:
+        ob.select_set(False)
+    red = bpy.data.objects["RedBox"]
+    red.select_set(True)
+    assert bpy.ops.glossy_planes.set_role(role="REFLECTOR") == {"FINISHED"}
+    assert red.glossy_planes.role == "REFLECTOR"
+    floor = bpy.data.objects["Floor"]
+    bpy.context.view_layer.objects.active = floor
+    assert bpy.ops.glossy_planes.shine_from_roughness() == {"FINISHED"}
+    # roughness 0.2 → α = 0.04 → shine = (2/α² − 2)/4
+    assert floor.glossy_planes.shine == pytest.approx((2 / 0.04 ** 2 - 2) / 4, rel=1e-4)
+    red.select_set(False)
+    bpy.context.view_layer.objects.active = bpy.data.objects["Camera"]
+    with pytest.raises(RuntimeError, match="no Principled BSDF"):
+        bpy.ops.glossy_planes.shine_from_roughness()
