@@ -40,6 +40,9 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
     mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="FUSED")
     per_vertex: BoolProperty(name="Per-vertex coordinates", default=False,
                              description="The paper's per-vertex texture coordinates (multi-pass only)")
+    supersample: IntProperty(name="Antialiasing", default=2, min=1, max=4,
+                             description="Samples per pixel along each axis for the direct view "
+                                         "(silhouettes); reflections are computed once per pixel")
     use_mipmaps: BoolProperty(name="Mip-mapped lookups", default=True,
                               description="Read sample textures at the level of each ray's footprint, "
                                           "so fewer rays give a smooth lobe")

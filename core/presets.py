@@ -1,6 +1,7 @@
 """Quality presets: the sweep the comparison and the benchmark run, from draft to high.
 
-ψ is given in image pixels (multiples of the default one-pixel footprint), d_pix in pixels."""
+ψ is given in image pixels (multiples of the default one-pixel footprint), d_pix in pixels;
+supersample k composites the direct view at k×k samples per pixel (reflections stay at one)."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -12,10 +13,10 @@ from .planning import Settings
 PRESETS: Dict[str, Tuple] = {
     "draft":   (16.0, 4.0, 16, 8, "FUSED", False, 1),
     "low":     (8.0, 2.0, 32, 16, "FUSED", False, 1),
-    "default": (4.0, 1.0, 64, 32, "FUSED", False, 1),
-    "high":    (2.0, 0.5, 128, 64, "FUSED", False, 2),
-    "multipass": (4.0, 1.0, 64, 32, "MULTIPASS", False, 1),
-    "paper_per_vertex": (4.0, 1.0, 64, 32, "MULTIPASS", True, 1),
+    "default": (4.0, 1.0, 64, 32, "FUSED", False, 2),
+    "high":    (2.0, 0.5, 128, 64, "FUSED", False, 3),
+    "multipass": (4.0, 1.0, 64, 32, "MULTIPASS", False, 2),
+    "paper_per_vertex": (4.0, 1.0, 64, 32, "MULTIPASS", True, 2),
 }
 SWEEP = ["draft", "low", "default", "high"]
 EXTRA = ["multipass", "paper_per_vertex"]

@@ -147,7 +147,8 @@ def _slab_matrix(center, u, v, r, near, far, radius, origin) -> np.ndarray:
     return m
 
 
-def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, want_mask=False):
+def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, want_mask=False,
+           supersample: int = 1):
     """Run every pass. Returns (rgba (H, W, 4) float32 row 0 = top, per-pass seconds, and
     the visible reflector pixels as a (H, W) bool mask when asked, else None)."""
     if mode not in MODES:
@@ -200,15 +201,38 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
             for rp in plan.reflectors}
         ray_count = {rp.name: len(rp.rays.weights) for rp in plan.reflectors}
 
-        final = scope.offscreen(width, height, "RGBA32F")
-        accum = None
-        if mode == "MULTIPASS" and gscene.reflectors:
+        # Reflections once per output pixel (the expensive pass), the direct view at k×k
+        # samples per pixel so silhouettes are box-filtered as Mitsuba's are.
+        k = max(int(supersample), 1)
+        refl_tex = {}
+        if gscene.reflectors:
             t0 = time.perf_counter()
-            accum = _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
-                               ray_tex, ray_count, spacing, slab_order, progress)
-            timings["reflect_and_blend"] = time.perf_counter() - t0
+            if mode == "MULTIPASS":
+                accum = _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
+                                   ray_tex, ray_count, spacing, slab_order, progress)
+                refl_tex = {name: off.texture_color for name, off in accum.items()}
+                timings["reflect_and_blend"] = time.perf_counter() - t0
+            else:
+                fused = scope.offscreen(width, height, "RGBA32F")
+                with fused.bind():
+                    fb = gpu.state.active_framebuffer_get()
+                    fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+                    gpu.state.depth_test_set("LESS_EQUAL")
+                    gpu.state.depth_mask_set(True)
+                    sh = shaders.get("fused")
+                    sh.bind()
+                    for name, batch in gscene.reflectors.items():
+                        tint = (*[float(c) for c in refl_meshes[name].tint], 1.0)
+                        shaders.set_uniforms(sh, {**common_f, "tint": tint, "ray_spacing": spacing[name]},
+                                             {**common_i, "ray_count": ray_count[name], "ray_index": 0},
+                                             {**common_s, "rays": ray_tex[name]})
+                        batch.draw(sh)
+                    _sync(fb)
+                refl_tex = {name: fused.texture_color for name in gscene.reflectors}
+                timings["reflectors"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
+        final = scope.offscreen(width * k, height * k, "RGBA32F")
         with final.bind():
             fb = gpu.state.active_framebuffer_get()
             fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
@@ -221,32 +245,20 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
                                           "world_color": world_color},
                                      {"use_envmap": common_i["use_envmap"]}, {"envmap": env_tex})
                 scope.keep(batch_for_shader(sh, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]})).draw(sh)
-            _sync(fb)
-            timings["background"] = time.perf_counter() - t0
-            t0 = time.perf_counter()
             gpu.state.depth_test_set("LESS_EQUAL")
             gpu.state.depth_mask_set(True)
             for name in gscene.appearance:
                 gscene.draw_appearance(name, view_proj)
-            _sync(fb)
-            timings["targets_and_others"] = time.perf_counter() - t0
-            t0 = time.perf_counter()
+            sh = shaders.get("accumulate")
+            sh.bind()
             for name, batch in gscene.reflectors.items():
-                tint = (*[float(c) for c in refl_meshes[name].tint], 1.0)
-                if accum is not None:
-                    sh = shaders.get("accumulate")
-                    sh.bind()
-                    shaders.set_uniforms(sh, {"view_proj": view_proj, "eye": eye, "tint": tint},
-                                         samplers={"accum_tex": accum[name].texture_color})
-                else:
-                    sh = shaders.get("fused")
-                    sh.bind()
-                    shaders.set_uniforms(sh, {**common_f, "tint": tint, "ray_spacing": spacing[name]},
-                                         {**common_i, "ray_count": ray_count[name], "ray_index": 0},
-                                         {**common_s, "rays": ray_tex[name]})
+                tint = (1.0, 1.0, 1.0, 1.0) if mode != "MULTIPASS" else \
+                    (*[float(c) for c in refl_meshes[name].tint], 1.0)
+                shaders.set_uniforms(sh, {"view_proj": view_proj, "eye": eye, "tint": tint,
+                                          "inv_target_size": (1.0 / (width * k), 1.0 / (height * k))},
+                                     samplers={"accum_tex": refl_tex[name]})
                 batch.draw(sh)
-            rgba = read_rgba(fb, width, height)
-            timings["reflectors" if accum is None else "accumulate"] = time.perf_counter() - t0
+            rgba = read_rgba(fb, width * k, height * k)
             mask = None
             if want_mask:
                 # The depth buffer holds every surface: reflector fragments that pass EQUAL
@@ -260,7 +272,14 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
                 sh.uniform_float("color", (1.0, 1.0, 1.0, 1.0))
                 for batch in gscene.reflectors.values():
                     batch.draw(sh)
-                mask = read_rgba(fb, width, height)[..., 0] > 0.5
+                mask = read_rgba(fb, width * k, height * k)[..., 0]
+        if k > 1:
+            rgba = rgba.reshape(height, k, width, k, 4).mean(axis=(1, 3))
+            if mask is not None:
+                mask = mask.reshape(height, k, width, k).mean(axis=(1, 3))
+        if mask is not None:
+            mask = mask > 0.5
+        timings["composite"] = time.perf_counter() - t0
         return rgba, timings, mask
     finally:
         gpu.state.depth_test_set("NONE")
@@ -416,6 +435,18 @@ def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
             if progress:
                 progress("reflect textures", done / total)
         with acc.bind():
+            # Coverage for the composite's renormalised lookup: alpha 1 where this
+            # reflector is the visible one.
+            gpu.state.blend_set("NONE")
+            gpu.state.depth_test_set("LESS_EQUAL")
+            gpu.state.depth_mask_set(False)
+            gpu.state.color_mask_set(False, False, False, True)
+            sh = shaders.get("flat")
+            sh.bind()
+            sh.uniform_float("view_proj", common_f["view_proj"])
+            sh.uniform_float("color", (0.0, 0.0, 0.0, 1.0))
+            batch.draw(sh)
+            gpu.state.color_mask_set(True, True, True, True)
             _sync(gpu.state.active_framebuffer_get())
     gpu.state.depth_test_set("NONE")
     return accum

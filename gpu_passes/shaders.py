@@ -311,7 +311,11 @@ void main()
     fragColor = vec4(0.0, 0.0, 0.0, 1.0);
     return;
   }
-  fragColor = vec4(tint.rgb * texelFetch(accum_tex, ivec2(gl_FragCoord.xy), 0).rgb, 1.0);
+  /* The reflection was computed once per output pixel; the composite may run at k× to
+   * antialias silhouettes, so read it bilinearly and renormalise by its coverage (alpha 1
+   * on reflector pixels, 0 elsewhere) so no dark fringe bleeds in from outside. */
+  vec4 c = textureLod(accum_tex, gl_FragCoord.xy * inv_target_size, 0.0);
+  fragColor = vec4(tint.rgb * c.rgb / max(c.a, 1e-4), 1.0);
 }
 """
 
@@ -479,6 +483,7 @@ def _build(name):
         info.push_constant("VEC3", "eye")
         if name == "accumulate":
             info.push_constant("VEC4", "tint")
+            info.push_constant("VEC2", "inv_target_size")
             info.sampler(0, "FLOAT_2D", "accum_tex")
             info.vertex_source(REFLECTOR_VERT)
             info.fragment_source(ACCUM_FRAG)

@@ -2,7 +2,6 @@
 scene → arrays → plan → passes → image, plus the GPU-context bootstrap for background mode."""
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import bpy
@@ -56,8 +55,8 @@ def settings_for(scene) -> planning.Settings:
 def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None, supersample=1,
                   want_mask=False):
     """(rgba row 0 = top, stats dict[, reflector mask]) for scene arrays; RenderFailed on
-    bad input. `supersample` k renders k×k samples per pixel and box-filters them, as
-    Mitsuba's box filter does; the plan (ψ, d_pix) stays in output pixels."""
+    bad input. `supersample` k composites the direct view at k×k samples per pixel and
+    box-filters it, as Mitsuba's box filter does; reflections stay at one lookup per pixel."""
     t0 = time.perf_counter()
     plan = planning.plan_scene(arrays, settings)
     t_plan = time.perf_counter() - t0
@@ -65,21 +64,11 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
         raise RenderFailed(f"{len(plan.active_targets)} visible targets; at most "
                            f"{renderer.shaders.MAX_TARGETS} are supported per render")
     k = max(int(supersample), 1)
-    draw = arrays
-    if k > 1:
-        cam = dataclasses.replace(arrays.camera, width=arrays.camera.width * k,
-                                  height=arrays.camera.height * k)
-        draw = dataclasses.replace(arrays, camera=cam)
     try:
-        rgba, timings, mask = renderer.render(draw, plan, mode=mode, progress=progress,
-                                              want_mask=want_mask)
+        rgba, timings, mask = renderer.render(arrays, plan, mode=mode, progress=progress,
+                                              want_mask=want_mask, supersample=k)
     except renderer.RenderError as exc:
         raise RenderFailed(str(exc)) from exc
-    if k > 1:
-        h, w = arrays.camera.height, arrays.camera.width
-        rgba = rgba.reshape(h, k, w, k, 4).mean(axis=(1, 3))
-        if mask is not None:
-            mask = mask.reshape(h, k, w, k).mean(axis=(1, 3)) > 0.5
     timings = {"plan": t_plan, **timings}
     total = time.perf_counter() - t0
     if not np.all(np.isfinite(rgba)):
@@ -98,7 +87,8 @@ def render_scene(scene, depsgraph, progress=None):
     except scene_reader.SceneError as exc:
         raise RenderFailed(str(exc)) from exc
     t_read = time.perf_counter() - t0
-    rgba, stats = render_arrays(arrays, settings_for(scene), scene.glossy_planes.mode, progress)
+    rgba, stats = render_arrays(arrays, settings_for(scene), scene.glossy_planes.mode, progress,
+                                supersample=scene.glossy_planes.supersample)
     stats["passes"] = {"read_scene": round(t_read, 6), **stats["passes"]}
     stats["total_seconds"] = round(time.perf_counter() - t0, 6)
     scene.glossy_planes.last_stats_json = stats_mod.to_json(stats)

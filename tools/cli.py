@@ -35,13 +35,13 @@ def open_scene(args):
 
 
 def apply_preset(scene, name):
-    """Write a preset into the scene's settings (ψ in pixels becomes radians for this camera;
-    the preset's supersampling is a comparison option and is not stored)."""
+    """Write a preset into the scene's settings (ψ in pixels becomes radians for this camera)."""
     from glossy_planes.core import presets
     from glossy_planes.operators.scene_reader import read_camera
-    d_pix, psi_px, rays, planes, mode, per_vertex, _ = presets.PRESETS[name]
+    d_pix, psi_px, rays, planes, mode, per_vertex, ss = presets.PRESETS[name]
     s = scene.glossy_planes
     s.d_pix, s.max_rays, s.max_planes, s.mode, s.per_vertex = d_pix, rays, planes, mode, per_vertex
+    s.supersample = ss
     cam = read_camera(scene)
     s.psi = 0.0 if psi_px == 1.0 else psi_px * cam.fov_y / cam.height
 

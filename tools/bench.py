@@ -1,0 +1,784 @@
+"""Glossy Planes benchmark (`make bench`): our presets against Mitsuba, Cycles and EEVEE on
+three scenes built by code, plus the scaling of the default preset.
+
+    .venv/bin/python tools/bench.py --out bench_out [--quick] [--scenes demo,sphere,floor_low]
+                                    [--skip-cycles] [--skip-eevee] [--skip-scaling]
+
+Every method runs in its own worker process (this script with --worker), so that its peak
+memory (getrusage maxrss of that worker, bpy and the scene included) is its own; the parent
+scores all images against the Mitsuba reference and writes:
+
+    OUT/<scene>/report.{json,md}, error_vs_time.{csv,png}, side_by_side.png, images/
+    OUT/bench.json, OUT/bench.md, OUT/scaling.png
+    OUT/cache/   Mitsuba references, keyed by the exported scene's hash (reused by reruns)
+
+Timing: warm wall clock. One untimed run first, then 3 timed runs and their median, or a
+single timed run where a run takes more than SLOW seconds; each run records how many.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
+
+SLOW = 5.0          # seconds: runs longer than this are timed once, not three times
+
+CONFIGS = {
+    "full": dict(
+        res=512, presets=["draft", "low", "default", "high", "multipass"],
+        mitsuba_spp=[1, 4, 16, 64, 256], reference_spp=1024, noise_reference=True,
+        cycles_spp=[4, 16, 64], eevee_samples=8, split_workers=True,
+        scaling_res=512,
+        scaling={"resolution": [256, 512, 1024, 2048],
+                 "triangles": [4, 5, 6, 7, 8, 9],          # ico-sphere subdivisions
+                 "planes": [4, 8, 16, 32, 64],
+                 "rays": [8, 16, 32, 64, 128, 256]},
+        worker_timeout=1500),
+    "quick": dict(
+        res=64, presets=["draft", "default", "high", "multipass"],
+        mitsuba_spp=[1, 16], reference_spp=64, noise_reference=False,
+        cycles_spp=[4, 16], eevee_samples=1, split_workers=False,
+        scaling_res=64,
+        scaling={"resolution": [32, 64, 128], "triangles": [3, 6], "planes": [4, 8],
+                 "rays": [8, 32]},
+        worker_timeout=300),
+}
+
+SCALING_X = {
+    "resolution": "pixels (W*H)",
+    "triangles": "target triangles",
+    "planes": "sample planes (all targets)",
+    "rays": "sample rays",
+}
+
+
+# =========================================================================== shared helpers
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # Linux: KiB
+
+
+def rss_now_mb() -> float:
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+    except OSError:
+        return float("nan")
+
+
+def say(text):
+    print("BENCH| " + text, flush=True)
+
+
+def timed(fn, warm_up=True, slow=SLOW):
+    """(result of the median run, median seconds, all timed seconds, warm-up seconds).
+    One untimed call (unless warm_up is False: the caller warmed this method up already),
+    then timed calls: one if the first takes more than `slow` seconds, else three."""
+    t_warm = None
+    if warm_up:
+        t0 = time.perf_counter()
+        fn()
+        t_warm = time.perf_counter() - t0
+    times, results = [], []
+    t0 = time.perf_counter()
+    results.append(fn())
+    times.append(time.perf_counter() - t0)
+    if times[0] <= slow:
+        for _ in range(2):
+            t0 = time.perf_counter()
+            results.append(fn())
+            times.append(time.perf_counter() - t0)
+    order = sorted(range(len(times)), key=lambda i: times[i])
+    mid = order[len(order) // 2]
+    return results[mid], times[mid], times, t_warm
+
+
+def fit_exponent(xs, ys):
+    """Slope of log(y) against log(x), least squares; None with fewer than two points."""
+    import numpy as np
+    pts = [(x, y) for x, y in zip(xs, ys) if x and y and x > 0 and y > 0]
+    if len(set(p[0] for p in pts)) < 2:
+        return None
+    lx, ly = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    return float(np.polyfit(lx, ly, 1)[0])
+
+
+# =========================================================================== worker side
+
+def _ours_summary(stats):
+    targets = [t for t in stats.get("targets", []) if not t.get("skipped")]
+    return {
+        "planes": int(sum(t.get("planes", 0) for t in targets)),
+        "planes_per_target": {t["name"]: t.get("planes") for t in targets},
+        "planes_capped": any(t.get("planes_capped") for t in targets),
+        "texture_layers": stats.get("sample_texture_layers"),
+        "skipped_targets": {t["name"]: t.get("reason") for t in stats.get("targets", [])
+                            if t.get("skipped")},
+        "rays": {r["name"]: r["rays"] for r in stats.get("reflectors", [])},
+        "rays_capped": any(r.get("rays_capped") for r in stats.get("reflectors", [])),
+        "passes": stats.get("passes", {}),
+    }
+
+
+def _save(raw, name, arr):
+    import numpy as np
+    path = os.path.join(raw, name + ".npy")
+    np.save(path, np.ascontiguousarray(arr, np.float32))
+    return path
+
+
+def _record(result, **kw):
+    kw.setdefault("peak_rss_mb", round(peak_rss_mb(), 1))
+    kw.setdefault("rss_mb", round(rss_now_mb(), 1))
+    kw.setdefault("load1", round(os.getloadavg()[0], 2))
+    result["runs"].append(kw)
+
+
+def worker_ours(spec, result):
+    import bpy
+    import bench_scenes
+    from glossy_planes.core import presets
+    from glossy_planes.operators import pipeline, scene_reader
+    import gpu
+    scene = bench_scenes.build(spec["scene"], (spec["res"], spec["res"]))
+    pipeline.ensure_gpu_context(scene)
+    result["gpu"] = f"{gpu.platform.vendor_get()} / {gpu.platform.renderer_get()}"
+    arrays = scene_reader.read_scene(scene, bpy.context.evaluated_depsgraph_get())
+    result["baseline_rss_mb"] = round(peak_rss_mb(), 1)
+    base = pipeline.settings_for(scene)
+    pixel = arrays.camera.fov_y / arrays.camera.height
+    raw = spec["raw"]
+    for name in spec["presets"]:
+        settings, mode, ss = presets.preset(name, base, pixel)
+
+        def fn():
+            return pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True)
+
+        (rgba, stats, mask), sec, times, tw = timed(fn)
+        image = _save(raw, f"ours_{name}", rgba[..., :3])
+        if mask is not None and (name == "default" or not os.path.exists(os.path.join(raw, "mask.npy"))) \
+                and ss == 1:
+            _save(raw, "mask", mask.astype("float32"))
+        _record(result, method=presets.method_for(name), setting=name, seconds=sec, times=times,
+                warmup_seconds=tw, image=image, mode=mode, supersample=ss, **_ours_summary(stats))
+        say(f"{spec['scene']}: glossy_planes {name}: {sec:.3f} s (median of {len(times)})")
+
+
+def worker_mitsuba(spec, result):
+    import bpy
+    import bench_scenes
+    from glossy_planes.core import comparison
+    from glossy_planes.operators import compare_run
+    scene = bench_scenes.build(spec["scene"], (spec["res"], spec["res"]))
+    ref_mod = compare_run.mitsuba_or_fail()
+    scene_dir = spec["scene_dir"]
+    compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), scene_dir)
+    result["baseline_rss_mb"] = round(peak_rss_mb(), 1)
+    if spec.get("reference"):
+        spp = spec["reference_spp"]
+        t0 = time.perf_counter()
+        ref, cached = compare_run.cached_reference(
+            ref_mod, scene_dir, spec["cache"], spp, 0,
+            lambda d, n, s: say(f"{spec['scene']}: reference {d}/{n} spp, {s:.1f} s"))
+        result["reference"] = {"spp": spp, "seed": 0, "cached": cached,
+                               "seconds": None if cached else round(time.perf_counter() - t0, 3),
+                               "image": _save(spec["raw"], "reference", ref),
+                               "variant": ref_mod.variant_used(scene_dir),
+                               "peak_rss_mb": round(peak_rss_mb(), 1)}
+        if spec.get("noise_reference"):
+            ref2, _ = compare_run.cached_reference(ref_mod, scene_dir, spec["cache"], spp, 1)
+            result["reference"]["noise_vs_seed1"] = comparison.reference_noise(ref, ref2)
+        say(f"{spec['scene']}: reference {spp} spp "
+            f"{'(cached)' if cached else 'rendered in %.1f s' % result['reference']['seconds']}")
+    if spec.get("sweep"):
+        ref_mod.warm_up(scene_dir)
+        result["variant"] = ref_mod.variant_used(scene_dir)
+        for spp in spec["sweep"]:
+            img, sec, times, tw = timed(lambda: ref_mod.render_reference(scene_dir, spp, seed=7))
+            _record(result, method="mitsuba", setting=f"spp={spp}", seconds=sec, times=times,
+                    warmup_seconds=tw, image=_save(spec["raw"], f"mitsuba_{spp}", img), spp=spp)
+            say(f"{spec['scene']}: mitsuba spp={spp}: {sec:.3f} s (median of {len(times)})")
+
+
+def _render_engine_image(path):
+    """bpy.ops.render.render() was called; write the Render Result to a linear EXR and read
+    it back with bpy.data.images.load → (H, W, 3) float32, row 0 = top."""
+    import bpy
+    import numpy as np
+    bpy.data.images["Render Result"].save_render(path)
+    img = bpy.data.images.load(path)
+    try:
+        w, h = img.size
+        px = np.empty(w * h * img.channels, np.float32)
+        img.pixels.foreach_get(px)
+        return px.reshape(h, w, img.channels)[::-1, :, :3].copy()
+    finally:
+        bpy.data.images.remove(img)
+
+
+def worker_cycles(spec, result):
+    import bpy
+    import bench_scenes
+    scene = bench_scenes.build(spec["scene"], (spec["res"], spec["res"]))
+    rough = bench_scenes.use_cycles(scene, spec["spp"][0])
+    result["roughness"] = rough
+    result["baseline_rss_mb"] = round(peak_rss_mb(), 1)
+
+    def render():
+        bpy.ops.render.render(write_still=False)
+
+    t0 = time.perf_counter()
+    render()                                    # warm-up at the lowest sample count
+    warm = time.perf_counter() - t0
+    for spp in spec["spp"]:
+        scene.cycles.samples = spp
+        _, sec, times, _ = timed(render, warm_up=False)
+        img = _render_engine_image(os.path.join(spec["raw"], f"cycles_{spp}.exr"))
+        _record(result, method="cycles", setting=f"spp={spp}", seconds=sec, times=times,
+                warmup_seconds=warm if spp == spec["spp"][0] else None,
+                image=_save(spec["raw"], f"cycles_{spp}", img), spp=spp)
+        say(f"{spec['scene']}: cycles spp={spp}: {sec:.3f} s (median of {len(times)})")
+
+
+def worker_eevee(spec, result):
+    import bpy
+    import bench_scenes
+    scene = bench_scenes.build(spec["scene"], (spec["res"], spec["res"]))
+    result["baseline_rss_mb"] = round(peak_rss_mb(), 1)
+
+    def render():
+        bpy.ops.render.render(write_still=False)
+
+    for rt in spec["raytracing"]:
+        rough = bench_scenes.use_eevee(scene, rt, samples=1)
+        result["roughness"] = rough
+        t0 = time.perf_counter()
+        render()                                # warm-up: shader compilation, 1 sample
+        warm = time.perf_counter() - t0
+        scene.eevee.taa_render_samples = spec["samples"]
+        _, sec, times, _ = timed(render, warm_up=False)
+        tag = "on" if rt else "off"
+        img = _render_engine_image(os.path.join(spec["raw"], f"eevee_rt_{tag}.exr"))
+        _record(result, method=f"eevee_rt_{tag}", setting=f"raytracing {tag}, {spec['samples']} samples",
+                seconds=sec, times=times, warmup_seconds=warm, samples=spec["samples"],
+                image=_save(spec["raw"], f"eevee_rt_{tag}", img))
+        say(f"{spec['scene']}: eevee ray tracing {tag}: {sec:.3f} s (median of {len(times)}; "
+            f"warm-up {warm:.1f} s)")
+
+
+def worker_scaling(spec, result):
+    """One series of the default preset's scaling on the demo scene."""
+    import bpy
+    import bench_scenes
+    from dataclasses import replace
+    from glossy_planes.core import presets
+    from glossy_planes.operators import pipeline, scene_reader
+    series, res = spec["series"], spec["res"]
+
+    def arrays_for(point):
+        if series == "resolution":
+            scene = bench_scenes.build("demo", (point, point))
+        elif series == "triangles":
+            scene = bench_scenes.build_triangle_scaling(point, (res, res))
+        else:
+            scene = bench_scenes.build("demo", (res, res))
+        pipeline.ensure_gpu_context(scene)
+        t0 = time.perf_counter()
+        arrays = scene_reader.read_scene(scene, bpy.context.evaluated_depsgraph_get())
+        t_read = time.perf_counter() - t0
+        settings, mode, ss = presets.preset("default", pipeline.settings_for(scene),
+                                            arrays.camera.fov_y / arrays.camera.height)
+        if series == "planes":
+            settings = replace(settings, d_pix=0.01, max_planes=point)
+        elif series == "rays":
+            settings = replace(settings, max_rays=point)
+        tris = sum(m.triangle_count for m in arrays.targets)
+        return arrays, settings, mode, ss, t_read, tris
+
+    warmed = False
+    for point in spec["points"]:
+        arrays, settings, mode, ss, t_read, tris = arrays_for(point)
+
+        def fn():
+            return pipeline.render_arrays(arrays, settings, mode, supersample=ss)
+
+        (rgba, stats), sec, times, tw = timed(fn, warm_up=not warmed)
+        warmed = True
+        summ = _ours_summary(stats)
+        x = {"resolution": arrays.camera.width * arrays.camera.height, "triangles": tris,
+             "planes": summ["planes"], "rays": sum(summ["rays"].values())}[series]
+        _record(result, series=series, point=point, x=x, seconds=sec, times=times,
+                warmup_seconds=tw, read_scene_seconds=round(t_read, 4), target_triangles=tris,
+                resolution=[arrays.camera.width, arrays.camera.height], **summ)
+        say(f"scaling {series} {point}: x={x} {sec:.3f} s (median of {len(times)})")
+        del arrays
+        bpy.ops.wm.read_homefile(use_empty=True)
+
+
+WORKERS = {"ours": worker_ours, "mitsuba": worker_mitsuba, "cycles": worker_cycles,
+           "eevee": worker_eevee, "scaling": worker_scaling}
+
+
+def worker_main(spec_path):
+    with open(spec_path) as f:
+        spec = json.load(f)
+    import addon_loader
+    addon_loader.load()
+    import bpy
+    result = {"kind": spec["kind"], "runs": [], "blender": bpy.app.version_string}
+    try:
+        WORKERS[spec["kind"]](spec, result)
+        result["ok"] = True
+    finally:
+        result["final_peak_rss_mb"] = round(peak_rss_mb(), 1)
+        with open(spec["result"], "w") as f:
+            json.dump(result, f, indent=1)
+    return 0
+
+
+# =========================================================================== parent side
+
+_NOISE = ("Push constants have a minimum", "EGL Error", "Consider using UBO")
+
+
+class Bench:
+    def __init__(self, args):
+        self.args = args
+        self.cfg = CONFIGS["quick" if args.quick else "full"]
+        self.out = os.path.abspath(args.out)
+        self.raw = os.path.join(self.out, ".raw")
+        self.t0 = time.perf_counter()
+        self.failures = []
+        self.worker_log = []
+
+    def elapsed(self):
+        return time.perf_counter() - self.t0
+
+    def log(self, text):
+        print(f"[{self.elapsed():7.1f} s] {text}", flush=True)
+
+    def run_worker(self, label, spec):
+        os.makedirs(self.raw, exist_ok=True)
+        tag = label.replace(" ", "_").replace(":", "_")
+        spec_path = os.path.join(self.raw, f"{tag}.spec.json")
+        spec["result"] = os.path.join(self.raw, f"{tag}.result.json")
+        with open(spec_path, "w") as f:
+            json.dump(spec, f)
+        if os.path.exists(spec["result"]):
+            os.remove(spec["result"])
+        t0 = time.perf_counter()
+        proc = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--worker", spec_path],
+                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True, bufsize=1)
+        tail = []
+        killed = []
+
+        def kill():
+            killed.append(True)
+            proc.kill()
+
+        import threading
+        timer = threading.Timer(self.cfg["worker_timeout"], kill)
+        timer.start()
+        try:
+            for line in proc.stdout:
+                line = line.rstrip("\n")
+                if line.startswith("BENCH| "):
+                    self.log(line[7:])
+                elif line and not any(n in line for n in _NOISE):
+                    tail = (tail + [line])[-40:]
+            rc = proc.wait()
+        finally:
+            timer.cancel()
+        timed_out = bool(killed)
+        wall = time.perf_counter() - t0
+        result = None
+        if os.path.exists(spec["result"]):
+            with open(spec["result"]) as f:
+                result = json.load(f)
+        self.worker_log.append({"worker": label, "wall_seconds": round(wall, 2), "rc": rc,
+                                "final_peak_rss_mb": (result or {}).get("final_peak_rss_mb")})
+        if rc != 0 or timed_out or result is None or not result.get("ok"):
+            why = "timed out" if timed_out else f"exit status {rc}"
+            self.failures.append({"worker": label, "why": why, "output_tail": tail[-15:]})
+            self.log(f"FAILED {label} ({why}); last output:")
+            for line in tail[-15:]:
+                print("    " + line, flush=True)
+        return result
+
+    # ------------------------------------------------------------------ one scene
+
+    def scene_workers(self, name):
+        cfg, res = self.cfg, self.cfg["res"]
+        raw = os.path.join(self.raw, name)
+        os.makedirs(raw, exist_ok=True)
+        common = {"scene": name, "res": res, "raw": raw}
+        scene_dir = os.path.join(self.out, name, "mitsuba_scene")
+        cache = os.path.join(self.out, "cache")
+        results = []
+        mits = dict(common, kind="mitsuba", scene_dir=scene_dir, cache=cache,
+                    reference_spp=cfg["reference_spp"], noise_reference=cfg["noise_reference"])
+        if cfg["split_workers"]:
+            ref = self.run_worker(f"{name} reference", dict(mits, reference=True))
+        else:
+            ref = None
+        groups = ([[p] for p in cfg["presets"]] if cfg["split_workers"] else [cfg["presets"]])
+        # the default preset first: it writes the reflector mask
+        groups.sort(key=lambda g: "default" not in g)
+        for g in groups:
+            results.append(self.run_worker(f"{name} ours {'+'.join(g)}",
+                                           dict(common, kind="ours", presets=g)))
+        if cfg["split_workers"]:
+            results.append(self.run_worker(f"{name} mitsuba", dict(mits, sweep=cfg["mitsuba_spp"])))
+        else:
+            ref = self.run_worker(f"{name} mitsuba", dict(mits, reference=True,
+                                                          sweep=cfg["mitsuba_spp"]))
+            results.append(ref)
+        if not self.args.skip_cycles:
+            results.append(self.run_worker(f"{name} cycles", dict(common, kind="cycles",
+                                                                  spp=cfg["cycles_spp"])))
+        if not self.args.skip_eevee:
+            modes = [[True], [False]] if cfg["split_workers"] else [[True, False]]
+            for m in modes:
+                results.append(self.run_worker(
+                    f"{name} eevee {'+'.join('rt_on' if x else 'rt_off' for x in m)}",
+                    dict(common, kind="eevee", raytracing=m, samples=cfg["eevee_samples"])))
+        return (ref or {}).get("reference"), [r for r in results if r]
+
+    def score_scene(self, name, reference, results):
+        import numpy as np
+        from glossy_planes.core import comparison, image_io
+        from glossy_planes.core.report import write_report
+        directory = os.path.join(self.out, name)
+        ref = np.load(reference["image"])
+        mask_path = os.path.join(self.raw, name, "mask.npy")
+        mask = np.load(mask_path) > 0.5 if os.path.exists(mask_path) else None
+        runs, shown = [], {}
+        for res in results:
+            for r in res["runs"]:
+                img = np.load(r["image"])
+                extra = {"repeats": len(r["times"]), "peak_rss_mb": r["peak_rss_mb"],
+                         "load1": r["load1"]}
+                if r["method"].startswith("glossy_planes"):
+                    extra.update(planes=r["planes"], rays=sum(r["rays"].values()))
+                run = comparison.score(r["method"], r["setting"], r["seconds"], img, ref,
+                                       directory, mask, **extra)
+                run.extra["_raw"] = r
+                runs.append(run)
+                shown[(r["method"], r["setting"])] = img
+        image_io.write_png(os.path.join(directory, "images", "reference.png"), ref)
+        # side-by-side: reference, our default, the best of each other method, FLIP of default
+        strip, labels = [ref], [f"Mitsuba {reference['spp']} spp (reference)"]
+        for method in ("glossy_planes", "mitsuba", "cycles", "eevee_rt_on", "eevee_rt_off"):
+            cands = [r for r in runs if r.method == method]
+            if method == "glossy_planes":
+                cands = [r for r in cands if r.setting == "default"] or cands
+            if cands:
+                r = max(cands, key=lambda r: r.seconds) if method != "glossy_planes" else cands[0]
+                strip.append(shown[(r.method, r.setting)])
+                labels.append(f"{method} {r.setting}")
+        d = next((r for r in runs if r.method == "glossy_planes" and r.setting == "default"), None)
+        if d is not None:
+            strip.append(image_io.read_png_linear(os.path.join(directory, d.extra["error_map"]))[..., :3])
+            labels.append("FLIP error, default")
+        image_io.side_by_side_png(os.path.join(directory, "side_by_side.png"), strip, labels)
+        raws = {id(r): r.extra.pop("_raw") for r in runs}
+        from bench_scenes import ROUGHNESS_MAPPING
+        rough = next((res.get("roughness") for res in results if res.get("roughness")), None)
+        meta = {
+            "scene": name, "resolution": [int(ref.shape[1]), int(ref.shape[0])],
+            "reference_spp": reference["spp"], "reference_seconds": reference["seconds"],
+            "reference_cached": reference["cached"], "mitsuba_variant": reference["variant"],
+            "reference_noise": reference.get("noise_vs_seed1"),
+            "timing": f"warm wall clock: one untimed run, then the median of 3 timed runs, or 1 "
+                      f"timed run where a run takes over {SLOW:g} s (column repeats); Cycles: one "
+                      f"warm-up render at the lowest spp per process; EEVEE: one 1-sample warm-up "
+                      f"render per mode",
+            "peak_rss_mb": "getrusage maxrss of the method's own worker process after that run "
+                           "(bpy, the scene and earlier runs of the same worker included)",
+            "cycles": "CPU, box filter 1 px, max_bounces 1 (glossy 1, others 0), no denoising, "
+                      "no adaptive sampling, Standard view, EXR read back; targets as Emission "
+                      "(base colour, strength 1); " + ROUGHNESS_MAPPING,
+            "cycles_roughness": rough,
+            "eevee": f"BLENDER_EEVEE, {self.cfg['eevee_samples']} render samples, "
+                     f"screen-space ray tracing on/off, filter 1 px, same materials as Cycles",
+            "side_by_side": "side_by_side.png", "reference_image": "images/reference.png",
+        }
+        paths = write_report(directory, runs, meta)
+        return runs, raws, meta, paths
+
+    def summarise_scene(self, name, runs, raws, meta):
+        from glossy_planes.core.report import equal_error_speedup
+        by = {}
+        for r in runs:
+            by.setdefault(r.method, []).append(r)
+        ours = [r for r in runs if r.method == "glossy_planes"]
+        speed = {}
+        for r in ours:
+            speed[r.setting] = {}
+            for other in ("mitsuba", "cycles"):
+                if other in by:
+                    speed[r.setting][other] = {m: equal_error_speedup(r, by[other], m)
+                                               for m in ("flip", "relmse")}
+        get = lambda m, s: next((r for r in runs if r.method == m and r.setting == s), None)
+        fused, multi = get("glossy_planes", "default"), get("glossy_planes_multipass", "multipass")
+        ratio = None
+        if fused and multi:
+            ratio = {"fused_seconds": fused.seconds, "multipass_seconds": multi.seconds,
+                     "multipass_over_fused": multi.seconds / fused.seconds,
+                     "fused_flip": fused.flip, "multipass_flip": multi.flip}
+        passes = None
+        if fused:
+            rp = raws[id(fused)]["passes"]
+            slowest = max(rp, key=rp.get) if rp else None
+            passes = {"passes_seconds": rp, "slowest": slowest,
+                      "slowest_share": rp[slowest] / max(sum(rp.values()), 1e-12) if slowest else None,
+                      "note": "stats['passes'] of the median timed run"}
+        table = []
+        for r in runs:
+            raw = raws[id(r)]
+            row = {"method": r.method, "setting": r.setting, "seconds": r.seconds,
+                   "repeats": len(raw["times"]), "times": raw["times"],
+                   "warmup_seconds": raw.get("warmup_seconds"), "flip": r.flip,
+                   "relmse": r.relmse, "rmse": r.rmse, "psnr": r.psnr, "ssim": r.ssim,
+                   "flip_reflector": r.extra.get("flip_reflector"),
+                   "relmse_reflector": r.extra.get("relmse_reflector"),
+                   "peak_rss_mb": raw["peak_rss_mb"], "rss_mb": raw["rss_mb"], "load1": raw["load1"],
+                   "image": os.path.join(name, r.extra["image"])}
+            if r.method.startswith("glossy_planes"):
+                row.update({k: raw[k] for k in ("planes", "planes_per_target", "rays",
+                                                 "rays_capped", "planes_capped", "texture_layers",
+                                                 "skipped_targets", "passes", "supersample")})
+            table.append(row)
+        return {"runs": table, "equal_error_speedup": speed, "fused_vs_multipass": ratio,
+                "default_passes": passes, "meta": meta,
+                "report": os.path.join(name, "report.md")}
+
+    # ------------------------------------------------------------------ scaling
+
+    def scaling(self):
+        out = {}
+        for series, points in self.cfg["scaling"].items():
+            res = self.run_worker(f"scaling {series}",
+                                  {"kind": "scaling", "series": series, "points": points,
+                                   "res": self.cfg["scaling_res"]})
+            if not res:
+                continue
+            pts = res["runs"]
+            out[series] = {
+                "x_label": SCALING_X[series],
+                "points": [{k: p[k] for k in ("point", "x", "seconds", "times", "planes", "rays",
+                                              "target_triangles", "resolution", "read_scene_seconds",
+                                              "planes_capped", "rays_capped", "passes",
+                                              "peak_rss_mb", "load1")} for p in pts],
+                "exponent": fit_exponent([p["x"] for p in pts], [p["seconds"] for p in pts]),
+            }
+        return out
+
+    def plot_scaling(self, scaling, path):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        import numpy as np
+        series = [s for s in ("resolution", "triangles", "planes", "rays") if s in scaling]
+        if not series:
+            return None
+        fig = Figure(figsize=(4.2 * len(series), 4.0), dpi=100)
+        FigureCanvasAgg(fig)
+        axes = fig.subplots(1, len(series), squeeze=False)[0]
+        for ax, s in zip(axes, series):
+            d = scaling[s]
+            xs = np.array([p["x"] for p in d["points"]], float)
+            ys = np.array([p["seconds"] for p in d["points"]], float)
+            ax.loglog(xs, ys, "o-", color="C3", label="measured")
+            k = d["exponent"]
+            if k is not None and len(xs) > 1:
+                c = np.polyfit(np.log(xs), np.log(ys), 1)
+                xx = np.geomspace(xs.min(), xs.max(), 20)
+                ax.loglog(xx, np.exp(np.polyval(c, np.log(xx))), "--", color="0.4",
+                          label=f"fit: t ~ x^{k:.2f}")
+            ax.set_xlabel(d["x_label"])
+            ax.set_ylabel("seconds (default preset)")
+            ax.set_title(f"vs {s}")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=8)
+        fig.suptitle("Glossy Planes default preset, demo scene: time scaling")
+        fig.tight_layout()
+        fig.savefig(path)
+        return path
+
+    # ------------------------------------------------------------------ output
+
+    def markdown(self, doc):
+        L = ["# Glossy Planes benchmark", ""]
+        m = doc["meta"]
+        L += [f"- command: `{m['command']}`",
+              f"- total time: {m['total_seconds']:.1f} s ({m['total_seconds'] / 60:.1f} min)",
+              f"- machine: {m['machine']}; GPU module: {m.get('gpu')}",
+              f"- Blender {m.get('blender')}, mitsuba variant {m.get('mitsuba_variant')}",
+              f"- timing: {m['timing']}",
+              f"- peak memory: {m['peak_memory']}",
+              f"- Cycles: {m['cycles']}",
+              f"- EEVEE: {m['eevee']}",
+              f"- load average (1 min) at start / end: {m['load_start']} / {m['load_end']} "
+              f"(another process may have used the CPU; each run's `load1` is in bench.json)",
+              ""]
+        for name, s in doc["scenes"].items():
+            sm = s["meta"]
+            L += [f"## Scene `{name}` ({sm['resolution'][0]}x{sm['resolution'][1]})", "",
+                  f"Reference: Mitsuba {sm['mitsuba_variant']} {sm['reference_spp']} spp"
+                  + (f", its own noise vs another seed: FLIP {sm['reference_noise']['flip']:.4f}, "
+                     f"relMSE {sm['reference_noise']['relmse']:.5f}" if sm.get("reference_noise") else "")
+                  + f". Report: [{s['report']}]({s['report']}), "
+                  f"![error vs time]({name}/error_vs_time.png)", "",
+                  "| method | setting | seconds | repeats | FLIP | relMSE | FLIP reflector | peak RSS MB | planes | rays |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+            for r in s["runs"]:
+                L.append(f"| {r['method']} | {r['setting']} | {r['seconds']:.3f} | {r['repeats']} | "
+                         f"{r['flip']:.4f} | {r['relmse']:.5f} | "
+                         f"{'' if r['flip_reflector'] is None else '%.4f' % r['flip_reflector']} | "
+                         f"{r['peak_rss_mb']:.0f} | {r.get('planes', '')} | "
+                         f"{sum(r['rays'].values()) if isinstance(r.get('rays'), dict) else ''} |")
+            L += ["", "Equal-error speed-up of our presets (time the other method needs to reach "
+                  "our error, log-log interpolated on its measured curve, over our time; "
+                  "'-' = not reached within its measured range):", "",
+                  "| preset | vs Mitsuba (FLIP) | vs Mitsuba (relMSE) | vs Cycles (FLIP) | vs Cycles (relMSE) |",
+                  "|---|---|---|---|---|"]
+            f = lambda v: "-" if v is None else f"{v:.3g}x"
+            for p, d in s["equal_error_speedup"].items():
+                mi, cy = d.get("mitsuba", {}), d.get("cycles", {})
+                L.append(f"| {p} | {f(mi.get('flip'))} | {f(mi.get('relmse'))} | "
+                         f"{f(cy.get('flip'))} | {f(cy.get('relmse'))} |")
+            fm = s["fused_vs_multipass"]
+            if fm:
+                L += ["", f"Fused vs multi-pass (default quality): fused {fm['fused_seconds']:.3f} s, "
+                      f"multi-pass {fm['multipass_seconds']:.3f} s, multi-pass / fused = "
+                      f"{fm['multipass_over_fused']:.2f}"]
+            dp = s["default_passes"]
+            if dp:
+                L += ["", "Per-pass seconds of the default preset (median run): "
+                      + ", ".join(f"{k} {v:.4f}" for k, v in dp["passes_seconds"].items())
+                      + f". Slowest: **{dp['slowest']}** ({dp['slowest_share'] * 100:.0f} %)."]
+            L.append("")
+        if doc["scaling"]:
+            L += ["## Scaling of the default preset (demo scene)", "",
+                  "Each series: one untimed warm-up at its first point, then per point the median "
+                  "of 3 timed runs (1 where a run takes over %g s). Exponent = least-squares slope "
+                  "of log(seconds) vs log(x)." % SLOW, "",
+                  "| series | x | points (x: seconds) | exponent |", "|---|---|---|---|"]
+            for sname, d in doc["scaling"].items():
+                pts = ", ".join(f"{p['x']:g}: {p['seconds']:.3f}" for p in d["points"])
+                k = d["exponent"]
+                L.append(f"| {sname} | {d['x_label']} | {pts} | {'' if k is None else '%.2f' % k} |")
+            L += ["", "![scaling](scaling.png)", ""]
+        if doc["failures"]:
+            L += ["## Failures", ""]
+            for fl in doc["failures"]:
+                L.append(f"- {fl['worker']}: {fl['why']}")
+                for line in fl["output_tail"][-5:]:
+                    L.append(f"    - `{line}`")
+            L.append("")
+        return "\n".join(L) + "\n"
+
+    def run(self):
+        import platform
+        os.makedirs(self.out, exist_ok=True)
+        load_start = os.getloadavg()[0]
+        scenes = [s.strip() for s in self.args.scenes.split(",") if s.strip()]
+        doc = {"scenes": {}, "scaling": {}, "failures": self.failures}
+        gpu, blender, variant = None, None, None
+        mode = "quick" if self.args.quick else "full"
+        self.log(f"benchmark ({mode}): scenes {', '.join(scenes)}; output {self.out}")
+        for name in scenes:
+            self.log(f"=== scene {name}")
+            reference, results = self.scene_workers(name)
+            for r in results:
+                gpu = gpu or r.get("gpu")
+                blender = blender or r.get("blender")
+                variant = variant or r.get("variant")
+            if reference is None:
+                self.failures.append({"worker": f"{name} scoring", "why": "no reference image",
+                                      "output_tail": []})
+                self.log(f"{name}: no reference, not scored")
+                continue
+            runs, raws, meta, paths = self.score_scene(name, reference, results)
+            doc["scenes"][name] = self.summarise_scene(name, runs, raws, meta)
+            self.log(f"{name}: report {paths['md']}")
+        if not self.args.skip_scaling:
+            self.log("=== scaling (demo scene, default preset)")
+            doc["scaling"] = self.scaling()
+            self.plot_scaling(doc["scaling"], os.path.join(self.out, "scaling.png"))
+        from bench_scenes import ROUGHNESS_MAPPING
+        total = self.elapsed()
+        doc["meta"] = {
+            "command": " ".join([os.path.relpath(sys.executable, ROOT)] + sys.argv),
+            "mode": mode, "total_seconds": round(total, 1),
+            "machine": f"{os.cpu_count()} CPUs, {platform.processor() or platform.machine()}, "
+                       f"{platform.platform()}",
+            "gpu": gpu, "blender": blender, "mitsuba_variant": variant,
+            "resolution": self.cfg["res"], "config": self.cfg, "slow_threshold_s": SLOW,
+            "timing": f"warm wall clock; one untimed run then median of 3 timed runs, or 1 timed "
+                      f"run where a run takes over {SLOW:g} s (column repeats)",
+            "peak_memory": "getrusage(RUSAGE_SELF).ru_maxrss of the method's own worker process "
+                           "after the run, in MiB: includes bpy, the scene and earlier runs of the "
+                           "same worker (each of our presets, the Mitsuba reference and each EEVEE "
+                           "mode has a worker of its own in the full run)",
+            "cycles": "CPU; " + ROUGHNESS_MAPPING + "; targets Emission(base colour, strength 1); "
+                      "box filter width 1 px; max_bounces 1 (glossy 1, diffuse/transmission/"
+                      "volume/transparent 0); no denoising; no adaptive sampling; Standard view; "
+                      "EXR (32-bit float) written from the Render Result and read back with "
+                      "bpy.data.images.load",
+            "eevee": f"BLENDER_EEVEE, {self.cfg['eevee_samples']} render samples, "
+                     "scene.eevee.use_raytracing on/off (ray_tracing_method SCREEN, "
+                     "trace_max_roughness 0.5), film filter 1 px, same materials as Cycles",
+            "load_start": round(load_start, 2), "load_end": round(os.getloadavg()[0], 2),
+            "workers": self.worker_log,
+        }
+        from glossy_planes.core.report import _jsonable
+        with open(os.path.join(self.out, "bench.json"), "w") as f:
+            json.dump(_jsonable(doc), f, indent=1, allow_nan=False)
+        md = self.markdown(doc)
+        with open(os.path.join(self.out, "bench.md"), "w") as f:
+            f.write(md)
+        print()
+        print(md)
+        shutil.rmtree(self.raw, ignore_errors=True)
+        self.log(f"done in {total:.1f} s: {os.path.join(self.out, 'bench.md')}")
+        return 1 if self.failures else 0
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--worker"]:
+        return worker_main(argv[1])
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="bench_out")
+    ap.add_argument("--quick", action="store_true", help="tiny resolution, fewest settings (~1 min)")
+    ap.add_argument("--scenes", default="demo,sphere,floor_low",
+                    help="comma-separated subset of demo,sphere,floor_low")
+    ap.add_argument("--skip-cycles", action="store_true")
+    ap.add_argument("--skip-eevee", action="store_true")
+    ap.add_argument("--skip-scaling", action="store_true")
+    args = ap.parse_args(argv)
+    import bench_scenes  # noqa: F401  (fails early if bpy is missing)
+    for s in args.scenes.split(","):
+        if s.strip() and s.strip() not in bench_scenes.SCENES:
+            ap.error(f"unknown scene {s!r}; choose from {', '.join(bench_scenes.SCENES)}")
+    import addon_loader
+    addon_loader.load(register=False)
+    return Bench(args).run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
