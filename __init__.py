@@ -3,7 +3,7 @@ and Yamamoto), with a Mitsuba 3 ground truth to measure them against."""
 import bpy
 
 from . import properties
-from .gpu_passes import shaders
+from .gpu_passes import renderer, shaders
 from .operators import compare_op, engine, export_op, render_op
 from .ui import panel
 
@@ -29,4 +29,5 @@ def unregister():
     engine.unregister()
     _unregister_classes()
     properties.unregister()
+    renderer.free_caches()
     shaders.free_all()

@@ -52,6 +52,8 @@ def summary_lines(stats: dict):
     for r in stats.get("reflectors", []):
         cap = " (ray cap)" if r["rays_capped"] else ""
         lines.append(f"{r['name']}: {r['rays']} rays{cap}")
+    if stats.get("sample_textures_reused"):
+        lines.append("sample textures: reused from the last render")
     for name, sec in stats.get("passes", {}).items():
         lines.append(f"{name}: {sec * 1000:.1f} ms")
     lines.append(f"total: {stats.get('total_seconds', 0.0) * 1000:.1f} ms")

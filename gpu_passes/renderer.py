@@ -13,6 +13,7 @@ in `finally`; only compiled shaders are cached (see shaders.py).
 """
 from __future__ import annotations
 
+import hashlib
 import time
 from typing import Dict, List
 
@@ -169,16 +170,25 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
         timings["upload"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
+        key = _slab_key(scene, plan)
+        reuse = _slab_cache.get("key") == key
         slab_tex, layer_rows, target_rows, layer_size, slab_order = _sample_textures(
-            scene, plan, gscene, scope, origin, progress)
+            scene, plan, gscene, scope, origin, progress, draw=not reuse)
         timings["sample_textures"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         levels = 1
         if plan.settings.use_mipmaps:
             levels = max(1, min(shaders.MIP_LEVELS, int(np.log2(max(layer_size, 1))) + 1))
-        slab_tex = _mip_atlas(slab_tex, layer_size, [int(r) for r in layer_rows[:, 0, 2]] if len(slab_order) else [],
-                              scope, levels)
+        if reuse:
+            slab_tex = _slab_cache["atlas"]
+        else:
+            _slab_cache.clear()
+            slab_tex = _mip_atlas(slab_tex, layer_size,
+                                  [int(r) for r in layer_rows[:, 0, 2]] if len(slab_order) else [],
+                                  scope, levels)
+            _slab_cache.update(key=key, atlas=slab_tex)
         timings["mip_levels"] = time.perf_counter() - t0
+        reused_textures = reuse
 
         view_proj = _matrix(cam_math.view_projection(cam, origin))
         inv_view_proj = _matrix(np.linalg.inv(cam_math.view_projection(cam, origin)))
@@ -280,6 +290,7 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
         if mask is not None:
             mask = mask > 0.5
         timings["composite"] = time.perf_counter() - t0
+        timings["sample_textures_reused"] = float(reused_textures)
         return rgba, timings, mask
     finally:
         gpu.state.depth_test_set("NONE")
@@ -288,8 +299,34 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
         scope.close()
 
 
-def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin, progress):
-    """§4.3: every non-empty slab of every active target into one texture-array layer."""
+# Sample textures of the last render, reused while the targets, their planes and the
+# texture sizes are unchanged (a camera move changes R̄ and so the key). Freed in unregister().
+_slab_cache: Dict[str, object] = {}
+
+
+def free_caches():
+    _slab_cache.clear()
+
+
+def _slab_key(scene: SceneArrays, plan: Plan):
+    """Everything the sample textures depend on: each active target's geometry and
+    appearance, its planes and resolutions, and the mip setting."""
+    h = hashlib.blake2b(digest_size=16)
+    by_name = {m.name: m for m in scene.targets}
+    for t in plan.active_targets[: shaders.MAX_TARGETS]:
+        mesh = by_name[t.name]
+        for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture, t.center, t.direction,
+                  t.axis_u, t.axis_v, t.offsets, np.asarray(t.resolutions), t.radius):
+            if a is not None:
+                h.update(np.ascontiguousarray(a).tobytes())
+        h.update(t.name.encode())
+    h.update(repr(plan.settings.use_mipmaps).encode())
+    return h.hexdigest()
+
+
+def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin, progress, draw=True):
+    """§4.3: every non-empty slab of every active target into one texture-array layer
+    (with draw=False only the layer tables, for textures reused from the cache)."""
     active = plan.active_targets[: shaders.MAX_TARGETS]
     slabs = [(t, s) for t in active for s in t.slabs()]
     layer_size = max([res for _, (_, _, _, res) in slabs], default=8)
@@ -298,9 +335,11 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
         raise RenderError(f"{len(slabs)} sample textures exceed this GPU's {max_layers} array layers;"
                           " lower max_planes or raise d_pix")
     n_layers = max(len(slabs), 1)
+    tex = depth = None
     try:
-        tex = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), layers=n_layers, format="RGBA16F"))
-        depth = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), format="DEPTH_COMPONENT32F"))
+        if draw:
+            tex = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), layers=n_layers, format="RGBA16F"))
+            depth = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), format="DEPTH_COMPONENT32F"))
     except Exception as exc:
         raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {layer_size}² ({exc})") from exc
     layer_rows = np.zeros((n_layers, 2, 4), np.float32)
@@ -319,13 +358,14 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
             pad = 1e-5 * t.radius
             m = _slab_matrix(t.center, t.axis_u, t.axis_v, t.direction, near - pad, far + pad,
                              t.radius, origin)
-            fb = gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots={"texture": tex, "layer": layer})
-            with fb.bind():
-                fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-                gpu.state.viewport_set(0, 0, res, res)
-                gpu.state.depth_test_set("LESS_EQUAL")
-                gpu.state.depth_mask_set(True)
-                gscene.draw_appearance(t.name, _matrix(m))
+            if draw:
+                fb = gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots={"texture": tex, "layer": layer})
+                with fb.bind():
+                    fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+                    gpu.state.viewport_set(0, 0, res, res)
+                    gpu.state.depth_test_set("LESS_EQUAL")
+                    gpu.state.depth_mask_set(True)
+                    gscene.draw_appearance(t.name, _matrix(m))
             layer_rows[layer, 0, :3] = (near, far, res)
             # one texel wider than the triangles: bilinear reads reach that far
             rect = t.content_rects[index] + np.array([-1.0, -1.0, 1.0, 1.0]) / res

@@ -69,6 +69,7 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
                                               want_mask=want_mask, supersample=k)
     except renderer.RenderError as exc:
         raise RenderFailed(str(exc)) from exc
+    reused = bool(timings.pop("sample_textures_reused", 0.0))
     timings = {"plan": t_plan, **timings}
     total = time.perf_counter() - t0
     if not np.all(np.isfinite(rgba)):
@@ -76,6 +77,7 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
         timings["nonfinite_pixels_zeroed"] = 1.0
     stats = stats_mod.plan_stats(plan, timings, total, mode)
     stats["supersample"] = k
+    stats["sample_textures_reused"] = reused
     return (rgba, stats, mask) if want_mask else (rgba, stats)
 
 

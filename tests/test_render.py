@@ -115,3 +115,16 @@ def test_writes_png_and_exr(demo, tmp_path):
     with pytest.raises(RuntimeError, match="unsupported output type"):
         bpy.ops.glossy_planes.render(filepath=str(tmp_path / "out.tiff"))
     assert not (tmp_path / "out.tiff").exists()
+
+
+def test_sample_textures_reused_while_unchanged(demo):
+    import bpy
+    first, s1 = render()
+    again, s2 = render()
+    assert s2["sample_texture_layers"] == s1["sample_texture_layers"]
+    assert s2["sample_textures_reused"] is True
+    assert np.abs(first - again).max() < 1e-6
+    bpy.data.objects["RedBox"].location.x += 0.3        # the target moved: new textures
+    moved, s3 = render()
+    assert s3["sample_textures_reused"] is False
+    assert np.abs(moved - again).max() > 0.05
