@@ -108,3 +108,37 @@ def test_demo_flip_bound(demo, tmp_path):
     # 0.02 leaves room for reference noise and rasteriser differences, and fails if a
     # reflection moves, vanishes or changes colour (that takes FLIP above 0.03).
     assert flip < 0.02, flip
+
+
+def test_environment_map_agrees_with_mitsuba(addon, tmp_path):
+    """An equirectangular world seen directly and in a near-mirror: both renderers must look
+    up the same texel for the same direction."""
+    import bpy
+    from glossy_planes.core import metrics
+    from glossy_planes.operators import compare_run
+    scene, wall, card = mirror_wall_scene(bpy, size=48)
+    h, w = 16, 32
+    yy, xx = np.mgrid[0:h, 0:w]
+    env = np.ones((h, w, 4), np.float32)
+    env[..., 0] = xx / (w - 1)
+    env[..., 1] = yy / (h - 1)
+    env[..., 2] = 0.2
+    img = bpy.data.images.new("Env", w, h, float_buffer=True)
+    img.pixels.foreach_set(env.ravel())
+    nt = scene.world.node_tree
+    node = nt.nodes.new("ShaderNodeTexEnvironment")
+    node.image = img
+    bg = next(n for n in nt.nodes if n.type == "BACKGROUND")
+    nt.links.new(node.outputs["Color"], bg.inputs["Color"])
+    scene.camera.rotation_euler = (math.radians(75), 0.0, math.radians(20))   # sky and mirror
+    bpy.context.view_layer.update()
+    fast, _ = render()
+    reference = compare_run.mitsuba_or_fail()
+    compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "env"))
+    ref = reference.render_reference(str(tmp_path / "env"), 64, seed=1)
+    diff = np.abs(fast[..., :3] - ref)
+    assert ref[..., 0].std() > 0.1          # the gradient is really in view
+    # Measured here: mean 0.0012, 95th percentile 0.0006 (the rest is the mirror's and card's
+    # edges, antialiased in Mitsuba). A half-texel shift of the map would cost ~0.02.
+    assert diff.mean() < 0.005, diff.mean()
+    assert np.percentile(diff, 95) < 0.005, np.percentile(diff, 95)

@@ -128,3 +128,57 @@ def test_sample_textures_reused_while_unchanged(demo):
     moved, s3 = render()
     assert s3["sample_textures_reused"] is False
     assert np.abs(moved - again).max() > 0.05
+
+
+def test_negative_scale_keeps_front_faces(demo):
+    import bpy
+    base, _ = render()
+    red = bpy.data.objects["RedBox"]
+    red.scale.x = -red.scale.x              # a mirrored, symmetric box: the same picture
+    mirrored, stats = render()
+    assert not stats["targets"][0]["skipped"]
+    assert np.abs(mirrored - base).mean() < 1e-3
+
+
+def _textured_material(bpy, name, left, right):
+    img = bpy.data.images.new(name, 8, 8, float_buffer=True)
+    px = np.zeros((8, 8, 4), np.float32)
+    px[..., 3] = 1
+    px[:, :4, :3], px[:, 4:, :3] = left, right
+    img.pixels.foreach_set(px.ravel())
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image = img
+    bsdf = next(n for n in nodes if n.type == "BSDF_PRINCIPLED")
+    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    return mat
+
+
+def test_image_texture_appearance(demo):
+    import bpy
+    from glossy_planes.core.camera import project_to_pixel
+    from glossy_planes.operators.scene_reader import read_camera
+    red = bpy.data.objects["RedBox"]
+    red.data.materials.clear()
+    red.data.materials.append(_textured_material(bpy, "Checker", (0.0, 0.8, 0.0), (0.8, 0.8, 0.0)))
+    rgba, _ = render()
+    # the face towards the camera shows the image's colours, not the Base Color's white
+    x, y = project_to_pixel(np.array([red.location]) + [[0, -0.41, 0]], read_camera(demo))[0]
+    px = rgba[int(y), int(x), :3]
+    assert px[1] > 0.6 and px[2] < 0.1, px
+
+
+def test_lambert_term_from_lights(demo):
+    import bpy
+    flat, _ = render()
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    bpy.context.scene.collection.objects.link(sun)
+    sun.data.energy = 1.0
+    sun.rotation_euler = (0.6, 0.4, 0.0)
+    demo.glossy_planes.use_lights = True
+    lit, _ = render()
+    # the boxes' faces now differ from each other and from the unlit appearance
+    assert np.abs(lit - flat).max() > 0.1
+    assert np.all(np.isfinite(lit))

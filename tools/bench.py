@@ -45,7 +45,7 @@ CONFIGS = {
                  "triangles": [4, 5, 6, 7, 8, 9],          # ico-sphere subdivisions
                  "planes": [4, 8, 16, 32, 64],
                  "rays": [8, 16, 32, 64, 128, 256]},
-        worker_timeout=1500),
+        worker_timeout=1500, slow=5.0),
     "quick": dict(
         res=64, presets=["draft", "default", "high", "multipass"],
         mitsuba_spp=[1, 16], reference_spp=64, noise_reference=False,
@@ -53,7 +53,7 @@ CONFIGS = {
         scaling_res=64,
         scaling={"resolution": [32, 64, 128], "triangles": [3, 6], "planes": [4, 8],
                  "rays": [8, 32]},
-        worker_timeout=300),
+        worker_timeout=300, slow=1.0),
 }
 
 SCALING_X = {
@@ -82,10 +82,11 @@ def say(text):
     print("BENCH| " + text, flush=True)
 
 
-def timed(fn, warm_up=True, slow=SLOW):
+def timed(fn, warm_up=True, slow=None):
     """(result of the median run, median seconds, all timed seconds, warm-up seconds).
     One untimed call (unless warm_up is False: the caller warmed this method up already),
     then timed calls: one if the first takes more than `slow` seconds, else three."""
+    slow = SLOW if slow is None else slow
     t_warm = None
     if warm_up:
         t0 = time.perf_counter()
@@ -332,8 +333,10 @@ WORKERS = {"ours": worker_ours, "mitsuba": worker_mitsuba, "cycles": worker_cycl
 
 
 def worker_main(spec_path):
+    global SLOW
     with open(spec_path) as f:
         spec = json.load(f)
+    SLOW = float(spec.get("slow", SLOW))
     import addon_loader
     addon_loader.load()
     import bpy
@@ -355,8 +358,10 @@ _NOISE = ("Push constants have a minimum", "EGL Error", "Consider using UBO")
 
 class Bench:
     def __init__(self, args):
+        global SLOW
         self.args = args
         self.cfg = CONFIGS["quick" if args.quick else "full"]
+        SLOW = self.cfg["slow"]
         self.out = os.path.abspath(args.out)
         self.raw = os.path.join(self.out, ".raw")
         self.t0 = time.perf_counter()
@@ -374,6 +379,7 @@ class Bench:
         tag = label.replace(" ", "_").replace(":", "_")
         spec_path = os.path.join(self.raw, f"{tag}.spec.json")
         spec["result"] = os.path.join(self.raw, f"{tag}.result.json")
+        spec["slow"] = self.cfg["slow"]
         with open(spec_path, "w") as f:
             json.dump(spec, f)
         if os.path.exists(spec["result"]):
