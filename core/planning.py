@@ -171,7 +171,8 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
     r_sum = np.concatenate(dirs).mean(axis=0)
     rn = np.linalg.norm(r_sum)
     if rn < EPS:
-        return Visibility(0, None, None)
+        # Reflections from opposite sides cancel: no single plane direction serves them.
+        return Visibility(-count, None, None)
     return Visibility(count, o_bar, r_sum / rn)
 
 
@@ -423,9 +424,12 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
         return tp
     tp.center, tp.radius = bv.center, bv.radius
     vis = visible_reflector_triangles(reflectors, cam, bv)
-    tp.visible_triangles = vis.count
+    tp.visible_triangles = abs(vis.count)
     if vis.count == 0:
         tp.reason = "no reflector triangle's mirror rays reach it (n = 0)"
+        return tp
+    if vis.count < 0:
+        tp.reason = "its mirror rays arrive from opposite sides and average to no direction"
         return tp
     tp.o_bar, tp.direction = vis.mean_point, vis.mean_direction
     tp.axis_u, tp.axis_v = orthonormal_basis(tp.direction)

@@ -8,6 +8,7 @@ from .planning import Plan
 
 
 def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str) -> dict:
+    rays = max((len(r.rays.weights) for r in plan.reflectors), default=0)
     targets = []
     for t in plan.targets:
         entry = {"name": t.name, "skipped": t.skipped, "reason": t.reason,
@@ -21,6 +22,7 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str) -
                 "planes_capped": t.planes_capped,
                 "texture_clamped": t.texture_clamped,
                 "ray_spacing": float(t.spacing) if t.spacing != float("inf") else None,
+                "rays": rays,
             })
         targets.append(entry)
     reflectors = [{"name": r.name, "rays": int(len(r.rays.weights)), "rays_capped": r.rays.capped,

@@ -54,6 +54,9 @@ def _data_texture(rows: np.ndarray):
 
 def _image_texture(img: np.ndarray):
     h, w = img.shape[:2]
+    limit = gpu.capabilities.max_texture_size_get()
+    if max(h, w) > limit:
+        raise RenderError(f"an image of {w}×{h} exceeds this GPU's maximum texture size {limit}")
     rgba = np.ones((h, w, 4), np.float32)
     rgba[..., : img.shape[2]] = np.nan_to_num(img[..., :4], nan=0.0, posinf=0.0, neginf=0.0)
     return gpu.types.GPUTexture((w, h), format="RGBA32F", data=_float_buffer(rgba))
@@ -72,6 +75,13 @@ def _sync(fb):
     fb.read_color(0, 0, 1, 1, 4, 0, "FLOAT")
 
 
+_live = {"offscreens": 0}     # offscreens allocated and not yet freed, for the leak test
+
+
+def live_offscreens() -> int:
+    return _live["offscreens"]
+
+
 class _Scope:
     """Holds every GPU object of one render; `close` drops them all."""
 
@@ -85,6 +95,7 @@ class _Scope:
         except Exception as exc:  # the driver refuses the size or runs out of memory
             raise RenderError(f"the GPU cannot allocate a {w}×{h} {fmt} buffer ({exc})") from exc
         self.offscreens.append(off)
+        _live["offscreens"] += 1
         return off
 
     def keep(self, obj):
@@ -94,6 +105,7 @@ class _Scope:
     def close(self):
         for off in self.offscreens:
             off.free()
+            _live["offscreens"] -= 1
         self.offscreens.clear()
         self.objects.clear()
 
@@ -296,6 +308,7 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
         gpu.state.depth_test_set("NONE")
         gpu.state.depth_mask_set(False)
         gpu.state.blend_set("NONE")
+        gpu.state.color_mask_set(True, True, True, True)
         scope.close()
 
 

@@ -2,7 +2,7 @@
 
 Data the shaders read per render lives in small RGBA32F "data textures" rather than uniform
 arrays (no size limits, one upload):
-- `targets` width 5, one row per target: texel 0 = (first layer, layer count, 1 / 2λ, 0),
+- `targets` width 6, one row per target: texel 0 = (first layer, layer count, 1 / 2λ, 0),
     1 = (c - origin, 0), 2 = (R̄, first plane offset), 3 = (u axis, last plane offset),
     4 = (v axis, 0), 5 = uv rectangle of everything the slabs hold; offsets along R̄ from c
 - `layers`  width 2, one row per sample texture (slab), front to back within each target:
@@ -26,7 +26,8 @@ const float PI = 3.14159265358979;
 
 void lobe_frame(vec3 n, out vec3 t, out vec3 b)
 {
-  /* Duff et al. 2017: continuous orthonormal frame without a reference axis. */
+  /* Duff et al. 2017: orthonormal frame without a reference axis (it turns over where
+   * n.z changes sign; the lobe is round, so only the ring pattern's phase changes). */
   float s = n.z >= 0.0 ? 1.0 : -1.0;
   float a = -1.0 / (s + n.z);
   float c = n.x * n.y * a;
@@ -43,7 +44,7 @@ vec3 world_radiance(vec3 d)
   }
   float u = atan(d.y, -d.x) / (2.0 * PI) + 0.5;
   float v = atan(d.z, length(d.xy)) / PI + 0.5;
-  return textureLod(envmap, vec2(u, v), 0.0).rgb * world_color.a;
+  return textureLod(envmap, vec2(fract(u), v), 0.0).rgb * world_color.a;
 }
 """
 
@@ -333,7 +334,7 @@ void main()
 {
   vec3 c = v_color;
   if (use_image != 0) {
-    c *= texture(image, v_uv).rgb;
+    c *= texture(image, fract(v_uv)).rgb; /* repeat, as the Mitsuba export's bitmap does */
   }
   fragColor = vec4(c, 1.0);
 }

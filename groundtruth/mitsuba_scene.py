@@ -478,8 +478,15 @@ def _check_not_foreign(directory: str, planned: List[str]) -> None:
 
 
 def _write_manifest(directory: str, written: List[str]) -> None:
+    """Everything any export into DIR wrote, so a later export may replace it again."""
     import json
-    rel = sorted(os.path.relpath(p, directory).replace(os.sep, "/") for p in written)
+    rel = {os.path.relpath(p, directory).replace(os.sep, "/") for p in written}
+    try:
+        with open(os.path.join(directory, MANIFEST), encoding="utf-8") as f:
+            rel |= set(json.load(f).get("files", []))
+    except (OSError, ValueError):
+        pass
+    rel = sorted(rel)
     _atomic_write(os.path.join(directory, MANIFEST),
                   json.dumps({"files": rel}, indent=1).encode("utf-8"))
 

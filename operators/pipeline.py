@@ -40,6 +40,8 @@ def ensure_gpu_context(scene):
     try:
         scene.render.engine = "GLOSSY_PLANES"
         bpy.ops.render.render(scene=scene.name)
+    except RuntimeError as exc:
+        raise RenderFailed(f"could not start Blender's GPU context: {exc}") from exc
     finally:
         _state["bootstrapping"] = False
         scene.render.engine = engine
@@ -49,7 +51,8 @@ def ensure_gpu_context(scene):
 
 
 def settings_for(scene) -> planning.Settings:
-    return scene.glossy_planes.to_settings(max_texture_size=gpu.capabilities.max_texture_size_get())
+    # Half the GPU's limit: the mip atlas holding a slab's levels is twice as wide.
+    return scene.glossy_planes.to_settings(max_texture_size=gpu.capabilities.max_texture_size_get() // 2)
 
 
 def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None, supersample=1,
@@ -89,6 +92,7 @@ def render_scene(scene, depsgraph, progress=None):
     except scene_reader.SceneError as exc:
         raise RenderFailed(str(exc)) from exc
     t_read = time.perf_counter() - t0
+    ensure_gpu_context(scene)
     rgba, stats = render_arrays(arrays, settings_for(scene), scene.glossy_planes.mode, progress,
                                 supersample=scene.glossy_planes.supersample)
     stats["passes"] = {"read_scene": round(t_read, 6), **stats["passes"]}
@@ -129,7 +133,10 @@ def write_image(rgba: np.ndarray, filepath: str):
             tmp.pixels.foreach_set(np.ascontiguousarray(rgba[::-1], np.float32).ravel())
             tmp.filepath_raw = filepath
             tmp.file_format = "OPEN_EXR"
-            tmp.save()
+            try:
+                tmp.save()
+            except RuntimeError as exc:
+                raise RenderFailed(f"cannot write '{filepath}': {exc}") from exc
         finally:
             bpy.data.images.remove(tmp)
     else:

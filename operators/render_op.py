@@ -27,7 +27,6 @@ class GLOSSY_PLANES_OT_render(bpy.types.Operator):
         wm = context.window_manager
         wm.progress_begin(0, 100)
         try:
-            pipeline.ensure_gpu_context(scene)
             depsgraph = context.evaluated_depsgraph_get()
             rgba, stats = pipeline.render_scene(
                 scene, depsgraph, lambda stage, f: wm.progress_update(int(100 * f)))

@@ -174,10 +174,25 @@ def mesh_arrays(ob_eval, matrix_world, role: str, lights=None) -> MeshArrays:
         ob_eval.to_mesh_clear()
 
 
-def _hidden_for_render(ob) -> bool:
+def _render_hidden_collections(scene):
+    """Collections switched off for render, themselves or through a parent."""
+    hidden = set()
+
+    def walk(coll, off):
+        off = off or coll.hide_render
+        if off:
+            hidden.add(coll.name)
+        for child in coll.children:
+            walk(child, off)
+    walk(scene.collection, False)
+    return hidden
+
+
+def _hidden_for_render(ob, hidden_collections) -> bool:
     if ob.hide_render:
         return True
-    return any(c.hide_render for c in ob.users_collection)
+    users = [c.name for c in ob.users_collection]
+    return bool(users) and all(name in hidden_collections for name in users)
 
 
 def read_camera(scene) -> CameraArrays:
@@ -235,12 +250,13 @@ def read_scene(scene, depsgraph) -> SceneArrays:
             raise SceneError(f"'{ob.name}' is a {ob.type.lower()} object: only geometry can be a "
                              f"{role.lower()}")
     seen = set()
+    hidden_collections = _render_hidden_collections(scene)
     for inst in depsgraph.object_instances:
         ob = inst.object
         if ob.type not in GEOMETRY_TYPES:
             continue
         orig = ob.original
-        if _hidden_for_render(orig):
+        if _hidden_for_render(orig, hidden_collections):
             continue
         role = orig.glossy_planes.role
         role = {"REFLECTOR": ROLE_REFLECTOR, "TARGET": ROLE_TARGET}.get(role, ROLE_OTHER)

@@ -19,7 +19,10 @@ def render(scene=None, **kw):
     result = bpy.ops.glossy_planes.render(**kw)
     assert result == {"FINISHED"}, result
     scene = scene or bpy.context.scene
-    return image_rgba(), json.loads(scene.glossy_planes.last_stats_json)
+    stats = json.loads(scene.glossy_planes.last_stats_json)
+    # the pipeline zeroes non-finite pixels and says so: a render that needed it fails here
+    assert "nonfinite_pixels_zeroed" not in stats["passes"]
+    return image_rgba(), stats
 
 
 def mirror_pixel(scene, point, plane_z=0.0):

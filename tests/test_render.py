@@ -133,10 +133,12 @@ def test_sample_textures_reused_while_unchanged(demo):
 def test_negative_scale_keeps_front_faces(demo):
     import bpy
     base, _ = render()
-    red = bpy.data.objects["RedBox"]
-    red.scale.x = -red.scale.x              # a mirrored, symmetric box: the same picture
+    floor = bpy.data.objects["Floor"]
+    floor.scale.y = -1.0                    # a mirrored, symmetric reflector: the same picture
     mirrored, stats = render()
     assert not stats["targets"][0]["skipped"]
+    # a flipped winding would turn the floor black (seen from behind), flipped normals
+    # would send the reflections below it
     assert np.abs(mirrored - base).mean() < 1e-3
 
 

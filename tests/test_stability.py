@@ -24,7 +24,9 @@ def render_or_error(**kw):
     assert res == {"FINISHED"}
     img = image_rgba()
     assert np.all(np.isfinite(img)), "non-finite pixels"
-    return img, json.loads(bpy.context.scene.glossy_planes.last_stats_json), None
+    stats = json.loads(bpy.context.scene.glossy_planes.last_stats_json)
+    assert "nonfinite_pixels_zeroed" not in stats["passes"], "the GPU produced NaN or Inf"
+    return img, stats, None
 
 
 def small_demo(bpy, size=64, **kw):
@@ -324,6 +326,7 @@ def test_render_operators_push_no_undo_step(addon):
 
 def test_repeated_renders_keep_memory_flat(bpy_empty):
     import gpu
+    from glossy_planes.gpu_passes import renderer
     small_demo(bpy_empty, size=48)
     for _ in range(10):
         render_or_error()
@@ -338,13 +341,15 @@ def test_repeated_renders_keep_memory_flat(bpy_empty):
                    if isinstance(o, (gpu.types.GPUOffScreen, gpu.types.GPUTexture, gpu.types.GPUBatch,
                                      gpu.types.GPUFrameBuffer)))
     start, objs = rss_mb(), gpu_objects()
-    for _ in range(100):
+    for i in range(100):
+        renderer.free_caches()        # every render builds and frees its sample textures
         render_or_error()
+        assert renderer.live_offscreens() == 0
     gc.collect()
     grown = rss_mb() - start
     # Bound: 30 MB over 100 renders of 48×48 (each allocates ~1 MB of GPU buffers and frees them).
     assert grown < 30, f"resident memory grew {grown:.1f} MB over 100 renders"
-    assert gpu_objects() == objs
+    assert gpu_objects() == objs      # batches (the GC-tracked GPU objects) are all dropped
 
 
 # ---------------------------------------------------------------------- export corner cases
@@ -363,6 +368,12 @@ def test_export_names_paths_and_existing_files(bpy_empty, tmp_path):
     import xml.etree.ElementTree as ET
     ET.parse(odd / "scene.xml")                           # escaped: it parses
     assert bpy.ops.glossy_planes.export_mitsuba(directory=str(odd)) == {"FINISHED"}   # over its own files
+    theirs = tmp_path / "theirs"
+    theirs.mkdir()
+    (theirs / "scene.xml").write_text("<scene version='3.0.0'/>")
+    with pytest.raises(RuntimeError, match="not written by Glossy Planes"):
+        bpy.ops.glossy_planes.export_mitsuba(directory=str(theirs))
+    assert (theirs / "scene.xml").read_text() == "<scene version='3.0.0'/>"
     blocked = tmp_path / "blocked"
     blocked.write_text("a file, not a directory")
     with pytest.raises(RuntimeError, match="cannot export"):
