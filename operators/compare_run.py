@@ -11,6 +11,7 @@ import time
 import numpy as np
 
 from ..core import comparison, image_io, presets as presets_mod, stats as stats_mod
+from ..gpu_passes import renderer
 from . import pipeline, scene_reader
 
 DEFAULT_SPP_SWEEP = (1, 2, 4, 8, 16, 32, 64, 128, 256)
@@ -74,6 +75,8 @@ def compare(scene, depsgraph, directory: str, reference_spp: int = 1024,
     mask_holder = {}
 
     def fast(name):
+        # Timed from scratch: no sample textures carried over from the previous render.
+        renderer.free_caches()
         settings, mode, ss = presets_mod.preset(name, base, pixel)
         rgba, stats, mask = pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True)
         mask_holder.setdefault("mask", mask)

@@ -51,7 +51,13 @@ def cmd_render(args):
     scene = open_scene(args)
     apply_preset(scene, args.preset)
     t0 = time.perf_counter()
-    result = bpy.ops.glossy_planes.render(filepath=os.path.abspath(args.out))
+    progress_line(f"rendering {args.out}", 0.0)
+    try:
+        result = bpy.ops.glossy_planes.render(filepath=os.path.abspath(args.out))
+    except RuntimeError as exc:          # the operator's ERROR report
+        print(f"\nerror: {exc}", file=sys.stderr)
+        return 1
+    progress_line(f"rendered {args.out}", 1.0)
     stats = json.loads(scene.glossy_planes.last_stats_json)
     from glossy_planes.core.stats import summary_lines
     for line in summary_lines(stats):
@@ -63,7 +69,13 @@ def cmd_render(args):
 def cmd_export(args):
     import bpy
     open_scene(args)
-    result = bpy.ops.glossy_planes.export_mitsuba(directory=os.path.abspath(args.out))
+    progress_line(f"exporting to {args.out}", 0.0)
+    try:
+        result = bpy.ops.glossy_planes.export_mitsuba(directory=os.path.abspath(args.out))
+    except RuntimeError as exc:
+        print(f"\nerror: {exc}", file=sys.stderr)
+        return 1
+    progress_line(f"exported to {args.out}", 1.0)
     return 0 if result == {"FINISHED"} else 1
 
 
