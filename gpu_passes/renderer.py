@@ -13,6 +13,7 @@ in `finally`; only compiled shaders are cached (see shaders.py).
 """
 from __future__ import annotations
 
+import atexit
 import hashlib
 import time
 from typing import Dict, List
@@ -319,6 +320,11 @@ _slab_cache: Dict[str, object] = {}
 
 def free_caches():
     _slab_cache.clear()
+
+
+# A texture still alive when Blender tears its GPU context down crashes the process on exit;
+# atexit handlers run last-registered first, so this one runs before bpy's own.
+atexit.register(free_caches)
 
 
 def _slab_key(scene: SceneArrays, plan: Plan):

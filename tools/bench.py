@@ -106,6 +106,29 @@ def timed(fn, warm_up=True, slow=None):
     return results[mid], times[mid], times, t_warm
 
 
+def speedup_entry(ours, others, metric):
+    """report.equal_error_speedup, and where it is None a bound from the measured curve:
+    '>' when the other method never reaches our error (it would need more than its slowest
+    measured time), '<' when it beats our error already at its fastest run."""
+    from glossy_planes.core.report import equal_error_speedup
+    v = equal_error_speedup(ours, others, metric)
+    if v is not None:
+        return {"value": v, "text": f"{v:.3g}x"}
+    e = ours.get(metric)
+    pts = sorted((r.seconds, r.get(metric)) for r in others
+                 if r.seconds and r.seconds > 0 and r.get(metric) is not None
+                 and math.isfinite(r.get(metric)) and r.get(metric) > 0)
+    if not pts or e is None or not math.isfinite(e) or e <= 0:
+        return {"value": None, "text": "n/a"}
+    if all(err > e for _, err in pts):
+        b = pts[-1][0] / ours.seconds
+        return {"value": None, "lower_bound": b, "text": f">{b:.3g}x (not reached)"}
+    if pts[0][1] <= e:
+        b = pts[0][0] / ours.seconds
+        return {"value": None, "upper_bound": b, "text": f"<{b:.3g}x (beaten at its fastest)"}
+    return {"value": None, "text": "n/a"}
+
+
 def fit_exponent(xs, ys):
     """Slope of log(y) against log(x), least squares; None with fewer than two points."""
     import numpy as np
@@ -161,19 +184,33 @@ def worker_ours(spec, result):
     base = pipeline.settings_for(scene)
     pixel = arrays.camera.fov_y / arrays.camera.height
     raw = spec["raw"]
+    from glossy_planes.gpu_passes import renderer
     for name in spec["presets"]:
         settings, mode, ss = presets.preset(name, base, pixel)
 
         def fn():
+            # from scratch, as compare_run times it: no sample textures kept from the last run
+            renderer.free_caches()
             return pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True)
 
         (rgba, stats, mask), sec, times, tw = timed(fn)
+        cached = None
+        if name == "default":
+            # the same render again with the sample textures of the previous one reused
+            (_, cstats, _), csec, ctimes, _ = timed(
+                lambda: pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True))
+            cached = {"seconds": csec, "times": ctimes,
+                      "reused": bool(cstats.get("sample_textures_reused")),
+                      "passes": cstats.get("passes", {})}
+            renderer.free_caches()
         image = _save(raw, f"ours_{name}", rgba[..., :3])
         if mask is not None and (name == "default" or not os.path.exists(os.path.join(raw, "mask.npy"))) \
                 and ss == 1:
             _save(raw, "mask", mask.astype("float32"))
         _record(result, method=presets.method_for(name), setting=name, seconds=sec, times=times,
-                warmup_seconds=tw, image=image, mode=mode, supersample=ss, **_ours_summary(stats))
+                warmup_seconds=tw, image=image, mode=mode, supersample=ss,
+                sample_textures_reused=bool(stats.get("sample_textures_reused")),
+                cached_rerun=cached, **_ours_summary(stats))
         say(f"{spec['scene']}: glossy_planes {name}: {sec:.3f} s (median of {len(times)})")
 
 
@@ -313,6 +350,8 @@ def worker_scaling(spec, result):
         arrays, settings, mode, ss, t_read, tris = arrays_for(point)
 
         def fn():
+            from glossy_planes.gpu_passes import renderer
+            renderer.free_caches()
             return pipeline.render_arrays(arrays, settings, mode, supersample=ss)
 
         (rgba, stats), sec, times, tw = timed(fn, warm_up=not warmed)
@@ -345,6 +384,13 @@ def worker_main(spec_path):
         WORKERS[spec["kind"]](spec, result)
         result["ok"] = True
     finally:
+        # GPU objects left in module caches at interpreter exit crash the process (SIGSEGV)
+        try:
+            from glossy_planes.gpu_passes import renderer, shaders
+            renderer.free_caches()
+            shaders.free_all()
+        except Exception as exc:  # noqa: BLE001
+            result["free_caches_error"] = repr(exc)
         result["final_peak_rss_mb"] = round(peak_rss_mb(), 1)
         with open(spec["result"], "w") as f:
             json.dump(result, f, indent=1)
@@ -366,6 +412,7 @@ class Bench:
         self.raw = os.path.join(self.out, ".raw")
         self.t0 = time.perf_counter()
         self.failures = []
+        self.warnings = []
         self.worker_log = []
 
     def elapsed(self):
@@ -416,7 +463,11 @@ class Bench:
                 result = json.load(f)
         self.worker_log.append({"worker": label, "wall_seconds": round(wall, 2), "rc": rc,
                                 "final_peak_rss_mb": (result or {}).get("final_peak_rss_mb")})
-        if rc != 0 or timed_out or result is None or not result.get("ok"):
+        if rc != 0 and not timed_out and result is not None and result.get("ok"):
+            self.warnings.append({"worker": label, "why": f"finished its work, then exit status {rc}",
+                                  "output_tail": tail[-15:]})
+            self.log(f"WARNING {label}: finished, then exit status {rc}; its results are kept")
+        elif rc != 0 or timed_out or result is None or not result.get("ok"):
             why = "timed out" if timed_out else f"exit status {rc}"
             self.failures.append({"worker": label, "why": why, "output_tail": tail[-15:]})
             self.log(f"FAILED {label} ({why}); last output:")
@@ -484,6 +535,11 @@ class Bench:
                 run.extra["_raw"] = r
                 runs.append(run)
                 shown[(r["method"], r["setting"])] = img
+        order = ["glossy_planes", "glossy_planes_multipass", "mitsuba", "cycles", "eevee_rt_on",
+                 "eevee_rt_off"]
+        pre = list(self.cfg["presets"])
+        runs.sort(key=lambda r: (order.index(r.method) if r.method in order else 99,
+                                 pre.index(r.setting) if r.setting in pre else 0, r.seconds))
         image_io.write_png(os.path.join(directory, "images", "reference.png"), ref)
         # side-by-side: reference, our default, the best of each other method, FLIP of default
         strip, labels = [ref], [f"Mitsuba {reference['spp']} spp (reference)"]
@@ -526,7 +582,6 @@ class Bench:
         return runs, raws, meta, paths
 
     def summarise_scene(self, name, runs, raws, meta):
-        from glossy_planes.core.report import equal_error_speedup
         by = {}
         for r in runs:
             by.setdefault(r.method, []).append(r)
@@ -536,7 +591,7 @@ class Bench:
             speed[r.setting] = {}
             for other in ("mitsuba", "cycles"):
                 if other in by:
-                    speed[r.setting][other] = {m: equal_error_speedup(r, by[other], m)
+                    speed[r.setting][other] = {m: speedup_entry(r, by[other], m)
                                                for m in ("flip", "relmse")}
         get = lambda m, s: next((r for r in runs if r.method == m and r.setting == s), None)
         fused, multi = get("glossy_planes", "default"), get("glossy_planes_multipass", "multipass")
@@ -551,7 +606,8 @@ class Bench:
             slowest = max(rp, key=rp.get) if rp else None
             passes = {"passes_seconds": rp, "slowest": slowest,
                       "slowest_share": rp[slowest] / max(sum(rp.values()), 1e-12) if slowest else None,
-                      "note": "stats['passes'] of the median timed run"}
+                      "note": "stats['passes'] of the median timed run",
+                      "cached_rerun": raws[id(fused)].get("cached_rerun")}
         table = []
         for r in runs:
             raw = raws[id(r)]
@@ -566,7 +622,8 @@ class Bench:
             if r.method.startswith("glossy_planes"):
                 row.update({k: raw[k] for k in ("planes", "planes_per_target", "rays",
                                                  "rays_capped", "planes_capped", "texture_layers",
-                                                 "skipped_targets", "passes", "supersample")})
+                                                 "skipped_targets", "passes", "supersample",
+                                                 "sample_textures_reused", "cached_rerun")})
             table.append(row)
         return {"runs": table, "equal_error_speedup": speed, "fused_vs_multipass": ratio,
                 "default_passes": passes, "meta": meta,
@@ -656,12 +713,14 @@ class Bench:
                          f"{'' if r['flip_reflector'] is None else '%.4f' % r['flip_reflector']} | "
                          f"{r['peak_rss_mb']:.0f} | {r.get('planes', '')} | "
                          f"{sum(r['rays'].values()) if isinstance(r.get('rays'), dict) else ''} |")
-            L += ["", "Equal-error speed-up of our presets (time the other method needs to reach "
-                  "our error, log-log interpolated on its measured curve, over our time; "
-                  "'-' = not reached within its measured range):", "",
+            L += ["", "Equal-error speed-up of our presets (report.equal_error_speedup: the time "
+                  "the other method needs to reach our error, log-log interpolated on its "
+                  "measured curve, over our time; > 1 means we are faster). Where our error is "
+                  "off its measured curve, a bound: '>' it never reaches our error (bound = its "
+                  "slowest run / our time), '<' it beats our error at its fastest run:", "",
                   "| preset | vs Mitsuba (FLIP) | vs Mitsuba (relMSE) | vs Cycles (FLIP) | vs Cycles (relMSE) |",
                   "|---|---|---|---|---|"]
-            f = lambda v: "-" if v is None else f"{v:.3g}x"
+            f = lambda v: "" if v is None else v["text"]
             for p, d in s["equal_error_speedup"].items():
                 mi, cy = d.get("mitsuba", {}), d.get("cycles", {})
                 L.append(f"| {p} | {f(mi.get('flip'))} | {f(mi.get('relmse'))} | "
@@ -676,6 +735,13 @@ class Bench:
                 L += ["", "Per-pass seconds of the default preset (median run): "
                       + ", ".join(f"{k} {v:.4f}" for k, v in dp["passes_seconds"].items())
                       + f". Slowest: **{dp['slowest']}** ({dp['slowest_share'] * 100:.0f} %)."]
+                cr = dp.get("cached_rerun")
+                if cr:
+                    L += ["", f"All our timings above are from scratch (sample-texture cache freed "
+                          f"before each run). The default preset re-rendered with nothing changed, "
+                          f"reusing the previous render's sample textures "
+                          f"({'reused' if cr['reused'] else 'NOT reused'}): {cr['seconds']:.3f} s "
+                          f"(median of {len(cr['times'])})."]
             L.append("")
         if doc["scaling"]:
             L += ["## Scaling of the default preset (demo scene)", "",
@@ -688,6 +754,11 @@ class Bench:
                 k = d["exponent"]
                 L.append(f"| {sname} | {d['x_label']} | {pts} | {'' if k is None else '%.2f' % k} |")
             L += ["", "![scaling](scaling.png)", ""]
+        if doc.get("warnings"):
+            L += ["## Warnings", ""]
+            for w in doc["warnings"]:
+                L.append(f"- {w['worker']}: {w['why']}")
+            L.append("")
         if doc["failures"]:
             L += ["## Failures", ""]
             for fl in doc["failures"]:
@@ -702,7 +773,7 @@ class Bench:
         os.makedirs(self.out, exist_ok=True)
         load_start = os.getloadavg()[0]
         scenes = [s.strip() for s in self.args.scenes.split(",") if s.strip()]
-        doc = {"scenes": {}, "scaling": {}, "failures": self.failures}
+        doc = {"scenes": {}, "scaling": {}, "failures": self.failures, "warnings": self.warnings}
         gpu, blender, variant = None, None, None
         mode = "quick" if self.args.quick else "full"
         self.log(f"benchmark ({mode}): scenes {', '.join(scenes)}; output {self.out}")
