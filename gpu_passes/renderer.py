@@ -242,7 +242,7 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
                     fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
                     gpu.state.depth_test_set("LESS_EQUAL")
                     gpu.state.depth_mask_set(True)
-                    sh = shaders.get("fused")
+                    sh = shaders.get("fused_mip" if levels > 1 else "fused")
                     sh.bind()
                     for name, batch in gscene.reflectors.items():
                         tint = (*[float(c) for c in refl_meshes[name].tint], 1.0)
@@ -472,7 +472,7 @@ def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
                         batch.draw(sh)
                     gpu.state.blend_set("NONE")
                 else:
-                    sh = shaders.get("reflect")
+                    sh = shaders.get("reflect_mip" if common_i["mip_levels"] > 1 else "reflect")
                     sh.bind()
                     shaders.set_uniforms(sh, {**common_f, "tint": (1.0, 1.0, 1.0, 1.0),
                                               "ray_spacing": spacing[name]},

@@ -59,16 +59,13 @@ vec4 sample_level(int m, vec2 uv, float layer, float res)
   return textureLod(slabs, vec3((x0 + t.x) / (2.0 * layer_size), t.y / layer_size, layer), 0.0);
 }
 
-/* Trilinear: between the two box-filtered levels around the ray's footprint. */
+/* Trilinear: between the two box-filtered levels around the ray's footprint. Branch-free:
+ * llvmpipe runs both sides of a divergent branch anyway. */
 vec4 sample_slab(vec2 uv, float layer, float res, float lod)
 {
   int m = int(lod);
-  float f = lod - float(m);
-  vec4 a = sample_level(m, uv, layer, res);
-  if (f <= 0.01 || m + 1 >= mip_levels) {
-    return a;
-  }
-  return mix(a, sample_level(m + 1, uv, layer, res), f);
+  int m1 = min(m + 1, mip_levels - 1);
+  return mix(sample_level(m, uv, layer, res), sample_level(m1, uv, layer, res), lod - float(m));
 }
 
 /* Front-to-back "over" of target j's slabs along the ray P + t q. Each slab's sample
@@ -117,9 +114,14 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
     if (any(lessThan(uv, rect.xy)) || any(greaterThan(uv, rect.zw))) {
       continue;
     }
+#ifdef USE_MIP
     float texels = MIP_FOOTPRINT * ray_spacing * 0.5 * (t0 + t1) * head.z * slab.z;
     float lod = clamp(log2(max(texels, 1.0)), 0.0, float(mip_levels - 1));
     vec4 s = sample_slab(uv, float(l), slab.z, lod);
+#else
+    vec2 tt = clamp(uv, vec2(0.5 / slab.z), vec2(1.0 - 0.5 / slab.z)) * slab.z;
+    vec4 s = textureLod(slabs, vec3(tt.x / (2.0 * layer_size), tt.y / layer_size, float(l)), 0.0);
+#endif
     if (s.a > 0.0 && t_hit > 1e29) {
       t_hit = t0;
     }
@@ -431,6 +433,11 @@ def _reflector_iface(name, extra=()):
 def _build(name):
     info = gpu.types.GPUShaderCreateInfo()
     info.define("MAX_TARGETS", str(MAX_TARGETS))
+    if name.endswith("_mip"):
+        # Mip-mapped lookups cost a second read and the level maths: a variant of their own,
+        # so the plain variant pays nothing for them.
+        info.define("USE_MIP")
+        name = name[: -len("_mip")]
     info.define("MIP_FOOTPRINT", repr(MIP_FOOTPRINT))
     info.fragment_out(0, "VEC4", "fragColor")
     keep = []

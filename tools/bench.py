@@ -40,7 +40,7 @@ CONFIGS = {
         res=512, presets=["draft", "low", "default", "high", "multipass"],
         mitsuba_spp=[1, 4, 16, 64, 256], reference_spp=1024, noise_reference=True,
         cycles_spp=[4, 16, 64], eevee_samples=8, split_workers=True,
-        scaling_res=512,
+        scaling_res=512, scaling_repeats=5,
         scaling={"resolution": [256, 512, 1024, 2048],
                  "triangles": [4, 5, 6, 7, 8, 9],          # ico-sphere subdivisions
                  "planes": [4, 8, 16, 32, 64],
@@ -50,7 +50,7 @@ CONFIGS = {
         res=64, presets=["draft", "default", "high", "multipass"],
         mitsuba_spp=[1, 16], reference_spp=64, noise_reference=False,
         cycles_spp=[4, 16], eevee_samples=1, split_workers=False,
-        scaling_res=64,
+        scaling_res=64, scaling_repeats=3,
         scaling={"resolution": [32, 64, 128], "triangles": [3, 6], "planes": [4, 8],
                  "rays": [8, 32]},
         worker_timeout=300, slow=1.0),
@@ -82,10 +82,10 @@ def say(text):
     print("BENCH| " + text, flush=True)
 
 
-def timed(fn, warm_up=True, slow=None):
+def timed(fn, warm_up=True, slow=None, repeats=3):
     """(result of the median run, median seconds, all timed seconds, warm-up seconds).
     One untimed call (unless warm_up is False: the caller warmed this method up already),
-    then timed calls: one if the first takes more than `slow` seconds, else three."""
+    then timed calls: one if the first takes more than `slow` seconds, else `repeats`."""
     slow = SLOW if slow is None else slow
     t_warm = None
     if warm_up:
@@ -97,7 +97,7 @@ def timed(fn, warm_up=True, slow=None):
     results.append(fn())
     times.append(time.perf_counter() - t0)
     if times[0] <= slow:
-        for _ in range(2):
+        for _ in range(max(int(repeats), 1) - 1):
             t0 = time.perf_counter()
             results.append(fn())
             times.append(time.perf_counter() - t0)
@@ -354,7 +354,7 @@ def worker_scaling(spec, result):
             renderer.free_caches()
             return pipeline.render_arrays(arrays, settings, mode, supersample=ss)
 
-        (rgba, stats), sec, times, tw = timed(fn, warm_up=not warmed)
+        (rgba, stats), sec, times, tw = timed(fn, warm_up=not warmed, repeats=spec["repeats"])
         warmed = True
         summ = _ours_summary(stats)
         x = {"resolution": arrays.camera.width * arrays.camera.height, "triangles": tris,
@@ -562,7 +562,9 @@ class Bench:
         meta = {
             "scene": name, "resolution": [int(ref.shape[1]), int(ref.shape[0])],
             "reference_spp": reference["spp"], "reference_seconds": reference["seconds"],
-            "reference_cached": reference["cached"], "mitsuba_variant": reference["variant"],
+            "reference_cached": reference["cached"],
+            "mitsuba_variant": reference["variant"] or next(
+                (res.get("variant") for res in results if res.get("variant")), None),
             "reference_noise": reference.get("noise_vs_seed1"),
             "timing": f"warm wall clock: one untimed run, then the median of 3 timed runs, or 1 "
                       f"timed run where a run takes over {SLOW:g} s (column repeats); Cycles: one "
@@ -636,7 +638,8 @@ class Bench:
         for series, points in self.cfg["scaling"].items():
             res = self.run_worker(f"scaling {series}",
                                   {"kind": "scaling", "series": series, "points": points,
-                                   "res": self.cfg["scaling_res"]})
+                                   "res": self.cfg["scaling_res"],
+                                   "repeats": self.cfg["scaling_repeats"]})
             if not res:
                 continue
             pts = res["runs"]
@@ -647,6 +650,8 @@ class Bench:
                                               "planes_capped", "rays_capped", "passes",
                                               "peak_rss_mb", "load1")} for p in pts],
                 "exponent": fit_exponent([p["x"] for p in pts], [p["seconds"] for p in pts]),
+                "exponent_of_min_times": fit_exponent([p["x"] for p in pts],
+                                                      [min(p["times"]) for p in pts]),
             }
         return out
 
@@ -694,13 +699,19 @@ class Bench:
               f"- peak memory: {m['peak_memory']}",
               f"- Cycles: {m['cycles']}",
               f"- EEVEE: {m['eevee']}",
+              "- Cycles converges to its own material model (GGX with Fresnel), not to the Phong "
+              "lobe of the Mitsuba reference, so its error flattens with more samples; a '>' "
+              "bound against Cycles says only that Cycles did not reach our error within its "
+              "largest sample count.",
               f"- load average (1 min) at start / end: {m['load_start']} / {m['load_end']} "
               f"(another process may have used the CPU; each run's `load1` is in bench.json)",
               ""]
         for name, s in doc["scenes"].items():
             sm = s["meta"]
             L += [f"## Scene `{name}` ({sm['resolution'][0]}x{sm['resolution'][1]})", "",
-                  f"Reference: Mitsuba {sm['mitsuba_variant']} {sm['reference_spp']} spp"
+                  f"Reference: Mitsuba {sm['mitsuba_variant']} {sm['reference_spp']} spp ("
+                  + ("read from OUT/cache" if sm["reference_cached"]
+                     else f"rendered in {sm['reference_seconds']:.1f} s") + ")"
                   + (f", its own noise vs another seed: FLIP {sm['reference_noise']['flip']:.4f}, "
                      f"relMSE {sm['reference_noise']['relmse']:.5f}" if sm.get("reference_noise") else "")
                   + f". Report: [{s['report']}]({s['report']}), "
@@ -744,15 +755,30 @@ class Bench:
                           f"(median of {len(cr['times'])})."]
             L.append("")
         if doc["scaling"]:
+            n = self.cfg["scaling_repeats"]
             L += ["## Scaling of the default preset (demo scene)", "",
-                  "Each series: one untimed warm-up at its first point, then per point the median "
-                  "of 3 timed runs (1 where a run takes over %g s). Exponent = least-squares slope "
-                  "of log(seconds) vs log(x)." % SLOW, "",
-                  "| series | x | points (x: seconds) | exponent |", "|---|---|---|---|"]
+                  f"Each series: one untimed warm-up at its first point, then per point the median "
+                  f"of {n} timed runs (1 where a run takes over {SLOW:g} s). Sample textures are "
+                  f"rebuilt for every run. Exponent = least-squares slope of log(seconds) against "
+                  f"log(x), fitted to the medians and, less sensitive to other load on the CPU, "
+                  f"to the fastest run of each point. Resolution: {self.cfg['scaling_res']}² "
+                  f"except in the resolution series. Planes: d_pix 0.01 px, max_planes = point "
+                  f"(per target, two targets). Rays: max_rays = point.", "",
+                  "| series | x | exponent (medians) | exponent (fastest runs) |", "|---|---|---|---|"]
+            e = lambda k: "" if k is None else f"{k:.2f}"
             for sname, d in doc["scaling"].items():
-                pts = ", ".join(f"{p['x']:g}: {p['seconds']:.3f}" for p in d["points"])
-                k = d["exponent"]
-                L.append(f"| {sname} | {d['x_label']} | {pts} | {'' if k is None else '%.2f' % k} |")
+                L.append(f"| {sname} | {d['x_label']} | {e(d['exponent'])} | "
+                         f"{e(d.get('exponent_of_min_times'))} |")
+            L += ["", "| series | setting | x | seconds (median) | fastest | repeats | planes | rays "
+                  "| target triangles | slowest pass |", "|---|---|---|---|---|---|---|---|---|---|"]
+            for sname, d in doc["scaling"].items():
+                for p in d["points"]:
+                    ps = p.get("passes") or {}
+                    sl = max(ps, key=ps.get) if ps else ""
+                    L.append(f"| {sname} | {p['point']} | {p['x']} | {p['seconds']:.3f} | "
+                             f"{min(p['times']):.3f} | {len(p['times'])} | {p['planes']} | "
+                             f"{sum(p['rays'].values())} | {p['target_triangles']} | "
+                             f"{sl} {ps.get(sl, 0):.3f} s |")
             L += ["", "![scaling](scaling.png)", ""]
         if doc.get("warnings"):
             L += ["## Warnings", ""]
