@@ -240,6 +240,7 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
                 with fused.bind():
                     fb = gpu.state.active_framebuffer_get()
                     fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+                    _occluder_depth(gscene, view_proj)
                     gpu.state.depth_test_set("LESS_EQUAL")
                     gpu.state.depth_mask_set(True)
                     sh = shaders.get("fused_mip" if levels > 1 else "fused")
@@ -511,16 +512,33 @@ def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
     return accum
 
 
-def _depth_prepass(gscene, common_f):
-    """Depth of every reflector, so each reflect pass keeps only the visible reflector."""
+def _occluder_depth(gscene, view_proj):
+    """Depth of everything that is not a reflector, so the expensive reflection shader never
+    runs for reflector pixels a target hides (the composite's coverage-renormalised lookup
+    does not need them)."""
     gpu.state.depth_test_set("LESS_EQUAL")
     gpu.state.depth_mask_set(True)
     gpu.state.color_mask_set(False, False, False, False)
-    sh = shaders.get("accumulate")
+    sh = shaders.get("flat")
     sh.bind()
-    shaders.set_uniforms(sh, {"view_proj": common_f["view_proj"], "eye": common_f["eye"],
-                              "tint": (0.0, 0.0, 0.0, 1.0)})
-    for batch in gscene.reflectors.values():
+    sh.uniform_float("view_proj", view_proj)
+    sh.uniform_float("color", (0.0, 0.0, 0.0, 0.0))
+    for batch in gscene.appearance.values():
+        batch.draw(sh)
+    gpu.state.color_mask_set(True, True, True, True)
+
+
+def _depth_prepass(gscene, common_f):
+    """Depth of every surface, so each reflect pass shades only where its reflector is the
+    visible one."""
+    gpu.state.depth_test_set("LESS_EQUAL")
+    gpu.state.depth_mask_set(True)
+    gpu.state.color_mask_set(False, False, False, False)
+    sh = shaders.get("flat")
+    sh.bind()
+    sh.uniform_float("view_proj", common_f["view_proj"])
+    sh.uniform_float("color", (0.0, 0.0, 0.0, 0.0))
+    for batch in list(gscene.reflectors.values()) + list(gscene.appearance.values()):
         batch.draw(sh)
     gpu.state.color_mask_set(True, True, True, True)
     gpu.state.depth_mask_set(False)
