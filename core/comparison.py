@@ -33,7 +33,8 @@ def warm_time(fn: Callable, repeats: int = 3):
 
 
 def _file_label(method: str, setting: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.=-]+", "_", f"{method}_{setting}")
+    label = method if method.endswith(setting) else f"{method}_{setting}"
+    return re.sub(r"[^A-Za-z0-9_.=-]+", "_", label)
 
 
 def score(method: str, setting: str, seconds: float, image: np.ndarray, reference: np.ndarray,

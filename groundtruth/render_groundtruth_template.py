@@ -117,7 +117,12 @@ def main(argv=None) -> int:
         print(msg, file=sys.stderr, flush=True)
 
     t0 = time.perf_counter()
-    mi, variant = choose_variant(args.variant, log=log)
+    try:
+        mi, variant = choose_variant(args.variant, log=log)
+    except ImportError as exc:
+        log("error: Mitsuba is not importable here (%s): pip install mitsuba==3.9.1, "
+            "or run this script with the Python that has it (e.g. the project's .venv/bin/python)" % exc)
+        return 2
     register_plugin(HERE)
     scene = mi.load_file(args.scene)
     t_load = time.perf_counter() - t0

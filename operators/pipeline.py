@@ -129,7 +129,9 @@ def write_image(rgba: np.ndarray, filepath: str):
         h, w = rgba.shape[:2]
         tmp = bpy.data.images.new("Glossy Planes (export)", w, h, alpha=True, float_buffer=True)
         try:
-            tmp.colorspace_settings.name = "Linear Rec.709"
+            # Measured with Blender 5.0.1: Image.save() display-encodes a "Linear Rec.709"
+            # float image into the EXR, and writes "Non-Color" values as they are.
+            tmp.colorspace_settings.name = "Non-Color"
             tmp.pixels.foreach_set(np.ascontiguousarray(rgba[::-1], np.float32).ravel())
             tmp.filepath_raw = filepath
             tmp.file_format = "OPEN_EXR"

@@ -109,8 +109,23 @@ def test_render_engine_matches_operator(demo, tmp_path):
 def test_writes_png_and_exr(demo, tmp_path):
     import bpy
     for name in ("out.png", "out.exr"):
-        render(filepath=str(tmp_path / name))
+        rgba, _ = render(filepath=str(tmp_path / name))
         assert (tmp_path / name).stat().st_size > 100
+    # the EXR holds the linear values (read raw, without Blender's colour management)
+    from glossy_planes.groundtruth.reference import _import_mitsuba
+    mi = _import_mitsuba()
+    previous = mi.variant()
+    try:
+        mi.set_variant("scalar_rgb")
+        exr = np.array(mi.Bitmap(str(tmp_path / "out.exr")), np.float32)    # row 0 = top
+    finally:
+        if previous:
+            mi.set_variant(previous)
+    assert exr.shape[:2] == rgba.shape[:2]
+    assert np.abs(exr[..., :3] - rgba[..., :3]).max() < 2e-3       # half-float rounding
+    from glossy_planes.core.image_io import read_png_linear
+    png = read_png_linear(str(tmp_path / "out.png"))[..., :3]
+    assert np.abs(png - np.clip(rgba[..., :3], 0, 1)).max() < 0.02  # 8-bit sRGB rounding
     # an ERROR report surfaces as RuntimeError in background bpy.ops calls
     with pytest.raises(RuntimeError, match="unsupported output type"):
         bpy.ops.glossy_planes.render(filepath=str(tmp_path / "out.tiff"))

@@ -16,6 +16,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
 
 
+class CliError(Exception):
+    """A message for the user; main() prints it and exits with status 1."""
+
+
 def progress_line(text, fraction):
     sys.stderr.write(f"\r[{fraction * 100:5.1f}%] {text[:70]:<70}")
     sys.stderr.flush()
@@ -26,7 +30,13 @@ def progress_line(text, fraction):
 def open_scene(args):
     import bpy
     if getattr(args, "blend", None):
-        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(args.blend))
+        path = os.path.abspath(args.blend)
+        if not os.path.isfile(path):
+            raise CliError(f"no such .blend file: {path}")
+        try:
+            bpy.ops.wm.open_mainfile(filepath=path)
+        except RuntimeError as exc:
+            raise CliError(f"cannot open {path}: {exc}") from exc
     else:
         bpy.ops.wm.read_homefile(use_empty=True)
         from glossy_planes.operators.demo_scene import build_demo_scene
@@ -42,8 +52,15 @@ def apply_preset(scene, name):
     s = scene.glossy_planes
     s.d_pix, s.max_rays, s.max_planes, s.mode, s.per_vertex = d_pix, rays, planes, mode, per_vertex
     s.supersample = ss
-    cam = read_camera(scene)
-    s.psi = 0.0 if psi_px == 1.0 else psi_px * cam.fov_y / cam.height
+    if psi_px == 1.0:
+        s.psi = 0.0
+        return
+    from glossy_planes.operators.scene_reader import SceneError
+    try:
+        cam = read_camera(scene)
+    except SceneError as exc:
+        raise CliError(str(exc)) from exc
+    s.psi = psi_px * cam.fov_y / cam.height
 
 
 def cmd_render(args):
@@ -147,7 +164,11 @@ def main(argv=None):
         p.add_argument("--repeats", type=int, default=3)
         p.set_defaults(fn=fn)
     args = ap.parse_args(argv)
-    return args.fn(args)
+    try:
+        return args.fn(args)
+    except CliError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":
