@@ -23,3 +23,13 @@ def test_cli_render_and_export(tmp_path):
     assert (tmp_path / "mi" / "scene.xml").exists()
     bad = run_cli("render", "--demo", "--resolution", "64", "--out", str(tmp_path / "x.tiff"))
     assert bad.returncode == 1 and "unsupported output type" in bad.stderr
+
+
+def test_cli_bad_blend_is_one_line(tmp_path):
+    proc = run_cli("render", "--blend", str(tmp_path / "missing.blend"), "--out", str(tmp_path / "x.png"))
+    assert proc.returncode == 1
+    assert "no such .blend file" in proc.stderr and "Traceback" not in proc.stderr
+    corrupt = tmp_path / "corrupt.blend"
+    corrupt.write_bytes(b"not a blend file")
+    proc = run_cli("export", "--blend", str(corrupt), "--out", str(tmp_path / "mi"))
+    assert proc.returncode == 1 and "cannot open" in proc.stderr and "Traceback" not in proc.stderr
