@@ -30,3 +30,7 @@ def test_zip_builds_installs_and_renders(tmp_path):
     assert all(not t["skipped"] for t in res["stats"]["targets"])
     assert (tmp_path / "op.png").stat().st_size > 0
     assert (tmp_path / "mitsuba" / "scene.xml").exists()
+    # issue 2's geometric checks, run by the installed add-on itself
+    failed = [k for k, ok in res["checks"].items() if not ok]
+    assert not failed, (failed, res["edge_widths"])
+    assert len(res["checks"]) == 9
