@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from ..core import comparison, image_io, presets as presets_mod, stats as stats_mod
+from ..core import comparison, image_io, presets as presets_mod
 from ..gpu_passes import renderer
 from . import pipeline, scene_reader
 
@@ -80,7 +80,7 @@ def compare(scene, depsgraph, directory: str, reference_spp: int = 1024,
         settings, mode, ss = presets_mod.preset(name, base, pixel)
         rgba, stats, mask = pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True)
         mask_holder.setdefault("mask", mask)
-        scene.glossy_planes.last_stats_json = stats_mod.to_json(stats)
+        pipeline.store_stats(scene, stats)
         return rgba, stats
 
     fast("default")                              # the reflector mask for the metrics

@@ -2,6 +2,7 @@
 scene → arrays → plan → passes → image, plus the GPU-context bootstrap for background mode."""
 from __future__ import annotations
 
+import threading
 import time
 
 import bpy
@@ -97,8 +98,25 @@ def render_scene(scene, depsgraph, progress=None):
                                 supersample=scene.glossy_planes.supersample)
     stats["passes"] = {"read_scene": round(t_read, 6), **stats["passes"]}
     stats["total_seconds"] = round(time.perf_counter() - t0, 6)
-    scene.glossy_planes.last_stats_json = stats_mod.to_json(stats)
+    store_stats(scene, stats)
     return rgba, stats
+
+
+def store_stats(scene, stats: dict):
+    """last_stats_json, written on the main thread: F12 runs the engine in a render thread,
+    where changing RNA data is not safe, so the write waits for a main-thread timer there."""
+    text = stats_mod.to_json(stats)
+    if bpy.app.background or threading.current_thread() is threading.main_thread():
+        scene.glossy_planes.last_stats_json = text
+        return
+    name = scene.name
+
+    def apply():
+        target = bpy.data.scenes.get(name)
+        if target is not None:
+            target.glossy_planes.last_stats_json = text
+        return None
+    bpy.app.timers.register(apply)
 
 
 def store_result(rgba: np.ndarray):
