@@ -99,16 +99,28 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
   if (any(lessThan(max(ua, ub), box.xy)) || any(greaterThan(min(ua, ub), box.zw))) {
     return vec4(0.0); /* the ray passes beside everything the target's slabs hold */
   }
+  /* Where along the ray its uv stays inside that rectangle (uv is linear in t): slabs the
+   * ray crosses only before entering or after leaving it cannot be hit. */
+  vec2 inv_q = 1.0 / max(abs(quv), vec2(1e-12)) * sign(quv + vec2(1e-30));
+  vec2 tl = (box.xy - puv) * inv_q;
+  vec2 th = (box.zw - puv) * inv_q;
+  vec2 tmin = min(tl, th);
+  vec2 tmax = max(tl, th);
+  float t_in = max(max(tmin.x, tmin.y), ta);
+  float t_out = min(min(tmax.x, tmax.y), tb);
   vec4 acc = vec4(0.0);
   int first = int(head.x);
   int last = first + int(head.y);
   for (int l = first; l < last; l++) {
     vec4 slab = texelFetch(layers, ivec2(0, l), 0); /* near, far, resolution */
     float t1 = (slab.y - sp) * inv_qd;
-    if (t1 <= 0.0) {
-      continue; /* slab behind the surface point (target touching the reflector) */
+    if (t1 <= 0.0 || t1 < t_in) {
+      continue; /* slab behind the surface point, or before the ray reaches the content */
     }
     float t0 = max((slab.x - sp) * inv_qd, 0.0);
+    if (t0 > t_out) {
+      break; /* the ray has left the content's rectangle for good */
+    }
     vec2 uv = puv + (0.5 * (t0 + t1)) * quv;
     vec4 rect = texelFetch(layers, ivec2(1, l), 0);
     if (any(lessThan(uv, rect.xy)) || any(greaterThan(uv, rect.zw))) {
