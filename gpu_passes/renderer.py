@@ -512,10 +512,8 @@ def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
     return accum
 
 
-def _occluder_depth(gscene, view_proj):
-    """Depth of everything that is not a reflector, so the expensive reflection shader never
-    runs for reflector pixels a target hides (the composite's coverage-renormalised lookup
-    does not need them)."""
+def _depth_only(batches, view_proj):
+    """Write the depth of `batches` and nothing else."""
     gpu.state.depth_test_set("LESS_EQUAL")
     gpu.state.depth_mask_set(True)
     gpu.state.color_mask_set(False, False, False, False)
@@ -523,22 +521,21 @@ def _occluder_depth(gscene, view_proj):
     sh.bind()
     sh.uniform_float("view_proj", view_proj)
     sh.uniform_float("color", (0.0, 0.0, 0.0, 0.0))
-    for batch in gscene.appearance.values():
+    for batch in batches:
         batch.draw(sh)
     gpu.state.color_mask_set(True, True, True, True)
+
+
+def _occluder_depth(gscene, view_proj):
+    """Depth of everything that is not a reflector, so the expensive reflection shader never
+    runs for reflector pixels a target hides (the composite's coverage-renormalised lookup
+    does not need them)."""
+    _depth_only(gscene.appearance.values(), view_proj)
 
 
 def _depth_prepass(gscene, common_f):
     """Depth of every surface, so each reflect pass shades only where its reflector is the
     visible one."""
-    gpu.state.depth_test_set("LESS_EQUAL")
-    gpu.state.depth_mask_set(True)
-    gpu.state.color_mask_set(False, False, False, False)
-    sh = shaders.get("flat")
-    sh.bind()
-    sh.uniform_float("view_proj", common_f["view_proj"])
-    sh.uniform_float("color", (0.0, 0.0, 0.0, 0.0))
-    for batch in list(gscene.reflectors.values()) + list(gscene.appearance.values()):
-        batch.draw(sh)
-    gpu.state.color_mask_set(True, True, True, True)
+    _depth_only(list(gscene.reflectors.values()) + list(gscene.appearance.values()),
+                common_f["view_proj"])
     gpu.state.depth_mask_set(False)

@@ -7,7 +7,8 @@ import bpy
 import mathutils
 
 
-def _material(name, rgb, roughness=0.5, metallic=0.0):
+def principled_material(name, rgb, roughness=0.5, metallic=0.0):
+    """A new material whose Principled BSDF has this base colour, roughness and metallic."""
     mat = bpy.data.materials.new(name)
     mat.use_nodes = True
     bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
@@ -23,7 +24,7 @@ def _box(scene, name, location, size, rgb):
     ob = bpy.context.active_object
     ob.name = name
     ob.scale = size
-    ob.data.materials.append(_material(name, rgb))
+    ob.data.materials.append(principled_material(name, rgb))
     ob.glossy_planes.role = "TARGET"
     return ob
 
@@ -37,7 +38,7 @@ def build_demo_scene(resolution=(512, 512), shine=200.0, scale=1.0, offset=(0.0,
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=48, y_subdivisions=48, size=14.0 * scale, location=off)
     floor = bpy.context.active_object
     floor.name = "Floor"
-    floor.data.materials.append(_material("Floor", (0.9, 0.9, 0.9), roughness=0.2, metallic=1.0))
+    floor.data.materials.append(principled_material("Floor", (0.9, 0.9, 0.9), roughness=0.2, metallic=1.0))
     floor.glossy_planes.role = "REFLECTOR"
     floor.glossy_planes.shine = shine
     _box(scene, "RedBox", off + mathutils.Vector((0.0, 0.2, 0.5)) * scale,

@@ -25,14 +25,9 @@ ROUGHNESS_MAPPING = ("Blender roughness r = sqrt(alpha), alpha = beckmann_alpha_
 # ------------------------------------------------------------------ helpers
 
 def _material(name, rgb, roughness=0.5, metallic=0.0):
-    mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
-    bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
-    bsdf.inputs["Base Color"].default_value = (*rgb, 1.0)
-    bsdf.inputs["Roughness"].default_value = roughness
-    bsdf.inputs["Metallic"].default_value = metallic
-    mat.diffuse_color = (*rgb, 1.0)
-    return mat
+    # the demo scene's own helper: the add-on is loaded before any scene is built
+    from glossy_planes.operators.demo_scene import principled_material
+    return principled_material(name, rgb, roughness, metallic)
 
 
 def _target(ob, name, rgb):
