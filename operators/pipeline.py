@@ -134,6 +134,19 @@ def store_result(rgba: np.ndarray):
     return img
 
 
+def read_image(filepath: str) -> np.ndarray:
+    """An image file through Blender's readers → (H, W, 3) float32, row 0 = top; the
+    temporary datablock is removed again."""
+    img = bpy.data.images.load(filepath)
+    try:
+        w, h = img.size
+        px = np.empty(w * h * img.channels, np.float32)
+        img.pixels.foreach_get(px)
+        return px.reshape(h, w, img.channels)[::-1, :, :3].copy()
+    finally:
+        bpy.data.images.remove(img)
+
+
 def write_image(rgba: np.ndarray, filepath: str):
     """.exr linear float (through Blender's writer), .png display-encoded sRGB."""
     import os

@@ -12,15 +12,8 @@ from blender_helpers import render
 
 
 def _exr(path):
-    import bpy
-    img = bpy.data.images.load(str(path))
-    try:
-        w, h = img.size
-        px = np.empty(w * h * img.channels, np.float32)
-        img.pixels.foreach_get(px)
-        return px.reshape(h, w, img.channels)[::-1, :, :3].copy()
-    finally:
-        bpy.data.images.remove(img)
+    from glossy_planes.operators.pipeline import read_image
+    return read_image(str(path))
 
 
 def _quad(bpy, name, corners, rgb, role):

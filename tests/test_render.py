@@ -94,14 +94,8 @@ def test_render_engine_matches_operator(demo, tmp_path):
     bpy.ops.render.render(write_still=True)
     out = [f for f in os.listdir(tmp_path) if f.endswith(".exr")]
     assert out, os.listdir(tmp_path)
-    img = bpy.data.images.load(str(tmp_path / out[0]))
-    try:
-        w, h = img.size
-        px = np.empty(w * h * img.channels, np.float32)
-        img.pixels.foreach_get(px)
-        eng = px.reshape(h, w, img.channels)[::-1, :, :3]
-    finally:
-        bpy.data.images.remove(img)
+    from glossy_planes.operators.pipeline import read_image
+    eng = read_image(str(tmp_path / out[0]))
     assert eng.shape == op[..., :3].shape
     assert np.abs(eng - op[..., :3]).max() < 1e-3
 

@@ -254,16 +254,9 @@ def _render_engine_image(path):
     """bpy.ops.render.render() was called; write the Render Result to a linear EXR and read
     it back with bpy.data.images.load → (H, W, 3) float32, row 0 = top."""
     import bpy
-    import numpy as np
+    from glossy_planes.operators.pipeline import read_image
     bpy.data.images["Render Result"].save_render(path)
-    img = bpy.data.images.load(path)
-    try:
-        w, h = img.size
-        px = np.empty(w * h * img.channels, np.float32)
-        img.pixels.foreach_get(px)
-        return px.reshape(h, w, img.channels)[::-1, :, :3].copy()
-    finally:
-        bpy.data.images.remove(img)
+    return read_image(path)
 
 
 def worker_cycles(spec, result):
