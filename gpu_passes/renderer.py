@@ -1,12 +1,16 @@
 """Turns a Plan and the scene arrays into an image with Blender's gpu module.
 
-Passes (DESIGN.md §8-§10):
-  sample textures  one orthographic slab render per non-empty slab, into one texture array
-  reflect          fused: one fragment pass over the reflector that loops over rays and slabs;
+`render()` runs these passes in order, each on one typed `Frame` (DESIGN.md §8-§10):
+  sample_textures  one orthographic slab render per non-empty slab, into one texture array
+  mip_pyramid      every slab's mip chain, laid out by hand in one atlas
+  reflection       fused: one fragment pass over the reflector that loops over rays and slabs;
                    multi-pass: one reflect texture per sample ray, then its k-weighted blend
                    with the environment into an accumulator (the paper's structure); with
-                   per_vertex, texture coordinates come from the vertices as in the paper
+                   per_vertex, texture coordinates come from the vertices as in the paper.
+                   Both leave the reflected radiance untinted, one texture per reflector
   composite        background (only with a world), targets and other meshes, reflectors
+                   (their tint is applied here, in every mode)
+  mask             the visible reflector pixels, when asked
 
 Never reads bpy.data. Every offscreen, framebuffer, texture and batch of a render is dropped
 in `finally`; only compiled shaders are cached (see shaders.py).
@@ -16,7 +20,8 @@ from __future__ import annotations
 import atexit
 import hashlib
 import time
-from typing import Dict, List
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Tuple
 
 import gpu
 import mathutils
@@ -26,7 +31,7 @@ from gpu_extras.batch import batch_for_shader
 from ..core import camera as cam_math
 from ..core.planning import Plan
 from ..core.scene_arrays import ROLE_REFLECTOR, SceneArrays
-from . import shaders
+from . import layout, shaders
 
 MODES = ("FUSED", "MULTIPASS")
 
@@ -115,8 +120,8 @@ class GpuScene:
     """Vertex batches of every mesh, positions relative to `origin` (float64 → float32)."""
 
     def __init__(self, scene: SceneArrays, scope: _Scope, origin: np.ndarray):
-        app = shaders.get("appearance")
-        refl = shaders.get("fused")
+        app = shaders.get("appearance").gpu
+        refl = shaders.get("fused").gpu
         self.appearance, self.reflectors, self.images = {}, {}, {}
         for mesh in scene.meshes:
             if mesh.triangle_count == 0:
@@ -138,13 +143,11 @@ class GpuScene:
         batch = self.appearance.get(name)
         if batch is None:
             return
-        sh = shaders.get("appearance")
-        sh.bind()
-        sh.uniform_float("view_proj", view_proj)
         image = self.images.get(name)
-        sh.uniform_int("use_image", 1 if image is not None else 0)
-        sh.uniform_sampler("image", image if image is not None else self.white)
-        batch.draw(sh)
+        sh = shaders.get("appearance").bind()
+        sh.set(view_proj=view_proj, use_image=int(image is not None),
+               image=image if image is not None else self.white)
+        sh.draw(batch)
 
 
 def _slab_matrix(center, u, v, r, near, far, radius, origin) -> np.ndarray:
@@ -161,157 +164,393 @@ def _slab_matrix(center, u, v, r, near, far, radius, origin) -> np.ndarray:
     return m
 
 
+
+@dataclass
+class SlabSet:
+    """The sample textures of every active target and the tables that index them."""
+    layer_rows: np.ndarray        # layout.LAYERS rows
+    target_rows: np.ndarray       # layout.TARGETS rows
+    layer_size: int               # side of every array layer (the largest slab)
+    resolutions: List[int]        # per layer
+    order: List[Tuple[int, int]]  # (layer, target) back to front, for per-vertex mode
+    key: str                      # what the textures depend on (the cache key)
+    reused: bool                  # taken from the last render's cache
+    level0: object = None         # the slab renders (None when reused)
+    atlas: object = None          # the mip atlas the reflection reads
+    levels: int = 1
+
+
+@dataclass
+class ReflectorInput:
+    name: str
+    batch: object
+    tint: Tuple[float, float, float, float]
+    rays: object                  # layout.RAYS data texture
+    ray_count: int
+    spacing: float                # δ of its ray pattern
+
+
+@dataclass
+class Frame:
+    """Everything one render's passes share; each pass reads it and fills in its part."""
+    scene: SceneArrays
+    plan: Plan
+    mode: str
+    width: int
+    height: int
+    supersample: int
+    origin: np.ndarray
+    view_proj: mathutils.Matrix
+    inv_view_proj: mathutils.Matrix
+    scope: _Scope
+    gscene: GpuScene
+    world_color: Tuple[float, float, float, float]
+    use_envmap: int
+    envmap: object
+    progress: object = None
+    eye: Tuple[float, float, float] = (0.0, 0.0, 0.0)   # the origin is the eye
+    slabs: Optional[SlabSet] = None
+    layers_tex: object = None
+    targets_tex: object = None
+    reflectors: List[ReflectorInput] = field(default_factory=list)
+    reflection: Dict[str, object] = field(default_factory=dict)   # untinted, per reflector
+    final: object = None          # the composite's offscreen (k× size)
+    rgba: Optional[np.ndarray] = None
+    mask: Optional[np.ndarray] = None
+    timings: Dict[str, float] = field(default_factory=dict)
+
+    def trace_uniforms(self) -> dict:
+        """The per-render uniforms every slab-walk shader takes."""
+        return dict(view_proj=self.view_proj, eye=self.eye, world_color=self.world_color,
+                    use_envmap=self.use_envmap, layer_size=float(self.slabs.layer_size),
+                    target_count=len(self.slabs.target_rows), mip_levels=self.slabs.levels,
+                    slabs=self.slabs.atlas, layers=self.layers_tex, targets=self.targets_tex,
+                    envmap=self.envmap)
+
+
+def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _Scope,
+           progress) -> Frame:
+    cam = scene.camera
+    width, height = int(cam.width), int(cam.height)
+    max_size = gpu.capabilities.max_texture_size_get()
+    if width > max_size or height > max_size:
+        raise RenderError(f"{width}×{height} exceeds this GPU's maximum texture size {max_size}")
+    origin = np.asarray(cam.eye, np.float64)
+    vp = cam_math.view_projection(cam, origin)
+    world = scene.world
+    envmap = scope.keep(_image_texture(world.envmap) if world.envmap is not None
+                        else _image_texture(np.zeros((1, 1, 3), np.float32)))
+    t0 = time.perf_counter()
+    gscene = GpuScene(scene, scope, origin)
+    frame = Frame(scene, plan, mode, width, height, max(int(supersample), 1), origin,
+                  _matrix(vp), _matrix(np.linalg.inv(vp)), scope, gscene,
+                  (*[float(c) * world.strength for c in world.color], float(world.strength)),
+                  int(world.envmap is not None), envmap, progress)
+    frame.timings["upload"] = time.perf_counter() - t0
+    return frame
+
+
 def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, want_mask=False,
            supersample: int = 1):
     """Run every pass. Returns (rgba (H, W, 4) float32 row 0 = top, per-pass seconds, and
     the visible reflector pixels as a (H, W) bool mask when asked, else None)."""
     if mode not in MODES:
         raise RenderError(f"unknown mode {mode!r}; use one of {MODES}")
-    cam = scene.camera
-    width, height = int(cam.width), int(cam.height)
-    origin = np.asarray(cam.eye, np.float64)
-    max_size = gpu.capabilities.max_texture_size_get()
-    if width > max_size or height > max_size:
-        raise RenderError(f"{width}×{height} exceeds this GPU's maximum texture size {max_size}")
-    timings: Dict[str, float] = {}
     scope = _Scope()
     gpu.state.blend_set("NONE")
     gpu.state.face_culling_set("NONE")
     try:
-        t0 = time.perf_counter()
-        gscene = GpuScene(scene, scope, origin)
-        timings["upload"] = time.perf_counter() - t0
-
-        t0 = time.perf_counter()
-        key = _slab_key(scene, plan)
-        reuse = _slab_cache.get("key") == key
-        slab_tex, layer_rows, target_rows, layer_size, slab_order = _sample_textures(
-            scene, plan, gscene, scope, origin, progress, draw=not reuse)
-        timings["sample_textures"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        levels = 1
-        if plan.settings.use_mipmaps:
-            levels = max(1, min(shaders.MIP_LEVELS, int(np.log2(max(layer_size, 1))) + 1))
-        if reuse:
-            slab_tex = _slab_cache["atlas"]
-        else:
-            _slab_cache.clear()
-            slab_tex = _mip_atlas(slab_tex, layer_size,
-                                  [int(r) for r in layer_rows[:, 0, 2]] if len(slab_order) else [],
-                                  scope, levels)
-            _slab_cache.update(key=key, atlas=slab_tex)
-        timings["mip_levels"] = time.perf_counter() - t0
-        reused_textures = reuse
-
-        view_proj = _matrix(cam_math.view_projection(cam, origin))
-        inv_view_proj = _matrix(np.linalg.inv(cam_math.view_projection(cam, origin)))
-        eye = (0.0, 0.0, 0.0)
-        layers_tex = scope.keep(_data_texture(layer_rows))
-        targets_tex = scope.keep(_data_texture(target_rows))
-        world = scene.world
-        env_tex = scope.keep(_image_texture(world.envmap) if world.envmap is not None
-                             else _image_texture(np.zeros((1, 1, 3), np.float32)))
-        world_color = (*[float(c) * world.strength for c in world.color], float(world.strength))
-        common_f = {"view_proj": view_proj, "eye": eye, "world_color": world_color,
-                    "layer_size": float(layer_size)}
-        common_i = {"target_count": len(target_rows), "use_envmap": int(world.envmap is not None),
-                    "mip_levels": levels}
-        common_s = {"slabs": slab_tex, "layers": layers_tex, "targets": targets_tex, "envmap": env_tex}
-        spacing = {rp.name: float(rp.rays.spacing) for rp in plan.reflectors}
-        refl_meshes = {m.name: m for m in scene.reflectors}
-        ray_tex = {rp.name: scope.keep(_data_texture(np.concatenate(
-            [rp.rays.directions, rp.rays.weights[:, None]], axis=1)[:, None, :]))
-            for rp in plan.reflectors}
-        ray_count = {rp.name: len(rp.rays.weights) for rp in plan.reflectors}
-
-        # Reflections once per output pixel (the expensive pass), the direct view at k×k
-        # samples per pixel so silhouettes are box-filtered as Mitsuba's are.
-        k = max(int(supersample), 1)
-        refl_tex = {}
-        if gscene.reflectors:
+        frame = _frame(scene, plan, mode, supersample, scope, progress)
+        passes = [pass_sample_textures, pass_mip_pyramid, pass_reflection, pass_composite]
+        if want_mask:
+            passes.append(pass_mask)
+        for p in passes:
             t0 = time.perf_counter()
-            if mode == "MULTIPASS":
-                accum = _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
-                                   ray_tex, ray_count, spacing, slab_order, progress)
-                refl_tex = {name: off.texture_color for name, off in accum.items()}
-                timings["reflect_and_blend"] = time.perf_counter() - t0
-            else:
-                fused = scope.offscreen(width, height, "RGBA32F")
-                with fused.bind():
-                    fb = gpu.state.active_framebuffer_get()
-                    fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-                    _occluder_depth(gscene, view_proj)
-                    gpu.state.depth_test_set("LESS_EQUAL")
-                    gpu.state.depth_mask_set(True)
-                    sh = shaders.get("fused_mip" if levels > 1 else "fused")
-                    sh.bind()
-                    for name, batch in gscene.reflectors.items():
-                        tint = (*[float(c) for c in refl_meshes[name].tint], 1.0)
-                        shaders.set_uniforms(sh, {**common_f, "tint": tint, "ray_spacing": spacing[name]},
-                                             {**common_i, "ray_count": ray_count[name], "ray_index": 0},
-                                             {**common_s, "rays": ray_tex[name]})
-                        batch.draw(sh)
-                    _sync(fb)
-                refl_tex = {name: fused.texture_color for name in gscene.reflectors}
-                timings["reflectors"] = time.perf_counter() - t0
-
-        t0 = time.perf_counter()
-        final = scope.offscreen(width * k, height * k, "RGBA32F")
-        with final.bind():
-            fb = gpu.state.active_framebuffer_get()
-            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-            if not world.is_black:
-                gpu.state.depth_test_set("NONE")
-                gpu.state.depth_mask_set(False)
-                sh = shaders.get("background")
-                sh.bind()
-                shaders.set_uniforms(sh, {"inv_view_proj": inv_view_proj, "eye": eye,
-                                          "world_color": world_color},
-                                     {"use_envmap": common_i["use_envmap"]}, {"envmap": env_tex})
-                scope.keep(batch_for_shader(sh, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]})).draw(sh)
-            gpu.state.depth_test_set("LESS_EQUAL")
-            gpu.state.depth_mask_set(True)
-            for name in gscene.appearance:
-                gscene.draw_appearance(name, view_proj)
-            sh = shaders.get("accumulate")
-            sh.bind()
-            for name, batch in gscene.reflectors.items():
-                tint = (1.0, 1.0, 1.0, 1.0) if mode != "MULTIPASS" else \
-                    (*[float(c) for c in refl_meshes[name].tint], 1.0)
-                shaders.set_uniforms(sh, {"view_proj": view_proj, "eye": eye, "tint": tint,
-                                          "inv_target_size": (1.0 / (width * k), 1.0 / (height * k))},
-                                     samplers={"accum_tex": refl_tex[name]})
-                batch.draw(sh)
-            rgba = read_rgba(fb, width * k, height * k)
-            mask = None
-            if want_mask:
-                # The depth buffer holds every surface: reflector fragments that pass EQUAL
-                # are the visible reflector pixels.
-                fb.clear(color=(0.0, 0.0, 0.0, 0.0))
-                gpu.state.depth_test_set("LESS_EQUAL")
-                gpu.state.depth_mask_set(False)
-                sh = shaders.get("flat")
-                sh.bind()
-                sh.uniform_float("view_proj", view_proj)
-                sh.uniform_float("color", (1.0, 1.0, 1.0, 1.0))
-                for batch in gscene.reflectors.values():
-                    batch.draw(sh)
-                mask = read_rgba(fb, width * k, height * k)[..., 0]
-        if k > 1:
-            rgba = rgba.reshape(height, k, width, k, 4).mean(axis=(1, 3))
-            if mask is not None:
-                mask = mask.reshape(height, k, width, k).mean(axis=(1, 3))
-        if mask is not None:
-            mask = mask > 0.5
-        timings["composite"] = time.perf_counter() - t0
-        timings["sample_textures_reused"] = float(reused_textures)
-        return rgba, timings, mask
+            p(frame)
+            frame.timings[p.__name__[len("pass_"):]] = time.perf_counter() - t0
+        frame.timings["sample_textures_reused"] = float(frame.slabs.reused)
+        return frame.rgba, frame.timings, frame.mask
     finally:
         gpu.state.depth_test_set("NONE")
         gpu.state.depth_mask_set(False)
         gpu.state.blend_set("NONE")
         gpu.state.color_mask_set(True, True, True, True)
         scope.close()
+
+
+# ------------------------------------------------------------------ pass: sample textures
+def pass_sample_textures(frame: Frame):
+    """§4.3: every non-empty slab of every active target into one texture-array layer, and
+    the layer and target tables (only the tables when the cache holds these textures)."""
+    key = _slab_key(frame.scene, frame.plan)
+    reuse = _slab_cache.get("key") == key
+    frame.slabs = _sample_textures(frame, key, draw=not reuse)
+
+
+def _sample_textures(frame: Frame, key: str, draw: bool) -> SlabSet:
+    plan, scope, origin = frame.plan, frame.scope, frame.origin
+    active = plan.active_targets[: shaders.MAX_TARGETS]
+    slabs = [(t, s) for t in active for s in t.slabs()]
+    layer_size = max([res for _, (_, _, _, res) in slabs], default=8)
+    max_layers = getattr(gpu.capabilities, "max_texture_layers_get", lambda: 256)()
+    if len(slabs) > max_layers:
+        raise RenderError(f"{len(slabs)} sample textures exceed this GPU's {max_layers} array layers;"
+                          " lower max_planes or raise d_pix")
+    n_layers = max(len(slabs), 1)
+    tex = depth = None
+    try:
+        if draw:
+            tex = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), layers=n_layers, format="RGBA16F"))
+            depth = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), format="DEPTH_COMPONENT32F"))
+    except Exception as exc:
+        raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {layer_size}² ({exc})") from exc
+    L, T = layout.LAYERS, layout.TARGETS
+    layer_rows = L.rows(n_layers)
+    target_rows = T.rows(len(active))
+    order = []                                    # (distance from Ō, layer) for per-vertex mode
+    resolutions = []
+    layer = 0
+    for j, t in enumerate(active):
+        T.set(target_rows, j, "HEAD", (layer, sum(1 for _ in t.slabs()), 1.0 / (2.0 * t.radius)))
+        T.set(target_rows, j, "CENTER", t.center - origin)
+        T.set(target_rows, j, "AXIS_R", (*t.direction, t.offsets[0]))
+        T.set(target_rows, j, "AXIS_U", (*t.axis_u, t.offsets[-1]))
+        T.set(target_rows, j, "AXIS_V", t.axis_v)
+        union = np.array([1.0, 1.0, 0.0, 0.0])
+        base = float((t.center - t.o_bar) @ t.direction)
+        for index, near, far, res in t.slabs():
+            pad = 1e-5 * t.radius
+            m = _slab_matrix(t.center, t.axis_u, t.axis_v, t.direction, near - pad, far + pad,
+                             t.radius, origin)
+            if draw:
+                fb = gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots={"texture": tex, "layer": layer})
+                with fb.bind():
+                    fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+                    gpu.state.viewport_set(0, 0, res, res)
+                    gpu.state.depth_test_set("LESS_EQUAL")
+                    gpu.state.depth_mask_set(True)
+                    frame.gscene.draw_appearance(t.name, _matrix(m))
+            L.set(layer_rows, layer, "RANGE", (near, far, res))
+            # one texel wider than the triangles: bilinear reads reach that far
+            rect = np.clip(t.content_rects[index] + np.array([-1.0, -1.0, 1.0, 1.0]) / res, 0.0, 1.0)
+            L.set(layer_rows, layer, "RECT", rect)
+            union = np.concatenate([np.minimum(union[:2], rect[:2]), np.maximum(union[2:], rect[2:])])
+            T.set(target_rows, j, "UNION_RECT", union)
+            order.append((base + 0.5 * (near + far), layer, j))
+            resolutions.append(int(res))
+            layer += 1
+            if frame.progress:
+                frame.progress("sample textures", layer / max(len(slabs), 1))
+    gpu.state.depth_test_set("NONE")
+    gpu.state.depth_mask_set(False)
+    slab_order = [(l, j) for _, l, j in sorted(order, reverse=True)]   # back to front
+    return SlabSet(layer_rows, target_rows, layer_size, resolutions, slab_order, key,
+                   reused=not draw, level0=tex)
+
+
+# ------------------------------------------------------------------ pass: mip pyramid
+def pass_mip_pyramid(frame: Frame):
+    s = frame.slabs
+    if frame.plan.settings.use_mipmaps:
+        s.levels = max(1, min(shaders.MIP_LEVELS, int(np.log2(max(s.layer_size, 1))) + 1))
+    if s.reused:
+        s.atlas = _slab_cache["atlas"]
+        return
+    _slab_cache.clear()
+    s.atlas = _mip_atlas(s.level0, s.layer_size, s.resolutions, frame.scope, s.levels)
+    _slab_cache.update(key=s.key, atlas=s.atlas)
+
+
+def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
+    """Every slab's box-filtered mip chain in one array texture 2S × S (S = layer size):
+    level 0 at x ∈ [0, S), level m ≥ 1 at x = S (2 - 2^(1-m)). One sampler and one read per
+    level keep the lookups branch-free (Blender's Python gpu module makes single-level
+    textures, so the chain is laid out by hand). Each level is filtered from level 0, so no
+    pass reads the texture it writes."""
+    n = max(len(resolutions), 1)
+    try:
+        atlas = scope.keep(gpu.types.GPUTexture((2 * size, size), layers=n, format="RGBA16F"))
+    except Exception as exc:
+        raise RenderError(f"the GPU cannot allocate the mip atlas ({n} × {2 * size}×{size}) ({exc})") from exc
+    sh = shaders.get("downsample")
+    quad = scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
+    gpu.state.depth_test_set("NONE")
+    gpu.state.blend_set("NONE")
+    for layer, res in enumerate(resolutions or [size]):
+        fb = gpu.types.GPUFrameBuffer(color_slots={"texture": atlas, "layer": layer})
+        with fb.bind():
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+            sh.bind().set(src_size=float(size), layer=layer, src=level0)
+            for m in range(levels):
+                side = max(int(res) >> m, 1)
+                x0 = 0 if m == 0 else int(round(size * (2.0 - 2.0 ** (1 - m))))
+                gpu.state.viewport_set(x0, 0, side, side)
+                sh.set(region=(float(x0), 0.0, float(res) / side, 0.0))
+                sh.draw(quad)
+    return atlas
+
+
+# ------------------------------------------------------------------ pass: reflection
+def pass_reflection(frame: Frame):
+    """The reflected radiance of every reflector, untinted, at one lookup per output pixel."""
+    s, scope = frame.slabs, frame.scope
+    frame.layers_tex = scope.keep(_data_texture(s.layer_rows))
+    frame.targets_tex = scope.keep(_data_texture(s.target_rows))
+    meshes = {m.name: m for m in frame.scene.reflectors}
+    for rp in frame.plan.reflectors:
+        batch = frame.gscene.reflectors.get(rp.name)
+        if batch is None:
+            continue
+        rows = layout.RAYS.rows(len(rp.rays.weights))
+        rows[:, layout.RAYS.index("DIR"), :3] = rp.rays.directions
+        rows[:, layout.RAYS.index("DIR"), 3] = rp.rays.weights
+        frame.reflectors.append(ReflectorInput(
+            rp.name, batch, (*[float(c) for c in meshes[rp.name].tint], 1.0),
+            scope.keep(_data_texture(rows)), len(rp.rays.weights), float(rp.rays.spacing)))
+    if not frame.reflectors:
+        return
+    if frame.mode == "MULTIPASS":
+        frame.reflection = {name: off.texture_color for name, off in _multipass(frame).items()}
+    else:
+        frame.reflection = _fused(frame)
+
+
+def _fused(frame: Frame) -> Dict[str, object]:
+    """One fragment pass per reflector over rays × slabs, all into one offscreen."""
+    fused = frame.scope.offscreen(frame.width, frame.height, "RGBA32F")
+    with fused.bind():
+        fb = gpu.state.active_framebuffer_get()
+        fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+        _occluder_depth(frame.gscene, frame.view_proj)
+        gpu.state.depth_test_set("LESS_EQUAL")
+        gpu.state.depth_mask_set(True)
+        sh = shaders.get("fused_mip" if frame.slabs.levels > 1 else "fused").bind()
+        sh.set(**frame.trace_uniforms())
+        for r in frame.reflectors:
+            sh.set(ray_spacing=r.spacing, ray_count=r.ray_count, rays=r.rays)
+            sh.draw(r.batch)
+        _sync(fb)
+    return {r.name: fused.texture_color for r in frame.reflectors}
+
+
+def _multipass(frame: Frame) -> Dict[str, object]:
+    """One reflect texture per sample ray (fragment or per-vertex coordinates), each blended
+    with its weight and the environment into the reflector's accumulator."""
+    per_vertex = frame.plan.settings.per_vertex
+    scope, width, height = frame.scope, frame.width, frame.height
+    reflect = scope.offscreen(width, height, "RGBA16F")
+    mip = "_mip" if frame.slabs.levels > 1 else ""
+    accum = {}
+    total = sum(r.ray_count for r in frame.reflectors) or 1
+    done = 0
+    for r in frame.reflectors:
+        acc = accum[r.name] = scope.offscreen(width, height, "RGBA32F")
+        with acc.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            _depth_prepass(frame.gscene, frame.view_proj)
+        with reflect.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(depth=1.0)
+            _depth_prepass(frame.gscene, frame.view_proj)
+        for i in range(r.ray_count):
+            with reflect.bind():
+                fb = gpu.state.active_framebuffer_get()
+                fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+                gpu.state.depth_test_set("LESS_EQUAL")
+                gpu.state.depth_mask_set(False)
+                if per_vertex:
+                    gpu.state.blend_set("ALPHA_PREMULT")
+                    sh = shaders.get("per_vertex").bind()
+                    sh.set(view_proj=frame.view_proj, eye=frame.eye,
+                           layer_size=float(frame.slabs.layer_size), ray_index=i,
+                           slabs=frame.slabs.atlas, layers=frame.layers_tex,
+                           targets=frame.targets_tex, rays=r.rays)
+                    for layer, target in frame.slabs.order:
+                        sh.set(layer_index=layer, target_index=target)
+                        sh.draw(r.batch)
+                    gpu.state.blend_set("NONE")
+                else:
+                    sh = shaders.get("reflect" + mip).bind()
+                    sh.set(**frame.trace_uniforms(), ray_spacing=r.spacing, ray_count=r.ray_count,
+                           ray_index=i, rays=r.rays)
+                    sh.draw(r.batch)
+            with acc.bind():
+                gpu.state.depth_test_set("LESS_EQUAL")
+                gpu.state.depth_mask_set(False)
+                gpu.state.blend_set("ADDITIVE_PREMULT")
+                sh = shaders.get("blend").bind()
+                sh.set(**frame.trace_uniforms(), ray_spacing=r.spacing, ray_count=r.ray_count,
+                       ray_index=i, rays=r.rays, reflect_tex=reflect.texture_color)
+                sh.draw(r.batch)
+                gpu.state.blend_set("NONE")
+            done += 1
+            if frame.progress:
+                frame.progress("reflect textures", done / total)
+        with acc.bind():
+            # Coverage for the composite's renormalised lookup: alpha 1 where this
+            # reflector is the visible one.
+            gpu.state.blend_set("NONE")
+            gpu.state.depth_test_set("LESS_EQUAL")
+            gpu.state.depth_mask_set(False)
+            gpu.state.color_mask_set(False, False, False, True)
+            shaders.get("flat").bind().set(view_proj=frame.view_proj, color=(0.0, 0.0, 0.0, 1.0)).draw(r.batch)
+            gpu.state.color_mask_set(True, True, True, True)
+            _sync(gpu.state.active_framebuffer_get())
+    gpu.state.depth_test_set("NONE")
+    return accum
+
+
+# ------------------------------------------------------------------ pass: composite
+def pass_composite(frame: Frame):
+    """Background, targets and other meshes, then the reflectors: each reads its reflection
+    and multiplies in its tint. The direct view runs at k×k samples per pixel so that
+    silhouettes are box-filtered as Mitsuba's are; reflections stay at one per pixel."""
+    k = frame.supersample
+    w, h = frame.width * k, frame.height * k
+    frame.final = final = frame.scope.offscreen(w, h, "RGBA32F")
+    with final.bind():
+        fb = gpu.state.active_framebuffer_get()
+        fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+        if not frame.scene.world.is_black:
+            gpu.state.depth_test_set("NONE")
+            gpu.state.depth_mask_set(False)
+            sh = shaders.get("background").bind()
+            sh.set(inv_view_proj=frame.inv_view_proj, eye=frame.eye, world_color=frame.world_color,
+                   use_envmap=frame.use_envmap, envmap=frame.envmap)
+            sh.draw(frame.scope.keep(batch_for_shader(
+                sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]})))
+        gpu.state.depth_test_set("LESS_EQUAL")
+        gpu.state.depth_mask_set(True)
+        for name in frame.gscene.appearance:
+            frame.gscene.draw_appearance(name, frame.view_proj)
+        sh = shaders.get("accumulate").bind()
+        sh.set(view_proj=frame.view_proj, eye=frame.eye, inv_target_size=(1.0 / w, 1.0 / h))
+        for r in frame.reflectors:
+            sh.set(tint=r.tint, accum_tex=frame.reflection[r.name])
+            sh.draw(r.batch)
+        rgba = read_rgba(fb, w, h)
+    frame.rgba = rgba.reshape(frame.height, k, frame.width, k, 4).mean(axis=(1, 3)) if k > 1 else rgba
+
+
+# ------------------------------------------------------------------ pass: mask
+def pass_mask(frame: Frame):
+    """The composite's depth buffer holds every surface: reflector fragments that pass
+    LESS_EQUAL are the visible reflector pixels."""
+    k = frame.supersample
+    w, h = frame.width * k, frame.height * k
+    with frame.final.bind():
+        fb = gpu.state.active_framebuffer_get()
+        fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+        gpu.state.depth_test_set("LESS_EQUAL")
+        gpu.state.depth_mask_set(False)
+        sh = shaders.get("flat").bind().set(view_proj=frame.view_proj, color=(1.0, 1.0, 1.0, 1.0))
+        for batch in frame.gscene.reflectors.values():
+            sh.draw(batch)
+        mask = read_rgba(fb, w, h)[..., 0]
+    if k > 1:
+        mask = mask.reshape(frame.height, k, frame.width, k).mean(axis=(1, 3))
+    frame.mask = mask > 0.5
 
 
 # Sample textures of the last render, reused while the targets, their planes and the
@@ -344,185 +583,14 @@ def _slab_key(scene: SceneArrays, plan: Plan):
     return h.hexdigest()
 
 
-def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin, progress, draw=True):
-    """§4.3: every non-empty slab of every active target into one texture-array layer
-    (with draw=False only the layer tables, for textures reused from the cache)."""
-    active = plan.active_targets[: shaders.MAX_TARGETS]
-    slabs = [(t, s) for t in active for s in t.slabs()]
-    layer_size = max([res for _, (_, _, _, res) in slabs], default=8)
-    max_layers = getattr(gpu.capabilities, "max_texture_layers_get", lambda: 256)()
-    if len(slabs) > max_layers:
-        raise RenderError(f"{len(slabs)} sample textures exceed this GPU's {max_layers} array layers;"
-                          " lower max_planes or raise d_pix")
-    n_layers = max(len(slabs), 1)
-    tex = depth = None
-    try:
-        if draw:
-            tex = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), layers=n_layers, format="RGBA16F"))
-            depth = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), format="DEPTH_COMPONENT32F"))
-    except Exception as exc:
-        raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {layer_size}² ({exc})") from exc
-    layer_rows = np.zeros((n_layers, 2, 4), np.float32)
-    target_rows = np.zeros((len(active), 6, 4), np.float32)
-    order = []                                    # (distance from Ō, layer) for per-vertex mode
-    layer = 0
-    for j, t in enumerate(active):
-        target_rows[j, 0, :3] = (layer, sum(1 for _ in t.slabs()), 1.0 / (2.0 * t.radius))
-        target_rows[j, 1, :3] = t.center - origin
-        target_rows[j, 2] = (*t.direction, t.offsets[0])
-        target_rows[j, 3] = (*t.axis_u, t.offsets[-1])
-        target_rows[j, 4, :3] = t.axis_v
-        union = np.array([1.0, 1.0, 0.0, 0.0])
-        base = float((t.center - t.o_bar) @ t.direction)
-        for index, near, far, res in t.slabs():
-            pad = 1e-5 * t.radius
-            m = _slab_matrix(t.center, t.axis_u, t.axis_v, t.direction, near - pad, far + pad,
-                             t.radius, origin)
-            if draw:
-                fb = gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots={"texture": tex, "layer": layer})
-                with fb.bind():
-                    fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-                    gpu.state.viewport_set(0, 0, res, res)
-                    gpu.state.depth_test_set("LESS_EQUAL")
-                    gpu.state.depth_mask_set(True)
-                    gscene.draw_appearance(t.name, _matrix(m))
-            layer_rows[layer, 0, :3] = (near, far, res)
-            # one texel wider than the triangles: bilinear reads reach that far
-            rect = t.content_rects[index] + np.array([-1.0, -1.0, 1.0, 1.0]) / res
-            layer_rows[layer, 1] = np.clip(rect, 0.0, 1.0)
-            union = np.concatenate([np.minimum(union[:2], layer_rows[layer, 1, :2]),
-                                    np.maximum(union[2:], layer_rows[layer, 1, 2:])])
-            target_rows[j, 5] = union
-            order.append((base + 0.5 * (near + far), layer, j))
-            layer += 1
-            if progress:
-                progress("sample textures", layer / max(len(slabs), 1))
-    gpu.state.depth_test_set("NONE")
-    gpu.state.depth_mask_set(False)
-    slab_order = [(l, j) for _, l, j in sorted(order, reverse=True)]   # back to front
-    return tex, layer_rows, target_rows, layer_size, slab_order
-
-
-def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
-    """Every slab's box-filtered mip chain in one array texture 2S × S (S = layer size):
-    level 0 at x ∈ [0, S), level m ≥ 1 at x = S (2 - 2^(1-m)). One sampler and one read per
-    level keep the lookups branch-free (Blender's Python gpu module makes single-level
-    textures, so the chain is laid out by hand). Each level is filtered from level 0, so no
-    pass reads the texture it writes."""
-    n = max(len(resolutions), 1)
-    try:
-        atlas = scope.keep(gpu.types.GPUTexture((2 * size, size), layers=n, format="RGBA16F"))
-    except Exception as exc:
-        raise RenderError(f"the GPU cannot allocate the mip atlas ({n} × {2 * size}×{size}) ({exc})") from exc
-    sh = shaders.get("downsample")
-    quad = scope.keep(batch_for_shader(sh, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
-    gpu.state.depth_test_set("NONE")
-    gpu.state.blend_set("NONE")
-    for layer, res in enumerate(resolutions or [size]):
-        fb = gpu.types.GPUFrameBuffer(color_slots={"texture": atlas, "layer": layer})
-        with fb.bind():
-            fb.clear(color=(0.0, 0.0, 0.0, 0.0))
-            sh.bind()
-            sh.uniform_float("src_size", float(size))
-            sh.uniform_int("layer", layer)
-            sh.uniform_sampler("src", level0)
-            for m in range(levels):
-                side = max(int(res) >> m, 1)
-                x0 = 0 if m == 0 else int(round(size * (2.0 - 2.0 ** (1 - m))))
-                gpu.state.viewport_set(x0, 0, side, side)
-                sh.uniform_float("region", (float(x0), 0.0, float(res) / side, 0.0))
-                quad.draw(sh)
-    return atlas
-
-
-def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s, ray_tex,
-               ray_count, spacing, slab_order, progress) -> Dict[str, object]:
-    """One reflect texture per sample ray (fragment or per-vertex coordinates), each blended
-    with its weight and the environment into the reflector's accumulator."""
-    per_vertex = plan.settings.per_vertex
-    reflect = scope.offscreen(width, height, "RGBA16F")
-    accum = {}
-    total = sum(ray_count.values()) or 1
-    done = 0
-    for name, batch in gscene.reflectors.items():
-        acc = accum[name] = scope.offscreen(width, height, "RGBA32F")
-        with acc.bind():
-            fb = gpu.state.active_framebuffer_get()
-            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-            _depth_prepass(gscene, common_f)
-        with reflect.bind():
-            fb = gpu.state.active_framebuffer_get()
-            fb.clear(depth=1.0)
-            _depth_prepass(gscene, common_f)
-        for i in range(ray_count.get(name, 0)):
-            with reflect.bind():
-                fb = gpu.state.active_framebuffer_get()
-                fb.clear(color=(0.0, 0.0, 0.0, 0.0))
-                gpu.state.depth_test_set("LESS_EQUAL")
-                gpu.state.depth_mask_set(False)
-                if per_vertex:
-                    gpu.state.blend_set("ALPHA_PREMULT")
-                    sh = shaders.get("per_vertex")
-                    sh.bind()
-                    for layer, target in slab_order:
-                        shaders.set_uniforms(sh, {"view_proj": common_f["view_proj"], "eye": common_f["eye"],
-                                                  "layer_size": common_f["layer_size"]},
-                                             {"ray_index": i, "layer_index": layer, "target_index": target},
-                                             {"slabs": common_s["slabs"], "layers": common_s["layers"],
-                                              "targets": common_s["targets"], "rays": ray_tex[name]})
-                        batch.draw(sh)
-                    gpu.state.blend_set("NONE")
-                else:
-                    sh = shaders.get("reflect_mip" if common_i["mip_levels"] > 1 else "reflect")
-                    sh.bind()
-                    shaders.set_uniforms(sh, {**common_f, "tint": (1.0, 1.0, 1.0, 1.0),
-                                              "ray_spacing": spacing[name]},
-                                         {**common_i, "ray_count": ray_count[name], "ray_index": i},
-                                         {**common_s, "rays": ray_tex[name]})
-                    batch.draw(sh)
-            with acc.bind():
-                gpu.state.depth_test_set("LESS_EQUAL")
-                gpu.state.depth_mask_set(False)
-                gpu.state.blend_set("ADDITIVE_PREMULT")
-                sh = shaders.get("blend")
-                sh.bind()
-                shaders.set_uniforms(sh, {**common_f, "tint": (1.0, 1.0, 1.0, 1.0)},
-                                     {**common_i, "ray_count": ray_count[name], "ray_index": i},
-                                     {**common_s, "rays": ray_tex[name], "reflect_tex": reflect.texture_color})
-                batch.draw(sh)
-                gpu.state.blend_set("NONE")
-            done += 1
-            if progress:
-                progress("reflect textures", done / total)
-        with acc.bind():
-            # Coverage for the composite's renormalised lookup: alpha 1 where this
-            # reflector is the visible one.
-            gpu.state.blend_set("NONE")
-            gpu.state.depth_test_set("LESS_EQUAL")
-            gpu.state.depth_mask_set(False)
-            gpu.state.color_mask_set(False, False, False, True)
-            sh = shaders.get("flat")
-            sh.bind()
-            sh.uniform_float("view_proj", common_f["view_proj"])
-            sh.uniform_float("color", (0.0, 0.0, 0.0, 1.0))
-            batch.draw(sh)
-            gpu.state.color_mask_set(True, True, True, True)
-            _sync(gpu.state.active_framebuffer_get())
-    gpu.state.depth_test_set("NONE")
-    return accum
-
-
 def _depth_only(batches, view_proj):
     """Write the depth of `batches` and nothing else."""
     gpu.state.depth_test_set("LESS_EQUAL")
     gpu.state.depth_mask_set(True)
     gpu.state.color_mask_set(False, False, False, False)
-    sh = shaders.get("flat")
-    sh.bind()
-    sh.uniform_float("view_proj", view_proj)
-    sh.uniform_float("color", (0.0, 0.0, 0.0, 0.0))
+    sh = shaders.get("flat").bind().set(view_proj=view_proj, color=(0.0, 0.0, 0.0, 0.0))
     for batch in batches:
-        batch.draw(sh)
+        sh.draw(batch)
     gpu.state.color_mask_set(True, True, True, True)
 
 
@@ -533,9 +601,8 @@ def _occluder_depth(gscene, view_proj):
     _depth_only(gscene.appearance.values(), view_proj)
 
 
-def _depth_prepass(gscene, common_f):
+def _depth_prepass(gscene, view_proj):
     """Depth of every surface, so each reflect pass shades only where its reflector is the
     visible one."""
-    _depth_only(list(gscene.reflectors.values()) + list(gscene.appearance.values()),
-                common_f["view_proj"])
+    _depth_only(list(gscene.reflectors.values()) + list(gscene.appearance.values()), view_proj)
     gpu.state.depth_mask_set(False)

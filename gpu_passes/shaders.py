@@ -1,21 +1,22 @@
-"""GLSL for every pass, compiled once per process through GPUShaderCreateInfo.
+"""GLSL for every pass, and the table of shader specs it is compiled from (once per
+process, through GPUShaderCreateInfo).
 
-Data the shaders read per render lives in small RGBA32F "data textures" rather than uniform
-arrays (no size limits, one upload):
-- `targets` width 6, one row per target: texel 0 = (first layer, layer count, 1 / 2λ, 0),
-    1 = (c - origin, 0), 2 = (R̄, first plane offset), 3 = (u axis, last plane offset),
-    4 = (v axis, 0), 5 = uv rectangle of everything the slabs hold; offsets along R̄ from c
-- `layers`  width 2, one row per sample texture (slab), front to back within each target:
-    texel 0 = (near offset, far offset, resolution in texels, 0), 1 = uv rectangle of the
-    slab's content (umin, vmin, umax, vmax), so empty space costs no texture read
-- `rays`    width 1, one row per sample ray: (offset direction in the lobe frame, k_i)
-All positions are relative to the render's origin (the camera eye).
+Each `ShaderSpec` names a shader's vertex inputs, interface, uniforms, samplers and
+sources; `get(name)` compiles it and wraps it in a `Shader` whose `set(**uniforms)` raises
+on a name the spec does not declare (a uniform the GLSL compiler optimised away is skipped:
+it is declared, only unused). The data-texture texel indices come from layout.py as defines.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field, replace
+from typing import Dict, Tuple
+
 import gpu
 
+from . import layout
+
 MAX_TARGETS = 8
+MIP_LEVELS = 6
 # Fraction of a ray's cone (spacing δ times distance) that picks its mip level. Measured on the
 # demo scene against the Mitsuba reference (512², 16 and 64 rays): 1.0 and 0.5 blur more
 # than the lobe does; 0.25 lowers both FLIP and relMSE below the unfiltered lookups.
@@ -74,15 +75,15 @@ vec4 sample_slab(vec2 uv, float layer, float res, float lod)
 vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
 {
   t_hit = 1e30;
-  vec4 head = texelFetch(targets, ivec2(0, j), 0);
-  vec4 r4 = texelFetch(targets, ivec2(2, j), 0);
+  vec4 head = texelFetch(targets, ivec2(TARGET_HEAD, j), 0);
+  vec4 r4 = texelFetch(targets, ivec2(TARGET_AXIS_R, j), 0);
   float qd = dot(q, r4.xyz);
   if (qd <= 1e-6) {
     return vec4(0.0); /* parallel to or away from the planes: they are never reached */
   }
-  vec3 c = texelFetch(targets, ivec2(1, j), 0).xyz;
-  vec4 u4 = texelFetch(targets, ivec2(3, j), 0);
-  vec3 v = texelFetch(targets, ivec2(4, j), 0).xyz;
+  vec3 c = texelFetch(targets, ivec2(TARGET_CENTER, j), 0).xyz;
+  vec4 u4 = texelFetch(targets, ivec2(TARGET_AXIS_U, j), 0);
+  vec3 v = texelFetch(targets, ivec2(TARGET_AXIS_V, j), 0).xyz;
   vec3 d = P - c;
   float sp = dot(d, r4.xyz);
   float inv_qd = 1.0 / qd;
@@ -95,7 +96,7 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
   vec2 quv = vec2(dot(q, u4.xyz), dot(q, v)) * head.z;
   vec2 ua = puv + ta * quv;
   vec2 ub = puv + tb * quv;
-  vec4 box = texelFetch(targets, ivec2(5, j), 0);
+  vec4 box = texelFetch(targets, ivec2(TARGET_UNION_RECT, j), 0);
   if (any(lessThan(max(ua, ub), box.xy)) || any(greaterThan(min(ua, ub), box.zw))) {
     return vec4(0.0); /* the ray passes beside everything the target's slabs hold */
   }
@@ -112,7 +113,7 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
   int first = int(head.x);
   int last = first + int(head.y);
   for (int l = first; l < last; l++) {
-    vec4 slab = texelFetch(layers, ivec2(0, l), 0); /* near, far, resolution */
+    vec4 slab = texelFetch(layers, ivec2(LAYER_RANGE, l), 0); /* near, far, resolution */
     float t1 = (slab.y - sp) * inv_qd;
     if (t1 <= 0.0 || t1 < t_in) {
       continue; /* slab behind the surface point, or before the ray reaches the content */
@@ -122,7 +123,7 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
       break; /* the ray has left the content's rectangle for good */
     }
     vec2 uv = puv + (0.5 * (t0 + t1)) * quv;
-    vec4 rect = texelFetch(layers, ivec2(1, l), 0);
+    vec4 rect = texelFetch(layers, ivec2(LAYER_RECT, l), 0);
     if (any(lessThan(uv, rect.xy)) || any(greaterThan(uv, rect.zw))) {
       continue;
     }
@@ -191,7 +192,7 @@ bool surface_frame(out vec3 P, out vec3 N, out vec3 R, out vec3 T, out vec3 B)
 
 vec3 ray_direction(int i, vec3 T, vec3 B, vec3 R, out float k)
 {
-  vec4 r = texelFetch(rays, ivec2(0, i), 0);
+  vec4 r = texelFetch(rays, ivec2(RAY_DIR, i), 0);
   k = r.w;
   return normalize(T * r.x + B * r.y + R * r.z);
 }
@@ -224,7 +225,7 @@ void main()
     vec4 hit = trace_all(P, q);
     sum += k * (hit.rgb + (1.0 - hit.a) * world_radiance(q));
   }
-  fragColor = vec4(tint.rgb * sum, 1.0);
+  fragColor = vec4(sum, 1.0);
 }
 """
 
@@ -273,14 +274,14 @@ void main()
   vec3 R = reflect(V, N);
   vec3 T, B;
   lobe_frame(R, T, B);
-  vec4 r = texelFetch(rays, ivec2(0, ray_index), 0);
+  vec4 r = texelFetch(rays, ivec2(RAY_DIR, ray_index), 0);
   vec3 q = normalize(T * r.x + B * r.y + R * r.z);
-  vec4 head = texelFetch(targets, ivec2(0, target_index), 0);
-  vec3 c = texelFetch(targets, ivec2(1, target_index), 0).xyz;
-  vec3 rbar = texelFetch(targets, ivec2(2, target_index), 0).xyz;
-  vec3 u = texelFetch(targets, ivec2(3, target_index), 0).xyz;
-  vec3 v = texelFetch(targets, ivec2(4, target_index), 0).xyz;
-  vec4 slab = texelFetch(layers, ivec2(0, layer_index), 0);
+  vec4 head = texelFetch(targets, ivec2(TARGET_HEAD, target_index), 0);
+  vec3 c = texelFetch(targets, ivec2(TARGET_CENTER, target_index), 0).xyz;
+  vec3 rbar = texelFetch(targets, ivec2(TARGET_AXIS_R, target_index), 0).xyz;
+  vec3 u = texelFetch(targets, ivec2(TARGET_AXIS_U, target_index), 0).xyz;
+  vec3 v = texelFetch(targets, ivec2(TARGET_AXIS_V, target_index), 0).xyz;
+  vec4 slab = texelFetch(layers, ivec2(LAYER_RANGE, layer_index), 0);
   float qd = dot(q, rbar);
   float tm = 0.5 * (slab.x + slab.y) - dot(pos - c, rbar);
   vec3 d = pos - c;
@@ -311,7 +312,7 @@ void main()
     fragColor = vec4(0.0);
     return;
   }
-  float res = texelFetch(layers, ivec2(0, layer_index), 0).z;
+  float res = texelFetch(layers, ivec2(LAYER_RANGE, layer_index), 0).z;
   vec2 t = clamp(slab_uv, vec2(0.5 / res), vec2(1.0 - 0.5 / res)) * res;
   fragColor = textureLod(slabs, vec3(t.x / (2.0 * layer_size), t.y / layer_size, float(layer_index)), 0.0);
 }
@@ -410,153 +411,157 @@ void main()
 }
 """
 
-_cache = {}
+# ------------------------------------------------------------------------ the spec table
+SAMPLER_TYPES = ("FLOAT_2D", "FLOAT_2D_ARRAY")
+INT_TYPES = ("INT", "IVEC2", "IVEC3", "IVEC4", "BOOL")
+
+REFLECTOR_IN = (("VEC3", "pos"), ("VEC3", "nrm"))
+REFLECTOR_IFACE = (("VEC3", "wpos"), ("VEC3", "wnrm"))
+QUAD_IN = (("VEC2", "pos"),)
+WORLD_UNIFORMS = (("VEC4", "world_color"), ("INT", "use_envmap"))
+# Data textures and slabs of the slab walk; `envmap` last so that every trace shader has
+# the same sampler slots.
+TRACE_SAMPLERS = (("FLOAT_2D_ARRAY", "slabs"), ("FLOAT_2D", "layers"), ("FLOAT_2D", "targets"),
+                  ("FLOAT_2D", "rays"), ("FLOAT_2D", "envmap"))
+TRACE_UNIFORMS = (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "target_count"),
+                  ("FLOAT", "layer_size"), ("INT", "mip_levels"), ("FLOAT", "ray_spacing"),
+                  ("INT", "ray_count"), ("INT", "ray_index")) + WORLD_UNIFORMS
 
 
-def _world_resources(info):
-    info.push_constant("VEC4", "world_color")
-    info.push_constant("INT", "use_envmap")
-    info.sampler(4, "FLOAT_2D", "envmap")
+@dataclass(frozen=True)
+class ShaderSpec:
+    vertex_in: Tuple[Tuple[str, str], ...]
+    uniforms: Tuple[Tuple[str, str], ...]             # (type, name) push constants
+    samplers: Tuple[Tuple[str, str], ...]             # (type, name), slots in order
+    vertex: str
+    fragment: str
+    iface: Tuple[Tuple[str, str], ...] = ()           # smooth vertex → fragment values
+    outputs: Tuple[Tuple[str, str], ...] = (("VEC4", "fragColor"),)
+    defines: Tuple[Tuple[str, str], ...] = ()
+
+    def kind(self, name: str) -> str:
+        for t, n in self.uniforms:
+            if n == name:
+                return "int" if t in INT_TYPES else "float"
+        for _, n in self.samplers:
+            if n == name:
+                return "sampler"
+        raise KeyError(name)
 
 
-MIP_LEVELS = 6
+def _trace_spec(body, extra_samplers=(), defines=()):
+    return ShaderSpec(REFLECTOR_IN, TRACE_UNIFORMS, TRACE_SAMPLERS + tuple(extra_samplers),
+                      REFLECTOR_VERT, FRAME + WORLD + TRACE + body, REFLECTOR_IFACE,
+                      defines=tuple(defines))
 
 
-def _trace_resources(info):
-    info.push_constant("INT", "target_count")
-    info.push_constant("FLOAT", "layer_size")
-    info.push_constant("INT", "mip_levels")
-    info.push_constant("FLOAT", "ray_spacing")
-    info.sampler(0, "FLOAT_2D_ARRAY", "slabs")
-    info.sampler(1, "FLOAT_2D", "layers")
-    info.sampler(2, "FLOAT_2D", "targets")
-    info.sampler(3, "FLOAT_2D", "rays")
+_QUAD_VERT = "void main()\n{\n  gl_Position = vec4(pos, 0.0, 1.0);\n}\n"
+
+SPECS: Dict[str, ShaderSpec] = {
+    "appearance": ShaderSpec(
+        (("VEC3", "pos"), ("VEC3", "col"), ("VEC2", "uv")),
+        (("MAT4", "view_proj"), ("INT", "use_image")), (("FLOAT_2D", "image"),),
+        APPEARANCE_VERT, APPEARANCE_FRAG, (("VEC3", "v_color"), ("VEC2", "v_uv"))),
+    "downsample": ShaderSpec(
+        QUAD_IN, (("FLOAT", "src_size"), ("VEC4", "region"), ("INT", "layer")),
+        (("FLOAT_2D_ARRAY", "src"),), _QUAD_VERT, DOWNSAMPLE_FRAG),
+    "flat": ShaderSpec((("VEC3", "pos"),), (("MAT4", "view_proj"), ("VEC4", "color")), (),
+                       FLAT_VERT, FLAT_FRAG),
+    "background": ShaderSpec(
+        QUAD_IN, (("MAT4", "inv_view_proj"), ("VEC3", "eye")) + WORLD_UNIFORMS,
+        (("FLOAT_2D", "envmap"),), BACKGROUND_VERT, FRAME + WORLD + BACKGROUND_FRAG,
+        (("VEC2", "ndc"),)),
+    "accumulate": ShaderSpec(
+        REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC3", "eye"), ("VEC4", "tint"),
+                       ("VEC2", "inv_target_size")),
+        (("FLOAT_2D", "accum_tex"),), REFLECTOR_VERT, ACCUM_FRAG, REFLECTOR_IFACE),
+    "per_vertex": ShaderSpec(
+        REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "ray_index"),
+                       ("INT", "layer_index"), ("INT", "target_index"), ("FLOAT", "layer_size")),
+        TRACE_SAMPLERS[:4], FRAME + PER_VERTEX_VERT, PER_VERTEX_FRAG,
+        REFLECTOR_IFACE + (("VEC2", "slab_uv"),)),
+    "fused": _trace_spec(FUSED_FRAG),
+    "reflect": _trace_spec(REFLECT_FRAG),
+    "blend": _trace_spec(BLEND_FRAG, (("FLOAT_2D", "reflect_tex"),)),
+}
+# Mip-mapped lookups cost a second read and the level maths: variants of their own, so the
+# plain variants pay nothing for them.
+for _name in ("fused", "reflect"):
+    SPECS[_name + "_mip"] = replace(SPECS[_name], defines=SPECS[_name].defines + (("USE_MIP", ""),))
+
+_COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT))) + \
+    tuple(layout.defines().items())
 
 
-def _reflector_iface(name, extra=()):
-    iface = gpu.types.GPUStageInterfaceInfo(name)
-    iface.smooth("VEC3", "wpos")
-    iface.smooth("VEC3", "wnrm")
-    for kind, var in extra:
-        iface.smooth(kind, var)
-    return iface
+class Shader:
+    """A compiled shader and its spec: `set` checks every name against the spec."""
+
+    def __init__(self, name: str, spec: ShaderSpec, gpu_shader, keep):
+        self.name, self.spec, self.gpu = name, spec, gpu_shader
+        self._keep = keep                 # interface infos must outlive the shader
+        self._live: Dict[str, bool] = {}
+
+    def _used(self, name: str) -> bool:
+        if name not in self._live:
+            try:
+                self._live[name] = self.gpu.uniform_from_name(name) != -1
+            except ValueError:
+                self._live[name] = False
+        return self._live[name]
+
+    def bind(self):
+        self.gpu.bind()
+        return self
+
+    def set(self, **values):
+        for name, value in values.items():
+            try:
+                kind = self.spec.kind(name)
+            except KeyError:
+                raise KeyError(f"shader {self.name!r} declares no uniform or sampler {name!r}") from None
+            if kind == "sampler":
+                self.gpu.uniform_sampler(name, value)
+            elif self._used(name):      # declared, but the GLSL compiler may drop it
+                (self.gpu.uniform_int if kind == "int" else self.gpu.uniform_float)(name, value)
+        return self
+
+    def draw(self, batch):
+        batch.draw(self.gpu)
 
 
-def _build(name):
+def _build(name: str) -> Shader:
+    spec = SPECS[name]
     info = gpu.types.GPUShaderCreateInfo()
-    info.define("MAX_TARGETS", str(MAX_TARGETS))
-    if name.endswith("_mip"):
-        # Mip-mapped lookups cost a second read and the level maths: a variant of their own,
-        # so the plain variant pays nothing for them.
-        info.define("USE_MIP")
-        name = name[: -len("_mip")]
-    info.define("MIP_FOOTPRINT", repr(MIP_FOOTPRINT))
-    info.fragment_out(0, "VEC4", "fragColor")
+    for key, value in _COMMON_DEFINES + spec.defines:
+        info.define(key, value) if value else info.define(key)
+    for slot, (kind, var) in enumerate(spec.outputs):
+        info.fragment_out(slot, kind, var)
+    for slot, (kind, var) in enumerate(spec.vertex_in):
+        info.vertex_in(slot, kind, var)
     keep = []
-    if name == "appearance":
-        iface = gpu.types.GPUStageInterfaceInfo("gp_appearance_iface")
-        iface.smooth("VEC3", "v_color")
-        iface.smooth("VEC2", "v_uv")
-        keep.append(iface)
-        info.vertex_in(0, "VEC3", "pos")
-        info.vertex_in(1, "VEC3", "col")
-        info.vertex_in(2, "VEC2", "uv")
+    if spec.iface:
+        iface = gpu.types.GPUStageInterfaceInfo("gp_%s_iface" % name)
+        for kind, var in spec.iface:
+            iface.smooth(kind, var)
         info.vertex_out(iface)
-        info.push_constant("MAT4", "view_proj")
-        info.push_constant("INT", "use_image")
-        info.sampler(0, "FLOAT_2D", "image")
-        info.vertex_source(APPEARANCE_VERT)
-        info.fragment_source(APPEARANCE_FRAG)
-    elif name == "downsample":
-        info.vertex_in(0, "VEC2", "pos")
-        info.push_constant("FLOAT", "src_size")
-        info.push_constant("VEC4", "region")
-        info.push_constant("INT", "layer")
-        info.sampler(0, "FLOAT_2D_ARRAY", "src")
-        info.vertex_source("void main()\n{\n  gl_Position = vec4(pos, 0.0, 1.0);\n}\n")
-        info.fragment_source(DOWNSAMPLE_FRAG)
-    elif name == "flat":
-        info.vertex_in(0, "VEC3", "pos")
-        info.push_constant("MAT4", "view_proj")
-        info.push_constant("VEC4", "color")
-        info.vertex_source(FLAT_VERT)
-        info.fragment_source(FLAT_FRAG)
-    elif name == "background":
-        iface = gpu.types.GPUStageInterfaceInfo("gp_background_iface")
-        iface.smooth("VEC2", "ndc")
         keep.append(iface)
-        info.vertex_in(0, "VEC2", "pos")
-        info.vertex_out(iface)
-        info.push_constant("MAT4", "inv_view_proj")
-        info.push_constant("VEC3", "eye")
-        _world_resources(info)
-        info.vertex_source(BACKGROUND_VERT)
-        info.fragment_source(FRAME + WORLD + BACKGROUND_FRAG)
-    else:
-        per_vertex = name == "per_vertex"
-        iface = _reflector_iface("gp_%s_iface" % name, [("VEC2", "slab_uv")] if per_vertex else [])
-        keep.append(iface)
-        info.vertex_in(0, "VEC3", "pos")
-        info.vertex_in(1, "VEC3", "nrm")
-        info.vertex_out(iface)
-        info.push_constant("MAT4", "view_proj")
-        info.push_constant("VEC3", "eye")
-        if name == "accumulate":
-            info.push_constant("VEC4", "tint")
-            info.push_constant("VEC2", "inv_target_size")
-            info.sampler(0, "FLOAT_2D", "accum_tex")
-            info.vertex_source(REFLECTOR_VERT)
-            info.fragment_source(ACCUM_FRAG)
-        elif per_vertex:
-            info.push_constant("INT", "ray_index")
-            info.push_constant("INT", "layer_index")
-            info.push_constant("INT", "target_index")
-            info.push_constant("FLOAT", "layer_size")
-            info.sampler(0, "FLOAT_2D_ARRAY", "slabs")
-            info.sampler(1, "FLOAT_2D", "layers")
-            info.sampler(2, "FLOAT_2D", "targets")
-            info.sampler(3, "FLOAT_2D", "rays")
-            info.vertex_source(FRAME + PER_VERTEX_VERT)
-            info.fragment_source(PER_VERTEX_FRAG)
-        else:
-            _trace_resources(info)
-            _world_resources(info)
-            info.push_constant("VEC4", "tint")
-            info.push_constant("INT", "ray_count")
-            info.push_constant("INT", "ray_index")
-            if name == "blend":
-                info.sampler(5, "FLOAT_2D", "reflect_tex")
-            body = {"fused": FUSED_FRAG, "reflect": REFLECT_FRAG, "blend": BLEND_FRAG}[name]
-            info.vertex_source(REFLECTOR_VERT)
-            info.fragment_source(FRAME + WORLD + TRACE + body)
-    shader = gpu.shader.create_from_info(info)
-    return shader, keep
+    for kind, var in spec.uniforms:
+        info.push_constant(kind, var)
+    for slot, (kind, var) in enumerate(spec.samplers):
+        info.sampler(slot, kind, var)
+    info.vertex_source(spec.vertex)
+    info.fragment_source(spec.fragment)
+    return Shader(name, spec, gpu.shader.create_from_info(info), keep)
 
 
-def get(name):
+_cache: Dict[str, Shader] = {}
+
+
+def get(name: str) -> Shader:
     """A compiled shader by name, cached for the life of the add-on."""
     if name not in _cache:
         _cache[name] = _build(name)
-    return _cache[name][0]
-
-
-def _has_uniform(shader, name) -> bool:
-    try:
-        return shader.uniform_from_name(name) != -1
-    except ValueError:
-        return False
-
-
-def set_uniforms(shader, floats=None, ints=None, samplers=None):
-    """Set what the compiled shader still uses; the GLSL compiler drops unused uniforms."""
-    for name, value in (floats or {}).items():
-        if _has_uniform(shader, name):
-            shader.uniform_float(name, value)
-    for name, value in (ints or {}).items():
-        if _has_uniform(shader, name):
-            shader.uniform_int(name, value)
-    for name, tex in (samplers or {}).items():
-        shader.uniform_sampler(name, tex)
+    return _cache[name]
 
 
 def free_all():

@@ -1,0 +1,67 @@
+"""The CPU↔GPU data-texture layout, defined once.
+
+Per-render data the shaders read lives in small RGBA32F "data textures" (no uniform-array
+size limits, one upload). Each table below names its texels; the renderer fills rows by
+these names and the GLSL reads them through the matching #defines (`TARGET_CENTER`, ...),
+so the two sides cannot drift apart. All positions are relative to the render's origin (the
+camera eye); offsets along R̄ are measured from the target's centre c.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Dict, Tuple
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DataTable:
+    prefix: str                  # GLSL define prefix
+    texels: Tuple[str, ...]      # one name per texel of a row, in order
+    doc: Tuple[str, ...]         # what each texel holds
+
+    @property
+    def width(self) -> int:
+        return len(self.texels)
+
+    def index(self, name: str) -> int:
+        return self.texels.index(name)
+
+    def rows(self, count: int) -> np.ndarray:
+        return np.zeros((max(int(count), 0), self.width, 4), np.float32)
+
+    def set(self, rows: np.ndarray, row: int, name: str, value):
+        v = np.asarray(value, np.float32).ravel()
+        rows[row, self.index(name), : v.size] = v
+
+    def defines(self) -> Dict[str, str]:
+        return {f"{self.prefix}_{n}": str(i) for i, n in enumerate(self.texels)}
+
+
+# one row per target
+TARGETS = DataTable("TARGET", ("HEAD", "CENTER", "AXIS_R", "AXIS_U", "AXIS_V", "UNION_RECT"), (
+    "(first layer, layer count, 1 / 2λ, 0)",
+    "(c - origin, 0)",
+    "(R̄, offset of the first plane)",
+    "(u axis, offset of the last plane)",
+    "(v axis, 0)",
+    "uv rectangle (umin, vmin, umax, vmax) of everything the target's slabs hold",
+))
+
+# one row per sample texture (slab), front to back within each target
+LAYERS = DataTable("LAYER", ("RANGE", "RECT"), (
+    "(near offset, far offset, resolution in texels, 0)",
+    "uv rectangle of the slab's content (one texel wider), so empty space costs no read",
+))
+
+# one row per sample ray of the ring pattern
+RAYS = DataTable("RAY", ("DIR",), ("(offset direction in the lobe frame, k_i)",))
+
+TABLES = (TARGETS, LAYERS, RAYS)
+
+
+def defines() -> Dict[str, str]:
+    out: Dict[str, str] = {}
+    for t in TABLES:
+        out.update(t.defines())
+    return out

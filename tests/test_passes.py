@@ -1,0 +1,56 @@
+"""The renderer's structure: shaders from one spec table that refuse unknown uniform names,
+one data-texture layout shared with the GLSL, the tint applied in one place."""
+import re
+
+import numpy as np
+import pytest
+
+from blender_helpers import render
+
+
+def test_glsl_reads_data_textures_by_layout_names(addon):
+    from glossy_planes.gpu_passes import layout, shaders
+    defines = layout.defines()
+    for name, spec in shaders.SPECS.items():
+        src = spec.vertex + spec.fragment
+        # every data-texture read names its texel through the layout's defines
+        for table, texel in re.findall(r"texelFetch\((targets|layers|rays), ivec2\((\w+),", src):
+            prefix = {"targets": "TARGET", "layers": "LAYER", "rays": "RAY"}[table]
+            assert texel in defines and texel.startswith(prefix + "_"), (name, table, texel)
+    assert layout.TARGETS.width == len(layout.TARGETS.doc)
+    assert defines["TARGET_UNION_RECT"] == str(layout.TARGETS.width - 1)
+
+
+def test_unknown_uniform_is_an_error(demo):
+    from glossy_planes.gpu_passes import shaders
+    render()                                   # a GPU context exists from here on
+    sh = shaders.get("flat").bind()
+    sh.set(color=(1.0, 1.0, 1.0, 1.0))         # declared: accepted
+    with pytest.raises(KeyError, match="no_such_uniform"):
+        sh.set(no_such_uniform=1.0)
+    with pytest.raises(KeyError):
+        shaders.get("no such shader")
+
+
+def test_tint_applied_once_in_both_modes(demo):
+    """The floor's reflection scales with its tint, channel by channel, in both modes: the
+    tint is applied exactly once (in the composite)."""
+    import bpy
+    from glossy_planes.operators.demo_scene import principled_material
+    floor = bpy.data.objects["Floor"]
+    settings = demo.glossy_planes
+    tints = {"white": (0.9, 0.9, 0.9), "orange": (0.9, 0.3, 0.1)}
+    images = {}
+    for mode in ("FUSED", "MULTIPASS"):
+        settings.mode = mode
+        for label, rgb in tints.items():
+            floor.data.materials.clear()
+            floor.data.materials.append(principled_material(label, rgb, 0.2, 1.0))
+            images[mode, label], _ = render()
+    rows = slice(-20, None)                    # the bottom rows see only the floor
+    for mode in ("FUSED", "MULTIPASS"):
+        white, orange = images[mode, "white"][rows], images[mode, "orange"][rows]
+        ratio = orange[..., :3].sum(axis=(0, 1)) / white[..., :3].sum(axis=(0, 1))
+        assert np.allclose(ratio, np.array(tints["orange"]) / 0.9, rtol=0.02), (mode, ratio)
+    diff = np.abs(images["FUSED", "orange"][..., :3] - images["MULTIPASS", "orange"][..., :3])
+    assert diff.mean() < 2e-3
