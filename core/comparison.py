@@ -32,6 +32,14 @@ def warm_time(fn: Callable, repeats: int = 3):
     return result, statistics.median(times)
 
 
+def read_columns(reads: Optional[dict]) -> Dict[str, float]:
+    """The stats' slab reads per reflector pixel as flat report columns (none where the
+    mode does not count them)."""
+    if not reads:
+        return {}
+    return {"reads_mean": round(reads["mean"], 1), "reads_p99": round(reads["p99"], 1)}
+
+
 def _file_label(method: str, setting: str) -> str:
     label = method if method.endswith(setting) else f"{method}_{setting}"
     return re.sub(r"[^A-Za-z0-9_.=-]+", "_", label)
@@ -69,7 +77,8 @@ def run(directory: str, reference: np.ndarray, fast: Callable, presets: Sequence
     for name in presets:
         (image, stats), seconds = warm_time(lambda: fast(name), repeats)
         runs.append(score(method_for(name), name, seconds, image, reference, directory, mask,
-                          passes_seconds=stats.get("total_seconds")))
+                          passes_seconds=stats.get("total_seconds"),
+                          **read_columns(stats.get("reads_per_pixel"))))
         shown[name] = image
         done += 1
         if progress:

@@ -2,12 +2,39 @@
 from __future__ import annotations
 
 import json
-from typing import Dict
+from dataclasses import asdict, dataclass
+from typing import Dict, Optional
+
+import numpy as np
 
 from .planning import Plan
 
 
-def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str) -> dict:
+@dataclass
+class ReadCount:
+    """Sample-texture (slab) reads per reflector pixel: the device-independent cost of the
+    reflection. Bilinear reads; a mip-mapped lookup is two."""
+    mean: float
+    p99: float
+    max: float
+    pixels: Optional[int]         # reflector pixels counted (None: the same on every pixel)
+    steps_mean: Optional[float] = None   # slab-loop iterations per pixel (read or not)
+
+    @classmethod
+    def from_counts(cls, counts: np.ndarray, steps: Optional[np.ndarray] = None) -> "ReadCount":
+        c = np.asarray(counts, np.float64).ravel()
+        if c.size == 0:
+            return cls(0.0, 0.0, 0.0, 0, None if steps is None else 0.0)
+        return cls(float(c.mean()), float(np.percentile(c, 99)), float(c.max()), int(c.size),
+                   None if steps is None else float(np.mean(steps)))
+
+    @classmethod
+    def uniform(cls, reads: float) -> "ReadCount":
+        return cls(float(reads), float(reads), float(reads), None, float(reads))
+
+
+def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str,
+               reads: Optional[ReadCount] = None) -> dict:
     rays = max((len(r.rays.weights) for r in plan.reflectors), default=0)
     targets = []
     for t in plan.targets:
@@ -32,6 +59,8 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str) -
     return {"mode": mode, "psi": plan.psi, "targets": targets, "reflectors": reflectors,
             "sample_texture_layers": layers,
             "passes": {k: round(v, 6) for k, v in timings.items()}, "total_seconds": round(total, 6),
+            # None where the mode does not count them (multi-pass per-fragment)
+            "reads_per_pixel": None if reads is None else asdict(reads),
             "notes": list(plan.notes)}
 
 
@@ -54,6 +83,10 @@ def summary_lines(stats: dict):
     for r in stats.get("reflectors", []):
         cap = " (ray cap)" if r["rays_capped"] else ""
         lines.append(f"{r['name']}: {r['rays']} rays{cap}")
+    reads = stats.get("reads_per_pixel")
+    if reads:
+        lines.append(f"slab reads per reflector pixel: mean {reads['mean']:.0f}, "
+                     f"p99 {reads['p99']:.0f}")
     if stats.get("sample_textures_reused"):
         lines.append("sample textures: reused from the last render")
     for name, sec in stats.get("passes", {}).items():

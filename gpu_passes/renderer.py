@@ -29,6 +29,7 @@ import numpy as np
 from gpu_extras.batch import batch_for_shader
 
 from ..core import camera as cam_math
+from ..core.stats import ReadCount
 from ..core.planning import Plan
 from ..core.scene_arrays import ROLE_REFLECTOR, SceneArrays
 from . import layout, shaders
@@ -68,9 +69,9 @@ def _image_texture(img: np.ndarray):
     return gpu.types.GPUTexture((w, h), format="RGBA32F", data=_float_buffer(rgba))
 
 
-def read_rgba(fb, width: int, height: int) -> np.ndarray:
-    """Framebuffer → (H, W, 4) float32 with row 0 = top."""
-    buf = fb.read_color(0, 0, width, height, 4, 0, "FLOAT")
+def read_rgba(fb, width: int, height: int, slot: int = 0) -> np.ndarray:
+    """Framebuffer colour attachment → (H, W, 4) float32 with row 0 = top."""
+    buf = fb.read_color(0, 0, width, height, 4, slot, "FLOAT")
     # The Buffer exposes Fortran-order strides over C-order memory: read it in memory order.
     flat = np.ravel(np.asarray(buf), order="K")
     return np.array(flat.reshape(height, width, 4)[::-1])
@@ -103,6 +104,12 @@ class _Scope:
         self.offscreens.append(off)
         _live["offscreens"] += 1
         return off
+
+    def texture(self, w, h, fmt):
+        try:
+            return self.keep(gpu.types.GPUTexture((w, h), format=fmt))
+        except Exception as exc:
+            raise RenderError(f"the GPU cannot allocate a {w}×{h} {fmt} texture ({exc})") from exc
 
     def keep(self, obj):
         self.objects.append(obj)
@@ -191,6 +198,15 @@ class ReflectorInput:
 
 
 @dataclass
+class RenderOutput:
+    rgba: np.ndarray              # (H, W, 4) float32, row 0 = top
+    timings: Dict[str, float]     # seconds per pass
+    mask: Optional[np.ndarray]    # (H, W) bool visible reflector pixels, when asked
+    reads: Optional[ReadCount]    # sample-texture reads per reflector pixel, where counted
+    textures_reused: bool
+
+
+@dataclass
 class Frame:
     """Everything one render's passes share; each pass reads it and fills in its part."""
     scene: SceneArrays
@@ -217,6 +233,7 @@ class Frame:
     final: object = None          # the composite's offscreen (k× size)
     rgba: Optional[np.ndarray] = None
     mask: Optional[np.ndarray] = None
+    reads: Optional[ReadCount] = None     # slab reads per shaded reflector pixel
     timings: Dict[str, float] = field(default_factory=dict)
 
     def trace_uniforms(self) -> dict:
@@ -251,9 +268,8 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
 
 
 def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, want_mask=False,
-           supersample: int = 1):
-    """Run every pass. Returns (rgba (H, W, 4) float32 row 0 = top, per-pass seconds, and
-    the visible reflector pixels as a (H, W) bool mask when asked, else None)."""
+           supersample: int = 1) -> RenderOutput:
+    """Run every pass."""
     if mode not in MODES:
         raise RenderError(f"unknown mode {mode!r}; use one of {MODES}")
     scope = _Scope()
@@ -268,8 +284,7 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
             t0 = time.perf_counter()
             p(frame)
             frame.timings[p.__name__[len("pass_"):]] = time.perf_counter() - t0
-        frame.timings["sample_textures_reused"] = float(frame.slabs.reused)
-        return frame.rgba, frame.timings, frame.mask
+        return RenderOutput(frame.rgba, frame.timings, frame.mask, frame.reads, frame.slabs.reused)
     finally:
         gpu.state.depth_test_set("NONE")
         gpu.state.depth_mask_set(False)
@@ -411,15 +426,23 @@ def pass_reflection(frame: Frame):
         return
     if frame.mode == "MULTIPASS":
         frame.reflection = {name: off.texture_color for name, off in _multipass(frame).items()}
+        if frame.plan.settings.per_vertex:
+            # every (ray, layer) pass reads each visible reflector pixel's texture once
+            frame.reads = ReadCount.uniform(max(r.ray_count for r in frame.reflectors)
+                                            * len(frame.slabs.resolutions))
     else:
         frame.reflection = _fused(frame)
 
 
 def _fused(frame: Frame) -> Dict[str, object]:
-    """One fragment pass per reflector over rays × slabs, all into one offscreen."""
-    fused = frame.scope.offscreen(frame.width, frame.height, "RGBA32F")
-    with fused.bind():
-        fb = gpu.state.active_framebuffer_get()
+    """One fragment pass per reflector over rays × slabs, all into one target; a second
+    attachment takes each fragment's slab-read count."""
+    w, h, scope = frame.width, frame.height, frame.scope
+    color, count = scope.texture(w, h, "RGBA32F"), scope.texture(w, h, "RGBA32F")
+    depth = scope.texture(w, h, "DEPTH_COMPONENT32F")
+    fb = scope.keep(gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=(color, count)))
+    with fb.bind():
+        gpu.state.viewport_set(0, 0, w, h)
         fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
         _occluder_depth(frame.gscene, frame.view_proj)
         gpu.state.depth_test_set("LESS_EQUAL")
@@ -429,8 +452,10 @@ def _fused(frame: Frame) -> Dict[str, object]:
         for r in frame.reflectors:
             sh.set(ray_spacing=r.spacing, ray_count=r.ray_count, rays=r.rays)
             sh.draw(r.batch)
-        _sync(fb)
-    return {r.name: fused.texture_color for r in frame.reflectors}
+        counts = read_rgba(fb, w, h, slot=1)
+    shaded = counts[..., 1] > 0.5
+    frame.reads = ReadCount.from_counts(counts[..., 0][shaded], counts[..., 2][shaded])
+    return {r.name: color for r in frame.reflectors}
 
 
 def _multipass(frame: Frame) -> Dict[str, object]:

@@ -50,6 +50,11 @@ vec3 world_radiance(vec3 d)
 """
 
 TRACE = """
+/* Sample-texture reads of this fragment (the cost the stats report): bilinear reads, two per
+ * slab with mip-mapped lookups. */
+float slab_reads = 0.0;
+float slab_steps = 0.0; /* slab-loop iterations: each fetches its layer's row */
+
 /* Mip level m of a slab, from the atlas layer: level 0 fills [0, S) × [0, S), level m ≥ 1
  * sits at x = S (2 - 2^(1-m)); a slab of resolution res uses res / 2^m texels of each. */
 vec4 sample_level(int m, vec2 uv, float layer, float res)
@@ -113,6 +118,7 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
   int first = int(head.x);
   int last = first + int(head.y);
   for (int l = first; l < last; l++) {
+    slab_steps += 1.0;
     vec4 slab = texelFetch(layers, ivec2(LAYER_RANGE, l), 0); /* near, far, resolution */
     float t1 = (slab.y - sp) * inv_qd;
     if (t1 <= 0.0 || t1 < t_in) {
@@ -131,9 +137,11 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
     float texels = MIP_FOOTPRINT * ray_spacing * 0.5 * (t0 + t1) * head.z * slab.z;
     float lod = clamp(log2(max(texels, 1.0)), 0.0, float(mip_levels - 1));
     vec4 s = sample_slab(uv, float(l), slab.z, lod);
+    slab_reads += 2.0;
 #else
     vec2 tt = clamp(uv, vec2(0.5 / slab.z), vec2(1.0 - 0.5 / slab.z)) * slab.z;
     vec4 s = textureLod(slabs, vec3(tt.x / (2.0 * layer_size), tt.y / layer_size, float(l)), 0.0);
+    slab_reads += 1.0;
 #endif
     if (s.a > 0.0 && t_hit > 1e29) {
       t_hit = t0;
@@ -213,6 +221,7 @@ void main()
   vec3 P, N, R, T, B;
   if (!surface_frame(P, N, R, T, B)) {
     fragColor = vec4(0.0, 0.0, 0.0, 1.0);
+    readCount = vec4(0.0, 1.0, 0.0, 0.0);
     return;
   }
   vec3 sum = vec3(0.0);
@@ -226,6 +235,7 @@ void main()
     sum += k * (hit.rgb + (1.0 - hit.a) * world_radiance(q));
   }
   fragColor = vec4(sum, 1.0);
+  readCount = vec4(slab_reads, 1.0, slab_steps, 0.0); /* (reads, shaded, steps) */
 }
 """
 
@@ -449,10 +459,10 @@ class ShaderSpec:
         raise KeyError(name)
 
 
-def _trace_spec(body, extra_samplers=(), defines=()):
+def _trace_spec(body, extra_samplers=(), outputs=(("VEC4", "fragColor"),)):
     return ShaderSpec(REFLECTOR_IN, TRACE_UNIFORMS, TRACE_SAMPLERS + tuple(extra_samplers),
                       REFLECTOR_VERT, FRAME + WORLD + TRACE + body, REFLECTOR_IFACE,
-                      defines=tuple(defines))
+                      outputs=outputs)
 
 
 _QUAD_VERT = "void main()\n{\n  gl_Position = vec4(pos, 0.0, 1.0);\n}\n"
@@ -480,7 +490,8 @@ SPECS: Dict[str, ShaderSpec] = {
                        ("INT", "layer_index"), ("INT", "target_index"), ("FLOAT", "layer_size")),
         TRACE_SAMPLERS[:4], FRAME + PER_VERTEX_VERT, PER_VERTEX_FRAG,
         REFLECTOR_IFACE + (("VEC2", "slab_uv"),)),
-    "fused": _trace_spec(FUSED_FRAG),
+    # second output: the fragment's slab reads, for the stats
+    "fused": _trace_spec(FUSED_FRAG, outputs=(("VEC4", "fragColor"), ("VEC4", "readCount"))),
     "reflect": _trace_spec(REFLECT_FRAG),
     "blend": _trace_spec(BLEND_FRAG, (("FLOAT_2D", "reflect_tex"),)),
 }

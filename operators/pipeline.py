@@ -69,19 +69,19 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
                            f"{renderer.shaders.MAX_TARGETS} are supported per render")
     k = max(int(supersample), 1)
     try:
-        rgba, timings, mask = renderer.render(arrays, plan, mode=mode, progress=progress,
-                                              want_mask=want_mask, supersample=k)
+        out = renderer.render(arrays, plan, mode=mode, progress=progress, want_mask=want_mask,
+                              supersample=k)
     except renderer.RenderError as exc:
         raise RenderFailed(str(exc)) from exc
-    reused = bool(timings.pop("sample_textures_reused", 0.0))
-    timings = {"plan": t_plan, **timings}
+    rgba, mask = out.rgba, out.mask
+    timings = {"plan": t_plan, **out.timings}
     total = time.perf_counter() - t0
     if not np.all(np.isfinite(rgba)):
         rgba = np.nan_to_num(rgba, nan=0.0, posinf=0.0, neginf=0.0)
         timings["nonfinite_pixels_zeroed"] = 1.0
-    stats = stats_mod.plan_stats(plan, timings, total, mode)
+    stats = stats_mod.plan_stats(plan, timings, total, mode, out.reads)
     stats["supersample"] = k
-    stats["sample_textures_reused"] = reused
+    stats["sample_textures_reused"] = out.textures_reused
     return (rgba, stats, mask) if want_mask else (rgba, stats)
 
 

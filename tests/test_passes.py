@@ -54,3 +54,31 @@ def test_tint_applied_once_in_both_modes(demo):
         assert np.allclose(ratio, np.array(tints["orange"]) / 0.9, rtol=0.02), (mode, ratio)
     diff = np.abs(images["FUSED", "orange"][..., :3] - images["MULTIPASS", "orange"][..., :3])
     assert diff.mean() < 2e-3
+
+
+def test_slab_reads_counted(demo):
+    """The fused pass counts each pixel's slab reads: a mip-mapped lookup is two bilinear
+    reads where a plain lookup is one (over the same slab walk, which a blurred slab's lower
+    coverage stops a little later); fewer rays read less; the per-vertex mode reads every
+    layer once per ray."""
+    from glossy_planes.core.stats import summary_lines
+    settings = demo.glossy_planes
+    _, mip = render()
+    r = mip["reads_per_pixel"]
+    assert r["pixels"] > 0 and 0 < r["mean"] <= r["p99"] <= r["max"]
+    assert any(line.startswith("slab reads per reflector pixel") for line in summary_lines(mip))
+    settings.use_mipmaps = False
+    _, plain = render()
+    assert 0.9 * r["mean"] / 2 <= plain["reads_per_pixel"]["mean"] <= r["mean"] / 2 * (1 + 1e-9)
+    settings.max_rays = 1
+    _, one = render()
+    assert one["reads_per_pixel"]["mean"] < plain["reads_per_pixel"]["mean"]
+    settings.use_mipmaps = True
+    settings.max_rays = 8
+    settings.mode, settings.per_vertex = "MULTIPASS", True
+    _, pv = render()
+    rays = pv["reflectors"][0]["rays"]
+    assert pv["reads_per_pixel"]["mean"] == rays * pv["sample_texture_layers"]
+    settings.per_vertex = False
+    _, mp = render()
+    assert mp["reads_per_pixel"] is None          # not counted in multi-pass per-fragment mode

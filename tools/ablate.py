@@ -112,8 +112,8 @@ def main(argv=None):
                 row.update(flip=run.flip, relmse=run.relmse)
             rows.append(row)
             reads = row["reads"] or {}
-            print(f"{scene_name:10s} {v:22s} {sec:7.3f} s  reads mean {reads.get('mean', float('nan')):8.1f}"
-                  f" p99 {reads.get('p99', float('nan')):8.1f}  FLIP {row.get('flip', float('nan')):.4f}"
+            print(f"{scene_name:10s} {v:22s} {sec:7.3f} s  reads mean {reads.get('mean', float('nan')):7.1f}"
+                  f" p99 {reads.get('p99', float('nan')):7.1f} steps {reads.get('steps_mean') or float('nan'):7.1f}  FLIP {row.get('flip', float('nan')):.4f}"
                   f"  relMSE {row.get('relmse', float('nan')):.5f}"
                   + (f"  diff {row['diff_mean']:.2e} (max {row['diff_max']:.2e})" if "diff_mean" in row else ""),
                   flush=True)

@@ -153,6 +153,7 @@ def _ours_summary(stats):
         "rays": {r["name"]: r["rays"] for r in stats.get("reflectors", [])},
         "rays_capped": any(r.get("rays_capped") for r in stats.get("reflectors", [])),
         "passes": stats.get("passes", {}),
+        "reads_per_pixel": stats.get("reads_per_pixel"),
     }
 
 
@@ -522,7 +523,8 @@ class Bench:
                 extra = {"repeats": len(r["times"]), "peak_rss_mb": r["peak_rss_mb"],
                          "load1": r["load1"]}
                 if r["method"].startswith("glossy_planes"):
-                    extra.update(planes=r["planes"], rays=sum(r["rays"].values()))
+                    extra.update(planes=r["planes"], rays=sum(r["rays"].values()),
+                                 **comparison.read_columns(r.get("reads_per_pixel")))
                 run = comparison.score(r["method"], r["setting"], r["seconds"], img, ref,
                                        directory, mask, **extra)
                 run.extra["_raw"] = r
@@ -615,10 +617,11 @@ class Bench:
                    "peak_rss_mb": raw["peak_rss_mb"], "rss_mb": raw["rss_mb"], "load1": raw["load1"],
                    "image": os.path.join(name, r.extra["image"])}
             if r.method.startswith("glossy_planes"):
-                row.update({k: raw[k] for k in ("planes", "planes_per_target", "rays",
-                                                 "rays_capped", "planes_capped", "texture_layers",
-                                                 "skipped_targets", "passes", "supersample",
-                                                 "sample_textures_reused", "cached_rerun")})
+                row.update({k: raw.get(k) for k in ("planes", "planes_per_target", "rays",
+                                                     "rays_capped", "planes_capped", "texture_layers",
+                                                     "skipped_targets", "passes", "supersample",
+                                                     "sample_textures_reused", "cached_rerun",
+                                                     "reads_per_pixel")})
             table.append(row)
         return {"runs": table, "equal_error_speedup": speed, "fused_vs_multipass": ratio,
                 "default_passes": passes, "meta": meta,
@@ -709,14 +712,17 @@ class Bench:
                      f"relMSE {sm['reference_noise']['relmse']:.5f}" if sm.get("reference_noise") else "")
                   + f". Report: [{s['report']}]({s['report']}), "
                   f"![error vs time]({name}/error_vs_time.png)", "",
-                  "| method | setting | seconds | repeats | FLIP | relMSE | FLIP reflector | peak RSS MB | planes | rays |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "| method | setting | seconds | repeats | FLIP | relMSE | FLIP reflector | peak RSS MB | planes | rays "
+                  "| slab reads/px mean | p99 |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
             for r in s["runs"]:
+                rd = r.get("reads_per_pixel") or {}
                 L.append(f"| {r['method']} | {r['setting']} | {r['seconds']:.3f} | {r['repeats']} | "
                          f"{r['flip']:.4f} | {r['relmse']:.5f} | "
                          f"{'' if r['flip_reflector'] is None else '%.4f' % r['flip_reflector']} | "
                          f"{r['peak_rss_mb']:.0f} | {r.get('planes', '')} | "
-                         f"{sum(r['rays'].values()) if isinstance(r.get('rays'), dict) else ''} |")
+                         f"{sum(r['rays'].values()) if isinstance(r.get('rays'), dict) else ''} | "
+                         f"{'%.0f' % rd['mean'] if rd else ''} | {'%.0f' % rd['p99'] if rd else ''} |")
             L += ["", "Equal-error speed-up of our presets (report.equal_error_speedup: the time "
                   "the other method needs to reach our error, log-log interpolated on its "
                   "measured curve, over our time; > 1 means we are faster). Where our error is "
