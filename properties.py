@@ -20,6 +20,14 @@ MODE_ITEMS = [
 ]
 
 
+SAMPLING_ITEMS = [
+    ("LOBE", "Lobe", "Rays drawn from the Phong lobe's pdf with equal weights, rotated per pixel "
+                     "and resolved edge-aware (filtered importance sampling)"),
+    ("RINGS", "Rings", "The paper's pattern: concentric rings spaced by the ray footprint, "
+                       "weighted by the lobe (the per-vertex mode always uses it)"),
+]
+
+
 class GlossyPlanesObjectSettings(bpy.types.PropertyGroup):
     role: EnumProperty(name="Role", items=ROLE_ITEMS, default="NONE")
     shine: FloatProperty(name="Shine", description="Phong exponent of the reflector's lobe",
@@ -36,16 +44,18 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
     lobe_cutoff: FloatProperty(name="Lobe cutoff", default=0.01, min=1e-6, max=0.9,
                                description="Lobe value, relative to its peak, where sampling stops")
     max_planes: IntProperty(name="Max planes", default=32, min=1, max=1024)
-    max_rays: IntProperty(name="Max rays", default=64, min=1, max=4096)
+    max_rays: IntProperty(name="Max rays", default=16, min=1, max=4096,
+                          description="Sample rays per reflector pixel (the default preset's count)")
     mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="FUSED")
     per_vertex: BoolProperty(name="Per-vertex coordinates", default=False,
                              description="The paper's per-vertex texture coordinates (multi-pass only)")
     supersample: IntProperty(name="Antialiasing", default=2, min=1, max=4,
                              description="Samples per pixel along each axis for the direct view "
                                          "(silhouettes); reflections are computed once per pixel")
-    use_mipmaps: BoolProperty(name="Mip-mapped lookups", default=True,
-                              description="Read sample textures at the level of each ray's footprint, "
-                                          "so fewer rays give a smooth lobe")
+    sampling: EnumProperty(name="Ray sampling", items=SAMPLING_ITEMS, default=Settings.sampling)
+    use_mipmaps: BoolProperty(name="Mip-mapped lookups", default=Settings.use_mipmaps,
+                              description="Read sample textures at the level of each ray's footprint "
+                                          "(the ring pattern needs it; lobe sampling does better without)")
     use_lights: BoolProperty(name="Lambert from lights", default=False,
                              description="Multiply appearance by a per-vertex Lambert term of the scene's lights")
     last_stats_json: StringProperty(name="Last render statistics", default="")
@@ -55,7 +65,7 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
                         max_planes=self.max_planes, max_rays=self.max_rays,
                         max_texture_size=max_texture_size,
                         per_vertex=self.per_vertex and self.mode == "MULTIPASS",
-                        use_mipmaps=self.use_mipmaps)
+                        use_mipmaps=self.use_mipmaps, sampling=self.sampling)
 
 
 def shine_from_material(obj) -> float:

@@ -29,7 +29,19 @@ class Settings:
     max_texture_size: int = 16384  # the GPU's limit; the glue passes the real one
     texture_budget_mb: float = 512.0  # all sample textures of one render together
     per_vertex: bool = False      # the paper's per-vertex texture coordinates (multi-pass)
-    use_mipmaps: bool = True      # look sample textures up at the level of each ray's footprint
+    # Look sample textures up at the level of each ray's footprint. Off by default: with
+    # LOBE sampling, rotated per pixel and resolved, it costs 2-3× the reads for a higher
+    # FLIP on the bench scenes (README, Speed); the RINGS pattern needs it.
+    use_mipmaps: bool = False
+    sampling: str = "LOBE"        # "LOBE": rays drawn from the Phong pdf, equal weights, each read
+                                  # at the mip level of its solid angle; "RINGS": the ring pattern
+    rotate_pattern: bool = True   # LOBE: rotate and shift the pattern per pixel (noise, not rings)
+    # LOBE with mip-mapped lookups: footprint = this × √Ω_s × distance, Ω_s = 1/(N·pdf). The
+    # lowest FLIP on the demo and the low floor at 16 rays (0.125, of 0.0625-2; 1 is
+    # Křivánek and Colbert's level without their +1 bias): the resolve's 9 neighbours
+    # already spread each pixel's rays.
+    lobe_footprint: float = 0.125
+    resolve: bool = True          # LOBE, rotated: edge-aware 3×3 average of the reflection
 
 
 # ---------------------------------------------------------------- §4.1 bounding volume
@@ -328,6 +340,36 @@ def sample_rays(shine: float, settings: Settings, spacing: float) -> RaySet:
     return RaySet(dirs, k, half, delta, wanted, capped, dropped)
 
 
+SAMPLINGS = ("LOBE", "RINGS")
+
+
+@dataclass
+class LobeSamples:
+    """Filtered importance sampling of the Phong lobe (Křivánek and Colbert 2008): `count`
+    rays drawn from the pdf p(ω) = (shine+1)/(2π) cos^shine α by a Fibonacci lattice in
+    (1 - cos^(shine+1) α, β), each weighted 1/count and read at the mip level of its solid
+    angle Ω_s = 1 / (count · p). The GPU generates the directions; one ray is the mirror ray
+    with the whole lobe's solid angle 2π/(shine+1)."""
+    count: int
+    shine: float
+    wanted: int                   # rays the ring pattern's spacing asks for (before max_rays)
+
+
+def lobe_sample_count(shine: float, settings: Settings, spacing: float) -> LobeSamples:
+    """As many rays as the ring pattern of spacing δ would lay in the lobe's cone, at most
+    max_rays: a lobe narrower than one ray footprint is a mirror (one ray), a wide one gets
+    max_rays. Counted ring by ring and stopped at the cap, so a tiny δ costs no time."""
+    half = settings.phi / 2 if settings.phi > 0 else lobe_half_angle(shine, settings.lobe_cutoff)
+    half = float(min(max(half, 0.0), math.pi / 2))
+    limit = max(int(settings.max_rays), 1)
+    delta = spacing if np.isfinite(spacing) and spacing > 0 else half
+    count, j = 1, 1
+    while count < limit and delta > 0 and j * delta <= half + 1e-12:
+        count += max(1, int(round(2 * math.pi * math.sin(j * delta) / delta)))
+        j += 1
+    return LobeSamples(min(count, limit), float(max(shine, 0.0)), count)
+
+
 # ------------------------------------------------------------------------------ the plan
 @dataclass
 class TargetPlan:
@@ -363,7 +405,12 @@ class TargetPlan:
 @dataclass
 class ReflectorPlan:
     name: str
-    rays: RaySet
+    rays: RaySet                          # the ring pattern (RINGS sampling, per-vertex mode)
+    lobe: Optional[LobeSamples] = None    # LOBE sampling, where it applies
+
+    @property
+    def ray_count(self) -> int:
+        return self.lobe.count if self.lobe is not None else len(self.rays.weights)
 
 
 @dataclass
@@ -487,6 +534,12 @@ def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
     # One ray set per reflector: its lobe, spaced by the finest δ any visible target needs.
     spacings = [t.spacing for t in targets if not t.skipped]
     spacing = min(spacings) if spacings else math.inf
+    if settings.sampling not in SAMPLINGS:
+        raise ValueError(f"unknown sampling {settings.sampling!r}; use one of {SAMPLINGS}")
+    # The per-vertex mode interpolates one direction per vertex: it keeps the ring pattern.
+    lobe = settings.sampling == "LOBE" and not settings.per_vertex
     for refl in reflectors:
-        plan.reflectors.append(ReflectorPlan(refl.name, sample_rays(refl.shine, settings, spacing)))
+        plan.reflectors.append(ReflectorPlan(
+            refl.name, sample_rays(refl.shine, settings, spacing),
+            lobe_sample_count(refl.shine, settings, spacing) if lobe else None))
     return plan

@@ -1,7 +1,9 @@
 """Quality presets: the sweep the comparison and the benchmark run, from draft to high.
 
 ψ is given in image pixels (multiples of the default one-pixel footprint), d_pix in pixels;
-supersample k composites the direct view at k×k samples per pixel (reflections stay at one)."""
+supersample k composites the direct view at k×k samples per pixel (reflections stay at one).
+The ray counts are for lobe sampling (the scene's default); the paper's per-vertex mode uses
+the ring pattern, whose 64 rays the default preset had before lobe sampling."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -11,11 +13,11 @@ from .planning import Settings
 
 # name: (d_pix, psi in pixels, max_rays, max_planes, mode, per_vertex, supersample)
 PRESETS: Dict[str, Tuple] = {
-    "draft":   (16.0, 4.0, 16, 8, "FUSED", False, 1),
-    "low":     (8.0, 2.0, 32, 16, "FUSED", False, 1),
-    "default": (4.0, 1.0, 64, 32, "FUSED", False, 2),
-    "high":    (2.0, 0.5, 128, 64, "FUSED", False, 3),
-    "multipass": (4.0, 1.0, 64, 32, "MULTIPASS", False, 2),
+    "draft":   (16.0, 4.0, 4, 8, "FUSED", False, 1),
+    "low":     (8.0, 2.0, 8, 16, "FUSED", False, 1),
+    "default": (4.0, 1.0, 16, 32, "FUSED", False, 2),
+    "high":    (2.0, 0.5, 32, 64, "FUSED", False, 3),
+    "multipass": (4.0, 1.0, 16, 32, "MULTIPASS", False, 2),
     "paper_per_vertex": (4.0, 1.0, 64, 32, "MULTIPASS", True, 2),
 }
 SWEEP = ["draft", "low", "default", "high"]

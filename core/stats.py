@@ -35,7 +35,7 @@ class ReadCount:
 
 def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str,
                reads: Optional[ReadCount] = None) -> dict:
-    rays = max((len(r.rays.weights) for r in plan.reflectors), default=0)
+    rays = max((r.ray_count for r in plan.reflectors), default=0)
     targets = []
     for t in plan.targets:
         entry = {"name": t.name, "skipped": t.skipped, "reason": t.reason,
@@ -52,8 +52,11 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str,
                 "rays": rays,
             })
         targets.append(entry)
-    reflectors = [{"name": r.name, "rays": int(len(r.rays.weights)), "rays_capped": r.rays.capped,
-                   "rays_dropped": r.rays.dropped, "half_angle": r.rays.half_angle,
+    reflectors = [{"name": r.name, "rays": int(r.ray_count),
+                   "sampling": "LOBE" if r.lobe is not None else "RINGS",
+                   "rays_capped": r.lobe.wanted > r.lobe.count if r.lobe is not None else r.rays.capped,
+                   "rays_dropped": 0 if r.lobe is not None else r.rays.dropped,
+                   "half_angle": r.rays.half_angle,
                    "ray_spacing": r.rays.spacing} for r in plan.reflectors]
     layers = sum(1 for t in plan.active_targets for r in t.resolutions if r)
     return {"mode": mode, "psi": plan.psi, "targets": targets, "reflectors": reflectors,

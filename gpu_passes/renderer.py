@@ -192,9 +192,24 @@ class ReflectorInput:
     name: str
     batch: object
     tint: Tuple[float, float, float, float]
-    rays: object                  # layout.RAYS data texture
+    rays: object                  # layout.RAYS data texture (the ring pattern)
     ray_count: int
-    spacing: float                # δ of its ray pattern
+    spacing: float                # δ of its ring pattern
+    shine: float
+    lobe: bool                    # rays drawn from the lobe's pdf on the GPU
+
+    def uniforms(self, settings) -> dict:
+        return dict(ray_spacing=self.spacing, ray_count=self.ray_count, rays=self.rays,
+                    shine=self.shine, rotate_pattern=int(settings.rotate_pattern),
+                    lobe_footprint=float(settings.lobe_footprint))
+
+    def jittered(self, settings) -> bool:
+        """Its rays differ from pixel to pixel (lobe sampling, rotated pattern)."""
+        return self.lobe and self.ray_count > 1 and settings.rotate_pattern
+
+    def variant(self, base: str, levels: int) -> str:
+        """The shader variant for this reflector: `base` [+ _mip] [+ _lobe]."""
+        return base + ("_mip" if levels > 1 else "") + ("_lobe" if self.lobe else "")
 
 
 @dataclass
@@ -277,7 +292,8 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
     gpu.state.face_culling_set("NONE")
     try:
         frame = _frame(scene, plan, mode, supersample, scope, progress)
-        passes = [pass_sample_textures, pass_mip_pyramid, pass_reflection, pass_composite]
+        passes = [pass_sample_textures, pass_mip_pyramid, pass_reflection, pass_resolve,
+                  pass_composite]
         if want_mask:
             passes.append(pass_mask)
         for p in passes:
@@ -421,7 +437,8 @@ def pass_reflection(frame: Frame):
         rows[:, layout.RAYS.index("DIR"), 3] = rp.rays.weights
         frame.reflectors.append(ReflectorInput(
             rp.name, batch, (*[float(c) for c in meshes[rp.name].tint], 1.0),
-            scope.keep(_data_texture(rows)), len(rp.rays.weights), float(rp.rays.spacing)))
+            scope.keep(_data_texture(rows)), rp.ray_count, float(rp.rays.spacing),
+            float(meshes[rp.name].shine), rp.lobe is not None))
     if not frame.reflectors:
         return
     if frame.mode == "MULTIPASS":
@@ -447,10 +464,9 @@ def _fused(frame: Frame) -> Dict[str, object]:
         _occluder_depth(frame.gscene, frame.view_proj)
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
-        sh = shaders.get("fused_mip" if frame.slabs.levels > 1 else "fused").bind()
-        sh.set(**frame.trace_uniforms())
         for r in frame.reflectors:
-            sh.set(ray_spacing=r.spacing, ray_count=r.ray_count, rays=r.rays)
+            sh = shaders.get(r.variant("fused", frame.slabs.levels)).bind()
+            sh.set(**frame.trace_uniforms(), **r.uniforms(frame.plan.settings))
             sh.draw(r.batch)
         counts = read_rgba(fb, w, h, slot=1)
     shaded = counts[..., 1] > 0.5
@@ -464,7 +480,6 @@ def _multipass(frame: Frame) -> Dict[str, object]:
     per_vertex = frame.plan.settings.per_vertex
     scope, width, height = frame.scope, frame.width, frame.height
     reflect = scope.offscreen(width, height, "RGBA16F")
-    mip = "_mip" if frame.slabs.levels > 1 else ""
     accum = {}
     total = sum(r.ray_count for r in frame.reflectors) or 1
     done = 0
@@ -496,17 +511,16 @@ def _multipass(frame: Frame) -> Dict[str, object]:
                         sh.draw(r.batch)
                     gpu.state.blend_set("NONE")
                 else:
-                    sh = shaders.get("reflect" + mip).bind()
-                    sh.set(**frame.trace_uniforms(), ray_spacing=r.spacing, ray_count=r.ray_count,
-                           ray_index=i, rays=r.rays)
+                    sh = shaders.get(r.variant("reflect", frame.slabs.levels)).bind()
+                    sh.set(**frame.trace_uniforms(), **r.uniforms(frame.plan.settings), ray_index=i)
                     sh.draw(r.batch)
             with acc.bind():
                 gpu.state.depth_test_set("LESS_EQUAL")
                 gpu.state.depth_mask_set(False)
                 gpu.state.blend_set("ADDITIVE_PREMULT")
-                sh = shaders.get("blend").bind()
-                sh.set(**frame.trace_uniforms(), ray_spacing=r.spacing, ray_count=r.ray_count,
-                       ray_index=i, rays=r.rays, reflect_tex=reflect.texture_color)
+                sh = shaders.get(r.variant("blend", 1)).bind()
+                sh.set(**frame.trace_uniforms(), **r.uniforms(frame.plan.settings), ray_index=i,
+                       reflect_tex=reflect.texture_color)
                 sh.draw(r.batch)
                 gpu.state.blend_set("NONE")
             done += 1
@@ -524,6 +538,46 @@ def _multipass(frame: Frame) -> Dict[str, object]:
             _sync(gpu.state.active_framebuffer_get())
     gpu.state.depth_test_set("NONE")
     return accum
+
+
+# ------------------------------------------------------------------ pass: resolve
+def pass_resolve(frame: Frame):
+    """Where a reflector's rays were rotated per pixel, an edge-aware 3×3 average of its
+    reflection (same surface only: normal and distance from a guide drawn here), so the
+    pattern's noise averages out over 9× the directions. Nothing to do otherwise."""
+    settings = frame.plan.settings
+    if not settings.resolve or not any(r.jittered(settings) for r in frame.reflectors):
+        return
+    w, h, scope = frame.width, frame.height, frame.scope
+    guide, depth = scope.texture(w, h, "RGBA32F"), scope.texture(w, h, "DEPTH_COMPONENT32F")
+    fb = scope.keep(gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=(guide,)))
+    with fb.bind():
+        gpu.state.viewport_set(0, 0, w, h)
+        fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+        _occluder_depth(frame.gscene, frame.view_proj)
+        gpu.state.depth_test_set("LESS_EQUAL")
+        gpu.state.depth_mask_set(True)
+        sh = shaders.get("guide").bind().set(view_proj=frame.view_proj, eye=frame.eye)
+        for r in frame.reflectors:
+            sh.set(jittered=int(r.jittered(settings)), shine=r.shine)
+            sh.draw(r.batch)
+    gpu.state.depth_test_set("NONE")
+    gpu.state.depth_mask_set(False)
+    sh = shaders.get("resolve")
+    quad = scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
+    resolved = {}
+    for name, src in frame.reflection.items():
+        if id(src) not in resolved:
+            out = scope.texture(w, h, "RGBA32F")
+            ofb = scope.keep(gpu.types.GPUFrameBuffer(color_slots=(out,)))
+            with ofb.bind():
+                gpu.state.viewport_set(0, 0, w, h)
+                sh.bind().set(resolve_depth=shaders.RESOLVE_DEPTH, resolve_sigma=shaders.RESOLVE_SIGMA,
+                              src=src, guide_tex=guide)
+                sh.draw(quad)
+                _sync(ofb)
+            resolved[id(src)] = out
+        frame.reflection[name] = resolved[id(src)]
 
 
 # ------------------------------------------------------------------ pass: composite

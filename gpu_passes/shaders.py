@@ -17,6 +17,11 @@ from . import layout
 
 MAX_TARGETS = 8
 MIP_LEVELS = 6
+# The resolve averages neighbours whose distance from the eye differs by less than
+# RESOLVE_DEPTH of the pixel's own, weighted by a Gaussian in the angle between their mirror
+# directions with a width of RESOLVE_SIGMA lobe widths.
+RESOLVE_DEPTH = 0.02
+RESOLVE_SIGMA = 0.25
 # Fraction of a ray's cone (spacing δ times distance) that picks its mip level. Measured on the
 # demo scene against the Mitsuba reference (512², 16 and 64 rays): 1.0 and 0.5 blur more
 # than the lobe does; 0.25 lowers both FLIP and relMSE below the unfiltered lookups.
@@ -75,9 +80,10 @@ vec4 sample_slab(vec2 uv, float layer, float res, float lod)
 }
 
 /* Front-to-back "over" of target j's slabs along the ray P + t q. Each slab's sample
- * texture is read where the ray crosses the slab's middle. Returns premultiplied RGBA and,
- * in t_hit, the distance to the first slab with coverage. */
-vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
+ * texture is read where the ray crosses the slab's middle, at the mip level where the ray's
+ * cone (angular diameter `cone`, radians) covers one texel. Returns premultiplied RGBA
+ * and, in t_hit, the distance to the first slab with coverage. */
+vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
 {
   t_hit = 1e30;
   vec4 head = texelFetch(targets, ivec2(TARGET_HEAD, j), 0);
@@ -134,7 +140,7 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
       continue;
     }
 #ifdef USE_MIP
-    float texels = MIP_FOOTPRINT * ray_spacing * 0.5 * (t0 + t1) * head.z * slab.z;
+    float texels = cone * 0.5 * (t0 + t1) * head.z * slab.z;
     float lod = clamp(log2(max(texels, 1.0)), 0.0, float(mip_levels - 1));
     vec4 s = sample_slab(uv, float(l), slab.z, lod);
     slab_reads += 2.0;
@@ -155,13 +161,13 @@ vec4 trace_target(int j, vec3 P, vec3 q, out float t_hit)
 }
 
 /* All targets along one ray, nearest first, so a nearer target hides a farther one. */
-vec4 trace_all(vec3 P, vec3 q)
+vec4 trace_all(vec3 P, vec3 q, float cone)
 {
   vec4 col[MAX_TARGETS];
   float dist[MAX_TARGETS];
   int n = min(target_count, MAX_TARGETS);
   for (int j = 0; j < n; j++) {
-    col[j] = trace_target(j, P, q, dist[j]);
+    col[j] = trace_target(j, P, q, cone, dist[j]);
   }
   vec4 acc = vec4(0.0);
   for (int k = 0; k < n; k++) {
@@ -198,12 +204,53 @@ bool surface_frame(out vec3 P, out vec3 N, out vec3 R, out vec3 T, out vec3 B)
   return true;
 }
 
-vec3 ray_direction(int i, vec3 T, vec3 B, vec3 R, out float k)
+#ifdef USE_LOBE
+/* Per-pixel rotation and radial shift of the ray pattern (interleaved gradient noise,
+ * Jimenez 2014): neighbouring pixels use different rays, so the pattern's rings become
+ * fine noise. Without it every pixel uses the same lattice. */
+vec2 pattern_shift()
+{
+  if (rotate_pattern == 0) {
+    return vec2(0.0, 0.5);
+  }
+  const vec3 ign = vec3(0.06711056, 0.00583715, 52.9829189);
+  return vec2(fract(ign.z * fract(dot(gl_FragCoord.xy, ign.xy))),
+              fract(ign.z * fract(dot(gl_FragCoord.xy + vec2(5.0, 11.0), ign.xy))));
+}
+
+/* Ray i of `ray_count` drawn from the Phong pdf p = (n+1)/(2π) cos^n α: a Fibonacci lattice
+ * in (u = 1 - cos^(n+1) α, β), equal weights, and in `cone` the angular size of its solid
+ * angle Ω_s = 1 / (N p) (Křivánek and Colbert 2008) for the mip level. Logs keep shine up
+ * to 1e7 in float32: 1 - cos² α = -expm1(2 ln(1-u) / (n+1)). */
+vec3 ray_direction(int i, vec3 T, vec3 B, vec3 R, out float k, out float cone)
+{
+  float n1 = shine + 1.0;
+  k = 1.0 / float(ray_count);
+  if (ray_count == 1) {
+    cone = lobe_footprint * sqrt(2.0 * PI / n1);
+    return R;
+  }
+  vec2 shift = pattern_shift();
+  float u = (float(i) + shift.y) / float(ray_count);
+  float e = log(max(1.0 - u, 1e-30)) / n1;          /* ln cos α */
+  float sin2 = abs(2.0 * e) < 1e-3 ? -2.0 * e * (1.0 + e) : 1.0 - exp(2.0 * e);
+  float sa = sqrt(clamp(sin2, 0.0, 1.0));
+  float ca = exp(e);
+  float beta = 2.0 * PI * fract(float(i) * 0.6180339887 + shift.x);
+  cone = lobe_footprint * sqrt(2.0 * PI / (float(ray_count) * n1 * exp(shine * e)));
+  return normalize(T * (sa * cos(beta)) + B * (sa * sin(beta)) + R * ca);
+}
+#else
+/* Ray i of the ring pattern, its weight k_i, and the cone that picks its mip level: a
+ * fraction of the ring spacing δ. */
+vec3 ray_direction(int i, vec3 T, vec3 B, vec3 R, out float k, out float cone)
 {
   vec4 r = texelFetch(rays, ivec2(RAY_DIR, i), 0);
   k = r.w;
+  cone = MIP_FOOTPRINT * ray_spacing;
   return normalize(T * r.x + B * r.y + R * r.z);
 }
+#endif
 """
 
 REFLECTOR_VERT = """
@@ -226,12 +273,12 @@ void main()
   }
   vec3 sum = vec3(0.0);
   for (int i = 0; i < ray_count; i++) {
-    float k;
-    vec3 q = ray_direction(i, T, B, R, k);
+    float k, cone;
+    vec3 q = ray_direction(i, T, B, R, k, cone);
     if (dot(q, N) <= 0.0) {
       continue;
     }
-    vec4 hit = trace_all(P, q);
+    vec4 hit = trace_all(P, q, cone);
     sum += k * (hit.rgb + (1.0 - hit.a) * world_radiance(q));
   }
   fragColor = vec4(sum, 1.0);
@@ -249,9 +296,9 @@ void main()
     fragColor = vec4(0.0, 0.0, 0.0, 1.0);
     return;
   }
-  float k;
-  vec3 q = ray_direction(ray_index, T, B, R, k);
-  fragColor = dot(q, N) <= 0.0 ? vec4(0.0, 0.0, 0.0, 1.0) : trace_all(P, q);
+  float k, cone;
+  vec3 q = ray_direction(ray_index, T, B, R, k, cone);
+  fragColor = dot(q, N) <= 0.0 ? vec4(0.0, 0.0, 0.0, 1.0) : trace_all(P, q, cone);
 }
 """
 
@@ -263,8 +310,8 @@ void main()
     fragColor = vec4(0.0);
     return;
   }
-  float k;
-  vec3 q = ray_direction(ray_index, T, B, R, k);
+  float k, cone;
+  vec3 q = ray_direction(ray_index, T, B, R, k, cone);
   if (dot(q, N) <= 0.0) {
     fragColor = vec4(0.0);
     return;
@@ -342,6 +389,54 @@ void main()
    * on reflector pixels, 0 elsewhere) so no dark fringe bleeds in from outside. */
   vec4 c = textureLod(accum_tex, gl_FragCoord.xy * inv_target_size, 0.0);
   fragColor = vec4(tint.rgb * c.rgb / max(c.a, 1e-4), 1.0);
+}
+"""
+
+# The resolve's guide, per visible reflector pixel: its mirror direction R in units of the
+# lobe's width σ = 1/√shine (so two pixels' difference is their directions' angle over σ)
+# and its distance from the eye; R = 0 where the rays were not rotated per pixel.
+GUIDE_FRAG = """
+void main()
+{
+  vec3 V = normalize(wpos - eye);
+  vec3 R = reflect(V, normalize(wnrm));
+  guide = vec4(jittered != 0 ? R * sqrt(max(shine, 1.0)) : vec3(0.0), length(wpos - eye));
+}
+"""
+
+# Edge-aware resolve of a per-pixel rotated ray pattern: each pixel averages the 3 × 3
+# pixels around it whose mirror direction is within a fraction of the lobe's width of its
+# own and whose distance is close, so neighbouring pixels' different rays add up to up to
+# 9× as many directions where that blurs the reflection by less than the lobe does (a flat
+# floor), and to nothing where the reflection changes fast across pixels (a small convex
+# mirror) or at a depth edge.
+RESOLVE_FRAG = """
+void main()
+{
+  ivec2 p = ivec2(gl_FragCoord.xy);
+  vec4 c = texelFetch(src, p, 0);
+  vec4 g = texelFetch(guide_tex, p, 0);
+  if (dot(g.xyz, g.xyz) < 0.25) {
+    fragColor = c;
+    return;
+  }
+  ivec2 size = textureSize(src, 0);
+  vec3 sum = vec3(0.0);
+  float wsum = 0.0;
+  for (int y = -1; y <= 1; y++) {
+    for (int x = -1; x <= 1; x++) {
+      ivec2 q = clamp(p + ivec2(x, y), ivec2(0), size - 1);
+      vec4 gq = texelFetch(guide_tex, q, 0);
+      vec3 dr = (gq.xyz - g.xyz) / resolve_sigma;
+      float dd = abs(gq.w - g.w) / max(g.w, 1e-6);
+      float w = dd < resolve_depth && dot(gq.xyz, gq.xyz) > 0.25 ? exp(-0.5 * dot(dr, dr)) : 0.0;
+      vec4 cq = texelFetch(src, q, 0);
+      /* colour renormalised by coverage, as the composite reads it */
+      sum += w * cq.rgb / max(cq.a, 1e-4);
+      wsum += w;
+    }
+  }
+  fragColor = vec4(c.a * sum / max(wsum, 1e-6), c.a);
 }
 """
 
@@ -435,7 +530,8 @@ TRACE_SAMPLERS = (("FLOAT_2D_ARRAY", "slabs"), ("FLOAT_2D", "layers"), ("FLOAT_2
                   ("FLOAT_2D", "rays"), ("FLOAT_2D", "envmap"))
 TRACE_UNIFORMS = (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "target_count"),
                   ("FLOAT", "layer_size"), ("INT", "mip_levels"), ("FLOAT", "ray_spacing"),
-                  ("INT", "ray_count"), ("INT", "ray_index")) + WORLD_UNIFORMS
+                  ("INT", "ray_count"), ("INT", "ray_index"), ("FLOAT", "shine"),
+                  ("INT", "rotate_pattern"), ("FLOAT", "lobe_footprint")) + WORLD_UNIFORMS
 
 
 @dataclass(frozen=True)
@@ -491,14 +587,25 @@ SPECS: Dict[str, ShaderSpec] = {
         TRACE_SAMPLERS[:4], FRAME + PER_VERTEX_VERT, PER_VERTEX_FRAG,
         REFLECTOR_IFACE + (("VEC2", "slab_uv"),)),
     # second output: the fragment's slab reads, for the stats
+    "guide": ShaderSpec(REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "jittered"),
+                                       ("FLOAT", "shine")),
+                        (), REFLECTOR_VERT, GUIDE_FRAG, REFLECTOR_IFACE, outputs=(("VEC4", "guide"),)),
+    "resolve": ShaderSpec(QUAD_IN, (("FLOAT", "resolve_depth"), ("FLOAT", "resolve_sigma")),
+                          (("FLOAT_2D", "src"), ("FLOAT_2D", "guide_tex")), _QUAD_VERT, RESOLVE_FRAG),
     "fused": _trace_spec(FUSED_FRAG, outputs=(("VEC4", "fragColor"), ("VEC4", "readCount"))),
     "reflect": _trace_spec(REFLECT_FRAG),
     "blend": _trace_spec(BLEND_FRAG, (("FLOAT_2D", "reflect_tex"),)),
 }
-# Mip-mapped lookups cost a second read and the level maths: variants of their own, so the
-# plain variants pay nothing for them.
-for _name in ("fused", "reflect"):
-    SPECS[_name + "_mip"] = replace(SPECS[_name], defines=SPECS[_name].defines + (("USE_MIP", ""),))
+# Variants of their own, so that a shader pays only for what it uses: mip-mapped lookups
+# (a second read and the level maths) and lobe sampling (directions generated per pixel);
+# `blend` reads no slab, so it has no mip variant.
+for _name in ("fused", "reflect", "blend"):
+    for _mip in ("", "_mip") if _name != "blend" else ("",):
+        for _lobe in ("", "_lobe"):
+            if _mip or _lobe:
+                SPECS[_name + _mip + _lobe] = replace(SPECS[_name], defines=SPECS[_name].defines
+                                                      + ((("USE_MIP", ""),) if _mip else ())
+                                                      + ((("USE_LOBE", ""),) if _lobe else ()))
 
 _COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT))) + \
     tuple(layout.defines().items())

@@ -63,6 +63,7 @@ def test_slab_reads_counted(demo):
     layer once per ray."""
     from glossy_planes.core.stats import summary_lines
     settings = demo.glossy_planes
+    settings.use_mipmaps = True
     _, mip = render()
     r = mip["reads_per_pixel"]
     assert r["pixels"] > 0 and 0 < r["mean"] <= r["p99"] <= r["max"]
@@ -82,3 +83,31 @@ def test_slab_reads_counted(demo):
     settings.per_vertex = False
     _, mp = render()
     assert mp["reads_per_pixel"] is None          # not counted in multi-pass per-fragment mode
+
+
+def _residual_structure(img, ref, k=7):
+    """RMS of the residual after a k×k box blur: noise averages out, rings and streaks stay."""
+    r = (img[..., :3] - ref[..., :3]).mean(axis=2)
+    c = np.cumsum(np.cumsum(np.pad(r, ((1, 0), (1, 0))), axis=0), axis=1)
+    box = (c[k:, k:] - c[:-k, k:] - c[k:, :-k] + c[:-k, :-k]) / (k * k)
+    return float(np.sqrt(np.mean(box ** 2)))
+
+
+def test_rotated_lobe_pattern_leaves_no_structured_error(demo):
+    """Issue 9 §3: with the ray pattern rotated per pixel, what remains of 8 rays' error
+    against a 256-ray render is noise, which a blur removes; the same rays in every pixel
+    leave rings that survive it."""
+    import dataclasses
+    import bpy
+    from glossy_planes.operators import pipeline
+    pipeline.ensure_gpu_context(demo)
+    arrays = pipeline.scene_reader.read_scene(demo, bpy.context.evaluated_depsgraph_get())
+    base = dataclasses.replace(pipeline.settings_for(demo), sampling="LOBE")
+    ref, _ = pipeline.render_arrays(arrays, dataclasses.replace(base, max_rays=256), "FUSED")
+    errors = {}
+    for rotate in (True, False):
+        img, stats = pipeline.render_arrays(
+            arrays, dataclasses.replace(base, max_rays=8, rotate_pattern=rotate), "FUSED")
+        assert stats["reflectors"][0]["rays"] == 8
+        errors[rotate] = _residual_structure(img, ref)
+    assert errors[True] < 0.5 * errors[False], errors

@@ -230,3 +230,34 @@ def test_plan_scene_skips_unseen_and_plans_seen():
     assert not by["seen"].skipped and by["seen"].slab_count >= 1
     assert by["hidden"].skipped
     assert len(plan.reflectors) == 1 and len(plan.reflectors[0].rays.weights) >= 1
+
+
+# ------------------------------------------------------------------ lobe sampling (LOBE)
+def test_lobe_sample_count_follows_the_ring_pattern_up_to_max_rays():
+    s = planning.Settings(max_rays=16)
+    wide = planning.lobe_sample_count(100.0, s, spacing=1e-4)
+    assert wide.count == 16 and wide.wanted >= 16
+    # a lobe narrower than one ray spacing is a mirror: one ray, as the ring pattern says
+    narrow = planning.lobe_sample_count(1e7, s, spacing=2e-3)
+    assert narrow.count == 1 == len(planning.sample_rays(1e7, s, spacing=2e-3).weights)
+    # a few rings' worth: the same count as the uncapped ring pattern
+    big = planning.Settings(max_rays=4096)
+    few = planning.lobe_sample_count(100.0, big, spacing=0.05)
+    rings = planning.sample_rays(100.0, big, spacing=0.05)
+    assert 1 < few.count == few.wanted == len(rings.weights) + rings.dropped
+    # an infinite spacing (target touching the reflector) still samples the lobe
+    assert planning.lobe_sample_count(80.0, s, spacing=math.inf).count >= 1
+
+
+def test_plan_sampling_modes():
+    cam = look_at([0, -4, 2], [0, 1, 0], 64, 64)
+    scene = SceneArrays(cam, WorldArrays(), [floor_mesh(), box_mesh("t", [-0.5, 0.5, 0], [0.5, 1.5, 1])])
+    lobe = planning.plan_scene(scene, planning.Settings(max_rays=8)).reflectors[0]
+    assert lobe.lobe is not None and lobe.ray_count == lobe.lobe.count <= 8
+    rings = planning.plan_scene(scene, planning.Settings(max_rays=8, sampling="RINGS")).reflectors[0]
+    assert rings.lobe is None and rings.ray_count == len(rings.rays.weights)
+    # the per-vertex mode interpolates one direction per vertex: always the ring pattern
+    pv = planning.plan_scene(scene, planning.Settings(max_rays=8, per_vertex=True)).reflectors[0]
+    assert pv.lobe is None
+    with pytest.raises(ValueError):
+        planning.plan_scene(scene, planning.Settings(sampling="SPIRAL"))

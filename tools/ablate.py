@@ -2,7 +2,7 @@
 against a cached Mitsuba reference, in one process (no workers, no other renderers).
 
     .venv/bin/python tools/ablate.py --out ablate_out [--res 256] [--scenes demo,sphere,floor_low]
-        [--variants default,default_rings,...] [--reference-spp 1024] [--repeats 3]
+        [--variants default,default+sampling=RINGS,...] [--reference-spp 1024] [--repeats 3]
         [--save-npy]          also write each image as OUT/<scene>/<variant>.npy
         [--compare-to DIR]    mean |difference| of every image against DIR's .npy of the same name
 
@@ -22,24 +22,42 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
 
-# name: (preset, Settings overrides). Settings fields the checkout does not have are an error.
-VARIANTS = {
-    "draft": ("draft", {}),
-    "low": ("low", {}),
-    "default": ("default", {}),
-    "high": ("high", {}),
-    "multipass": ("multipass", {}),
-    "per_vertex": ("paper_per_vertex", {}),
-}
+# A variant is a preset name with optional overrides, "PRESET+field=value+...", e.g.
+# "default+sampling=RINGS" or "default+max_rays=16+rotate_pattern=0"; the fields are
+# planning.Settings fields, plus mode and supersample. "per_vertex" names the paper preset.
+ALIASES = {"per_vertex": "paper_per_vertex"}
+
+
+def parse_variant(name):
+    from glossy_planes.core import presets
+    preset, *pairs = name.split("+")
+    preset = ALIASES.get(preset, preset)
+    if preset not in presets.PRESETS:
+        raise ValueError(f"unknown preset {preset!r} in {name!r}")
+    over = {}
+    for pair in pairs:
+        key, _, text = pair.partition("=")
+        for cast in (int, float):
+            try:
+                over[key] = cast(text)
+                break
+            except ValueError:
+                pass
+        else:
+            over[key] = text
+    return preset, over
 
 
 def variant_settings(name, base, pixel):
     from glossy_planes.core import presets
-    preset, over = VARIANTS[name]
+    preset, over = parse_variant(name)
     settings, mode, ss = presets.preset(preset, base, pixel)
     over = dict(over)
     mode = over.pop("mode", mode)
     ss = over.pop("supersample", ss)
+    for flag in ("rotate_pattern", "resolve", "use_mipmaps"):
+        if flag in over:
+            over[flag] = bool(over[flag])
     return replace(settings, **over), mode, ss
 
 
@@ -67,8 +85,10 @@ def main(argv=None):
     out = os.path.abspath(args.out)
     names = [v for v in args.variants.split(",") if v]
     for v in names:
-        if v not in VARIANTS:
-            ap.error(f"unknown variant {v!r}; choose from {', '.join(VARIANTS)}")
+        try:
+            parse_variant(v)
+        except ValueError as exc:
+            ap.error(str(exc))
     rows = []
     for scene_name in [s for s in args.scenes.split(",") if s]:
         scene = bench_scenes.build(scene_name, (args.res, args.res))
@@ -82,6 +102,9 @@ def main(argv=None):
             compare_run.export(scene, depsgraph, scene_dir)
             ref, _ = compare_run.cached_reference(mod, scene_dir, os.path.join(out, "cache"),
                                                   args.reference_spp, 0)
+            from glossy_planes.core import image_io
+            os.makedirs(os.path.join(directory, "images"), exist_ok=True)
+            image_io.write_png(os.path.join(directory, "images", "reference.png"), ref)
         pipeline.ensure_gpu_context(scene)
         arrays = scene_reader.read_scene(scene, depsgraph)
         base = pipeline.settings_for(scene)

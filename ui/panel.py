@@ -21,6 +21,7 @@ def draw_quality(layout, settings):
     col.prop(settings, "max_planes")
     col.prop(settings, "max_rays")
     col.prop(settings, "supersample")
+    col.prop(settings, "sampling")
     col.prop(settings, "use_mipmaps")
     col.prop(settings, "use_lights")
 
