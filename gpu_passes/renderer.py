@@ -18,6 +18,7 @@ in `finally`; only compiled shaders are cached (see shaders.py).
 from __future__ import annotations
 
 import atexit
+import contextlib
 import hashlib
 import time
 from dataclasses import dataclass, field
@@ -454,24 +455,33 @@ def pass_reflection(frame: Frame):
 def _fused(frame: Frame) -> Dict[str, object]:
     """One fragment pass per reflector over rays × slabs, all into one target; a second
     attachment takes each fragment's slab-read count."""
+    with _reflector_target(frame, 2) as (fb, (color, _)):
+        for r in frame.reflectors:
+            sh = shaders.get(r.variant("fused", frame.slabs.levels)).bind()
+            sh.set(**frame.trace_uniforms(), **r.uniforms(frame.plan.settings))
+            sh.draw(r.batch)
+        counts = read_rgba(fb, frame.width, frame.height, slot=1)
+    shaded = counts[..., 1] > 0.5
+    frame.reads = ReadCount.from_counts(counts[..., 0][shaded], counts[..., 2][shaded])
+    return {r.name: color for r in frame.reflectors}
+
+
+@contextlib.contextmanager
+def _reflector_target(frame: Frame, attachments: int):
+    """A bound W × H target of `attachments` RGBA32F colour textures, cleared, whose depth
+    buffer holds the occluders' depth: a reflector drawn into it (depth test on) shades
+    only the pixels where it is visible. Yields (framebuffer, textures)."""
     w, h, scope = frame.width, frame.height, frame.scope
-    color, count = scope.texture(w, h, "RGBA32F"), scope.texture(w, h, "RGBA32F")
+    colors = tuple(scope.texture(w, h, "RGBA32F") for _ in range(attachments))
     depth = scope.texture(w, h, "DEPTH_COMPONENT32F")
-    fb = scope.keep(gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=(color, count)))
+    fb = scope.keep(gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=colors))
     with fb.bind():
         gpu.state.viewport_set(0, 0, w, h)
         fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
         _occluder_depth(frame.gscene, frame.view_proj)
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
-        for r in frame.reflectors:
-            sh = shaders.get(r.variant("fused", frame.slabs.levels)).bind()
-            sh.set(**frame.trace_uniforms(), **r.uniforms(frame.plan.settings))
-            sh.draw(r.batch)
-        counts = read_rgba(fb, w, h, slot=1)
-    shaded = counts[..., 1] > 0.5
-    frame.reads = ReadCount.from_counts(counts[..., 0][shaded], counts[..., 2][shaded])
-    return {r.name: color for r in frame.reflectors}
+        yield fb, colors
 
 
 def _multipass(frame: Frame) -> Dict[str, object]:
@@ -549,14 +559,7 @@ def pass_resolve(frame: Frame):
     if not settings.resolve or not any(r.jittered(settings) for r in frame.reflectors):
         return
     w, h, scope = frame.width, frame.height, frame.scope
-    guide, depth = scope.texture(w, h, "RGBA32F"), scope.texture(w, h, "DEPTH_COMPONENT32F")
-    fb = scope.keep(gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=(guide,)))
-    with fb.bind():
-        gpu.state.viewport_set(0, 0, w, h)
-        fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-        _occluder_depth(frame.gscene, frame.view_proj)
-        gpu.state.depth_test_set("LESS_EQUAL")
-        gpu.state.depth_mask_set(True)
+    with _reflector_target(frame, 1) as (_, (guide,)):
         sh = shaders.get("guide").bind().set(view_proj=frame.view_proj, eye=frame.eye)
         for r in frame.reflectors:
             sh.set(jittered=int(r.jittered(settings)), shine=r.shine)
