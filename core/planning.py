@@ -346,13 +346,16 @@ SAMPLINGS = ("LOBE", "RINGS")
 @dataclass
 class LobeSamples:
     """Filtered importance sampling of the Phong lobe (Křivánek and Colbert 2008): `count`
-    rays drawn from the pdf p(ω) = (shine+1)/(2π) cos^shine α by a Fibonacci lattice in
-    (1 - cos^(shine+1) α, β), each weighted 1/count and read at the mip level of its solid
-    angle Ω_s = 1 / (count · p). The GPU generates the directions; one ray is the mirror ray
-    with the whole lobe's solid angle 2π/(shine+1)."""
+    rays drawn from the pdf p(ω) = (shine+1)/(2π) cos^shine α, restricted to the ring
+    pattern's cone (the lobe past lobe_cutoff is left out, as the ring pattern leaves it),
+    by a Fibonacci lattice in (1 - cos^(shine+1) α, β), each weighted 1/count and read at
+    the mip level of its solid angle Ω_s = u_max / (count · p). The GPU generates the
+    directions; one ray is the mirror ray with the cone's solid angle."""
     count: int
     shine: float
     wanted: int                   # rays the ring pattern's spacing asks for (before max_rays)
+    half_angle: float             # the cone the rays stay in: the ring pattern's φ/2
+    u_max: float                  # 1 - cos^(shine+1)(φ/2): the share of the lobe inside it
 
 
 def lobe_sample_count(shine: float, settings: Settings, spacing: float) -> LobeSamples:
@@ -367,7 +370,9 @@ def lobe_sample_count(shine: float, settings: Settings, spacing: float) -> LobeS
     while count < limit and delta > 0 and j * delta <= half + 1e-12:
         count += max(1, int(round(2 * math.pi * math.sin(j * delta) / delta)))
         j += 1
-    return LobeSamples(min(count, limit), float(max(shine, 0.0)), count)
+    n1 = max(float(shine), 0.0) + 1.0
+    u_max = -math.expm1(n1 * math.log(max(math.cos(half), 1e-300))) if half < math.pi / 2 else 1.0
+    return LobeSamples(min(count, limit), float(max(shine, 0.0)), count, half, float(u_max))
 
 
 # ------------------------------------------------------------------------------ the plan

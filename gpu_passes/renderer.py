@@ -184,8 +184,12 @@ class SlabSet:
     key: str                      # what the textures depend on (the cache key)
     reused: bool                  # taken from the last render's cache
     level0: object = None         # the slab renders (None when reused)
-    atlas: object = None          # the mip atlas the reflection reads
+    atlas: object = None          # the mip atlas the reflection reads (level 0 alone: S wide)
     levels: int = 1
+
+    @property
+    def atlas_width(self) -> int:
+        return self.layer_size * (2 if self.levels > 1 else 1)
 
 
 @dataclass
@@ -198,11 +202,14 @@ class ReflectorInput:
     spacing: float                # δ of its ring pattern
     shine: float
     lobe: bool                    # rays drawn from the lobe's pdf on the GPU
+    half_angle: float             # the cone every ray stays in
+    u_max: float                  # LOBE: the lobe's share inside that cone
 
     def uniforms(self, settings) -> dict:
         return dict(ray_spacing=self.spacing, ray_count=self.ray_count, rays=self.rays,
                     shine=self.shine, rotate_pattern=int(settings.rotate_pattern),
-                    lobe_footprint=float(settings.lobe_footprint))
+                    lobe_footprint=float(settings.lobe_footprint), lobe_half=self.half_angle,
+                    lobe_u_max=self.u_max)
 
     def jittered(self, settings) -> bool:
         """Its rays differ from pixel to pixel (lobe sampling, rotated pattern)."""
@@ -256,6 +263,7 @@ class Frame:
         """The per-render uniforms every slab-walk shader takes."""
         return dict(view_proj=self.view_proj, eye=self.eye, world_color=self.world_color,
                     use_envmap=self.use_envmap, layer_size=float(self.slabs.layer_size),
+                    atlas_width=float(self.slabs.atlas_width),
                     target_count=len(self.slabs.target_rows), mip_levels=self.slabs.levels,
                     slabs=self.slabs.atlas, layers=self.layers_tex, targets=self.targets_tex,
                     envmap=self.envmap)
@@ -389,7 +397,9 @@ def pass_mip_pyramid(frame: Frame):
         s.atlas = _slab_cache["atlas"]
         return
     _slab_cache.clear()
-    s.atlas = _mip_atlas(s.level0, s.layer_size, s.resolutions, frame.scope, s.levels)
+    # Without mip levels the lookups read the slab renders themselves: no atlas to build.
+    s.atlas = s.level0 if s.levels == 1 else \
+        _mip_atlas(s.level0, s.layer_size, s.resolutions, frame.scope, s.levels)
     _slab_cache.update(key=s.key, atlas=s.atlas)
 
 
@@ -439,7 +449,9 @@ def pass_reflection(frame: Frame):
         frame.reflectors.append(ReflectorInput(
             rp.name, batch, (*[float(c) for c in meshes[rp.name].tint], 1.0),
             scope.keep(_data_texture(rows)), rp.ray_count, float(rp.rays.spacing),
-            float(meshes[rp.name].shine), rp.lobe is not None))
+            float(meshes[rp.name].shine), rp.lobe is not None,
+            float(rp.lobe.half_angle if rp.lobe else rp.rays.half_angle),
+            float(rp.lobe.u_max if rp.lobe else 1.0)))
     if not frame.reflectors:
         return
     if frame.mode == "MULTIPASS":
@@ -513,7 +525,8 @@ def _multipass(frame: Frame) -> Dict[str, object]:
                     gpu.state.blend_set("ALPHA_PREMULT")
                     sh = shaders.get("per_vertex").bind()
                     sh.set(view_proj=frame.view_proj, eye=frame.eye,
-                           layer_size=float(frame.slabs.layer_size), ray_index=i,
+                           layer_size=float(frame.slabs.layer_size),
+                           atlas_width=float(frame.slabs.atlas_width), ray_index=i,
                            slabs=frame.slabs.atlas, layers=frame.layers_tex,
                            targets=frame.targets_tex, rays=r.rays)
                     for layer, target in frame.slabs.order:

@@ -67,7 +67,7 @@ vec4 sample_level(int m, vec2 uv, float layer, float res)
   float r = max(floor(res / exp2(float(m))), 1.0);
   float x0 = m == 0 ? 0.0 : layer_size * (2.0 - exp2(1.0 - float(m)));
   vec2 t = clamp(uv, vec2(0.5 / r), vec2(1.0 - 0.5 / r)) * r;
-  return textureLod(slabs, vec3((x0 + t.x) / (2.0 * layer_size), t.y / layer_size, layer), 0.0);
+  return textureLod(slabs, vec3((x0 + t.x) / atlas_width, t.y / layer_size, layer), 0.0);
 }
 
 /* Trilinear: between the two box-filtered levels around the ray's footprint. Branch-free:
@@ -87,15 +87,20 @@ vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
 {
   t_hit = 1e30;
   vec4 head = texelFetch(targets, ivec2(TARGET_HEAD, j), 0);
+  vec3 c = texelFetch(targets, ivec2(TARGET_CENTER, j), 0).xyz;
+  vec3 d = P - c;
+  float lam = 0.5 / head.z;
+  float b = -dot(d, q); /* the ray's closest approach to c, along the ray */
+  if (b < -lam || dot(d, d) - b * b > lam * lam) {
+    return vec4(0.0); /* the ray misses the target's bounding sphere */
+  }
   vec4 r4 = texelFetch(targets, ivec2(TARGET_AXIS_R, j), 0);
   float qd = dot(q, r4.xyz);
   if (qd <= 1e-6) {
     return vec4(0.0); /* parallel to or away from the planes: they are never reached */
   }
-  vec3 c = texelFetch(targets, ivec2(TARGET_CENTER, j), 0).xyz;
   vec4 u4 = texelFetch(targets, ivec2(TARGET_AXIS_U, j), 0);
   vec3 v = texelFetch(targets, ivec2(TARGET_AXIS_V, j), 0).xyz;
-  vec3 d = P - c;
   float sp = dot(d, r4.xyz);
   float inv_qd = 1.0 / qd;
   float ta = max((r4.w - sp) * inv_qd, 0.0);
@@ -146,7 +151,7 @@ vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
     slab_reads += 2.0;
 #else
     vec2 tt = clamp(uv, vec2(0.5 / slab.z), vec2(1.0 - 0.5 / slab.z)) * slab.z;
-    vec4 s = textureLod(slabs, vec3(tt.x / (2.0 * layer_size), tt.y / layer_size, float(l)), 0.0);
+    vec4 s = textureLod(slabs, vec3(tt.x / atlas_width, tt.y / layer_size, float(l)), 0.0);
     slab_reads += 1.0;
 #endif
     if (s.a > 0.0 && t_hit > 1e29) {
@@ -160,14 +165,36 @@ vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
   return acc;
 }
 
-/* All targets along one ray, nearest first, so a nearer target hides a farther one. */
-vec4 trace_all(vec3 P, vec3 q, float cone)
+/* The targets whose bounding sphere the lobe's cone (half-angle lobe_half around R) can
+ * reach from P, as a bit mask: the rays of a pixel skip every other target. */
+int lobe_targets(vec3 P, vec3 R)
+{
+  int mask = 0;
+  int n = min(target_count, MAX_TARGETS);
+  for (int j = 0; j < n; j++) {
+    float lam = 0.5 / texelFetch(targets, ivec2(TARGET_HEAD, j), 0).z;
+    vec3 d = texelFetch(targets, ivec2(TARGET_CENTER, j), 0).xyz - P;
+    float dist = length(d);
+    if (dist <= lam || acos(clamp(dot(R, d) / dist, -1.0, 1.0)) <= lobe_half + asin(lam / dist)) {
+      mask |= 1 << j;
+    }
+  }
+  return mask;
+}
+
+/* All targets of `live` along one ray, nearest first, so a nearer target hides a farther
+ * one. */
+vec4 trace_all(vec3 P, vec3 q, float cone, int live)
 {
   vec4 col[MAX_TARGETS];
   float dist[MAX_TARGETS];
   int n = min(target_count, MAX_TARGETS);
   for (int j = 0; j < n; j++) {
-    col[j] = trace_target(j, P, q, cone, dist[j]);
+    col[j] = vec4(0.0);
+    dist[j] = 1e30;
+    if ((live & (1 << j)) != 0) {
+      col[j] = trace_target(j, P, q, cone, dist[j]);
+    }
   }
   vec4 acc = vec4(0.0);
   for (int k = 0; k < n; k++) {
@@ -218,26 +245,27 @@ vec2 pattern_shift()
               fract(ign.z * fract(dot(gl_FragCoord.xy + vec2(5.0, 11.0), ign.xy))));
 }
 
-/* Ray i of `ray_count` drawn from the Phong pdf p = (n+1)/(2π) cos^n α: a Fibonacci lattice
- * in (u = 1 - cos^(n+1) α, β), equal weights, and in `cone` the angular size of its solid
- * angle Ω_s = 1 / (N p) (Křivánek and Colbert 2008) for the mip level. Logs keep shine up
- * to 1e7 in float32: 1 - cos² α = -expm1(2 ln(1-u) / (n+1)). */
+/* Ray i of `ray_count` drawn from the Phong pdf p = (n+1)/(2π) cos^n α inside the lobe's
+ * cone (u < lobe_u_max = 1 - cos^(n+1) of its half-angle, the ring pattern's cone): a
+ * Fibonacci lattice in (u = 1 - cos^(n+1) α, β), equal weights, and in `cone` the angular
+ * size of its solid angle Ω_s = u_max / (N p) (Křivánek and Colbert 2008) for the mip
+ * level. Logs keep shine up to 1e7 in float32: 1 - cos² α = -expm1(2 ln(1-u) / (n+1)). */
 vec3 ray_direction(int i, vec3 T, vec3 B, vec3 R, out float k, out float cone)
 {
   float n1 = shine + 1.0;
   k = 1.0 / float(ray_count);
   if (ray_count == 1) {
-    cone = lobe_footprint * sqrt(2.0 * PI / n1);
+    cone = lobe_footprint * sqrt(2.0 * PI * lobe_u_max / n1);
     return R;
   }
   vec2 shift = pattern_shift();
-  float u = (float(i) + shift.y) / float(ray_count);
+  float u = lobe_u_max * (float(i) + shift.y) / float(ray_count);
   float e = log(max(1.0 - u, 1e-30)) / n1;          /* ln cos α */
   float sin2 = abs(2.0 * e) < 1e-3 ? -2.0 * e * (1.0 + e) : 1.0 - exp(2.0 * e);
   float sa = sqrt(clamp(sin2, 0.0, 1.0));
   float ca = exp(e);
   float beta = 2.0 * PI * fract(float(i) * 0.6180339887 + shift.x);
-  cone = lobe_footprint * sqrt(2.0 * PI / (float(ray_count) * n1 * exp(shine * e)));
+  cone = lobe_footprint * sqrt(2.0 * PI * lobe_u_max / (float(ray_count) * n1 * exp(shine * e)));
   return normalize(T * (sa * cos(beta)) + B * (sa * sin(beta)) + R * ca);
 }
 #else
@@ -272,13 +300,14 @@ void main()
     return;
   }
   vec3 sum = vec3(0.0);
+  int live = lobe_targets(P, R);
   for (int i = 0; i < ray_count; i++) {
     float k, cone;
     vec3 q = ray_direction(i, T, B, R, k, cone);
     if (dot(q, N) <= 0.0) {
       continue;
     }
-    vec4 hit = trace_all(P, q, cone);
+    vec4 hit = trace_all(P, q, cone, live);
     sum += k * (hit.rgb + (1.0 - hit.a) * world_radiance(q));
   }
   fragColor = vec4(sum, 1.0);
@@ -298,7 +327,7 @@ void main()
   }
   float k, cone;
   vec3 q = ray_direction(ray_index, T, B, R, k, cone);
-  fragColor = dot(q, N) <= 0.0 ? vec4(0.0, 0.0, 0.0, 1.0) : trace_all(P, q, cone);
+  fragColor = dot(q, N) <= 0.0 ? vec4(0.0, 0.0, 0.0, 1.0) : trace_all(P, q, cone, lobe_targets(P, R));
 }
 """
 
@@ -371,7 +400,7 @@ void main()
   }
   float res = texelFetch(layers, ivec2(LAYER_RANGE, layer_index), 0).z;
   vec2 t = clamp(slab_uv, vec2(0.5 / res), vec2(1.0 - 0.5 / res)) * res;
-  fragColor = textureLod(slabs, vec3(t.x / (2.0 * layer_size), t.y / layer_size, float(layer_index)), 0.0);
+  fragColor = textureLod(slabs, vec3(t.x / atlas_width, t.y / layer_size, float(layer_index)), 0.0);
 }
 """
 
@@ -529,7 +558,8 @@ WORLD_UNIFORMS = (("VEC4", "world_color"), ("INT", "use_envmap"))
 TRACE_SAMPLERS = (("FLOAT_2D_ARRAY", "slabs"), ("FLOAT_2D", "layers"), ("FLOAT_2D", "targets"),
                   ("FLOAT_2D", "rays"), ("FLOAT_2D", "envmap"))
 TRACE_UNIFORMS = (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "target_count"),
-                  ("FLOAT", "layer_size"), ("INT", "mip_levels"), ("FLOAT", "ray_spacing"),
+                  ("FLOAT", "layer_size"), ("FLOAT", "atlas_width"), ("INT", "mip_levels"),
+                  ("FLOAT", "ray_spacing"), ("FLOAT", "lobe_half"), ("FLOAT", "lobe_u_max"),
                   ("INT", "ray_count"), ("INT", "ray_index"), ("FLOAT", "shine"),
                   ("INT", "rotate_pattern"), ("FLOAT", "lobe_footprint")) + WORLD_UNIFORMS
 
@@ -583,7 +613,8 @@ SPECS: Dict[str, ShaderSpec] = {
         (("FLOAT_2D", "accum_tex"),), REFLECTOR_VERT, ACCUM_FRAG, REFLECTOR_IFACE),
     "per_vertex": ShaderSpec(
         REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "ray_index"),
-                       ("INT", "layer_index"), ("INT", "target_index"), ("FLOAT", "layer_size")),
+                       ("INT", "layer_index"), ("INT", "target_index"), ("FLOAT", "layer_size"),
+                       ("FLOAT", "atlas_width")),
         TRACE_SAMPLERS[:4], FRAME + PER_VERTEX_VERT, PER_VERTEX_FRAG,
         REFLECTOR_IFACE + (("VEC2", "slab_uv"),)),
     # second output: the fragment's slab reads, for the stats

@@ -6,7 +6,8 @@ against a cached Mitsuba reference, in one process (no workers, no other rendere
         [--save-npy]          also write each image as OUT/<scene>/<variant>.npy
         [--compare-to DIR]    mean |difference| of every image against DIR's .npy of the same name
 
-Prints one line per (scene, variant): seconds (warm, median of `repeats` from scratch),
+Prints one line per (scene, variant): seconds (warm, median and fastest of `repeats`, each
+from scratch: no sample textures kept),
 reads per reflector pixel (mean, p99), FLIP, relMSE; writes OUT/ablation.json and, per
 scene, the images and FLIP error maps under OUT/<scene>/images/.
 """
@@ -15,7 +16,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import sys
+import time
 from dataclasses import replace
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -117,9 +120,15 @@ def main(argv=None):
                 renderer.free_caches()
                 return pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True)
 
-            (rgba, stats, m), sec = comparison.warm_time(fn, args.repeats)
+            fn()                                    # warm-up: shader compilation
+            times = []
+            for _ in range(max(args.repeats, 1)):
+                t0 = time.perf_counter()
+                rgba, stats, m = fn()
+                times.append(time.perf_counter() - t0)
+            sec, fastest = statistics.median(times), min(times)
             mask = m if mask is None else mask
-            row = {"scene": scene_name, "variant": v, "seconds": sec,
+            row = {"scene": scene_name, "variant": v, "seconds": sec, "fastest": fastest,
                    "reads": stats.get("reads_per_pixel"),
                    "rays": {r["name"]: r["rays"] for r in stats.get("reflectors", [])},
                    "passes": stats.get("passes")}
@@ -135,7 +144,7 @@ def main(argv=None):
                 row.update(flip=run.flip, relmse=run.relmse)
             rows.append(row)
             reads = row["reads"] or {}
-            print(f"{scene_name:10s} {v:22s} {sec:7.3f} s  reads mean {reads.get('mean', float('nan')):7.1f}"
+            print(f"{scene_name:10s} {v:22s} {sec:7.3f} s (min {fastest:6.3f})  reads mean {reads.get('mean', float('nan')):7.1f}"
                   f" p99 {reads.get('p99', float('nan')):7.1f} steps {reads.get('steps_mean') or float('nan'):7.1f}  FLIP {row.get('flip', float('nan')):.4f}"
                   f"  relMSE {row.get('relmse', float('nan')):.5f}"
                   + (f"  diff {row['diff_mean']:.2e} (max {row['diff_max']:.2e})" if "diff_mean" in row else ""),
