@@ -75,6 +75,8 @@ def main(argv=None):
     ap.add_argument("--save-npy", action="store_true")
     ap.add_argument("--compare-to")
     ap.add_argument("--no-reference", action="store_true", help="images only, no Mitsuba")
+    ap.add_argument("--cache", help="reference cache folder (default OUT/cache; tools/bench.py "
+                                    "keeps its references in BENCH_OUT/cache)")
     args = ap.parse_args(argv)
     import addon_loader
     addon_loader.load()
@@ -103,7 +105,7 @@ def main(argv=None):
             mod = compare_run.mitsuba_or_fail()
             scene_dir = os.path.join(directory, "mitsuba_scene")
             compare_run.export(scene, depsgraph, scene_dir)
-            ref, _ = compare_run.cached_reference(mod, scene_dir, os.path.join(out, "cache"),
+            ref, _ = compare_run.cached_reference(mod, scene_dir, args.cache or os.path.join(out, "cache"),
                                                   args.reference_spp, 0)
             from glossy_planes.core import image_io
             os.makedirs(os.path.join(directory, "images"), exist_ok=True)
