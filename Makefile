@@ -3,21 +3,20 @@ PY      ?= python3.11
 VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
-SYSDEPS := /usr/lib/x86_64-linux-gnu/libLLVM.so.19.1
-VERSION := $(shell sed -n 's/^version *= *"\(.*\)"/\1/p' blender_manifest.toml)
-export DRJIT_LIBLLVM_PATH ?= $(SYSDEPS)
+SYSPKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libllvm19 libxkbcommon0 libsm6 libxi6 \
+           libxxf86vm1 libxfixes3 libxrender1
+# The Blender releases the extension is tested on (tools/stock_blender.py has their Pythons).
+MATRIX  := 4.5.17 5.0.1 5.2.3 5.3.1
 
-.PHONY: all sysdeps venv package test demo bench clean
+.PHONY: all sysdeps venv package test test-matrix demo bench clean
 
 all: test
 
 # Mesa EGL for Blender's gpu module in background mode, LLVM 19 for Mitsuba's llvm variants.
 sysdeps:
-	@if [ ! -e $(SYSDEPS) ] || [ ! -e /usr/lib/x86_64-linux-gnu/libEGL_mesa.so.0 ]; then \
+	@if ! dpkg -s $(SYSPKGS) >/dev/null 2>&1; then \
 	  echo "installing Debian packages (Mesa EGL, libllvm19)"; \
-	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
-	    libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libllvm19 libxkbcommon0 libsm6 libxi6 \
-	    libxxf86vm1 libxfixes3 libxrender1 >/dev/null; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(SYSPKGS) >/dev/null; \
 	fi
 
 $(STAMP): requirements.txt
@@ -28,11 +27,17 @@ $(STAMP): requirements.txt
 
 venv: sysdeps $(STAMP)
 
+# One zip per platform (linux-x64, windows-x64, macos-arm64), each with the locked wheels
+# for CPython 3.11 and 3.13, downloaded into wheels/ and checked against wheels.lock.json.
 package: venv
-	$(VPY) tools/package.py --out dist
+	$(VPY) tools/package.py build --out dist
 
 test: venv
 	$(VPY) -m pytest -q tests
+
+# The linux-x64 zip installed into a venv holding only each release's bpy wheel.
+test-matrix: venv
+	GLOSSY_PLANES_BPY="$(MATRIX)" $(VPY) -m pytest -q tests/test_extension_install.py
 
 demo: venv
 	$(VPY) tools/cli.py demo --out demo_out

@@ -2,7 +2,7 @@
 and Yamamoto), with a Mitsuba 3 ground truth to measure them against."""
 import bpy
 
-from . import properties
+from . import preferences, properties
 from .gpu_passes import renderer, shaders
 from .operators import compare_op, engine, export_op, render_op
 from .ui import panel
@@ -18,6 +18,7 @@ _register_classes, _unregister_classes = bpy.utils.register_classes_factory(clas
 
 
 def register():
+    preferences.register()
     properties.register()
     _register_classes()
     engine.register()
@@ -29,5 +30,6 @@ def unregister():
     engine.unregister()
     _unregister_classes()
     properties.unregister()
+    preferences.unregister()
     renderer.free_caches()
     shaders.free_all()

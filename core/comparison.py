@@ -61,26 +61,49 @@ def reference_noise(ref_a: np.ndarray, ref_b: np.ndarray) -> Dict[str, float]:
 def run(directory: str, reference: np.ndarray, fast: Callable, presets: Sequence[str],
         mitsuba: Optional[Callable], spp_sweep: Sequence[int], meta: dict,
         mask: Optional[np.ndarray] = None, repeats: int = 3, progress=None) -> Dict[str, str]:
-    """Time and score every preset and every spp, write images, strip and report."""
+    """Time and score every preset and every spp, write images, strip and report. A render
+    or image step that fails stops the sweep, but what was measured is still written
+    (report.ReportIncomplete names the failed step)."""
     runs: List[Run] = []
+    failures: List[str] = []
     steps = len(presets) + len(spp_sweep)
-    done = 0
     shown = {}
-    for name in presets:
-        (image, stats), seconds = warm_time(lambda: fast(name), repeats)
-        runs.append(score(method_for(name), name, seconds, image, reference, directory, mask,
-                          passes_seconds=stats.get("total_seconds")))
-        shown[name] = image
-        done += 1
+    jobs = [(f"glossy_planes {n}", lambda n=n: _time_preset(n, fast, reference, directory, mask, repeats))
+            for n in presets]
+    if mitsuba is not None:
+        jobs += [(f"mitsuba spp={spp}", lambda spp=spp: _time_mitsuba(spp, mitsuba, reference, directory,
+                                                                        mask, repeats)) for spp in spp_sweep]
+    for done, (label, job) in enumerate(jobs, 1):
+        try:
+            run_, image = job()
+        except Exception as exc:  # noqa: BLE001 - keep what was measured so far
+            failures.append(f"{label} ({type(exc).__name__}: {exc})")
+            break
+        runs.append(run_)
+        shown.setdefault(label.replace("glossy_planes ", ""), image)
         if progress:
-            progress(f"glossy_planes {name}: {seconds * 1000:.0f} ms", done / steps)
-    for spp in spp_sweep if mitsuba is not None else []:
-        image, seconds = warm_time(lambda: mitsuba(spp, 7), 1 if spp > 64 else repeats)
-        runs.append(score("mitsuba", f"spp={spp}", seconds, image, reference, directory, mask))
-        shown.setdefault(f"mitsuba spp={spp}", image)
-        done += 1
-        if progress:
-            progress(f"mitsuba spp={spp}: {seconds:.2f} s", done / steps)
+            progress(f"{label}: {run_.seconds * 1000:.0f} ms", done / steps)
+    try:
+        meta = dict(meta, **_write_strip(directory, reference, runs, shown))
+    except Exception as exc:  # noqa: BLE001 - Pillow missing or broken
+        failures.append(f"side-by-side images ({type(exc).__name__}: {exc})")
+    return write_report(directory, runs, meta, failures)
+
+
+def _time_preset(name, fast, reference, directory, mask, repeats):
+    (image, stats), seconds = warm_time(lambda: fast(name), repeats)
+    return score(method_for(name), name, seconds, image, reference, directory, mask,
+                 passes_seconds=stats.get("total_seconds")), image
+
+
+def _time_mitsuba(spp, mitsuba, reference, directory, mask, repeats):
+    image, seconds = warm_time(lambda: mitsuba(spp, 7), 1 if spp > 64 else repeats)
+    return score("mitsuba", f"spp={spp}", seconds, image, reference, directory, mask), image
+
+
+def _write_strip(directory, reference, runs, shown) -> dict:
+    """images/reference.png and side_by_side.png (reference, our default, Mitsuba's largest
+    spp, the default's FLIP map); returns the meta keys naming them."""
     image_io.write_png(os.path.join(directory, "images", "reference.png"), reference)
     pick = [n for n in ("default",) if n in shown] + [k for k in shown if k.startswith("mitsuba")][-1:]
     strip = [reference] + [shown[k] for k in pick]
@@ -91,5 +114,4 @@ def run(directory: str, reference: np.ndarray, fast: Callable, presets: Sequence
         strip.append(image_io.read_png_linear(os.path.join(directory, best.extra["error_map"]))[..., :3])
         labels.append("FLIP error (default)")
     image_io.side_by_side_png(os.path.join(directory, "side_by_side.png"), strip, labels)
-    meta = dict(meta, side_by_side="side_by_side.png", reference_image="images/reference.png")
-    return write_report(directory, runs, meta)
+    return {"side_by_side": "side_by_side.png", "reference_image": "images/reference.png"}

@@ -25,6 +25,7 @@ __all__ = [
     "OURS",
     "CORE_FIELDS",
     "write_report",
+    "ReportIncomplete",
     "write_json",
     "write_csv",
     "write_markdown",
@@ -367,26 +368,49 @@ def plot_error_vs_time(path, runs: Sequence[Run], title: Optional[str] = None,
     return os.fspath(path)
 
 
-def write_report(directory, runs: Sequence[Run], meta: Mapping) -> Dict[str, str]:
-    """Write report.json, report.md, error_vs_time.csv and error_vs_time.png into directory
-    (created if needed). meta: free-form, e.g. {"scene": ..., "resolution": [w, h],
-    "reference_spp": 4096, "reference_noise_relmse": ..., "reference_image": "ref.png"}.
-    Returns {"json": path, "md": path, "csv": path, "png": path}."""
+class ReportIncomplete(RuntimeError):
+    """Some late step of a report failed; everything before it is on disk.
+    `paths`: the files that were written; `failures`: one line per failed step."""
+
+    def __init__(self, paths: Dict[str, str], failures: Sequence[str]):
+        self.paths, self.failures = dict(paths), list(failures)
+        super().__init__("; ".join(self.failures))
+
+
+def write_report(directory, runs: Sequence[Run], meta: Mapping,
+                 failures: Sequence[str] = ()) -> Dict[str, str]:
+    """Write report.json and error_vs_time.csv (the numbers, first), then error_vs_time.png
+    and report.md, into directory (created if needed). meta: free-form, e.g. {"scene": ...,
+    "resolution": [w, h], "reference_spp": 4096, "reference_image": "ref.png"}.
+    Returns {"json", "csv", "png", "md"} → path. A failure after the numbers are written
+    raises ReportIncomplete naming it, with `failures` (earlier failed steps) included; the
+    markdown is still written, without the plot if that is what failed."""
     runs = list(runs)
     for r in runs:
         if not isinstance(r, Run):
             raise TypeError(f"runs must be Run objects, got {type(r).__name__}")
     os.makedirs(directory, exist_ok=True)
+    failures = list(failures)
     paths = {
         "json": os.path.join(directory, "report.json"),
-        "md": os.path.join(directory, "report.md"),
         "csv": os.path.join(directory, "error_vs_time.csv"),
         "png": os.path.join(directory, "error_vs_time.png"),
+        "md": os.path.join(directory, "report.md"),
     }
+    meta = dict(meta, failed_steps=failures) if failures else meta
     write_json(paths["json"], runs, meta)
     write_csv(paths["csv"], runs)
     title = meta.get("scene") if isinstance(meta.get("scene"), str) else None
-    plot_error_vs_time(paths["png"], runs, title=f"Error vs time: {title}" if title else "Error vs time")
-    write_markdown(paths["md"], runs, meta, plot_name="error_vs_time.png",
-                   csv_name="error_vs_time.csv")
+    plot = "error_vs_time.png"
+    try:
+        plot_error_vs_time(paths["png"], runs, title=f"Error vs time: {title}" if title else "Error vs time")
+    except Exception as exc:  # noqa: BLE001 - matplotlib missing or broken: keep the numbers
+        failures.append(f"plot ({type(exc).__name__}: {exc})")
+        plot = None
+        del paths["png"]
+    write_markdown(paths["md"], runs, meta, plot_name=plot, csv_name="error_vs_time.csv")
+    if failures:
+        if "failed_steps" not in meta or meta["failed_steps"] != failures:
+            write_json(paths["json"], runs, dict(meta, failed_steps=failures))
+        raise ReportIncomplete(paths, failures)
     return paths

@@ -26,7 +26,7 @@ from gpu_extras.batch import batch_for_shader
 from ..core import camera as cam_math
 from ..core.planning import Plan
 from ..core.scene_arrays import ROLE_REFLECTOR, SceneArrays
-from . import shaders
+from . import compat, shaders
 
 MODES = ("FUSED", "MULTIPASS")
 
@@ -355,11 +355,11 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
         raise RenderError(f"{len(slabs)} sample textures exceed this GPU's {max_layers} array layers;"
                           " lower max_planes or raise d_pix")
     n_layers = max(len(slabs), 1)
-    tex = depth = None
+    target = None
     try:
         if draw:
-            tex = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), layers=n_layers, format="RGBA16F"))
             depth = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), format="DEPTH_COMPONENT32F"))
+            target = compat.LayeredTarget(layer_size, layer_size, n_layers, scope.keep, depth)
     except Exception as exc:
         raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {layer_size}² ({exc})") from exc
     layer_rows = np.zeros((n_layers, 2, 4), np.float32)
@@ -379,8 +379,7 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
             m = _slab_matrix(t.center, t.axis_u, t.axis_v, t.direction, near - pad, far + pad,
                              t.radius, origin)
             if draw:
-                fb = gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots={"texture": tex, "layer": layer})
-                with fb.bind():
+                with target.layer(layer) as fb:
                     fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
                     gpu.state.viewport_set(0, 0, res, res)
                     gpu.state.depth_test_set("LESS_EQUAL")
@@ -400,6 +399,7 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
     gpu.state.depth_test_set("NONE")
     gpu.state.depth_mask_set(False)
     slab_order = [(l, j) for _, l, j in sorted(order, reverse=True)]   # back to front
+    tex = target.finish() if target is not None else None
     return tex, layer_rows, target_rows, layer_size, slab_order
 
 
@@ -411,7 +411,7 @@ def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
     pass reads the texture it writes."""
     n = max(len(resolutions), 1)
     try:
-        atlas = scope.keep(gpu.types.GPUTexture((2 * size, size), layers=n, format="RGBA16F"))
+        atlas = compat.LayeredTarget(2 * size, size, n, scope.keep)
     except Exception as exc:
         raise RenderError(f"the GPU cannot allocate the mip atlas ({n} × {2 * size}×{size}) ({exc})") from exc
     sh = shaders.get("downsample")
@@ -419,8 +419,7 @@ def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
     gpu.state.depth_test_set("NONE")
     gpu.state.blend_set("NONE")
     for layer, res in enumerate(resolutions or [size]):
-        fb = gpu.types.GPUFrameBuffer(color_slots={"texture": atlas, "layer": layer})
-        with fb.bind():
+        with atlas.layer(layer) as fb:
             fb.clear(color=(0.0, 0.0, 0.0, 0.0))
             sh.bind()
             sh.uniform_float("src_size", float(size))
@@ -432,7 +431,7 @@ def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
                 gpu.state.viewport_set(x0, 0, side, side)
                 sh.uniform_float("region", (float(x0), 0.0, float(res) / side, 0.0))
                 quad.draw(sh)
-    return atlas
+    return atlas.finish()
 
 
 def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s, ray_tex,

@@ -1,6 +1,6 @@
 """In-process Mitsuba reference renders for the comparison tool.
 
-    ok, message = mitsuba_status()
+    status = mitsuba_status()              # .ok, .message, .variant, .cost
     img = render_reference(directory, spp=256, seed=0)     # (H, W, 3) float32, row 0 = top
     key = scene_hash(directory)                            # cache key for high-spp references
 
@@ -15,6 +15,7 @@ import hashlib
 import os
 import threading
 import warnings
+from dataclasses import dataclass
 from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
@@ -22,13 +23,35 @@ import numpy as np
 from . import render_groundtruth_template as _rt
 
 MITSUBA_VERSION = "3.9.1"
-INSTALL_HINT = ("pip install mitsuba==%s (and for the fast llvm_ad_rgb variant: "
-                "apt-get install libllvm19, DRJIT_LIBLLVM_PATH=%s)"
-                % (MITSUBA_VERSION, _rt.DEFAULT_LLVM))
+#: What to do when Mitsuba is missing: it ships inside the extension's zip as wheels.
+INSTALL_HINT = ("install the Glossy Planes zip for this platform (it carries Mitsuba %s as a "
+                "wheel); outside Blender: pip install mitsuba==%s" % (MITSUBA_VERSION, MITSUBA_VERSION))
 
 _lock = threading.RLock()
 _cache: Dict[Tuple[str, str], Tuple[tuple, object]] = {}
 _variant_used: Dict[str, str] = {}
+_auto: Dict[str, str] = {}            # the fastest working variant, found once per process
+_last: Dict[str, "MitsubaStatus"] = {}   # the last mitsuba_status(), for the panel
+
+
+@dataclass(frozen=True)
+class MitsubaStatus:
+    """Whether reference renders can run here, with which variant, and what it costs."""
+    ok: bool
+    message: str
+    variant: Optional[str] = None
+    version: Optional[str] = None
+    llvm: str = ""
+
+    @property
+    def cost(self) -> str:
+        return _rt.VARIANT_COST.get(self.variant or "", "")
+
+
+def configure(llvm_path: str = "") -> str:
+    """Use `llvm_path` (an add-on preference; '' = auto-detect) for Dr.Jit's LLVM. Only
+    effective before Mitsuba's first import in this process. Returns the path in force."""
+    return _rt.setup_llvm_path(llvm_path or None)
 
 
 def _import_mitsuba():
@@ -37,37 +60,41 @@ def _import_mitsuba():
     return mitsuba
 
 
-def mitsuba_status() -> Tuple[bool, str]:
-    """(ok, message): whether reference renders can run here, and what to install if not.
-    ok is True with scalar_rgb only (slow); the message then says how to get llvm_ad_rgb."""
+def auto_variant() -> str:
+    """The fastest variant that works here (cuda_ad_rgb, llvm_ad_rgb, scalar_rgb), cached."""
+    with _lock:
+        if "variant" not in _auto:
+            _, _auto["variant"] = _rt.choose_variant(None)
+        return _auto["variant"]
+
+
+def last_status() -> Optional[MitsubaStatus]:
+    """The last mitsuba_status() of this process (None before any); imports nothing."""
+    return _last.get("status")
+
+
+def mitsuba_status() -> MitsubaStatus:
+    """Import Mitsuba and find its fastest working variant; never raises."""
+    _last["status"] = status = _mitsuba_status()
+    return status
+
+
+def _mitsuba_status() -> MitsubaStatus:
     try:
         mi = _import_mitsuba()
-    except Exception as e:  # noqa: BLE001
-        return False, "Mitsuba is not importable (%s: %s): %s" % (type(e).__name__, e,
-                                                                  INSTALL_HINT)
+    except Exception as e:  # noqa: BLE001 - a missing or broken wheel alike
+        return MitsubaStatus(False, "Mitsuba is not importable (%s: %s): %s"
+                             % (type(e).__name__, e, INSTALL_HINT))
     version = getattr(mi, "__version__", "?")
-    note = "" if version == MITSUBA_VERSION else \
-        " (tested with %s: pip install mitsuba==%s)" % (MITSUBA_VERSION, MITSUBA_VERSION)
-    if "llvm_ad_rgb" not in mi.variants():
-        return True, "mitsuba %s without llvm_ad_rgb; scalar_rgb is slow%s" % (version, note)
-    previous = mi.variant()
+    note = "" if version == MITSUBA_VERSION else " (Glossy Planes is tested with %s)" % MITSUBA_VERSION
     try:
-        with _lock:
-            _, v = _rt.choose_variant("llvm_ad_rgb")
+        variant = auto_variant()
     except Exception as e:  # noqa: BLE001
-        return False, "mitsuba %s: no usable variant (%s): %s" % (version, e, INSTALL_HINT)
-    finally:
-        if previous is not None and previous != mi.variant():
-            try:
-                mi.set_variant(previous)
-            except Exception:  # noqa: BLE001
-                pass
-    if v != "llvm_ad_rgb":
-        return True, ("mitsuba %s: llvm_ad_rgb cannot start, using scalar_rgb (slow): "
-                      "apt-get install libllvm19 and set DRJIT_LIBLLVM_PATH=%s%s"
-                      % (version, _rt.DEFAULT_LLVM, note))
-    return True, "mitsuba %s, variant llvm_ad_rgb (LLVM %s)%s" % (
-        version, os.environ.get("DRJIT_LIBLLVM_PATH", "from the system"), note)
+        return MitsubaStatus(False, "mitsuba %s: no usable variant (%s)" % (version, e), None, version)
+    llvm = os.environ.get("DRJIT_LIBLLVM_PATH", "")
+    where = " (LLVM %s)" % (llvm or "found by Dr.Jit") if variant.startswith("llvm") else ""
+    return MitsubaStatus(True, "mitsuba %s, variant %s%s: %s%s" % (
+        version, variant, where, _rt.VARIANT_COST.get(variant, ""), note), variant, version, llvm)
 
 
 def _scene_files(directory: str):
@@ -105,13 +132,15 @@ def _signature(directory: str) -> tuple:
     return tuple(sig)
 
 
-def load_scene(directory, variant: str = "llvm_ad_rgb"):
-    """(mitsuba module, loaded scene, variant used), cached while the files are unchanged."""
+def load_scene(directory, variant: Optional[str] = None):
+    """(mitsuba module, loaded scene, variant used), cached while the files are unchanged.
+    variant None: the fastest that works here (auto_variant)."""
     directory = os.path.abspath(os.fspath(directory))
     if not os.path.isfile(os.path.join(directory, "scene.xml")):
         raise FileNotFoundError("no scene.xml in %r (export the scene first)" % directory)
     with _lock:
-        mi, used = _rt.choose_variant(variant, log=lambda m: warnings.warn(m, RuntimeWarning))
+        mi, used = _rt.choose_variant(variant or auto_variant(),
+                                      log=lambda m: warnings.warn(m, RuntimeWarning))
         key = (directory, used)
         sig = _signature(directory)
         hit = _cache.get(key)
@@ -124,7 +153,7 @@ def load_scene(directory, variant: str = "llvm_ad_rgb"):
         return mi, scene, used
 
 
-def render_reference(directory, spp: int, seed: int = 0, variant: str = "llvm_ad_rgb",
+def render_reference(directory, spp: int, seed: int = 0, variant: Optional[str] = None,
                      progress: Optional[Callable[[int, int, float], None]] = None,
                      chunk: int = 256) -> np.ndarray:
     """Render the exported scene at `spp` samples per pixel: (H, W, 3) float32 linear,
@@ -134,7 +163,7 @@ def render_reference(directory, spp: int, seed: int = 0, variant: str = "llvm_ad
         return _rt.render_chunks(mi, scene, spp, seed, chunk, progress)
 
 
-def warm_up(directory, variant: str = "llvm_ad_rgb", spp: int = 1) -> None:
+def warm_up(directory, variant: Optional[str] = None, spp: int = 1) -> None:
     """Load the scene and compile the render kernels, so later timings are warm."""
     render_reference(directory, spp, seed=0, variant=variant)
 

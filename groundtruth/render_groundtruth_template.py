@@ -3,10 +3,10 @@
 
     python render_groundtruth.py --spp 256 --seed 0 --out groundtruth.exr [--variant llvm_ad_rgb]
 
-Needs `pip install mitsuba==3.9.1` (the llvm variants also need LLVM >= 16, e.g.
-`apt-get install libllvm19`; DRJIT_LIBLLVM_PATH is set to
-/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1 when unset and that file exists). Falls back to
-the (slow) scalar_rgb variant when the requested variant cannot start.
+Needs a Python with mitsuba 3.9.1 (Blender with the Glossy Planes extension enabled has it,
+or `pip install mitsuba==3.9.1`). By default it picks the fastest variant that works here:
+cuda_ad_rgb on an NVIDIA GPU, llvm_ad_rgb where an LLVM >= 16 loads (found in the usual
+places, or named by DRJIT_LIBLLVM_PATH), scalar_rgb otherwise.
 
 Registers the glossy_planes_phong BSDF from phong_plugin.py (next to this script), loads
 scene.xml, renders in chunks of --chunk samples per pixel (a progress line per chunk on
@@ -21,37 +21,93 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-DEFAULT_LLVM = "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1"
+
+#: Where LLVM shared libraries live on the usual systems (the one place for these paths).
+#: Dr.Jit's llvm variants need LLVM 16 or newer; the newest found wins.
+LLVM_GLOBS = (
+    "/usr/lib/x86_64-linux-gnu/libLLVM*.so*", "/usr/lib/aarch64-linux-gnu/libLLVM*.so*",
+    "/usr/lib/llvm-*/lib/libLLVM*.so*", "/usr/lib64/libLLVM*.so*", "/usr/lib/libLLVM*.so*",
+    "/opt/homebrew/opt/llvm/lib/libLLVM.dylib", "/usr/local/opt/llvm/lib/libLLVM.dylib",
+    "C:/Program Files/LLVM/bin/LLVM-C.dll",
+)
+LLVM_MIN_MAJOR = 16
+#: Fastest first: a CUDA GPU, then the CPU JIT (needs LLVM), then plain C++ (no JIT).
+VARIANTS_BY_SPEED = ("cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")
+#: What each variant costs, for the report and the panel. The scalar factor was measured on
+#: this project's demo at 96x96 and 16 spp (2 CPU cores): see the README.
+VARIANT_COST = {
+    "cuda_ad_rgb": "GPU (CUDA JIT): the fastest",
+    "llvm_ad_rgb": "CPU JIT (LLVM): the baseline of the README's timings",
+    "scalar_rgb": "CPU without JIT: about 160x slower than llvm_ad_rgb (the demo, 2 CPU cores)",
+}
 
 
-def setup_llvm_path() -> None:
-    if not os.environ.get("DRJIT_LIBLLVM_PATH") and os.path.exists(DEFAULT_LLVM):
-        os.environ["DRJIT_LIBLLVM_PATH"] = DEFAULT_LLVM
+def _llvm_major(path: str) -> int:
+    import re
+    m = re.search(r"LLVM[-.]?(\d+)", os.path.basename(path)) or re.search(r"llvm-(\d+)", path)
+    return int(m.group(1)) if m else LLVM_MIN_MAJOR      # an unversioned name: let Dr.Jit judge
 
 
-def choose_variant(variant: str = "llvm_ad_rgb", log=None):
-    """Set `variant` (checking that its JIT backend really runs), else fall back to
-    scalar_rgb. Returns (mitsuba module, variant name actually set)."""
+def find_libllvm():
+    """The newest LLVM shared library (>= LLVM_MIN_MAJOR) found in LLVM_GLOBS, or None."""
+    import glob
+    found = [p for g in LLVM_GLOBS for p in glob.glob(g) if os.path.isfile(p)]
+    found = [p for p in found if _llvm_major(p) >= LLVM_MIN_MAJOR]
+    return max(found, key=_llvm_major) if found else None
+
+
+def setup_llvm_path(path=None) -> str:
+    """Point Dr.Jit at an LLVM before Mitsuba is imported: `path` when given (an add-on
+    preference), else DRJIT_LIBLLVM_PATH when set, else the newest library found. Returns
+    the path in force ('' when Dr.Jit is left to search by itself)."""
+    if path:
+        os.environ["DRJIT_LIBLLVM_PATH"] = path
+    elif not os.environ.get("DRJIT_LIBLLVM_PATH"):
+        found = find_libllvm()
+        if found:
+            os.environ["DRJIT_LIBLLVM_PATH"] = found
+    return os.environ.get("DRJIT_LIBLLVM_PATH", "")
+
+
+def _backend_present(variant: str) -> None:
+    import drjit as dr
+    backend = dr.JitBackend.CUDA if variant.startswith("cuda") else dr.JitBackend.LLVM
+    if not dr.has_backend(backend):
+        raise RuntimeError("the %s backend is not available" % backend.name)
+
+
+def _jit_works(mi) -> None:
+    """Raise unless the variant's JIT really runs (set_variant alone succeeds without it)."""
+    import drjit as dr
+    x = mi.Float([1.0, 2.0]) * 2.0
+    dr.eval(x)
+    if abs(float(x[1]) - 4.0) > 1e-6:
+        raise RuntimeError("JIT self-test failed")
+
+
+def choose_variant(variant=None, log=None):
+    """Set `variant` (None: the fastest of VARIANTS_BY_SPEED that works here), checking that
+    its JIT backend really runs, else fall back to the next. Returns (mitsuba module, variant)."""
     setup_llvm_path()
     import mitsuba as mi
+    order = list(VARIANTS_BY_SPEED) if variant is None else [variant, "scalar_rgb"]
+    order = [v for i, v in enumerate(order) if v in mi.variants() and v not in order[:i]]
     tried = []
-    for v in ([variant, "scalar_rgb"] if variant != "scalar_rgb" else ["scalar_rgb"]):
+    for v in order:
         try:
+            if not v.startswith("scalar"):
+                _backend_present(v)           # before set_variant: no module load for nothing
             mi.set_variant(v)
             if not v.startswith("scalar"):
-                import drjit as dr
-                x = mi.Float([1.0, 2.0]) * 2.0
-                dr.eval(x)
-                if abs(float(x[1]) - 4.0) > 1e-6:
-                    raise RuntimeError("JIT self-test failed")
-            if tried and log:
-                log("variant %s unavailable (%s); using %s (slow with Python plugins). "
-                    "For speed: apt-get install libllvm19 and set DRJIT_LIBLLVM_PATH."
-                    % (variant, tried[-1], v))
+                _jit_works(mi)
+            if tried and log and (variant is not None or v == "scalar_rgb"):
+                log("variant %s unavailable (%s); using %s (%s). For the CPU JIT, install "
+                    "LLVM >= %d (Debian: apt-get install libllvm19) or set its path."
+                    % (order[0], tried[-1], v, VARIANT_COST.get(v, ""), LLVM_MIN_MAJOR))
             return mi, v
         except Exception as e:  # noqa: BLE001 - any failure means: try the next one
             tried.append("%s: %s" % (type(e).__name__, e))
-    raise RuntimeError("no usable Mitsuba variant: " + "; ".join(tried))
+    raise RuntimeError("no usable Mitsuba variant: " + "; ".join(tried or ["none built in"]))
 
 
 def register_plugin(directory: str = HERE):
@@ -108,7 +164,7 @@ def main(argv=None) -> int:
     ap.add_argument("--spp", type=int, default=256, help="samples per pixel (default 256)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="groundtruth.exr", help="output image (.exr)")
-    ap.add_argument("--variant", default="llvm_ad_rgb")
+    ap.add_argument("--variant", default=None, help="default: the fastest that works here")
     ap.add_argument("--chunk", type=int, default=64, help="samples per pixel per pass")
     ap.add_argument("--scene", default=os.path.join(HERE, "scene.xml"))
     args = ap.parse_args(argv)

@@ -3,6 +3,7 @@ import bpy
 from bpy.props import IntProperty, StringProperty
 
 from . import compare_run, pipeline
+from ..preferences import llvm_path
 
 
 class GLOSSY_PLANES_OT_compare(bpy.types.Operator):
@@ -31,6 +32,7 @@ class GLOSSY_PLANES_OT_compare(bpy.types.Operator):
             paths = compare_run.compare(
                 context.scene, context.evaluated_depsgraph_get(), bpy.path.abspath(self.directory),
                 reference_spp=self.reference_spp, spp_sweep=sweep, repeats=self.repeats,
+                llvm_path=llvm_path(context),
                 progress=lambda text, f: (wm.progress_update(int(100 * f)), print(f"[compare] {text}")))
         except pipeline.RenderFailed as exc:
             self.report({"ERROR"}, f"Glossy Planes: {exc}")

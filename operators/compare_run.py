@@ -11,18 +11,28 @@ import time
 import numpy as np
 
 from ..core import comparison, image_io, presets as presets_mod
+from ..core.report import ReportIncomplete
 from ..gpu_passes import renderer
 from . import pipeline, scene_reader
 
 DEFAULT_SPP_SWEEP = (1, 2, 4, 8, 16, 32, 64, 128, 256)
 
 
-def mitsuba_or_fail():
+def preflight(llvm_path: str = ""):
+    """Everything the comparison needs, checked before its first render: Mitsuba with a
+    working variant, FLIP, the plot, the report images. Returns (reference module, status);
+    RenderFailed naming every missing piece otherwise."""
+    from ..core import dependencies
     from ..groundtruth import reference
-    ok, message = reference.mitsuba_status()
-    if not ok:
-        raise pipeline.RenderFailed(message)
-    return reference
+    reference.configure(llvm_path)
+    status = reference.mitsuba_status()
+    missing = ([] if status.ok else [status.message]) + dependencies.problems(dependencies.COMPARE)
+    if missing:
+        raise pipeline.RenderFailed(
+            "the comparison cannot run: " + "; ".join(missing) +
+            ". These modules ship in the Glossy Planes zip for this platform: reinstall it. "
+            "Rendering and export work without them.")
+    return reference, status
 
 
 def export(scene, depsgraph, directory: str, spp: int = 256):
@@ -52,9 +62,11 @@ def cached_reference(reference, scene_dir: str, cache_dir: str, spp: int, seed: 
 
 
 def compare(scene, depsgraph, directory: str, reference_spp: int = 1024,
-            spp_sweep=DEFAULT_SPP_SWEEP, preset_names=None, repeats: int = 3, progress=None):
-    """Run the whole comparison into `directory`; returns the report paths."""
-    reference = mitsuba_or_fail()
+            spp_sweep=DEFAULT_SPP_SWEEP, preset_names=None, repeats: int = 3, progress=None,
+            llvm_path: str = ""):
+    """Run the whole comparison into `directory`; returns the report paths.
+    core.report.ReportIncomplete when a late step failed after the numbers were written."""
+    reference, status = preflight(llvm_path)
     directory = os.path.abspath(directory)
     scene_dir = os.path.join(directory, "mitsuba_scene")
     say = progress or (lambda text, fraction: None)
@@ -94,10 +106,16 @@ def compare(scene, depsgraph, directory: str, reference_spp: int = 1024,
         "reference_spp": reference_spp, "reference_seconds": None if cached else round(ref_seconds, 3),
         "reference_cached": cached, "reference_noise": noise,
         "mitsuba_variant": reference.variant_used(scene_dir),
+        "mitsuba_variant_cost": status.cost,
         "presets": {n: dict(zip(("d_pix", "psi_pixels", "max_rays", "max_planes", "mode",
                                  "per_vertex", "supersample"), presets_mod.PRESETS[n])) for n in names},
         "timing": f"warm wall clock, median of {repeats} after one untimed run",
     }
-    return comparison.run(directory, ref, fast, names, mitsuba, list(spp_sweep), meta,
-                          mask=mask_holder.get("mask"), repeats=repeats,
-                          progress=lambda text, f: say(text, 0.15 + 0.85 * f))
+    try:
+        return comparison.run(directory, ref, fast, names, mitsuba, list(spp_sweep), meta,
+                              mask=mask_holder.get("mask"), repeats=repeats,
+                              progress=lambda text, f: say(text, 0.15 + 0.85 * f))
+    except ReportIncomplete as exc:
+        raise pipeline.RenderFailed(
+            f"the comparison is incomplete: {exc}. What was measured is in {exc.paths['json']} "
+            f"and {exc.paths['csv']}") from exc

@@ -147,30 +147,39 @@ def read_image(filepath: str) -> np.ndarray:
         bpy.data.images.remove(img)
 
 
-def write_image(rgba: np.ndarray, filepath: str):
-    """.exr linear float (through Blender's writer), .png display-encoded sRGB."""
-    import os
-    from ..core.image_io import write_png
-    ext = os.path.splitext(filepath)[1].lower()
-    directory = os.path.dirname(os.path.abspath(filepath))
-    os.makedirs(directory, exist_ok=True)
-    if ext == ".png":
-        write_png(filepath, rgba)
-    elif ext == ".exr":
-        h, w = rgba.shape[:2]
-        tmp = bpy.data.images.new("Glossy Planes (export)", w, h, alpha=True, float_buffer=True)
+def _save_through_blender(pixels: np.ndarray, filepath: str, file_format: str, float_buffer: bool):
+    """Save (H, W, 4) pixels, row 0 = top, with Blender's own image writer; the temporary
+    datablock is removed again. Colour space 'Non-Color' for floats: measured with Blender
+    5.0.1, Image.save() display-encodes a 'Linear Rec.709' float image into the EXR and writes
+    'Non-Color' values as they are. Byte pixels are written as given."""
+    h, w = pixels.shape[:2]
+    tmp = bpy.data.images.new("Glossy Planes (export)", w, h, alpha=True, float_buffer=float_buffer)
+    try:
+        tmp.colorspace_settings.name = "Non-Color" if float_buffer else "sRGB"
+        tmp.pixels.foreach_set(np.ascontiguousarray(pixels[::-1], np.float32).ravel())
+        tmp.filepath_raw = filepath
+        tmp.file_format = file_format
         try:
-            # Measured with Blender 5.0.1: Image.save() display-encodes a "Linear Rec.709"
-            # float image into the EXR, and writes "Non-Color" values as they are.
-            tmp.colorspace_settings.name = "Non-Color"
-            tmp.pixels.foreach_set(np.ascontiguousarray(rgba[::-1], np.float32).ravel())
-            tmp.filepath_raw = filepath
-            tmp.file_format = "OPEN_EXR"
-            try:
-                tmp.save()
-            except RuntimeError as exc:
-                raise RenderFailed(f"cannot write '{filepath}': {exc}") from exc
-        finally:
-            bpy.data.images.remove(tmp)
+            tmp.save()
+        except RuntimeError as exc:
+            raise RenderFailed(f"cannot write '{filepath}': {exc}") from exc
+    finally:
+        bpy.data.images.remove(tmp)
+
+
+def write_image(rgba: np.ndarray, filepath: str):
+    """.exr linear float, .png display-encoded 8-bit sRGB (core.image_io.to_display_uint8),
+    both through Blender's writers: no wheel is needed to save a render."""
+    import os
+    from ..core.image_io import to_display_uint8
+    ext = os.path.splitext(filepath)[1].lower()
+    os.makedirs(os.path.dirname(os.path.abspath(filepath)), exist_ok=True)
+    if ext == ".png":
+        rgba = np.asarray(rgba, np.float32)
+        if rgba.shape[2] == 3:
+            rgba = np.concatenate([rgba, np.ones(rgba.shape[:2] + (1,), np.float32)], axis=2)
+        _save_through_blender(to_display_uint8(rgba).astype(np.float32) / 255.0, filepath, "PNG", False)
+    elif ext == ".exr":
+        _save_through_blender(rgba, filepath, "OPEN_EXR", True)
     else:
         raise RenderFailed(f"unsupported output type '{ext}': use .exr or .png")

@@ -9,7 +9,9 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "tools"))
-os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
+from groundtruth.render_groundtruth_template import setup_llvm_path  # noqa: E402
+
+setup_llvm_path()          # the newest LLVM found, as the add-on does for Mitsuba
 
 
 @pytest.fixture(scope="session")

@@ -66,7 +66,7 @@ def test_mirror_card_matches_mitsuba_subprocess(addon, tmp_path):
     assert not stats["targets"][0]["skipped"] and stats["targets"][0]["planes"] == 1
     compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "gt"))
     out = tmp_path / "gt.exr"
-    env = dict(os.environ, DRJIT_LIBLLVM_PATH="/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
+    env = dict(os.environ)                     # the script finds LLVM itself
     proc = subprocess.run([sys.executable, str(tmp_path / "gt" / "render_groundtruth.py"), "--spp", "64",
                            "--out", str(out)], capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -91,7 +91,7 @@ def test_demo_flip_bound(demo, tmp_path):
     import bpy
     from glossy_planes.core import metrics
     from glossy_planes.operators import compare_run
-    reference = compare_run.mitsuba_or_fail()
+    reference = compare_run.preflight()[0]
     compare_run.export(demo, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "demo"))
     ref = reference.render_reference(str(tmp_path / "demo"), 256, seed=3)
     fast, _ = render()
@@ -126,7 +126,7 @@ def test_environment_map_agrees_with_mitsuba(addon, tmp_path):
     scene.camera.rotation_euler = (math.radians(75), 0.0, math.radians(20))   # sky and mirror
     bpy.context.view_layer.update()
     fast, _ = render()
-    reference = compare_run.mitsuba_or_fail()
+    reference = compare_run.preflight()[0]
     compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "env"))
     ref = reference.render_reference(str(tmp_path / "env"), 64, seed=1)
     diff = np.abs(fast[..., :3] - ref)

@@ -22,19 +22,17 @@ from core.scene_arrays import (ROLE_OTHER, ROLE_REFLECTOR, ROLE_TARGET,  # noqa:
 from groundtruth import mitsuba_scene as ms  # noqa: E402
 from groundtruth import reference  # noqa: E402
 
-LLVM = "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1"
 
 
 # --------------------------------------------------------------------------- helpers
 @pytest.fixture(scope="module")
 def mi():
     """Mitsuba in llvm_ad_rgb with the plugin registered (the variant reference.py uses)."""
-    if not os.environ.get("DRJIT_LIBLLVM_PATH") and os.path.exists(LLVM):
-        os.environ["DRJIT_LIBLLVM_PATH"] = LLVM
+    reference.configure()
     import mitsuba
     from groundtruth import phong_plugin
-    ok, msg = reference.mitsuba_status()
-    assert ok, msg
+    status = reference.mitsuba_status()
+    assert status.ok, status.message
     mitsuba.set_variant("llvm_ad_rgb")
     phong_plugin.register()
     phong_plugin.register()  # idempotent
@@ -607,8 +605,9 @@ def test_standalone_script_falls_back_to_scalar(tmp_path):
 
 
 def test_reference_api(mi, tmp_path):
-    ok, msg = reference.mitsuba_status()
-    assert ok and "llvm_ad_rgb" in msg
+    status = reference.mitsuba_status()
+    assert status.ok and status.variant == "llvm_ad_rgb" and "llvm_ad_rgb" in status.message
+    assert status.cost and "CPU JIT" in status.cost
     d = tmp_path / "ref"
     ms.export_scene(_small_scene(), d, spp=4)
     h1 = reference.scene_hash(d)

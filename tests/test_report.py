@@ -123,3 +123,43 @@ def test_report_with_no_positive_errors(tmp_path):
     runs = [_run("glossy_planes", "a", 0.1, 0.0, relmse=0.0)]
     paths = report.write_report(tmp_path, runs, {})
     assert os.path.getsize(paths["png"]) > 0
+
+
+# --------------------------------------------------------------------------- nothing lost
+
+def _sweep(tmp_path, mitsuba):
+    """core.comparison.run over two presets and three spp with stand-in renderers."""
+    from core import comparison
+    rng = np.random.default_rng(0)
+    ref = rng.random((24, 32, 3)).astype(np.float32)
+    fast = lambda name: (ref * (0.9 if name == "draft" else 0.97), {"total_seconds": 0.01})  # noqa: E731
+    return comparison.run(str(tmp_path), ref, fast, ["draft", "default"], mitsuba, [1, 2, 4],
+                          {"scene": "s"}, repeats=1)
+
+
+def test_failed_render_keeps_what_was_measured(tmp_path):
+    def mitsuba(spp, seed):
+        if spp == 4:
+            raise RuntimeError("JIT out of memory")
+        return np.zeros((24, 32, 3), np.float32)
+    with pytest.raises(report.ReportIncomplete, match="mitsuba spp=4.*JIT out of memory") as info:
+        _sweep(tmp_path, mitsuba)
+    data = json.loads((tmp_path / "report.json").read_text())
+    assert [r["setting"] for r in data["runs"]] == ["draft", "default", "spp=1", "spp=2"]
+    assert data["meta"]["failed_steps"] == info.value.failures
+    for name in ("error_vs_time.csv", "error_vs_time.png", "report.md", "side_by_side.png",
+                 "images/reference.png", "images/glossy_planes_default.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+
+
+def test_failed_plot_keeps_the_numbers(tmp_path, monkeypatch):
+    def broken(*a, **k):
+        raise ImportError("No module named 'matplotlib'")
+    monkeypatch.setattr(report, "plot_error_vs_time", broken)
+    with pytest.raises(report.ReportIncomplete, match="plot.*matplotlib") as info:
+        _sweep(tmp_path, lambda spp, seed: np.zeros((24, 32, 3), np.float32))
+    assert "png" not in info.value.paths and not (tmp_path / "error_vs_time.png").exists()
+    data = json.loads((tmp_path / "report.json").read_text())
+    assert len(data["runs"]) == 5 and data["meta"]["failed_steps"] == info.value.failures
+    assert len((tmp_path / "error_vs_time.csv").read_text().splitlines()) == 6
+    assert "error vs time" not in (tmp_path / "report.md").read_text()

@@ -384,10 +384,10 @@ def test_mitsuba_missing_fast_renderer_still_works(bpy_empty, tmp_path, monkeypa
     import bpy
     from glossy_planes.groundtruth import reference
     monkeypatch.setattr(reference, "mitsuba_status",
-                        lambda: (False, "Mitsuba is not importable: pip install mitsuba==3.9.1"))
+                        lambda: reference.MitsubaStatus(False, "Mitsuba is not importable: broken wheel"))
     small_demo(bpy_empty, size=32)
     img, stats, err = render_or_error()
     assert err is None
-    with pytest.raises(RuntimeError, match="pip install mitsuba"):
+    with pytest.raises(RuntimeError, match="comparison cannot run: Mitsuba is not importable: broken wheel"):
         bpy.ops.glossy_planes.compare(directory=str(tmp_path / "c"))
     assert not (tmp_path / "c").exists()

@@ -31,7 +31,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
-os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
+
 
 SLOW = 5.0          # seconds: runs longer than this are timed once, not three times
 
@@ -220,7 +220,7 @@ def worker_mitsuba(spec, result):
     from glossy_planes.core import comparison
     from glossy_planes.operators import compare_run
     scene = bench_scenes.build(spec["scene"], (spec["res"], spec["res"]))
-    ref_mod = compare_run.mitsuba_or_fail()
+    ref_mod = compare_run.preflight()[0]
     scene_dir = spec["scene_dir"]
     compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), scene_dir)
     result["baseline_rss_mb"] = round(peak_rss_mb(), 1)

@@ -5,6 +5,7 @@ import json
 import bpy
 
 from ..core.stats import summary_lines
+from ..preferences import draw_mitsuba_status
 
 
 def draw_quality(layout, settings):
@@ -66,6 +67,7 @@ class VIEW3D_PT_glossy_planes(bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("glossy_planes.export_mitsuba", icon="EXPORT")
         row.operator("glossy_planes.compare", icon="GRAPH")
+        draw_mitsuba_status(layout.box())
 
 
 class VIEW3D_PT_glossy_planes_stats(bpy.types.Panel):
