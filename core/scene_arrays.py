@@ -12,6 +12,8 @@ from typing import List, Optional
 
 import numpy as np
 
+from .envmap import envmap_uv
+
 ROLE_REFLECTOR = "REFLECTOR"
 ROLE_TARGET = "TARGET"
 ROLE_OTHER = "NONE"
@@ -66,8 +68,8 @@ class CameraArrays:
 
 @dataclass
 class WorldArrays:
-    """Constant colour, or an equirectangular map in Blender's convention: direction d maps to
-    u = atan2(d.y, -d.x) / (2 pi) + 0.5, v = atan2(d.z, hypot(d.x, d.y)) / pi + 0.5,
+    """Constant colour, or an equirectangular map in Blender's convention (core/envmap.py:
+    u = -atan2(d.y, d.x) / (2 pi) + 0.5, v = atan2(d.z, hypot(d.x, d.y)) / pi + 0.5),
     with v = 0 on row 0 (the bottom row, as Blender stores pixels)."""
     color: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
     envmap: Optional[np.ndarray] = None      # (H, W, 3) float32 linear RGB, row 0 = bottom
@@ -98,10 +100,8 @@ class SceneArrays:
 
 
 def envmap_lookup_direction(d: np.ndarray):
-    """(…,3) unit directions → (u, v) in [0,1] under WorldArrays' convention."""
-    u = np.arctan2(d[..., 1], -d[..., 0]) / (2 * np.pi) + 0.5
-    v = np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1])) / np.pi + 0.5
-    return u, v
+    """(…,3) unit directions → (u, v) in [0,1] under WorldArrays' convention (core/envmap.py)."""
+    return envmap_uv(d)
 
 
 def phong_exponent_from_roughness(roughness: float) -> float:

@@ -63,6 +63,23 @@ def _image_texture(img: np.ndarray):
     return gpu.types.GPUTexture((w, h), format="RGBA32F", data=_float_buffer(rgba))
 
 
+def wrapped_texture(img: np.ndarray, rows: bool = True):
+    """The image with its last column copied before the first and its first after the last
+    (and likewise its rows, with `rows`): the GPU's bilinear filter clamps at a texture's
+    edges, and this border makes it wrap instead, as Blender's REPEAT extension and an
+    equirectangular map's seam u = 0 ≡ 1 do. The shaders read inside the border."""
+    img = np.asarray(img, np.float32)
+    img = np.concatenate([img[:, -1:], img, img[:, :1]], axis=1)
+    if rows:
+        img = np.concatenate([img[-1:], img, img[:1]], axis=0)
+    return _image_texture(img)
+
+
+def envmap_texture(env: np.ndarray):
+    """Wraps in u only: v clamps at the poles (shaders.WORLD)."""
+    return wrapped_texture(env, rows=False)
+
+
 def read_rgba(fb, width: int, height: int) -> np.ndarray:
     """Framebuffer → (H, W, 4) float32 with row 0 = top."""
     buf = fb.read_color(0, 0, width, height, 4, 0, "FLOAT")
@@ -131,7 +148,7 @@ class GpuScene:
                 "pos": pos, "col": np.nan_to_num(mesh.colors.astype(np.float32)),
                 "uv": uv.astype(np.float32)}))
             if mesh.texture is not None:
-                self.images[mesh.name] = scope.keep(_image_texture(mesh.texture))
+                self.images[mesh.name] = scope.keep(wrapped_texture(mesh.texture))
         self.white = scope.keep(_image_texture(np.ones((1, 1, 4), np.float32)))
 
     def draw_appearance(self, name, view_proj):
@@ -209,8 +226,8 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
         layers_tex = scope.keep(_data_texture(layer_rows))
         targets_tex = scope.keep(_data_texture(target_rows))
         world = scene.world
-        env_tex = scope.keep(_image_texture(world.envmap) if world.envmap is not None
-                             else _image_texture(np.zeros((1, 1, 3), np.float32)))
+        env_tex = scope.keep(envmap_texture(world.envmap if world.envmap is not None
+                                            else np.zeros((1, 1, 3), np.float32)))
         world_color = (*[float(c) * world.strength for c in world.color], float(world.strength))
         common_f = {"view_proj": view_proj, "eye": eye, "world_color": world_color,
                     "layer_size": float(layer_size)}

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import gpu
 
+from ..core.envmap import GLSL_ENVMAP_UV
+
 MAX_TARGETS = 8
 # Fraction of a ray's cone (spacing δ times distance) that picks its mip level. Measured on the
 # demo scene against the Mitsuba reference (512², 16 and 64 rays): 1.0 and 0.5 blur more
@@ -36,15 +38,18 @@ void lobe_frame(vec3 n, out vec3 t, out vec3 b)
 }
 """
 
-WORLD = """
+WORLD = GLSL_ENVMAP_UV + """
 vec3 world_radiance(vec3 d)
 {
   if (use_envmap == 0) {
     return world_color.rgb;
   }
-  float u = atan(d.y, -d.x) / (2.0 * PI) + 0.5;
-  float v = atan(d.z, length(d.xy)) / PI + 0.5;
-  return textureLod(envmap, vec2(fract(u), v), 0.0).rgb * world_color.a;
+  /* The map is uploaded with one wrapped column on each side (renderer.envmap_texture),
+   * so the sampler's bilinear filter wraps across the seam u = 0 ≡ 1 as Blender's does. */
+  vec2 uv = envmap_uv(d);
+  float w = float(textureSize(envmap, 0).x);
+  float x = (fract(uv.x) * (w - 2.0) + 1.0) / w;
+  return textureLod(envmap, vec2(x, uv.y), 0.0).rgb * world_color.a;
 }
 """
 
@@ -348,7 +353,11 @@ void main()
 {
   vec3 c = v_color;
   if (use_image != 0) {
-    c *= texture(image, fract(v_uv)).rgb; /* repeat, as the Mitsuba export's bitmap does */
+    /* Repeat, as Blender's Image Texture (REPEAT) and the Mitsuba export's bitmap do, the
+     * bilinear filter included: the texture has a one-texel wrapped border
+     * (renderer.wrapped_texture), and the lookup stays inside it. */
+    vec2 size = vec2(textureSize(image, 0));
+    c *= textureLod(image, (fract(v_uv) * (size - 2.0) + 1.0) / size, 0.0).rgb;
   }
   fragColor = vec4(c, 1.0);
 }

@@ -25,8 +25,8 @@ Conventions
   emitter sampling. If no emitter is left with a positive weight, a zero-intensity point
   emitter is added (Mitsuba refuses an all-zero emitter distribution).
 - World: `constant` emitter (color * strength), or `envmap` with a to_world that makes a
-  world direction d fetch the same texel as WorldArrays' Blender convention; nothing when
-  the world is black.
+  world direction d fetch the same texel as core/envmap.py's Blender convention (derived
+  from it, see envmap_to_world); nothing when the world is black.
 - Images in numpy are (H, W, 3) float32 linear, row 0 = top. MeshArrays.texture and
   WorldArrays.envmap are row 0 = bottom (Blender); PFM is stored bottom row first too, so
   they are written as they are.
@@ -44,9 +44,11 @@ from xml.sax.saxutils import escape as _xml_escape
 import numpy as np
 
 try:  # inside the installed extension package
+    from ..core.envmap import envmap_uv
     from ..core.scene_arrays import (ROLE_REFLECTOR, CameraArrays, MeshArrays, SceneArrays,
                                      WorldArrays)
 except (ImportError, ValueError):  # repository root on sys.path (tests, tools)
+    from core.envmap import envmap_uv
     from core.scene_arrays import (ROLE_REFLECTOR, CameraArrays, MeshArrays, SceneArrays,
                                    WorldArrays)
 
@@ -56,15 +58,25 @@ SCRIPT_SOURCE = os.path.join(HERE, "render_groundtruth_template.py")
 PLUGIN_NAME = "glossy_planes_phong"
 MAX_DEPTH = 2
 
-# World direction d -> Mitsuba envmap local direction l = M d, with
-#   l.x = -d.y, l.y = d.z, l.z = -d.x.
-# Mitsuba's envmap looks up u = atan2(l.x, -l.z) / 2pi (mod 1), v = acos(l.y) / pi with v = 0
-# the top row; this gives u = atan2(-d.y, d.x) / 2pi = atan2(d.y, -d.x) / 2pi + 0.5 (mod 1)
-# and v = 1 - (atan2(d.z, hypot(d.x, d.y)) / pi + 0.5) measured from the top, i.e. exactly
-# WorldArrays' (u, v) with v = 0 on the bottom row. to_world = M^T (a rotation, det = +1).
-ENVMAP_TO_WORLD = np.array([[0.0, 0.0, -1.0],
-                            [-1.0, 0.0, 0.0],
-                            [0.0, 1.0, 0.0]])
+def _mitsuba_envmap_local(u, v_blender):
+    """Mitsuba 3's envmap frame: it looks up local direction l at u = atan2(l.x, -l.z) / 2pi
+    (mod 1), v = acos(l.y) / pi with v = 0 its top row, i.e. Blender's v = 1 (the PFM is
+    written bottom row first, as Blender stores pixels). The inverse of that lookup."""
+    theta = np.pi * (1.0 - np.asarray(v_blender, dtype=np.float64))
+    phi = 2.0 * np.pi * np.asarray(u, dtype=np.float64)
+    return np.stack([np.sin(phi) * np.sin(theta), np.cos(theta), -np.cos(phi) * np.sin(theta)], axis=-1)
+
+
+def envmap_to_world() -> np.ndarray:
+    """3x3 to_world of the exported envmap, derived from core/envmap.py's envmap_uv (the
+    project's one convention): world axis e_i must fetch the texel envmap_uv(e_i), so column i
+    of the world -> local rotation M is Mitsuba's local direction for that (u, v); to_world
+    = M^T. For Blender's convention this is l = (d.y, d.z, d.x)."""
+    m = np.stack([_mitsuba_envmap_local(*envmap_uv(e)) for e in np.eye(3)], axis=1)
+    if not (np.allclose(m @ m.T, np.eye(3), atol=1e-9) and np.isclose(np.linalg.det(m), 1.0)):
+        raise ValueError("core/envmap.py's convention is not a rotation of Mitsuba's envmap frame")
+    return np.round(m.T, 12) + 0.0       # exact zeros and ones in the XML
+
 
 # Above this height the envmap is written as it is (see envmap_for_mitsuba).
 ENVMAP_EXACT_MAX_HEIGHT = 1024
@@ -377,7 +389,7 @@ def _world_xml(world: WorldArrays, envmap: Optional[str]) -> str:
         return "    <!-- world is black: no environment emitter -->"
     if envmap is not None and world.envmap is not None:
         m = np.eye(4)
-        m[:3, :3] = ENVMAP_TO_WORLD
+        m[:3, :3] = envmap_to_world()
         return "\n".join([
             '    <emitter type="envmap" id="world">',
             '        <string name="filename" value="%s"/>' % xml_escape(envmap),

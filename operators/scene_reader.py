@@ -51,7 +51,9 @@ def _linked_image(socket):
 
 
 def material_appearance(mat):
-    """(rgb constant, image or None) of DESIGN.md's radiance model for one material."""
+    """(rgb, image or None) of DESIGN.md's radiance model for one material: rgb is the
+    constant colour, or with an image the factor it is multiplied by (an Emission's strength;
+    a linked socket's own default colour is unused, as in Blender)."""
     if mat is None:
         return np.ones(3, np.float32), None
     if mat.node_tree is not None and getattr(mat, "use_nodes", True):
@@ -59,12 +61,16 @@ def material_appearance(mat):
         for node in nodes:
             if node.type == "BSDF_PRINCIPLED":
                 sock = node.inputs["Base Color"]
-                return np.array(sock.default_value[:3], np.float32), _linked_image(sock)
+                image = _linked_image(sock)
+                rgb = np.ones(3) if image is not None else np.array(sock.default_value[:3])
+                return rgb.astype(np.float32), image
         for node in nodes:
             if node.type == "EMISSION":
                 sock = node.inputs["Color"]
                 strength = node.inputs["Strength"].default_value
-                return np.array(sock.default_value[:3], np.float32) * strength, _linked_image(sock)
+                image = _linked_image(sock)
+                rgb = np.ones(3) if image is not None else np.array(sock.default_value[:3])
+                return (rgb * strength).astype(np.float32), image
     return np.array(mat.diffuse_color[:3], np.float32), None
 
 
@@ -101,7 +107,9 @@ def lambert_term(positions, normals, lights) -> np.ndarray:
     return total
 
 
-def mesh_arrays(ob_eval, matrix_world, role: str, lights=None) -> MeshArrays:
+def mesh_arrays(ob_eval, matrix_world, role: str, lights=None) -> List[MeshArrays]:
+    """The object's triangles in world space, as one MeshArrays per image its material
+    slots use (plus one for the slots without an image); a reflector is always one."""
     me = ob_eval.to_mesh()
     try:
         me.calc_loop_triangles()
@@ -109,7 +117,7 @@ def mesh_arrays(ob_eval, matrix_world, role: str, lights=None) -> MeshArrays:
         name = ob_eval.name
         if nt == 0:
             z = np.zeros((0, 3))
-            return MeshArrays(name, role, z, z.astype(np.float32), z.astype(np.float32))
+            return [MeshArrays(name, role, z, z.astype(np.float32), z.astype(np.float32))]
         tri_verts = np.empty(nt * 3, np.int32)
         me.loop_triangles.foreach_get("vertices", tri_verts)
         tri_loops = np.empty(nt * 3, np.int32)
@@ -146,30 +154,49 @@ def mesh_arrays(ob_eval, matrix_world, role: str, lights=None) -> MeshArrays:
         pos, nrm = pos[order], nrm[order]
         if uvs is not None:
             uvs = uvs[order]
-        colors = np.ones((nt * 3, 3), np.float32)
-        texture = None
-        tint = np.ones(3, np.float32)
+        shine = float(ob_eval.original.glossy_planes.shine)
         mats = [slot.material for slot in ob_eval.material_slots] or [None]
         looks = [material_appearance(mt) for mt in mats]
-        per_tri = np.array([looks[min(i, len(looks) - 1)][0] for i in range(len(looks))], np.float32)
-        tri_color = per_tri[np.clip(mat_index, 0, len(looks) - 1)]
-        image = next((img for _, img in looks if img is not None), None)
-        if image is not None and uvs is not None:
-            texture = _image_pixels(image)
-        if texture is None:
-            colors = np.repeat(tri_color, 3, axis=0)
+        slot = np.clip(mat_index, 0, len(looks) - 1)
+        tri_color = np.array([rgb for rgb, _ in looks], np.float32)[slot]
         if role == ROLE_REFLECTOR:
-            tint = looks[0][0]
-            colors = np.repeat(tri_color, 3, axis=0)
-            texture = None
-        elif lights and texture is None:
-            # Mitsuba's area emitter takes one texture: an image and a per-vertex Lambert
-            # factor cannot be multiplied there, so textured meshes keep the image alone.
-            colors = colors * lambert_term(pos, nrm, lights)
-        return MeshArrays(name, role, pos, nrm.astype(np.float32), colors.astype(np.float32),
-                          uvs=uvs if texture is not None else None, texture=texture,
-                          texture_name=image.name if texture is not None else "",
-                          tint=tint, shine=float(ob_eval.original.glossy_planes.shine))
+            return [MeshArrays(name, role, pos, nrm.astype(np.float32),
+                               np.repeat(tri_color, 3, axis=0), tint=looks[0][0], shine=shine)]
+        # One part per image (and one for the slots without): a material per slot, each
+        # with its own image. The Mitsuba export takes one texture per shape, so splitting
+        # here serves both renderers.
+        keys = [(img.name, tuple(np.round(rgb, 6))) if img is not None and uvs is not None else None
+                for rgb, img in looks]
+        parts = []
+        pixels = {}
+        for key in dict.fromkeys(keys[i] for i in np.unique(slot)):
+            tris = np.flatnonzero(np.array([keys[i] == key for i in slot]))
+            corners = (tris[:, None] * 3 + np.arange(3)).ravel()
+            p, n = pos[corners], nrm[corners]
+            if key is None:
+                texture = None
+                colors = np.repeat(tri_color[tris], 3, axis=0)
+                if lights:
+                    # Mitsuba's area emitter takes one texture: an image and a per-vertex
+                    # Lambert factor cannot be multiplied there, so textured parts keep the
+                    # image alone.
+                    colors = colors * lambert_term(p, n, lights)
+            else:
+                rgb, image = looks[keys.index(key)]
+                if image.name not in pixels:
+                    pixels[image.name] = _image_pixels(image)
+                texture = pixels[image.name]
+                if texture is not None:
+                    # the linked colour's multiplier (an Emission's strength) goes into the
+                    # image, which both renderers read alone
+                    texture = texture.copy()
+                    texture[..., :3] *= rgb
+                colors = np.ones((len(corners), 3), np.float32)
+            parts.append(MeshArrays(name, role, p, n.astype(np.float32), colors.astype(np.float32),
+                                    uvs=uvs[corners] if texture is not None else None, texture=texture,
+                                    texture_name=image.name if texture is not None else "",
+                                    shine=shine))
+        return parts
     finally:
         ob_eval.to_mesh_clear()
 
@@ -262,9 +289,9 @@ def read_scene(scene, depsgraph) -> SceneArrays:
         role = {"REFLECTOR": ROLE_REFLECTOR, "TARGET": ROLE_TARGET}.get(role, ROLE_OTHER)
         name = orig.name if not inst.is_instance else f"{orig.name}.{len(seen)}"
         seen.add(name)
-        mesh = mesh_arrays(ob, inst.matrix_world.copy(), role, lights)
-        mesh.name = name
-        meshes.append(mesh)
+        for k, mesh in enumerate(mesh_arrays(ob, inst.matrix_world.copy(), role, lights)):
+            mesh.name = name if k == 0 else f"{name}/{mesh.texture_name or 'untextured'}"
+            meshes.append(mesh)
     if not any(m.role == ROLE_REFLECTOR for m in meshes):
         raise SceneError("no visible reflector: set an object's Glossy Planes role to Reflector")
     if not any(m.role == ROLE_TARGET for m in meshes):

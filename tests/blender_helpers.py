@@ -43,3 +43,30 @@ def edge_width(profile):
         return float("inf")
     n = (p - lo) / (hi - lo)
     return float(np.count_nonzero((n > 0.1) & (n < 0.9)))
+
+
+def render_masked(scene=None, no_reflection=False, mode=None):
+    """(rgb (H, W, 3), reflector mask (H, W) bool) through the pipeline, as the operator
+    renders (viewport depsgraph, the scene's settings). With `no_reflection` every target is
+    drawn but reflected by nothing: the error such a render has on the mask is the yardstick
+    that reflection bounds are set against."""
+    import bpy
+    import glossy_planes.operators.pipeline as pipeline
+    from glossy_planes.core.scene_arrays import ROLE_OTHER, ROLE_TARGET
+    from glossy_planes.operators import scene_reader
+    scene = scene or bpy.context.scene
+    pipeline.ensure_gpu_context(scene)
+    arrays = scene_reader.read_scene(scene, bpy.context.evaluated_depsgraph_get())
+    if no_reflection:
+        for m in arrays.meshes:
+            if m.role == ROLE_TARGET:
+                m.role = ROLE_OTHER
+    s = scene.glossy_planes
+    rgba, _, mask = pipeline.render_arrays(arrays, pipeline.settings_for(scene), mode or s.mode,
+                                           supersample=s.supersample, want_mask=True)
+    return rgba[..., :3].copy(), mask
+
+
+def masked_error(a, b, mask):
+    """Mean absolute difference (all channels) over the mask's pixels."""
+    return float(np.abs(np.asarray(a, float) - np.asarray(b, float))[mask].mean())

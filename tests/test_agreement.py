@@ -31,17 +31,45 @@ def _quad(bpy, name, corners, rgb, role):
     return ob
 
 
-def mirror_wall_scene(bpy, size=64):
-    """Camera on the y axis looking at a mirror wall at y = 4; a flat coloured card behind the
-    camera at y = -1 faces the wall, parallel to it, so every sample plane is parallel to
-    the card and the reflection is an exact mirror image."""
+def card_pattern(w=4, h=3):
+    """An asymmetric image, row 0 = top, of few large texels with strong contrast (bilinear
+    magnification turns them into steep ramps): a checker in red, green ramps left to
+    right, blue top to bottom. A flip, a mirror or a one-pixel shift changes it everywhere."""
+    yy, xx = np.mgrid[0:h, 0:w]
+    px = np.ones((h, w, 4), np.float32)
+    px[..., 0] = np.where((xx + yy) % 2 == 0, 0.95, 0.05)
+    px[..., 1] = 0.05 + 0.9 * xx / (w - 1)
+    px[..., 2] = 0.95 - 0.9 * yy / (h - 1)
+    return px
+
+
+def mirror_wall_scene(bpy, size=64, textured=False):
+    """Camera on the y axis looking at a mirror wall at y = 4; a flat card behind the camera
+    at y = -1 faces the wall, parallel to it, so every sample plane is parallel to the card
+    and the reflection is an exact mirror image. With `textured` the card is 4.8 × 3.6 m and
+    shows card_pattern through its UVs (float image)."""
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     s = 3.0
     wall = _quad(bpy, "Mirror", [(-s, 4, -s), (s, 4, -s), (s, 4, s), (-s, 4, s)], (1, 1, 1), "REFLECTOR")
     wall.glossy_planes.shine = 1e6
-    card = _quad(bpy, "Card", [(-0.6, -1, -0.4), (-0.6, -1, 0.5), (0.6, -1, 0.5), (0.6, -1, -0.4)],
+    w, h = (2.4, 1.8) if textured else (0.6, 0.45)
+    lo = -0.4 if not textured else -h
+    card = _quad(bpy, "Card", [(-w, -1, lo), (-w, -1, lo + 2 * h), (w, -1, lo + 2 * h), (w, -1, lo)],
                  (0.9, 0.4, 0.1), "TARGET")
+    if textured:
+        me = card.data
+        # seen from the wall (looking along -y), +x is the card's left: u runs along -x
+        uv = me.uv_layers.new(name="UVMap")
+        uv.data.foreach_set("uv", np.array([(1, 0), (1, 1), (0, 1), (0, 0)], np.float32).ravel())
+        pat = card_pattern()
+        img = bpy.data.images.new("CardImage", pat.shape[1], pat.shape[0], float_buffer=True)
+        img.pixels.foreach_set(np.ascontiguousarray(pat[::-1]).ravel())
+        mat = me.materials[0]
+        tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+        tex.image = img
+        bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+        mat.node_tree.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
     cam_data = bpy.data.cameras.new("Cam")
     cam_data.lens = 35
     cam = bpy.data.objects.new("Cam", cam_data)
@@ -60,10 +88,14 @@ def mirror_wall_scene(bpy, size=64):
 
 def test_mirror_card_matches_mitsuba_subprocess(addon, tmp_path):
     import bpy
+    from blender_helpers import masked_error, render_masked
     from glossy_planes.operators import compare_run
-    scene, _, _ = mirror_wall_scene(bpy)
+    scene, _, _ = mirror_wall_scene(bpy, textured=True)
     fast, stats = render()
     assert not stats["targets"][0]["skipped"] and stats["targets"][0]["planes"] == 1
+    _, mask = render_masked()
+    no_reflection, _ = render_masked(no_reflection=True)
+    assert mask.all()                                   # the wall fills the frame
     compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "gt"))
     out = tmp_path / "gt.exr"
     env = dict(os.environ, DRJIT_LIBLLVM_PATH="/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
@@ -73,17 +105,38 @@ def test_mirror_card_matches_mitsuba_subprocess(addon, tmp_path):
     assert "spp 64/64" in proc.stderr                # the progress line
     gt = _exr(out)
     assert gt.shape == fast[..., :3].shape
-    diff = np.abs(gt - fast[..., :3])
-    # Threshold: the mirror image of a flat card parallel to its single sample plane is exact
-    # up to rasterisation; Mitsuba's box filter antialiases the card's edges, so differences
-    # are left to edge pixels. Measured here: mean 0.0005, 0.7% of pixels above 0.02 (the
-    # card's outline is ~2.5% of the 64×64 pixels); bounds: mean 0.003, 3% of pixels.
-    assert diff.mean() < 0.003, diff.mean()
-    assert np.mean(diff.max(axis=2) > 0.02) < 0.03
-    # the card's colour (× the white tint) at the image centre in both
+    fast = fast[..., :3]
+    # The yardstick: the same frame without the card's reflection (measured 0.067; the card
+    # covers about a fifth of the frame).
+    yardstick = masked_error(no_reflection, gt, mask)
+    assert yardstick > 0.05, yardstick
+    # The mirror image of a flat card parallel to its single sample plane is exact up to
+    # rasterisation and texture filtering (both bilinear; ours filters the image once more
+    # into the sample texture); Mitsuba's box filter antialiases the card's edges.
+    # Measured: mean 0.0036, 4.0 % of pixels above 0.05. Bounds: mean 0.01, under a quarter
+    # of the yardstick; share 8 %. Negative controls: the render shifted by one pixel
+    # (measured mean 0.012-0.013, share 16-22 %), and the card's image upside down.
+    bound = min(0.01, 0.25 * yardstick)
+
+    def passes(img):
+        d = np.abs(img - gt)[mask]
+        return d.mean() < bound and np.mean(d.max(axis=-1) > 0.05) < 0.08
+
+    assert passes(fast), (masked_error(fast, gt, mask), np.mean(np.abs(fast - gt).max(axis=-1) > 0.05))
+    for axis in (0, 1):
+        assert not passes(np.roll(fast, 1, axis=axis)), ("a one-pixel shift passes", axis)
+    img = bpy.data.images["CardImage"]
+    pat = card_pattern()
+    img.pixels.foreach_set(np.ascontiguousarray(pat).ravel())          # upside down
+    img.update()
+    flipped, _ = render_masked()
+    assert not passes(flipped), "the card upside down passes"
+    # the card's colours at the image centre in both: the image's centre, between four
+    # texels of the checker and halfway along both ramps
     c = gt.shape[0] // 2
-    assert gt[c, c] == pytest.approx([0.9, 0.4, 0.1], abs=0.03)
-    assert fast[c, c, :3] == pytest.approx([0.9, 0.4, 0.1], abs=0.01)
+    want = [0.5, 0.5, 0.5]
+    assert gt[c - 1:c + 1, c - 1:c + 1].mean(axis=(0, 1)) == pytest.approx(want, abs=0.05)
+    assert fast[c - 1:c + 1, c - 1:c + 1].mean(axis=(0, 1)) == pytest.approx(want, abs=0.05)
 
 
 def test_demo_flip_bound(demo, tmp_path):

@@ -16,6 +16,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from core.envmap import envmap_direction  # noqa: E402
 from core.scene_arrays import (ROLE_OTHER, ROLE_REFLECTOR, ROLE_TARGET,  # noqa: E402
                                CameraArrays, MeshArrays, SceneArrays, WorldArrays,
                                envmap_lookup_direction)
@@ -325,8 +326,7 @@ def test_envmap_render_direction(mi, tmp_path):
     rows, cols = slice(19, 21), slice(40, 42)       # row 0 = bottom (Blender)
     env[rows, cols] = 50.0
     u, v = 41.0 / w, 20.0 / h                       # centre of the block (texel corners)
-    az, el = (u - 0.5) * 2 * np.pi, (v - 0.5) * np.pi
-    d = np.array([-math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    d = envmap_direction(u, v)
     assert np.allclose(envmap_lookup_direction(d[None]), ([u], [v]))
     look = d + np.array([0.08, -0.05, 0.06])        # not dead centre
     cam = CameraArrays(eye=np.zeros(3), rotation=look_at(np.zeros(3), look),

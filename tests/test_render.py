@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from blender_helpers import edge_width, image_rgba, mirror_pixel, render
+from blender_helpers import edge_width, image_rgba, masked_error, mirror_pixel, render, render_masked
 
 
 def _separate_targets(bpy):
@@ -76,13 +76,18 @@ def test_fused_and_multipass_agree(demo):
 def test_per_vertex_mode_close_to_per_fragment(demo):
     settings = demo.glossy_planes
     settings.mode = "MULTIPASS"
-    frag, _ = render()
+    frag, mask = render_masked()
+    no_reflection, _ = render_masked(no_reflection=True)
     settings.per_vertex = True
-    vert, _ = render()
-    diff = np.abs(frag[..., :3] - vert[..., :3])
-    # interpolated coordinates on a 48×48 floor grid: same picture, softer details
-    assert diff.mean() < 0.02
+    vert, _ = render_masked()
     assert np.all(np.isfinite(vert))
+    # On the reflector's pixels (53 % of the frame), against the per-fragment render.
+    # Measured: per-vertex 0.0013, a render without reflections 0.035. Bound: 0.006 and a
+    # quarter of the no-reflection error, so losing the reflections fails by a factor 4.
+    yardstick = masked_error(no_reflection, frag, mask)
+    err = masked_error(vert, frag, mask)
+    assert yardstick > 0.02, yardstick
+    assert err < min(0.006, 0.25 * yardstick), (err, yardstick)
 
 
 def test_render_engine_matches_operator(demo, tmp_path):
@@ -127,16 +132,67 @@ def test_writes_png_and_exr(demo, tmp_path):
 
 
 def test_sample_textures_reused_while_unchanged(demo):
-    import bpy
     first, s1 = render()
     again, s2 = render()
     assert s2["sample_texture_layers"] == s1["sample_texture_layers"]
     assert s2["sample_textures_reused"] is True
     assert np.abs(first - again).max() < 1e-6
-    bpy.data.objects["RedBox"].location.x += 0.3        # the target moved: new textures
-    moved, s3 = render()
-    assert s3["sample_textures_reused"] is False
-    assert np.abs(moved - again).max() > 0.05
+
+
+def _change_target(bpy):
+    bpy.data.objects["RedBox"].location.x += 0.3
+
+
+def _change_reflector(bpy):
+    floor = bpy.data.objects["Floor"]
+    floor.location.z += 0.05
+    floor.rotation_euler.x += 0.03
+
+
+def _change_camera(bpy):
+    bpy.context.scene.camera.location.x += 0.2
+
+
+def _change_material(bpy):
+    mat = bpy.data.objects["RedBox"].material_slots[0].material
+    bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    bsdf.inputs["Base Color"].default_value = (0.1, 0.85, 0.1, 1.0)
+
+
+def _change_image(bpy):
+    img = bpy.data.images["Checker"]
+    px = np.empty(len(img.pixels), np.float32)
+    img.pixels.foreach_get(px)
+    px = px.reshape(8, 8, 4)
+    px[:, :, :3] = px[:, ::-1, :3] * [0.5, 1.0, 2.0]      # swapped halves, other colours
+    img.pixels.foreach_set(px.ravel())
+    img.update()
+
+
+@pytest.mark.parametrize("change", [_change_target, _change_reflector, _change_camera,
+                                    _change_material, _change_image],
+                         ids=["target", "reflector", "camera", "material", "image pixels"])
+def test_texture_reuse_matches_a_fresh_render(demo, change):
+    """After each kind of change, the render that may reuse the cached sample textures must
+    equal a render made after the caches are freed, and the change must show."""
+    import bpy
+    from glossy_planes.gpu_passes import renderer
+    red = bpy.data.objects["RedBox"]
+    red.data.materials.clear()
+    red.data.materials.append(_textured_material(bpy, "Checker", (0.0, 0.8, 0.0), (0.8, 0.8, 0.0)))
+    if change is _change_material:
+        red.data.materials.clear()
+        red.data.materials.append(bpy.data.materials["RedBox"])
+    bpy.data.objects["Floor"].glossy_planes.shine = 5000.0
+    before, mask = render_masked()
+    change(bpy)
+    bpy.context.view_layer.update()
+    cached, _ = render_masked()
+    renderer.free_caches()
+    fresh, _ = render_masked()
+    assert np.abs(cached - fresh).max() < 1e-5, np.abs(cached - fresh).max()
+    # the change reaches the reflection (the reflector's pixels before the change)
+    assert np.abs(fresh - before)[mask].max() > 0.1
 
 
 def test_negative_scale_keeps_front_faces(demo):

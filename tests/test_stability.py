@@ -11,7 +11,7 @@ import stat
 import numpy as np
 import pytest
 
-from blender_helpers import image_rgba, mirror_pixel, render
+from blender_helpers import image_rgba, mirror_pixel, render, render_masked
 
 
 def render_or_error(**kw):
@@ -44,7 +44,19 @@ def test_lobe_extremes(bpy_empty, shine):
     rays = stats["reflectors"][0]["rays"]
     if shine >= 1e5:
         assert rays == 1                 # narrower than one ray spacing: the mirror ray alone
-    assert img[..., :3].max() > 0.0
+    # The targets are really reflected: on the reflector's pixels the render has more red
+    # than one where nothing is reflected (measured 0.024 at shine 1 to 0.051 at shine
+    # ≥ 1e3), and from shine 5 on the red box's mirror image is red (measured red 0.40 at
+    # shine 5, 0.76 from 1e3 on; the world is 0.05).
+    rgb, mask = render_masked()
+    no_reflection, _ = render_masked(no_reflection=True)
+    assert np.abs(rgb - img[..., :3]).max() < 1e-5     # the same render as the operator's
+    excess = (rgb - no_reflection)[mask].mean(axis=0)
+    assert excess[0] > 0.01, excess
+    if shine >= 5.0:
+        x, y = mirror_pixel(bpy_empty.context.scene, bpy_empty.data.objects["RedBox"].location)
+        px = rgb[int(y), int(x)]
+        assert px[0] > 0.3 and px[0] > 2.5 * px[1:].max(), px
 
 
 @pytest.mark.parametrize("phi", [0.0, math.radians(179.0)])

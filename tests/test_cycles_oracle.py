@@ -1,0 +1,371 @@
+"""Cycles as an independent oracle: the same .blend rendered by Cycles (CPU, a few samples,
+64×48) and by Glossy Planes must agree, on scenes where Cycles computes DESIGN.md's
+radiance model exactly (tests/oracle_helpers.py: Emission targets, a white roughness-0
+metallic mirror, no lights). Both of our renderers read the scene through one reader, so
+this is the only place where a shared misreading of Blender (camera, transforms, images,
+visibility, material slots, the environment's orientation) can show.
+
+Bounds. Interiors of flat emitters agree to float precision (measured < 1e-3). What differs
+is the sampling of edges: Cycles averages 64 jittered samples per pixel (box filter), we
+average 4×4 regular ones for the direct view and take one per pixel for reflections, so a
+silhouette pixel may differ by a good part of the contrast across it. Every comparison
+therefore bounds (a) the mean absolute difference and (b) the share of pixels whose largest
+channel difference is above 0.2, with the value measured here and the bound in each test.
+Each test also runs the same comparison on broken variants of our side (negative controls):
+the bounds must be tight enough to catch them.
+"""
+import math
+
+import numpy as np
+import pytest
+
+import oracle_helpers as oh
+from oracle_helpers import Agreement
+
+
+@pytest.fixture
+def empty(bpy_empty):
+    return bpy_empty
+
+
+def assert_agree(ours, ref, mean, frac, mask=None, what=""):
+    a = Agreement(ours, ref, mask)
+    print(f"agree  {what}: {a}")           # the measured values, with pytest -s
+    assert a.within(mean, frac), f"{what}: {a}, bounds mean {mean}, share {frac}"
+    return a
+
+
+def assert_caught(ours, ref, mean, frac, mask=None, what=""):
+    a = Agreement(ours, ref, mask)
+    print(f"caught {what}: {a}")
+    assert not a.within(mean, frac), f"negative control '{what}' passed the check: {a}"
+    return a
+
+
+# --------------------------------------------------------------------- camera, targets
+def cubes_scene(size=(64, 48), fit="AUTO"):
+    """Two emissive boxes floating over a mirror floor, the red one in front of the blue
+    one in the reflection (their depth order matters there)."""
+    oh.floor_mirror()
+    red = oh.box("Red", (0.0, 0.3, 0.8), (0.8, 0.8, 1.0), (0.9, 0.1, 0.05))
+    blue = oh.box("Blue", (0.3, 1.6, 1.2), (1.3, 0.8, 1.8), (0.1, 0.2, 0.9))
+    oh.constant_world()
+    cam = oh.camera((0.8, -5.0, 2.4), (0.3, 0.8, -0.1), size=size, sensor_fit=fit)
+    return cam, red, blue
+
+
+# Measured (64×48 / 48×64, AUTO, VERTICAL, HORIZONTAL): mean 0.004-0.007, share 0.001-0.006
+# on all pixels, 0.000-0.006 on the mirror's. Bounds 0.012 and 0.015: twice the worst case.
+# A one-pixel shift measures mean ≥ 0.017, share ≥ 0.033.
+CUBES_MEAN, CUBES_FRAC = 0.012, 0.015
+
+
+@pytest.mark.parametrize("size,fit", [((64, 48), "AUTO"), ((48, 64), "AUTO"),
+                                      ((64, 48), "VERTICAL"), ((48, 64), "HORIZONTAL")])
+def test_camera_aspect_and_sensor_fit(empty, size, fit):
+    cam, _, _ = cubes_scene(size, fit)
+    cam.data.sensor_height = 20.0           # differs from the width: a wrong axis shows
+    empty.context.view_layer.update()
+    ref = oh.cycles()
+    ours, mask = oh.ours()
+    assert ours.shape == ref.shape == (size[1], size[0], 3)
+    assert mask.mean() > 0.3                 # the mirror fills a good part of the frame
+    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, what="all pixels")
+    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, mask, what="mirror pixels")
+    # negative control: the same render one pixel to the side
+    assert_caught(np.roll(ours, 1, axis=1), ref, CUBES_MEAN, CUBES_FRAC, what="shifted one pixel")
+
+
+def test_reflection_and_depth_order(empty):
+    """Negative controls on the mirror pixels: a target missing from the reflection, and the
+    far target drawn over the near one."""
+    cubes_scene()
+    empty.context.view_layer.update()
+    ref = oh.cycles()
+    ours, mask = oh.ours()
+    good = assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, mask, what="mirror pixels")
+    red = empty.data.objects["Red"]
+    red.glossy_planes.role = "NONE"          # drawn, but no longer reflected
+    empty.context.view_layer.update()
+    missing, _ = oh.ours()
+    assert_caught(missing, ref, CUBES_MEAN, CUBES_FRAC, mask, what="reflection missing")
+    # Depth order: where the red box's reflection covers the blue one's, Cycles shows red.
+    # With red out of the reflection, blue shows there instead: that area, big enough to
+    # fail the bounds by itself, is what a reversed depth order would paint blue.
+    over_blue = mask & (ours[..., 0] > 0.5) & (missing[..., 2] > 0.5)
+    assert over_blue.sum() > 2 * CUBES_FRAC * mask.sum(), over_blue.sum() / mask.sum()
+    print("mirror", good, "red over blue in the mirror", over_blue.sum() / mask.sum())
+
+
+# ---------------------------------------------------------------- parents, negative scale
+def test_parenting_and_negative_scale(empty):
+    """A textured card under a rotated, mirrored (scale x = -1) parent, and a mirror floor
+    under a parent with scale y = -1: Blender's matrix_world and winding in both."""
+    import bpy
+    floor = oh.floor_mirror()
+    floor_parent = bpy.data.objects.new("FloorParent", None)
+    bpy.context.scene.collection.objects.link(floor_parent)
+    floor_parent.scale = (1.0, -1.0, 1.0)
+    floor.parent = floor_parent
+    img = oh.image_from_array("Arrow", _asymmetric_pattern(8, 6), float_buffer=True)
+    card = oh.card("Card", (0.0, 0.0, 0.0), 1.4, 1.0, oh.emission_material("Card", image=img))
+    parent = bpy.data.objects.new("Parent", None)
+    bpy.context.scene.collection.objects.link(parent)
+    parent.location = (0.2, 0.8, 1.1)
+    parent.rotation_euler = (0.0, 0.0, math.radians(25))
+    parent.scale = (-1.0, 1.0, 1.2)
+    card.parent = parent
+    oh.box("Blue", (-1.3, 1.5, 0.9), (0.5, 0.5, 1.0), (0.1, 0.2, 0.9))
+    oh.constant_world()
+    oh.camera((0.0, -4.5, 2.2), (0.0, 0.6, 0.1))
+    bpy.context.view_layer.update()
+    ref = oh.cycles()
+    ours, mask = oh.ours()
+    # Measured: mean 0.009, share 0.004. Bounds: TEX_MEAN, TEX_FRAC (see the image test).
+    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, what="all pixels")
+    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, mask, what="mirror pixels")
+    # negative control: the parent's mirroring ignored (scale +1) on our side
+    parent.scale = (1.0, 1.0, 1.2)
+    bpy.context.view_layer.update()
+    unmirrored, _ = oh.ours()
+    assert_caught(unmirrored, ref, TEX_MEAN, TEX_FRAC, what="negative scale ignored")
+
+
+# -------------------------------------------------------------------------- image textures
+def _ramps(w, h):
+    """Smooth in every channel: Cycles filters 8-bit sRGB images before decoding them and we
+    after, which differs only where neighbouring texels differ a lot."""
+    yy, xx = np.mgrid[0:h, 0:w]
+    px = np.ones((h, w, 4), np.float32)
+    px[..., 0] = (xx + 0.5) / w
+    px[..., 1] = 1 - (yy + 0.5) / h
+    px[..., 2] = 0.2 + 0.6 * (xx * yy) / ((w - 1) * (h - 1))
+    return px
+
+
+def _asymmetric_pattern(w, h):
+    """Ramps in red (left to right) and green (top to bottom), a checker in blue."""
+    px = _ramps(w, h)
+    yy, xx = np.mgrid[0:h, 0:w]
+    px[..., 2] = np.where((xx + yy) % 2 == 0, 0.9, 0.1)
+    return px
+
+
+# Measured: mean 0.011, share 0.003 on all pixels (0.012 and 0.005 on the mirror's). The
+# cards' borders differ most: Cycles interpolates the 8-bit image in sRGB, and the wrapped
+# border texels (REPEAT) are where neighbours differ most. Bounds 0.02 and 0.015. The
+# negative controls measure: one-pixel shift mean 0.044-0.046 and share 0.06-0.066, flipped
+# image 0.049 / 0.086, sRGB decoding skipped 0.034 / 0.099.
+TEX_MEAN, TEX_FRAC = 0.02, 0.015
+
+
+def textured_cards_scene():
+    oh.floor_mirror()
+    byte = oh.image_from_array("Byte", _ramps(8, 6), float_buffer=False)
+    flt = oh.image_from_array("Float", _asymmetric_pattern(6, 8) * [1.5, 1, 1, 1], float_buffer=True)
+    oh.card("ByteCard", (-0.9, 0.5, 1.0), 1.4, 1.0, oh.emission_material("ByteCard", image=byte))
+    oh.card("FloatCard", (0.9, 0.8, 1.1), 1.0, 1.4, oh.emission_material("FloatCard", image=flt))
+    oh.constant_world()
+    oh.camera((0.0, -4.5, 2.2), (0.0, 0.6, 0.1))
+    return byte, flt
+
+
+def test_image_textures_8bit_srgb_and_float(empty):
+    byte, flt = textured_cards_scene()
+    empty.context.view_layer.update()
+    ref = oh.cycles()
+    ours, mask = oh.ours()
+    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, what="all pixels")
+    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, mask, what="mirror pixels")
+    assert_caught(np.roll(ours, 1, axis=1), ref, TEX_MEAN, TEX_FRAC, what="shifted one pixel in x")
+    assert_caught(np.roll(ours, 1, axis=0), ref, TEX_MEAN, TEX_FRAC, what="shifted one pixel in y")
+    for img in (byte, flt):                   # each image upside down, on our side only
+        pixels = oh.image_pixels(img)
+        oh.set_image_pixels(img, pixels[::-1])
+        flipped, _ = oh.ours()
+        assert_caught(flipped, ref, TEX_MEAN, TEX_FRAC, what=f"{img.name} flipped")
+        oh.set_image_pixels(img, pixels[:, ::-1])
+        mirrored, _ = oh.ours()
+        assert_caught(mirrored, ref, TEX_MEAN, TEX_FRAC, what=f"{img.name} flipped left-right")
+        oh.set_image_pixels(img, pixels)
+    byte.colorspace_settings.name = "Non-Color"   # read as linear: sRGB decoding skipped
+    raw, _ = oh.ours()
+    assert_caught(raw, ref, TEX_MEAN, TEX_FRAC, what="sRGB decoding skipped")
+
+
+# ------------------------------------------------------------------------------ visibility
+def test_hidden_excluded_and_disabled_collections(empty, tmp_path):
+    """F12 in both engines on the render depsgraph. Left out of a render: a collection
+    disabled for renders (camera icon), a child of one, a collection excluded from the view
+    layer, an object disabled for renders. Rendered all the same: a collection hidden in
+    the viewport (eye icon) and one disabled in viewports (monitor icon)."""
+    import bpy
+    scene = bpy.context.scene
+    oh.floor_mirror()
+    oh.box("Visible", (-1.8, 0.5, 0.8), (0.5, 0.5, 0.8), (0.9, 0.9, 0.9))
+    layer = bpy.context.view_layer
+    placements = {
+        "disabled": ((-1.0, 0.5, 0.8), (0.9, 0.1, 0.05)),
+        "disabled_child": ((-0.3, 0.5, 0.8), (0.9, 0.6, 0.05)),
+        "excluded": ((0.4, 0.5, 0.8), (0.1, 0.9, 0.1)),
+        "eye_hidden": ((1.1, 0.5, 0.8), (0.1, 0.2, 0.9)),
+        "viewport_disabled": ((1.8, 0.5, 0.8), (0.8, 0.1, 0.9)),
+    }
+    colls = {}
+    for name in placements:
+        colls[name] = bpy.data.collections.new(name)
+    scene.collection.children.link(colls["disabled"])
+    colls["disabled"].children.link(colls["disabled_child"])
+    for name in ("excluded", "eye_hidden", "viewport_disabled"):
+        scene.collection.children.link(colls[name])
+    for name, (loc, rgb) in placements.items():
+        oh.box(name.title(), loc, (0.5, 0.5, 0.8), rgb, collection=colls[name])
+    off = oh.box("ObjectOff", (0.0, 1.5, 1.6), (0.5, 0.5, 0.5), (0.9, 0.5, 0.5))
+    off.hide_render = True
+    colls["disabled"].hide_render = True
+    colls["viewport_disabled"].hide_viewport = True
+    layer.layer_collection.children["excluded"].exclude = True
+    layer.layer_collection.children["eye_hidden"].hide_viewport = True
+    oh.constant_world()
+    oh.camera((0.0, -5.0, 2.4), (0.0, 0.8, 0.0))
+    layer.update()
+    ref = oh.cycles()
+    ours = oh.render_engine("GLOSSY_PLANES")
+    # Same scene kind as the cubes: measured mean 0.004, share 0.003.
+    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, what="F12 in both engines")
+    # what is in each image: the render-visible boxes are, the others are not
+    from glossy_planes.core.camera import project_to_pixel
+    cam = oh.camera_arrays()
+    for name, ((x, y, z), rgb) in placements.items():
+        px, py = project_to_pixel(np.array([[x, y, z]]), cam)[0].astype(int)
+        shown = np.abs(ref[py, px] - rgb).max() < 0.05
+        assert shown == (name in ("eye_hidden", "viewport_disabled")), (name, ref[py, px])
+    # negative control: a reader that ignored the collection switches
+    colls["disabled"].hide_render = False
+    layer.layer_collection.children["excluded"].exclude = False
+    layer.update()
+    leaky = oh.render_engine("GLOSSY_PLANES")
+    assert_caught(leaky, ref, CUBES_MEAN, CUBES_FRAC, what="disabled and excluded rendered")
+
+
+# ---------------------------------------------------------------------- material per slot
+def _two_slot_card(name, center, mats):
+    """A card of two quads side by side, the left in slot 0 and the right in slot 1, with
+    UVs (0,0)-(1,1) on each quad."""
+    c = np.asarray(center, float)
+    w, h = 0.6, 0.5
+    verts = [c + (-2 * w, 0, -h), c + (0, 0, -h), c + (0, 0, h), c + (-2 * w, 0, h),
+             c + (0, 0, -h), c + (2 * w, 0, -h), c + (2 * w, 0, h), c + (0, 0, h)]
+    uvs = [(0, 0), (1, 0), (1, 1), (0, 1)] * 2
+    ob = oh.add_mesh(name, verts, [(0, 1, 2, 3), (4, 5, 6, 7)], None, uvs=uvs)
+    for m in mats:
+        ob.data.materials.append(m)
+    ob.data.polygons[1].material_index = 1
+    return ob
+
+
+def test_material_per_slot(empty):
+    """A box whose faces alternate between two colour slots, and a card whose two halves
+    use two image slots."""
+    import bpy
+    oh.floor_mirror()
+    box = oh.box("Slots", (1.0, 0.8, 0.9), (0.8, 0.8, 1.0), (0.9, 0.1, 0.05))
+    box.data.materials.append(oh.emission_material("Green", (0.1, 0.9, 0.2)))
+    # bottom, top, front (-y), back, -x, +x: the camera sees red on top, green elsewhere
+    box.data.polygons.foreach_set("material_index", [0, 0, 1, 0, 0, 1])
+    a = oh.image_from_array("SlotA", _ramps(8, 6), float_buffer=True)
+    pattern = _asymmetric_pattern(6, 8)
+    b = oh.image_from_array("SlotB", pattern[..., [2, 0, 1, 3]], float_buffer=True)
+    card = _two_slot_card("ImageSlots", (-0.8, 0.5, 1.0), [oh.emission_material("SlotA", image=a),
+                                                     oh.emission_material("SlotB", image=b)])
+    oh.constant_world()
+    oh.camera((0.0, -4.5, 2.2), (0.0, 0.6, 0.1))
+    bpy.context.view_layer.update()
+    ref = oh.cycles()
+    ours, mask = oh.ours()
+    # Measured: mean 0.010, share 0.004 (textured card edges, as in the image test).
+    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, what="all pixels")
+    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, mask, what="mirror pixels")
+    # negative controls: the first slot's colour, and the first slot's image, everywhere
+    # (the latter is what this reader did before it split meshes by image)
+    for ob in (box, card):
+        slots = np.zeros(len(ob.data.polygons), np.int32)
+        ob.data.polygons.foreach_get("material_index", slots)
+        ob.data.polygons.foreach_set("material_index", [0] * len(slots))
+        ob.data.update()
+        bpy.context.view_layer.update()
+        single, _ = oh.ours()
+        assert_caught(single, ref, TEX_MEAN, TEX_FRAC, what=f"{ob.name}: first slot everywhere")
+        ob.data.polygons.foreach_set("material_index", slots)
+        ob.data.update()
+
+
+# ------------------------------------------------------------------------- environment map
+ENV_W, ENV_H = 64, 32
+
+
+def env_scene():
+    """A coded equirectangular world (red = u, green = v) over a mirror floor large enough
+    that every downward ray hits it; the target is out of sight above the camera."""
+    oh.floor_mirror(size=400.0)
+    oh.box("Out of sight", (0.0, 0.0, 30.0), (0.5, 0.5, 0.5), (0.9, 0.1, 0.05))
+    img = oh.coded_envmap(ENV_W, ENV_H)
+    oh.envmap_world(img)
+    cam = oh.camera((0.0, 0.0, 1.0), (1.0, 0.0, 0.9), lens=20)
+    return cam, img
+
+
+# Directions: along +X, +Y, -X (the seam u = 0 ≡ 1), -Y, and one oblique, each with the
+# sky above the horizon and its reflection below.
+ENV_AZIMUTHS = (0, 90, 180, 270, 45)
+# Measured: ours against Cycles mean 0.0002-0.0007, no pixel above 0.05 (the ramps are
+# linear, so bilinear filtering is exact in both). Bounds 0.003 and share 0.005 above 0.05.
+# Rotating the map by one texel (5.6°) changes red by 1/64 everywhere and is caught.
+ENV_MEAN, ENV_FRAC, ENV_LEVEL = 0.003, 0.005, 0.05
+
+
+def test_envmap_convention_matches_cycles(empty):
+    """core/envmap.py's formula, our GPU lookup and Cycles agree in every direction."""
+    from glossy_planes.core.envmap import envmap_uv
+    cam, img = env_scene()
+    for az in ENV_AZIMUTHS:
+        a = math.radians(az)
+        oh.aim(cam, (math.cos(a), math.sin(a), 0.85))
+        empty.context.view_layer.update()
+        ref = oh.cycles()
+        ours, mask = oh.ours()
+        assert 0.3 < mask.mean() < 0.8, az       # sky and mirror both in view
+        # 1. core's formula against Cycles, pixel by pixel: the expected (u, v) of each
+        #    pixel's direction, mirrored at the floor below the horizon. Pixels within two
+        #    texels of the seam are left out (the red code jumps from 1 to 0 there).
+        d = oh.pixel_directions(oh.camera_arrays())
+        d[..., 2] = np.abs(d[..., 2])
+        u, v = envmap_uv(d)
+        away = (u > 2.0 / ENV_W) & (u < 1 - 2.0 / ENV_W)
+        expected = np.stack([u, v], axis=-1)
+        a_core = Agreement(expected, ref[..., :2], away, level=ENV_LEVEL)
+        print(f"agree  core formula, azimuth {az}: {a_core}")
+        assert a_core.pixels > 0.5 * away.size and a_core.mean < ENV_MEAN and a_core.frac < ENV_FRAC, (az, a_core)
+        # the centre pixel: Cycles shows Blender's u, and the old (rotated) one is far off
+        cu = -math.atan2(math.sin(a), math.cos(a)) / (2 * math.pi) + 0.5
+        if 0.05 < cu < 0.95:
+            assert abs(ref[: mask.shape[0] // 3, :, 0].mean() - cu) < 0.1, (az, cu)
+        # 2. our render against Cycles, seam included
+        a_ours = Agreement(ours, ref, level=ENV_LEVEL)
+        print(f"agree  our render, azimuth {az}: {a_ours}")
+        assert a_ours.within(ENV_MEAN, ENV_FRAC), (az, a_ours)
+
+
+@pytest.mark.parametrize("texels", [ENV_W // 2, ENV_W // 4, 1])
+def test_envmap_rotation_is_caught(empty, texels):
+    """Negative control: our side with the map turned about Z (180°, 90°, one texel)."""
+    cam, img = env_scene()
+    oh.aim(cam, (0.0, 1.0, 0.85))
+    empty.context.view_layer.update()
+    ref = oh.cycles()
+    pixels = oh.image_pixels(img)
+    oh.set_image_pixels(img, np.roll(pixels, texels, axis=1))
+    ours, _ = oh.ours()
+    a = Agreement(ours, ref, level=ENV_LEVEL)
+    print(f"caught map turned by {texels} texels: {a}")
+    assert not a.within(ENV_MEAN, ENV_FRAC), a
