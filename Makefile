@@ -7,7 +7,7 @@ SYSDEPS := /usr/lib/x86_64-linux-gnu/libLLVM.so.19.1
 VERSION := $(shell sed -n 's/^version *= *"\(.*\)"/\1/p' blender_manifest.toml)
 export DRJIT_LIBLLVM_PATH ?= $(SYSDEPS)
 
-.PHONY: all sysdeps venv package test demo bench clean
+.PHONY: all sysdeps venv package test mutate demo bench clean
 
 all: test
 
@@ -33,6 +33,10 @@ package: venv
 
 test: venv
 	$(VPY) -m pytest -q tests
+
+# Deliberate bugs, one at a time in a temporary copy: the tests must catch every one.
+mutate: venv
+	$(VPY) tools/mutate.py
 
 demo: venv
 	$(VPY) tools/cli.py demo --out demo_out

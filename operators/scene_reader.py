@@ -85,15 +85,17 @@ def _lights(depsgraph):
         data = ob.data
         rgb = np.array(data.color[:3]) * data.energy
         if data.type == "SUN":
-            out.append(("SUN", None, m[:3, 2] / np.linalg.norm(m[:3, 2]), rgb))
+            # strength is irradiance (W/m²); a white Lambertian surface shows E / π
+            out.append(("SUN", None, m[:3, 2] / np.linalg.norm(m[:3, 2]), rgb / math.pi))
         else:
             out.append(("POINT", m[:3, 3], None, rgb / (4 * math.pi * math.pi)))
     return out
 
 
 def lambert_term(positions, normals, lights) -> np.ndarray:
-    """Per corner Σ light · max(n·l, 0), no shadows. Point lights: W / (4π²r²), Blender's
-    radiometric convention for a point light's irradiance; suns: strength."""
+    """Per corner Σ light · max(n·l, 0), no shadows: the radiance a white Lambertian surface
+    shows, in Blender's radiometric convention (checked against Cycles in
+    tests/test_cycles_oracle.py). Point lights: W / (4π²r²); suns: strength / π."""
     total = np.zeros((len(positions), 3), np.float32)
     for kind, pos, direction, rgb in lights:
         if kind == "SUN":

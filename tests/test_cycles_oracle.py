@@ -54,10 +54,12 @@ def cubes_scene(size=(64, 48), fit="AUTO"):
     return cam, red, blue
 
 
-# Measured (64×48 / 48×64, AUTO, VERTICAL, HORIZONTAL): mean 0.004-0.007, share 0.001-0.006
-# on all pixels, 0.000-0.006 on the mirror's. Bounds 0.012 and 0.015: twice the worst case.
-# A one-pixel shift measures mean ≥ 0.017, share ≥ 0.033.
-CUBES_MEAN, CUBES_FRAC = 0.012, 0.015
+# Measured (64×48 and 48×64; AUTO, VERTICAL, HORIZONTAL): mean 0.004-0.008 and share
+# 0.001-0.006 on all pixels, mean 0.006-0.010 and share 0.002-0.008 on the mirror's (its
+# reflections are one lookup per pixel, not antialiased). Bounds 0.015 and 0.015: 1.5 and
+# 1.9 times the worst. The negative controls measure: one-pixel shift mean 0.022-0.034,
+# share 0.039-0.065; reflection missing 0.052 / 0.063; Lambert term skipped 0.08 / 0.15.
+CUBES_MEAN, CUBES_FRAC = 0.015, 0.015
 
 
 @pytest.mark.parametrize("size,fit", [((64, 48), "AUTO"), ((48, 64), "AUTO"),
@@ -76,14 +78,16 @@ def test_camera_aspect_and_sensor_fit(empty, size, fit):
     assert_caught(np.roll(ours, 1, axis=1), ref, CUBES_MEAN, CUBES_FRAC, what="shifted one pixel")
 
 
-def test_reflection_and_depth_order(empty):
-    """Negative controls on the mirror pixels: a target missing from the reflection, and the
-    far target drawn over the near one."""
+@pytest.mark.parametrize("mode", ["FUSED", "MULTIPASS"])
+def test_reflection_and_depth_order(empty, mode):
+    """Overlapping targets in a near mirror, in both modes. Negative controls on the mirror
+    pixels: a target missing from the reflection, and the far target over the near one."""
     cubes_scene()
+    empty.context.scene.glossy_planes.mode = mode
     empty.context.view_layer.update()
     ref = oh.cycles()
     ours, mask = oh.ours()
-    good = assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, mask, what="mirror pixels")
+    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, mask, what="mirror pixels")
     red = empty.data.objects["Red"]
     red.glossy_planes.role = "NONE"          # drawn, but no longer reflected
     empty.context.view_layer.update()
@@ -94,7 +98,8 @@ def test_reflection_and_depth_order(empty):
     # fail the bounds by itself, is what a reversed depth order would paint blue.
     over_blue = mask & (ours[..., 0] > 0.5) & (missing[..., 2] > 0.5)
     assert over_blue.sum() > 2 * CUBES_FRAC * mask.sum(), over_blue.sum() / mask.sum()
-    print("mirror", good, "red over blue in the mirror", over_blue.sum() / mask.sum())
+    # measured: 3.6 % of the mirror's pixels, against a share bound of 1.5 %
+    print("red over blue in the mirror", over_blue.sum() / mask.sum())
 
 
 # ---------------------------------------------------------------- parents, negative scale
@@ -121,7 +126,7 @@ def test_parenting_and_negative_scale(empty):
     bpy.context.view_layer.update()
     ref = oh.cycles()
     ours, mask = oh.ours()
-    # Measured: mean 0.009, share 0.004. Bounds: TEX_MEAN, TEX_FRAC (see the image test).
+    # Measured: mean 0.006, share 0.000 (mirror 0.008, 0.001). Bounds: TEX_MEAN, TEX_FRAC.
     assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, what="all pixels")
     assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, mask, what="mirror pixels")
     # negative control: the parent's mirroring ignored (scale +1) on our side
@@ -151,12 +156,15 @@ def _asymmetric_pattern(w, h):
     return px
 
 
-# Measured: mean 0.011, share 0.003 on all pixels (0.012 and 0.005 on the mirror's). The
-# cards' borders differ most: Cycles interpolates the 8-bit image in sRGB, and the wrapped
-# border texels (REPEAT) are where neighbours differ most. Bounds 0.02 and 0.015. The
-# negative controls measure: one-pixel shift mean 0.044-0.046 and share 0.06-0.066, flipped
-# image 0.049 / 0.086, sRGB decoding skipped 0.034 / 0.099.
-TEX_MEAN, TEX_FRAC = 0.02, 0.015
+# Measured: mean 0.011, share 0.003 on all pixels (0.012 and 0.005 on the mirror's; the
+# per-slot and parenting scenes up to 0.015 and 0.003). The cards' borders differ most:
+# Cycles interpolates the 8-bit image in sRGB, and the wrapped border texels (REPEAT) are
+# where neighbours differ most; in the mirror our sample textures filter the images once
+# more. Bounds 0.025 and 0.015. The negative controls measure: one-pixel shift mean
+# 0.044-0.046 and share 0.059-0.066, a flipped image 0.049-0.072 / 0.086-0.092, sRGB decoding
+# skipped 0.034 / 0.099, the parent's negative scale ignored 0.053 / 0.094, one slot's
+# material everywhere 0.047-0.061 / 0.077-0.084.
+TEX_MEAN, TEX_FRAC = 0.025, 0.015
 
 
 def textured_cards_scene():
@@ -198,7 +206,8 @@ def test_hidden_excluded_and_disabled_collections(empty, tmp_path):
     """F12 in both engines on the render depsgraph. Left out of a render: a collection
     disabled for renders (camera icon), a child of one, a collection excluded from the view
     layer, an object disabled for renders. Rendered all the same: a collection hidden in
-    the viewport (eye icon) and one disabled in viewports (monitor icon)."""
+    the viewport (eye icon) and one disabled in viewports (monitor icon). Then the operator,
+    which reads the viewport's depsgraph."""
     import bpy
     scene = bpy.context.scene
     oh.floor_mirror()
@@ -231,7 +240,7 @@ def test_hidden_excluded_and_disabled_collections(empty, tmp_path):
     layer.update()
     ref = oh.cycles()
     ours = oh.render_engine("GLOSSY_PLANES")
-    # Same scene kind as the cubes: measured mean 0.004, share 0.003.
+    # Same kind of scene as the cubes: measured mean 0.005, share 0.001.
     assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, what="F12 in both engines")
     # what is in each image: the render-visible boxes are, the others are not
     from glossy_planes.core.camera import project_to_pixel
@@ -240,6 +249,17 @@ def test_hidden_excluded_and_disabled_collections(empty, tmp_path):
         px, py = project_to_pixel(np.array([[x, y, z]]), cam)[0].astype(int)
         shown = np.abs(ref[py, px] - rgb).max() < 0.05
         assert shown == (name in ("eye_hidden", "viewport_disabled")), (name, ref[py, px])
+    # The operator (and oh.ours) reads the viewport's depsgraph, as a viewport render does.
+    # Blender leaves a collection disabled in viewports (monitor icon) out of it, so the
+    # operator matches Cycles with that collection disabled for renders too. Collections
+    # disabled for renders are in the viewport depsgraph: our reader must drop them itself.
+    viewport, _ = oh.ours()
+    colls["viewport_disabled"].hide_render = True
+    layer.update()
+    ref_viewport = oh.cycles()
+    assert_agree(viewport, ref_viewport, CUBES_MEAN, CUBES_FRAC, what="operator (viewport depsgraph)")
+    assert_caught(viewport, ref, CUBES_MEAN, CUBES_FRAC, what="operator against F12")
+    colls["viewport_disabled"].hide_render = False
     # negative control: a reader that ignored the collection switches
     colls["disabled"].hide_render = False
     layer.layer_collection.children["excluded"].exclude = False
@@ -283,7 +303,8 @@ def test_material_per_slot(empty):
     bpy.context.view_layer.update()
     ref = oh.cycles()
     ours, mask = oh.ours()
-    # Measured: mean 0.010, share 0.004 (textured card edges, as in the image test).
+    # Measured: mean 0.010, share 0.002 (mirror 0.015, 0.003): textured card edges, as in
+    # the image test.
     assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, what="all pixels")
     assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, mask, what="mirror pixels")
     # negative controls: the first slot's colour, and the first slot's image, everywhere
@@ -318,9 +339,11 @@ def env_scene():
 # Directions: along +X, +Y, -X (the seam u = 0 ≡ 1), -Y, and one oblique, each with the
 # sky above the horizon and its reflection below.
 ENV_AZIMUTHS = (0, 90, 180, 270, 45)
-# Measured: ours against Cycles mean 0.0002-0.0007, no pixel above 0.05 (the ramps are
-# linear, so bilinear filtering is exact in both). Bounds 0.003 and share 0.005 above 0.05.
-# Rotating the map by one texel (5.6°) changes red by 1/64 everywhere and is caught.
+# Measured: core's formula against Cycles mean < 0.0001, our render 0.0001-0.0005, no pixel
+# above 0.05 in either (the ramps are linear, so bilinear filtering is exact in both; before
+# the seam wrapped, 6 % of the pixels looking along -X were). Bounds 0.003 and share 0.005
+# above 0.05. The map turned by 180° measures mean 0.50, by 90° 0.49, by one texel (5.6°)
+# 0.0156: red is off by 1/64 everywhere.
 ENV_MEAN, ENV_FRAC, ENV_LEVEL = 0.003, 0.005, 0.05
 
 
@@ -369,3 +392,61 @@ def test_envmap_rotation_is_caught(empty, texels):
     a = Agreement(ours, ref, level=ENV_LEVEL)
     print(f"caught map turned by {texels} texels: {a}")
     assert not a.within(ENV_MEAN, ENV_FRAC), a
+
+
+# ---------------------------------------------------------------------------- Lambert term
+def _diffuse_material(name, rgb):
+    """A Diffuse BSDF for Cycles; our reader takes the material's viewport colour, set to
+    the same value."""
+    import bpy
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    for n in list(nodes):
+        if n.type != "OUTPUT_MATERIAL":
+            nodes.remove(n)
+    d = nodes.new("ShaderNodeBsdfDiffuse")
+    d.inputs["Color"].default_value = (*rgb, 1.0)
+    out = next(n for n in nodes if n.type == "OUTPUT_MATERIAL")
+    mat.node_tree.links.new(d.outputs[0], out.inputs["Surface"])
+    mat.diffuse_color = (*rgb, 1.0)
+    return mat
+
+
+@pytest.mark.parametrize("light", ["SUN", "POINT"])
+def test_lambert_term_matches_cycles(empty, light):
+    """use_lights: a diffuse box lit by one light, seen directly and in the mirror. A box is
+    convex and flat-shaded, so Cycles' shadows and per-pixel shading are our per-corner
+    Lambert term exactly for a sun, and nearly for a point light."""
+    import bpy
+    oh.floor_mirror()
+    box = oh.box("Box", (0.0, 0.5, 0.8), (1.0, 1.0, 1.0), (1.0, 1.0, 1.0))
+    box.data.materials.clear()
+    box.data.materials.append(_diffuse_material("Diffuse", (0.8, 0.6, 0.3)))
+    oh.constant_world((0.0, 0.0, 0.0))
+    lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", light))
+    bpy.context.scene.collection.objects.link(lamp)
+    lamp.visible_glossy = False              # no highlight of the lamp itself in the mirror
+    if light == "SUN":
+        lamp.data.energy = 2.0
+        lamp.data.angle = 0.0
+        lamp.rotation_euler = (0.6, 0.4, 0.0)
+    else:
+        lamp.data.energy = 200.0
+        lamp.data.shadow_soft_size = 0.0
+        lamp.location = (-1.5, -1.5, 2.5)
+    oh.camera((1.5, -4.0, 2.6), (0.0, 0.5, 0.5))
+    scene = bpy.context.scene
+    scene.glossy_planes.use_lights = True
+    bpy.context.view_layer.update()
+    ref = oh.cycles()
+    ours, mask = oh.ours()
+    # Measured: sun mean 0.0014, share 0.000; point light (per-corner against per-pixel
+    # shading, the faces' ratio 0.94-1.16) mean 0.0025, share 0.000. Bounds: the cubes'.
+    # Before this test the sun was π times too bright (mean 0.072, share 0.12), and the
+    # Lambert term skipped measures 0.08 / 0.15.
+    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, what="all pixels")
+    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, mask, what="mirror pixels")
+    scene.glossy_planes.use_lights = False   # negative control: no Lambert term
+    flat, _ = oh.ours()
+    assert_caught(flat, ref, CUBES_MEAN, CUBES_FRAC, what="Lambert term skipped")
