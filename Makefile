@@ -8,7 +8,7 @@ SYSPKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libllvm19 libxkbcommon0 l
 # The Blender releases the extension is tested on (tools/stock_blender.py has their Pythons).
 MATRIX  := 4.5.17 5.0.1 5.2.3 5.3.1
 
-.PHONY: all sysdeps venv package test test-matrix demo bench clean
+.PHONY: all sysdeps venv package test test-matrix mutate demo bench clean
 
 all: test
 
@@ -38,6 +38,10 @@ test: venv
 # The linux-x64 zip installed into a venv holding only each release's bpy wheel.
 test-matrix: venv
 	GLOSSY_PLANES_BPY="$(MATRIX)" $(VPY) -m pytest -q tests/test_extension_install.py
+
+# Deliberate bugs, one at a time in a temporary copy: the tests must catch every one.
+mutate: venv
+	$(VPY) tools/mutate.py
 
 demo: venv
 	$(VPY) tools/cli.py demo --out demo_out
