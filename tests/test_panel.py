@@ -87,3 +87,25 @@ def test_role_and_shine_operators(demo):
     bpy.context.view_layer.objects.active = bpy.data.objects["Camera"]
     with pytest.raises(RuntimeError, match="no Principled BSDF"):
         bpy.ops.glossy_planes.shine_from_roughness()
+
+
+def test_panel_and_preferences_name_the_mitsuba_variant(demo):
+    """Before a check the panel says so; after the Check Mitsuba operator it names the
+    variant in use and what it costs; the preferences show the LLVM auto-detection."""
+    import bpy
+    from glossy_planes import preferences
+    from glossy_planes.groundtruth import reference
+    from glossy_planes.ui import panel
+    reference._last.clear()
+    labels = [t for k, t in draw(panel.VIEW3D_PT_glossy_planes, bpy.context) if k == "label"]
+    assert "Mitsuba: not checked yet" in labels
+    assert bpy.ops.glossy_planes.check_mitsuba() == {"FINISHED"}
+    status = reference.last_status()
+    assert status.ok and status.variant == "llvm_ad_rgb"
+    labels = [t for k, t in draw(panel.VIEW3D_PT_glossy_planes, bpy.context) if k == "label"]
+    assert f"Mitsuba {status.version}: llvm_ad_rgb" in labels and status.cost in labels
+    prefs = type("Prefs", (), {"llvm_path": "", "layout": RecordingLayout()})()
+    preferences.GlossyPlanesPreferences.draw(prefs, bpy.context)
+    text = [t for k, t in prefs.layout.log if k == "label"]
+    assert any(t.startswith("Auto-detected: ") and "LLVM" in t for t in text), text
+    assert preferences.llvm_path(bpy.context) == ""     # a checkout has no preferences entry
