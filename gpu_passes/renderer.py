@@ -33,7 +33,7 @@ from ..core import camera as cam_math
 from ..core.stats import ReadCount
 from ..core.planning import Plan
 from ..core.scene_arrays import ROLE_REFLECTOR, SceneArrays
-from . import layout, shaders
+from . import compat, layout, shaders
 
 MODES = ("FUSED", "MULTIPASS")
 
@@ -68,6 +68,23 @@ def _image_texture(img: np.ndarray):
     rgba = np.ones((h, w, 4), np.float32)
     rgba[..., : img.shape[2]] = np.nan_to_num(img[..., :4], nan=0.0, posinf=0.0, neginf=0.0)
     return gpu.types.GPUTexture((w, h), format="RGBA32F", data=_float_buffer(rgba))
+
+
+def wrapped_texture(img: np.ndarray, rows: bool = True):
+    """The image with its last column copied before the first and its first after the last
+    (and likewise its rows, with `rows`): the GPU's bilinear filter clamps at a texture's
+    edges, and this border makes it wrap instead, as Blender's REPEAT extension and an
+    equirectangular map's seam u = 0 ≡ 1 do. The shaders read inside the border."""
+    img = np.asarray(img, np.float32)
+    img = np.concatenate([img[:, -1:], img, img[:, :1]], axis=1)
+    if rows:
+        img = np.concatenate([img[-1:], img, img[:1]], axis=0)
+    return _image_texture(img)
+
+
+def envmap_texture(env: np.ndarray):
+    """Wraps in u only: v clamps at the poles (shaders.WORLD)."""
+    return wrapped_texture(env, rows=False)
 
 
 def read_rgba(fb, width: int, height: int, slot: int = 0) -> np.ndarray:
@@ -144,7 +161,7 @@ class GpuScene:
                 "pos": pos, "col": np.nan_to_num(mesh.colors.astype(np.float32)),
                 "uv": uv.astype(np.float32)}))
             if mesh.texture is not None:
-                self.images[mesh.name] = scope.keep(_image_texture(mesh.texture))
+                self.images[mesh.name] = scope.keep(wrapped_texture(mesh.texture))
         self.white = scope.keep(_image_texture(np.ones((1, 1, 4), np.float32)))
 
     def draw_appearance(self, name, view_proj):
@@ -279,8 +296,8 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
     origin = np.asarray(cam.eye, np.float64)
     vp = cam_math.view_projection(cam, origin)
     world = scene.world
-    envmap = scope.keep(_image_texture(world.envmap) if world.envmap is not None
-                        else _image_texture(np.zeros((1, 1, 3), np.float32)))
+    envmap = scope.keep(envmap_texture(world.envmap if world.envmap is not None
+                                       else np.zeros((1, 1, 3), np.float32)))
     t0 = time.perf_counter()
     gscene = GpuScene(scene, scope, origin)
     frame = Frame(scene, plan, mode, width, height, max(int(supersample), 1), origin,
@@ -337,11 +354,11 @@ def _sample_textures(frame: Frame, key: str, draw: bool) -> SlabSet:
         raise RenderError(f"{len(slabs)} sample textures exceed this GPU's {max_layers} array layers;"
                           " lower max_planes or raise d_pix")
     n_layers = max(len(slabs), 1)
-    tex = depth = None
+    target = None
     try:
         if draw:
-            tex = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), layers=n_layers, format="RGBA16F"))
             depth = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), format="DEPTH_COMPONENT32F"))
+            target = compat.LayeredTarget(layer_size, layer_size, n_layers, scope.keep, depth)
     except Exception as exc:
         raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {layer_size}² ({exc})") from exc
     L, T = layout.LAYERS, layout.TARGETS
@@ -363,8 +380,7 @@ def _sample_textures(frame: Frame, key: str, draw: bool) -> SlabSet:
             m = _slab_matrix(t.center, t.axis_u, t.axis_v, t.direction, near - pad, far + pad,
                              t.radius, origin)
             if draw:
-                fb = gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots={"texture": tex, "layer": layer})
-                with fb.bind():
+                with target.layer(layer) as fb:
                     fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
                     gpu.state.viewport_set(0, 0, res, res)
                     gpu.state.depth_test_set("LESS_EQUAL")
@@ -385,7 +401,7 @@ def _sample_textures(frame: Frame, key: str, draw: bool) -> SlabSet:
     gpu.state.depth_mask_set(False)
     slab_order = [(l, j) for _, l, j in sorted(order, reverse=True)]   # back to front
     return SlabSet(layer_rows, target_rows, layer_size, resolutions, slab_order, key,
-                   reused=not draw, level0=tex)
+                   reused=not draw, level0=target.finish() if target is not None else None)
 
 
 # ------------------------------------------------------------------ pass: mip pyramid
@@ -411,7 +427,7 @@ def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
     pass reads the texture it writes."""
     n = max(len(resolutions), 1)
     try:
-        atlas = scope.keep(gpu.types.GPUTexture((2 * size, size), layers=n, format="RGBA16F"))
+        atlas = compat.LayeredTarget(2 * size, size, n, scope.keep)
     except Exception as exc:
         raise RenderError(f"the GPU cannot allocate the mip atlas ({n} × {2 * size}×{size}) ({exc})") from exc
     sh = shaders.get("downsample")
@@ -419,8 +435,7 @@ def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
     gpu.state.depth_test_set("NONE")
     gpu.state.blend_set("NONE")
     for layer, res in enumerate(resolutions or [size]):
-        fb = gpu.types.GPUFrameBuffer(color_slots={"texture": atlas, "layer": layer})
-        with fb.bind():
+        with atlas.layer(layer) as fb:
             fb.clear(color=(0.0, 0.0, 0.0, 0.0))
             sh.bind().set(src_size=float(size), layer=layer, src=level0)
             for m in range(levels):
@@ -429,7 +444,7 @@ def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
                 gpu.state.viewport_set(x0, 0, side, side)
                 sh.set(region=(float(x0), 0.0, float(res) / side, 0.0))
                 sh.draw(quad)
-    return atlas
+    return atlas.finish()
 
 
 # ------------------------------------------------------------------ pass: reflection

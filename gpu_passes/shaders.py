@@ -13,6 +13,7 @@ from typing import Dict, Tuple
 
 import gpu
 
+from ..core.envmap import GLSL_ENVMAP_UV
 from . import layout
 
 MAX_TARGETS = 8
@@ -42,15 +43,18 @@ void lobe_frame(vec3 n, out vec3 t, out vec3 b)
 }
 """
 
-WORLD = """
+WORLD = GLSL_ENVMAP_UV + """
 vec3 world_radiance(vec3 d)
 {
   if (use_envmap == 0) {
     return world_color.rgb;
   }
-  float u = atan(d.y, -d.x) / (2.0 * PI) + 0.5;
-  float v = atan(d.z, length(d.xy)) / PI + 0.5;
-  return textureLod(envmap, vec2(fract(u), v), 0.0).rgb * world_color.a;
+  /* The map is uploaded with one wrapped column on each side (renderer.envmap_texture),
+   * so the sampler's bilinear filter wraps across the seam u = 0 ≡ 1 as Blender's does. */
+  vec2 uv = envmap_uv(d);
+  float w = float(textureSize(envmap, 0).x);
+  float x = (fract(uv.x) * (w - 2.0) + 1.0) / w;
+  return textureLod(envmap, vec2(x, uv.y), 0.0).rgb * world_color.a;
 }
 """
 
@@ -483,7 +487,11 @@ void main()
 {
   vec3 c = v_color;
   if (use_image != 0) {
-    c *= texture(image, fract(v_uv)).rgb; /* repeat, as the Mitsuba export's bitmap does */
+    /* Repeat, as Blender's Image Texture (REPEAT) and the Mitsuba export's bitmap do, the
+     * bilinear filter included: the texture has a one-texel wrapped border
+     * (renderer.wrapped_texture), and the lookup stays inside it. */
+    vec2 size = vec2(textureSize(image, 0));
+    c *= textureLod(image, (fract(v_uv) * (size - 2.0) + 1.0) / size, 0.0).rgb;
   }
   fragColor = vec4(c, 1.0);
 }

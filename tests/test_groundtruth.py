@@ -16,25 +16,24 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from core.envmap import envmap_direction  # noqa: E402
 from core.scene_arrays import (ROLE_OTHER, ROLE_REFLECTOR, ROLE_TARGET,  # noqa: E402
                                CameraArrays, MeshArrays, SceneArrays, WorldArrays,
                                envmap_lookup_direction)
 from groundtruth import mitsuba_scene as ms  # noqa: E402
 from groundtruth import reference  # noqa: E402
 
-LLVM = "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1"
 
 
 # --------------------------------------------------------------------------- helpers
 @pytest.fixture(scope="module")
 def mi():
     """Mitsuba in llvm_ad_rgb with the plugin registered (the variant reference.py uses)."""
-    if not os.environ.get("DRJIT_LIBLLVM_PATH") and os.path.exists(LLVM):
-        os.environ["DRJIT_LIBLLVM_PATH"] = LLVM
+    reference.configure()
     import mitsuba
     from groundtruth import phong_plugin
-    ok, msg = reference.mitsuba_status()
-    assert ok, msg
+    status = reference.mitsuba_status()
+    assert status.ok, status.message
     mitsuba.set_variant("llvm_ad_rgb")
     phong_plugin.register()
     phong_plugin.register()  # idempotent
@@ -325,8 +324,7 @@ def test_envmap_render_direction(mi, tmp_path):
     rows, cols = slice(19, 21), slice(40, 42)       # row 0 = bottom (Blender)
     env[rows, cols] = 50.0
     u, v = 41.0 / w, 20.0 / h                       # centre of the block (texel corners)
-    az, el = (u - 0.5) * 2 * np.pi, (v - 0.5) * np.pi
-    d = np.array([-math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    d = envmap_direction(u, v)
     assert np.allclose(envmap_lookup_direction(d[None]), ([u], [v]))
     look = d + np.array([0.08, -0.05, 0.06])        # not dead centre
     cam = CameraArrays(eye=np.zeros(3), rotation=look_at(np.zeros(3), look),
@@ -607,8 +605,9 @@ def test_standalone_script_falls_back_to_scalar(tmp_path):
 
 
 def test_reference_api(mi, tmp_path):
-    ok, msg = reference.mitsuba_status()
-    assert ok and "llvm_ad_rgb" in msg
+    status = reference.mitsuba_status()
+    assert status.ok and status.variant == "llvm_ad_rgb" and "llvm_ad_rgb" in status.message
+    assert status.cost and "CPU JIT" in status.cost
     d = tmp_path / "ref"
     ms.export_scene(_small_scene(), d, spp=4)
     h1 = reference.scene_hash(d)
