@@ -2,7 +2,8 @@
 import bpy
 from bpy.props import IntProperty, StringProperty
 
-from . import compare_run, pipeline
+from . import compare_run
+from .reporting import run_reported
 from ..preferences import llvm_path
 
 
@@ -25,22 +26,16 @@ class GLOSSY_PLANES_OT_compare(bpy.types.Operator):
         if not self.directory:
             self.report({"ERROR"}, "choose a directory for the report")
             return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
         sweep = [s for s in compare_run.DEFAULT_SPP_SWEEP if s <= self.max_spp]
-        try:
-            paths = compare_run.compare(
+
+        def work(progress):
+            return compare_run.compare(
                 context.scene, context.evaluated_depsgraph_get(), bpy.path.abspath(self.directory),
                 reference_spp=self.reference_spp, spp_sweep=sweep, repeats=self.repeats,
                 llvm_path=llvm_path(context),
-                progress=lambda text, f: (wm.progress_update(int(100 * f)), print(f"[compare] {text}")))
-        except pipeline.RenderFailed as exc:
-            self.report({"ERROR"}, f"Glossy Planes: {exc}")
+                progress=lambda text, f: (progress(f), print(f"[compare] {text}")))
+        ok, paths = run_reported(self, context, work, "cannot write the report")
+        if not ok:
             return {"CANCELLED"}
-        except OSError as exc:
-            self.report({"ERROR"}, f"Glossy Planes: cannot write the report: {exc}")
-            return {"CANCELLED"}
-        finally:
-            wm.progress_end()
         self.report({"INFO"}, f"report written: {paths['md']}")
         return {"FINISHED"}

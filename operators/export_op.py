@@ -2,7 +2,8 @@
 import bpy
 from bpy.props import IntProperty, StringProperty
 
-from . import compare_run, pipeline
+from . import compare_run
+from .reporting import run_reported
 
 
 class GLOSSY_PLANES_OT_export_mitsuba(bpy.types.Operator):
@@ -22,24 +23,17 @@ class GLOSSY_PLANES_OT_export_mitsuba(bpy.types.Operator):
         if not self.directory:
             self.report({"ERROR"}, "choose a directory to export to")
             return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 1)
-        try:
-            _, info = compare_run.export(context.scene, context.evaluated_depsgraph_get(),
-                                         bpy.path.abspath(self.directory), spp=self.spp)
-        except pipeline.RenderFailed as exc:
-            self.report({"ERROR"}, f"Glossy Planes: {exc}")
+        ok, result = run_reported(self, context, lambda progress: compare_run.export(
+            context.scene, context.evaluated_depsgraph_get(), bpy.path.abspath(self.directory),
+            spp=self.spp))
+        if not ok:
             return {"CANCELLED"}
-        finally:
-            wm.progress_end()
-        try:
-            from ..groundtruth import reference
-            ok, message = reference.mitsuba_status()
-        except Exception as exc:  # an import-time failure inside mitsuba itself
-            ok, message = False, str(exc)
+        _, info = result
+        from ..groundtruth import reference
+        status = reference.mitsuba_status()          # never raises, even for a broken wheel
         for name, reason in info["skipped"]:
             self.report({"WARNING"}, f"not exported: {name} ({reason})")
-        if not ok:
-            self.report({"WARNING"}, f"exported; to render it: {message}")
+        if not status.ok:
+            self.report({"WARNING"}, f"exported; to render it: {status.message}")
         self.report({"INFO"}, f"exported {len(info['files'])} files to {info['directory']}")
         return {"FINISHED"}

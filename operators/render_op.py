@@ -6,6 +6,7 @@ from bpy.props import EnumProperty, StringProperty
 
 from ..properties import ROLE_ITEMS, shine_from_material
 from . import pipeline
+from .reporting import run_reported
 
 
 class GLOSSY_PLANES_OT_render(bpy.types.Operator):
@@ -24,23 +25,18 @@ class GLOSSY_PLANES_OT_render(bpy.types.Operator):
             if ext not in {".exr", ".png"}:
                 self.report({"ERROR"}, f"unsupported output type '{ext}': use .exr or .png")
                 return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        try:
-            depsgraph = context.evaluated_depsgraph_get()
-            rgba, stats = pipeline.render_scene(
-                scene, depsgraph, lambda stage, f: wm.progress_update(int(100 * f)))
+        path = bpy.path.abspath(self.filepath) if self.filepath else ""
+
+        def work(progress):
+            rgba, stats = pipeline.render_scene(scene, context.evaluated_depsgraph_get(),
+                                                lambda stage, f: progress(f))
             pipeline.store_result(rgba)
-            if self.filepath:
-                pipeline.write_image(rgba, bpy.path.abspath(self.filepath))
-        except pipeline.RenderFailed as exc:
-            self.report({"ERROR"}, f"Glossy Planes: {exc}")
+            if path:
+                pipeline.write_image(rgba, path)
+            return stats
+        ok, stats = run_reported(self, context, work, f"cannot write '{self.filepath}'")
+        if not ok:
             return {"CANCELLED"}
-        except OSError as exc:
-            self.report({"ERROR"}, f"Glossy Planes: cannot write '{self.filepath}': {exc.strerror or exc}")
-            return {"CANCELLED"}
-        finally:
-            wm.progress_end()
         skipped = [t["name"] for t in stats["targets"] if t["skipped"]]
         msg = f"Glossy Planes: rendered in {stats['total_seconds'] * 1000:.0f} ms"
         if skipped:

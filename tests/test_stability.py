@@ -392,7 +392,7 @@ def test_export_names_paths_and_existing_files(bpy_empty, tmp_path):
         bpy.ops.glossy_planes.export_mitsuba(directory=str(blocked / "sub"))
 
 
-def test_mitsuba_missing_fast_renderer_still_works(bpy_empty, tmp_path, monkeypatch):
+def test_mitsuba_missing_fast_renderer_still_works(bpy_empty, tmp_path, monkeypatch, capfd):
     import bpy
     from glossy_planes.groundtruth import reference
     monkeypatch.setattr(reference, "mitsuba_status",
@@ -403,3 +403,7 @@ def test_mitsuba_missing_fast_renderer_still_works(bpy_empty, tmp_path, monkeypa
     with pytest.raises(RuntimeError, match="comparison cannot run: Mitsuba is not importable: broken wheel"):
         bpy.ops.glossy_planes.compare(directory=str(tmp_path / "c"))
     assert not (tmp_path / "c").exists()
+    capfd.readouterr()
+    assert bpy.ops.glossy_planes.export_mitsuba(directory=str(tmp_path / "e")) == {"FINISHED"}
+    out = capfd.readouterr()
+    assert "exported; to render it: Mitsuba is not importable: broken wheel" in out.out + out.err
