@@ -8,10 +8,13 @@ from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, P
 from .core.planning import Settings
 from .core.scene_arrays import phong_exponent_from_roughness
 
+# Explicit numbers: files saved before AUTO existed store NONE as 0, which stays NONE (an
+# explicit opt-out), while objects never given a role take the default, AUTO.
 ROLE_ITEMS = [
-    ("NONE", "None", "Drawn as seen, not reflected by the fast method"),
-    ("REFLECTOR", "Reflector", "A glossy Phong reflector that shows the targets"),
-    ("TARGET", "Target", "An object reflected in the reflectors"),
+    ("NONE", "None", "Drawn as seen, not reflected by the fast method (an explicit opt-out)", 0),
+    ("REFLECTOR", "Reflector", "A glossy Phong reflector that shows the targets", 1),
+    ("TARGET", "Target", "An object reflected in the reflectors", 2),
+    ("AUTO", "Automatic", "A target while the scene's Automatic targets is on, else None", 3),
 ]
 
 MODE_ITEMS = [
@@ -21,7 +24,7 @@ MODE_ITEMS = [
 
 
 class GlossyPlanesObjectSettings(bpy.types.PropertyGroup):
-    role: EnumProperty(name="Role", items=ROLE_ITEMS, default="NONE")
+    role: EnumProperty(name="Role", items=ROLE_ITEMS, default="AUTO")
     shine: FloatProperty(name="Shine", description="Phong exponent of the reflector's lobe",
                          default=100.0, min=0.0, max=1e7, soft_max=1e4)
 
@@ -46,16 +49,19 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
     use_mipmaps: BoolProperty(name="Mip-mapped lookups", default=True,
                               description="Read sample textures at the level of each ray's footprint, "
                                           "so fewer rays give a smooth lobe")
+    auto_targets: BoolProperty(name="Automatic targets", default=True,
+                               description="Every visible mesh that is not a reflector and whose role "
+                                           "is Automatic is a target (role None opts out)")
     use_lights: BoolProperty(name="Lambert from lights", default=False,
                              description="Multiply appearance by a per-vertex Lambert term of the scene's lights")
     last_stats_json: StringProperty(name="Last render statistics", default="")
 
-    def to_settings(self, max_texture_size=16384) -> Settings:
+    def to_settings(self, max_texture_size=16384, max_target_groups=8) -> Settings:
         return Settings(d_pix=self.d_pix, psi=self.psi, phi=self.phi, lobe_cutoff=self.lobe_cutoff,
                         max_planes=self.max_planes, max_rays=self.max_rays,
                         max_texture_size=max_texture_size,
                         per_vertex=self.per_vertex and self.mode == "MULTIPASS",
-                        use_mipmaps=self.use_mipmaps)
+                        use_mipmaps=self.use_mipmaps, max_target_groups=max_target_groups)
 
 
 def shine_from_material(obj) -> float:

@@ -30,6 +30,7 @@ class Settings:
     texture_budget_mb: float = 512.0  # all sample textures of one render together
     per_vertex: bool = False      # the paper's per-vertex texture coordinates (multi-pass)
     use_mipmaps: bool = True      # look sample textures up at the level of each ray's footprint
+    max_target_groups: int = 8    # slab stacks one reflector pass takes; the glue passes the shader's
 
 
 # ---------------------------------------------------------------- §4.1 bounding volume
@@ -117,42 +118,74 @@ def mirror(v: np.ndarray, n: np.ndarray) -> np.ndarray:
     return v - 2.0 * np.sum(v * n, axis=-1, keepdims=True) * n
 
 
+@dataclass
+class MirrorSamples:
+    """A reflector cut finer than one size, as seen from the camera: the corners of its
+    front-facing triangles in the frustum (T, 3, 3) and their mirror rays (T, 3, 3)."""
+    points: np.ndarray
+    rays: np.ndarray
+
+
+def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float) -> Optional[MirrorSamples]:
+    """§4.1 step 2's per-vertex mirror rays R = reflect(v, n) of the reflector's triangles that
+    face the camera and lie in the frustum, split until no edge is longer than `size`."""
+    if reflector.triangle_count == 0:
+        return None
+    tris, cn, fn = reflector_corner_rays(reflector)
+    finite = np.all(np.isfinite(tris), axis=(1, 2))
+    front = np.einsum("ij,ij->i", fn, cam.eye - tris[:, 0]) > 0
+    keep = finite & front & (np.linalg.norm(fn, axis=1) > 0)
+    keep &= triangles_in_frustum(np.where(finite[:, None, None], tris, 0.0), cam)
+    if not keep.any():
+        return None
+    st, sn = subdivide_large(tris[keep], cn[keep], size, max_level=8)
+    v = st - cam.eye
+    v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
+    return MirrorSamples(st, mirror(v, sn))
+
+
+def sample_size(radius: float) -> float:
+    """The subdivision size for a target of radius λ: a quarter of λ (the mirror image of a
+    patch may be magnified a few times on the plane, and all three of a triangle's rays must
+    land on the 2λ square), rounded down to a power of two so that targets of similar size
+    share one subdivided reflector (MirrorSamples are cached per size in plan_scene)."""
+    return 2.0 ** math.floor(math.log2(max(radius / 4.0, 1e-300)))
+
+
 def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
-                                bv: BoundingVolume) -> Visibility:
+                                bv: BoundingVolume, cache: Optional[dict] = None) -> Visibility:
     """§4.1 step 2: front-facing reflector triangles in the frustum whose three mirror rays
-    all hit the initial 2λ×2λ plane through c, perpendicular to c → reflector centre."""
+    all hit the initial 2λ×2λ plane through c, perpendicular to the line from c to the
+    nearest of those triangles' corners (the paper: to the reflector's centre, which for a
+    small target on a large floor is far off to one side, so that the floor's mirror rays
+    run nearly parallel to the plane and miss it).
+    `cache` keeps the reflectors' MirrorSamples per size across the targets of one plan."""
     pts, dirs, count = [], [], 0
-    all_lo = [r.bounds()[0] for r in reflectors if r.bounds() is not None]
-    if not all_lo:
+    size = sample_size(bv.radius)
+    cache = {} if cache is None else cache
+    samples = []
+    for k, refl in enumerate(reflectors):
+        if (k, size) not in cache:
+            cache[(k, size)] = mirror_samples(refl, cam, size)
+        if cache[(k, size)] is not None:
+            samples.append(cache[(k, size)])
+    if not samples:
         return Visibility(0, None, None)
-    lo = np.min(all_lo, axis=0)
-    hi = np.max([r.bounds()[1] for r in reflectors if r.bounds() is not None], axis=0)
-    to_refl = (lo + hi) / 2 - bv.center
+    nearest = min((smp.points.reshape(-1, 3)[np.argmin(np.sum((smp.points.reshape(-1, 3) - bv.center) ** 2,
+                                                                axis=1))] for smp in samples),
+                  key=lambda p: float(np.sum((p - bv.center) ** 2)))
+    to_refl = nearest - bv.center
     dist = np.linalg.norm(to_refl)
     if not np.isfinite(dist) or dist < EPS:
-        # Reflector centred inside the target: any orientation; face the camera.
+        # The reflector passes through c: any orientation; face the camera.
         to_refl = cam.eye - bv.center
         dist = np.linalg.norm(to_refl)
         if dist < EPS:
             to_refl, dist = np.array([0.0, 0.0, 1.0]), 1.0
     plane_n = to_refl / dist
     pt, pb = orthonormal_basis(plane_n)
-    for refl in reflectors:
-        if refl.triangle_count == 0:
-            continue
-        tris, cn, fn = reflector_corner_rays(refl)
-        finite = np.all(np.isfinite(tris), axis=(1, 2))
-        front = np.einsum("ij,ij->i", fn, cam.eye - tris[:, 0]) > 0
-        keep = finite & front & (np.linalg.norm(fn, axis=1) > 0)
-        keep &= triangles_in_frustum(np.where(finite[:, None, None], tris, 0.0), cam)
-        if not keep.any():
-            continue
-        # A quarter of λ: the mirror image of a patch may be magnified a few times on the
-        # plane, and all three of a triangle's rays must land on the 2λ square.
-        st, sn = subdivide_large(tris[keep], cn[keep], bv.radius / 4, max_level=8)
-        v = st - cam.eye
-        v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
-        r = mirror(v, sn)
+    for smp in samples:
+        st, r = smp.points, smp.rays
         denom = r @ plane_n
         with np.errstate(divide="ignore", invalid="ignore"):
             t = ((bv.center - st) @ plane_n) / denom
@@ -334,6 +367,7 @@ class TargetPlan:
     name: str
     skipped: bool
     reason: str = ""
+    members: List[str] = field(default_factory=list)  # meshes drawn into its slabs (a group's)
     visible_triangles: int = 0
     center: Optional[np.ndarray] = None
     radius: float = 0.0
@@ -413,8 +447,9 @@ def occupied_slabs(mesh: MeshArrays, bv: BoundingVolume, direction, offsets) -> 
     return (ends_before + starts_after) < len(tmin)
 
 
-def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: float) -> TargetPlan:
-    tp = TargetPlan(target.name, skipped=True)
+def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: float,
+                members: Optional[List[str]] = None, cache: Optional[dict] = None) -> TargetPlan:
+    tp = TargetPlan(target.name, skipped=True, members=list(members or [target.name]))
     if target.triangle_count == 0:
         tp.reason = "empty mesh"
         return tp
@@ -423,7 +458,7 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
         tp.reason = "mesh has no finite vertices"
         return tp
     tp.center, tp.radius = bv.center, bv.radius
-    vis = visible_reflector_triangles(reflectors, cam, bv)
+    vis = visible_reflector_triangles(reflectors, cam, bv, cache)
     tp.visible_triangles = abs(vis.count)
     if vis.count == 0:
         tp.reason = "no reflector triangle's mirror rays reach it (n = 0)"
@@ -476,12 +511,117 @@ def fit_texture_budget(targets: List[TargetPlan], budget_mb: float, bytes_per_te
     return bit
 
 
+# ------------------------------------------------------------------- grouping of targets
+def _merged_radius(lo_a, hi_a, lo_b, hi_b) -> np.ndarray:
+    """λ of the AABB holding both boxes (broadcasting over the leading axes)."""
+    return 0.5 * np.linalg.norm(np.maximum(hi_a, hi_b) - np.minimum(lo_a, lo_b), axis=-1)
+
+
+GROUPING_UNITS = 1024     # more targets than this are first binned on a grid (the pairwise step is O(n²))
+
+
+def group_targets(bounds: List[tuple], max_groups: int) -> List[List[int]]:
+    """Nearby targets share one bounding volume and one slab stack, so one reflector pass
+    takes any number of them: agglomerative clustering of the targets' AABBs into at most
+    `max_groups` groups, always merging the two groups whose union has the smallest λ (the
+    sample textures of a group grow with λ², and their slab count with its depth). With no
+    more targets than groups each keeps its own. Returns lists of indices into `bounds`,
+    each sorted, groups in order of their first member."""
+    n = len(bounds)
+    max_groups = max(int(max_groups), 1)
+    if n <= max_groups:
+        return [[i] for i in range(n)]
+    lo = np.array([b[0] for b in bounds], float)
+    hi = np.array([b[1] for b in bounds], float)
+    groups = [[i] for i in range(n)]
+    if n > GROUPING_UNITS:
+        # Bin the centres on a grid of about GROUPING_UNITS cells first; each occupied cell
+        # starts as one group.
+        c = (lo + hi) / 2
+        span = np.maximum(c.max(axis=0) - c.min(axis=0), 1e-12)
+        cell = np.maximum(span / np.ceil(GROUPING_UNITS ** (1 / 3)), span.max() * 1e-9)
+        _, inverse = np.unique(np.floor((c - c.min(axis=0)) / cell), axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        groups = [list(np.flatnonzero(inverse == u)) for u in range(inverse.max() + 1)]
+        lo = np.array([lo[g].min(axis=0) for g in groups])
+        hi = np.array([hi[g].max(axis=0) for g in groups])
+    m = len(groups)
+    alive = np.ones(m, bool)
+    cost = _merged_radius(lo[:, None], hi[:, None], lo[None], hi[None])
+    np.fill_diagonal(cost, np.inf)
+    for _ in range(m - max_groups):
+        a, b = np.unravel_index(np.argmin(cost), cost.shape)
+        a, b = min(a, b), max(a, b)
+        groups[a] += groups[b]
+        groups[b] = []
+        lo[a], hi[a] = np.minimum(lo[a], lo[b]), np.maximum(hi[a], hi[b])
+        alive[b] = False
+        cost[b, :] = cost[:, b] = np.inf
+        row = _merged_radius(lo[a], hi[a], lo, hi)
+        row[~alive] = np.inf
+        row[a] = np.inf
+        cost[a, :] = cost[:, a] = row
+    return sorted(sorted(int(i) for i in g) for g in groups if g)
+
+
+def merged_mesh(name: str, meshes: List[MeshArrays]) -> MeshArrays:
+    """One mesh of several targets' triangles, for planning a group's slab stack (only its
+    geometry is read; the renderer draws each member with its own appearance)."""
+    pos = np.concatenate([m.positions for m in meshes])
+    zeros = np.zeros(pos.shape, np.float32)
+    return MeshArrays(name, meshes[0].role, pos, zeros, zeros)
+
+
+# Candidate groups per final group, for the visibility test of many targets: finer than the
+# final groups so a group of objects the reflectors do not see is dropped as a whole.
+CANDIDATES_PER_GROUP = 4
+
+
+def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, psi, cache):
+    if len(meshes) == 1:
+        return plan_target(meshes[0], reflectors, cam, settings, psi, cache=cache)
+    return plan_target(merged_mesh(name, meshes), reflectors, cam, settings, psi,
+                       [m.name for m in meshes], cache)
+
+
 def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
     cam = scene.camera
     psi = settings.psi if settings.psi > 0 else default_psi(cam)
     reflectors = scene.reflectors
-    targets = [plan_target(t, reflectors, cam, settings, psi) for t in scene.targets]
-    plan = Plan(targets, [], settings, psi)
+    meshes = scene.targets
+    cache: dict = {}                     # the reflectors' MirrorSamples, per size
+    notes: List[str] = []
+    limit = max(int(settings.max_target_groups), 1)
+    if len(meshes) <= limit:
+        targets = [plan_target(t, reflectors, cam, settings, psi, cache=cache) for t in meshes]
+    else:
+        # Many targets: the visibility test (§4.1 step 2) runs on candidate groups, a fixed
+        # number whatever the object count; the groups the reflectors see are then merged
+        # into at most `limit` slab stacks.
+        live = [i for i, m in enumerate(meshes) if m.bounds() is not None
+                and np.all(np.isfinite(m.bounds()[0])) and np.all(np.isfinite(m.bounds()[1]))]
+        targets = [plan_target(meshes[i], reflectors, cam, settings, psi, cache=cache)
+                   for i in range(len(meshes)) if i not in set(live)]
+        bounds = [meshes[i].bounds() for i in live]
+        candidates = group_targets(bounds, CANDIDATES_PER_GROUP * limit)
+        seen = []
+        for k, g in enumerate(candidates):
+            tp = _plan_group([meshes[live[i]] for i in g], f"candidates {k + 1} ({len(g)} objects)",
+                             reflectors, cam, settings, psi, cache)
+            if tp.skipped:
+                targets.append(tp)
+            else:
+                seen.append(g)
+        lo_hi = [(np.min([bounds[i][0] for i in g], axis=0), np.max([bounds[i][1] for i in g], axis=0))
+                 for g in seen]
+        stacks = group_targets(lo_hi, limit)
+        for k, gg in enumerate(stacks):
+            members = [meshes[live[i]] for c in gg for i in seen[c]]
+            targets.append(_plan_group(members, f"group {k + 1} ({len(members)} objects)",
+                                       reflectors, cam, settings, psi, cache))
+        notes.append(f"{len(meshes)} targets: {sum(len(g) for g in seen)} in view of a reflector, "
+                     f"grouped into {len(stacks)} slab stacks (one reflector pass takes {limit})")
+    plan = Plan(targets, [], settings, psi, notes)
     if fit_texture_budget(targets, settings.texture_budget_mb):
         plan.notes.append(f"sample textures halved to fit {settings.texture_budget_mb:g} MB")
     # One ray set per reflector: its lobe, spaced by the finest δ any visible target needs.

@@ -351,11 +351,15 @@ def _slab_key(scene: SceneArrays, plan: Plan):
     h = hashlib.blake2b(digest_size=16)
     by_name = {m.name: m for m in scene.targets}
     for t in plan.active_targets[: shaders.MAX_TARGETS]:
-        mesh = by_name[t.name]
-        for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture, t.center, t.direction,
-                  t.axis_u, t.axis_v, t.offsets, np.asarray(t.resolutions), t.radius):
-            if a is not None:
-                h.update(np.ascontiguousarray(a).tobytes())
+        for name in t.members:
+            mesh = by_name[name]
+            for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture):
+                if a is not None:
+                    h.update(np.ascontiguousarray(a).tobytes())
+            h.update(name.encode())
+        for a in (t.center, t.direction, t.axis_u, t.axis_v, t.offsets, np.asarray(t.resolutions),
+                  t.radius):
+            h.update(np.ascontiguousarray(a).tobytes())
         h.update(t.name.encode())
     h.update(repr(plan.settings.use_mipmaps).encode())
     return h.hexdigest()
@@ -401,7 +405,8 @@ def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin,
                     gpu.state.viewport_set(0, 0, res, res)
                     gpu.state.depth_test_set("LESS_EQUAL")
                     gpu.state.depth_mask_set(True)
-                    gscene.draw_appearance(t.name, _matrix(m))
+                    for name in t.members:          # a group's slab holds all its members
+                        gscene.draw_appearance(name, _matrix(m))
             layer_rows[layer, 0, :3] = (near, far, res)
             # one texel wider than the triangles: bilinear reads reach that far
             rect = t.content_rects[index] + np.array([-1.0, -1.0, 1.0, 1.0]) / res

@@ -53,7 +53,9 @@ def ensure_gpu_context(scene):
 
 def settings_for(scene) -> planning.Settings:
     # Half the GPU's limit: the mip atlas holding a slab's levels is twice as wide.
-    return scene.glossy_planes.to_settings(max_texture_size=gpu.capabilities.max_texture_size_get() // 2)
+    # More targets than the shader's slab stacks share stacks (planning.group_targets).
+    return scene.glossy_planes.to_settings(max_texture_size=gpu.capabilities.max_texture_size_get() // 2,
+                                           max_target_groups=renderer.shaders.MAX_TARGETS)
 
 
 def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None, supersample=1,
@@ -64,9 +66,6 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
     t0 = time.perf_counter()
     plan = planning.plan_scene(arrays, settings)
     t_plan = time.perf_counter() - t0
-    if len(plan.active_targets) > renderer.shaders.MAX_TARGETS:
-        raise RenderFailed(f"{len(plan.active_targets)} visible targets; at most "
-                           f"{renderer.shaders.MAX_TARGETS} are supported per render")
     k = max(int(supersample), 1)
     try:
         rgba, timings, mask = renderer.render(arrays, plan, mode=mode, progress=progress,

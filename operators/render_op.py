@@ -58,7 +58,7 @@ class GLOSSY_PLANES_OT_set_role(bpy.types.Operator):
     role: EnumProperty(name="Role", items=ROLE_ITEMS)
 
     def execute(self, context):
-        objs = [o for o in context.selected_objects if o.type in {"MESH", "CURVE", "SURFACE", "META", "FONT"}]
+        objs = [o for o in context.selected_objects if scene_reader.can_have_role(o)]
         if not objs:
             self.report({"ERROR"}, "select one or more geometry objects first")
             return {"CANCELLED"}

@@ -268,34 +268,79 @@ def read_world(scene) -> WorldArrays:
     return WorldArrays(color=np.array(world.color[:3], np.float32))
 
 
+def can_have_role(ob) -> bool:
+    """Geometry, or an empty that instances a collection (its instances take its role)."""
+    return ob.type in GEOMETRY_TYPES or (ob.type == "EMPTY" and ob.instance_type == "COLLECTION")
+
+
+def _role(inst, auto_targets: bool) -> str:
+    """The core role of one depsgraph instance. An instance whose own role is Automatic takes
+    the role of the empty that instances its collection; Automatic means Target while the
+    scene's automatic targets are on, else None (drawn, not reflected)."""
+    role = inst.object.original.glossy_planes.role
+    parent = inst.parent.original if inst.is_instance and inst.parent is not None else None
+    if role == "AUTO" and parent is not None and parent.type == "EMPTY":
+        role = parent.glossy_planes.role
+    if role == "AUTO":
+        role = "TARGET" if auto_targets else "NONE"
+    return {"REFLECTOR": ROLE_REFLECTOR, "TARGET": ROLE_TARGET}.get(role, ROLE_OTHER)
+
+
 def read_scene(scene, depsgraph) -> SceneArrays:
-    """Everything the renderers need; SceneError with a message on bad input."""
+    """Everything the renderers need; SceneError with a message on bad input.
+
+    Every geometry the depsgraph yields counts, instances included: collection instances,
+    geometry-nodes and particle instances, linked duplicates; curves, text, surfaces and
+    metaballs as the meshes they evaluate to. Blender 5 yields a curve-like object twice,
+    itself and the mesh it evaluates to as an instance of itself: only the mesh is read."""
     camera = read_camera(scene)
-    lights = _lights(depsgraph) if scene.glossy_planes.use_lights else None
+    settings = scene.glossy_planes
+    lights = _lights(depsgraph) if settings.use_lights else None
     meshes: List[MeshArrays] = []
     for ob in scene.objects:
         role = ob.glossy_planes.role
-        if role != "NONE" and ob.type not in GEOMETRY_TYPES:
+        if role not in {"NONE", "AUTO"} and not can_have_role(ob):
             raise SceneError(f"'{ob.name}' is a {ob.type.lower()} object: only geometry can be a "
                              f"{role.lower()}")
-    seen = set()
+    as_mesh = {inst.parent.original.name for inst in depsgraph.object_instances
+               if inst.is_instance and inst.parent is not None and inst.object.type == "MESH"
+               and inst.parent.original == inst.object.original}
+    names, used = {}, set(scene.objects.keys())
     hidden_collections = _render_hidden_collections(scene)
     for inst in depsgraph.object_instances:
         ob = inst.object
         if ob.type not in GEOMETRY_TYPES:
             continue
         orig = ob.original
-        if _hidden_for_render(orig, hidden_collections):
+        if not inst.is_instance and ob.type != "MESH" and orig.name in as_mesh:
+            continue                  # read through the mesh it evaluates to
+        # an instance is shown or hidden with its instancer (its source collection is
+        # often hidden on purpose)
+        owner = inst.parent.original if inst.is_instance and inst.parent is not None else orig
+        if _hidden_for_render(owner, hidden_collections):
             continue
-        role = orig.glossy_planes.role
-        role = {"REFLECTOR": ROLE_REFLECTOR, "TARGET": ROLE_TARGET}.get(role, ROLE_OTHER)
-        name = orig.name if not inst.is_instance else f"{orig.name}.{len(seen)}"
-        seen.add(name)
+        explicit = orig.glossy_planes.role != "AUTO"
+        role = _role(inst, settings.auto_targets)
+        if owner == orig and not (inst.is_instance and orig.type == "MESH"):
+            name = orig.name          # the object itself (a curve-like one through its mesh)
+        else:
+            # collection, particle and geometry-nodes instances: numbered, unique
+            count = names.get(orig.name, 0)
+            while True:
+                count += 1
+                name = f"{orig.name}.{count}"
+                if name not in used:
+                    break
+            names[orig.name] = count
+        used.add(name)
         for k, mesh in enumerate(mesh_arrays(ob, inst.matrix_world.copy(), role, lights)):
+            if mesh.triangle_count == 0 and not explicit:
+                continue              # an automatic target with nothing to draw (a metaball's member)
             mesh.name = name if k == 0 else f"{name}/{mesh.texture_name or 'untextured'}"
             meshes.append(mesh)
     if not any(m.role == ROLE_REFLECTOR for m in meshes):
         raise SceneError("no visible reflector: set an object's Glossy Planes role to Reflector")
     if not any(m.role == ROLE_TARGET for m in meshes):
-        raise SceneError("no visible target: set an object's Glossy Planes role to Target")
+        raise SceneError("no visible target: set an object's Glossy Planes role to Target, or to "
+                         "Automatic with the scene's Automatic targets on")
     return SceneArrays(camera, read_world(scene), meshes)

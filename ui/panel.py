@@ -10,6 +10,7 @@ from ..preferences import draw_mitsuba_status
 
 def draw_quality(layout, settings):
     col = layout.column(align=True)
+    col.prop(settings, "auto_targets")
     col.prop(settings, "mode")
     sub = col.row()
     sub.enabled = settings.mode == "MULTIPASS"
@@ -53,7 +54,8 @@ class VIEW3D_PT_glossy_planes(bpy.types.Panel):
         box = layout.box()
         box.label(text="Selected objects")
         row = box.row(align=True)
-        for role, label in (("REFLECTOR", "Reflector"), ("TARGET", "Target"), ("NONE", "None")):
+        for role, label in (("REFLECTOR", "Reflector"), ("TARGET", "Target"), ("AUTO", "Auto"),
+                            ("NONE", "None")):
             row.operator("glossy_planes.set_role", text=label).role = role
         if ob is not None and hasattr(ob, "glossy_planes"):
             box.prop(ob.glossy_planes, "role", text=f"{ob.name}")
