@@ -5,7 +5,7 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 
 from ..properties import ROLE_ITEMS, shine_from_material
-from . import pipeline
+from . import pipeline, scene_reader
 
 
 class GLOSSY_PLANES_OT_render(bpy.types.Operator):

@@ -450,3 +450,147 @@ def test_lambert_term_matches_cycles(empty, light):
     scene.glossy_planes.use_lights = False   # negative control: no Lambert term
     flat, _ = oh.ours()
     assert_caught(flat, ref, CUBES_MEAN, CUBES_FRAC, what="Lambert term skipped")
+
+
+# ------------------------------------------------------- instances and evaluated geometry
+def _instances_scene():
+    """Over a mirror floor, one of each geometry a Blender user has, all Emission, all with
+    the default role (automatic targets): a collection instance (its source collection
+    excluded from the view layer, as users do), a linked duplicate, hair particles that
+    instance an object, geometry-nodes Instance on Points, a bevelled curve, extruded text,
+    a NURBS surface and two metaballs (one body). Returns {kind: the objects of that kind}."""
+    import bpy
+    scene = bpy.context.scene
+    oh.floor_mirror(size=12.0)
+    for ob in scene.objects:
+        ob.glossy_planes.role = "REFLECTOR" if ob.name == "Floor" else "AUTO"
+    source = bpy.data.collections.new("Props")
+    scene.collection.children.link(source)
+    cube = oh.box("Cube", (0.0, 0.0, 0.0), (0.4, 0.4, 0.4), (0.9, 0.3, 0.1), role="AUTO",
+                  collection=source)
+    bpy.context.view_layer.layer_collection.children["Props"].exclude = True
+    kinds = {}
+    inst = bpy.data.objects.new("CollectionInstance", None)
+    inst.instance_type = "COLLECTION"
+    inst.instance_collection = source
+    inst.location = (-2.2, 1.0, 0.5)
+    scene.collection.objects.link(inst)
+    kinds["collection instance"] = [inst]
+    dup = bpy.data.objects.new("LinkedDuplicate", cube.data)
+    dup.location = (-1.2, 0.2, 0.6)
+    scene.collection.objects.link(dup)
+    kinds["linked duplicate"] = [dup]
+    emitter = oh.add_mesh("Emitter", [(-3.6, -1.4, 0.0), (-2.6, -1.4, 0.0), (-2.6, -0.4, 0.0), (-3.6, -0.4, 0.0)],
+                          [(0, 1, 2, 3)], oh.emission_material("EmitterMat", (0.2, 0.2, 0.2)), role="AUTO")
+    emitter.location.z = 0.3
+    ps = emitter.modifiers.new("Hair", "PARTICLE_SYSTEM").particle_system
+    ps.settings.type = "HAIR"
+    ps.settings.count = 4
+    ps.settings.hair_length = 0.2
+    ps.settings.render_type = "OBJECT"
+    ps.settings.instance_object = cube
+    ps.settings.particle_size = 1.5
+    kinds["particle instances"] = [emitter]
+    points = oh.add_mesh("Points", [(2.0, 0.0, 0.8), (2.4, 1.0, 0.4)], [], role="AUTO")
+    mod = points.modifiers.new("GN", "NODES")
+    tree = bpy.data.node_groups.new("InstanceCubes", "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    gin, gout = tree.nodes.new("NodeGroupInput"), tree.nodes.new("NodeGroupOutput")
+    iop, info = tree.nodes.new("GeometryNodeInstanceOnPoints"), tree.nodes.new("GeometryNodeObjectInfo")
+    info.inputs["Object"].default_value = cube
+    tree.links.new(gin.outputs[0], iop.inputs["Points"])
+    tree.links.new(info.outputs["Geometry"], iop.inputs["Instance"])
+    tree.links.new(iop.outputs[0], gout.inputs[0])
+    mod.node_group = tree
+    kinds["geometry-nodes instances"] = [points]
+    curve_data = bpy.data.curves.new("Ring", "CURVE")
+    curve_data.dimensions = "3D"
+    spline = curve_data.splines.new("POLY")
+    spline.points.add(3)
+    for p, co in zip(spline.points, [(-0.4, -0.4, 0), (0.4, -0.4, 0), (0.4, 0.4, 0), (-0.4, 0.4, 0)]):
+        p.co = (*co, 1.0)
+    spline.use_cyclic_u = True
+    curve_data.bevel_depth = 0.08
+    text_data = bpy.data.curves.new("Label", "FONT")
+    text_data.body = "Hi"
+    text_data.extrude = 0.1
+    text_data.size = 0.8
+    for name, data, location in (("Curve", curve_data, (0.3, -0.6, 0.7)), ("Text", text_data, (-0.6, 2.6, 0.5)),
+                                 ("Surface", None, (1.8, 2.8, 0.9)), ("Meta", None, (-2.0, 3.0, 0.6))):
+        if data is None or name == "Meta":
+            add = bpy.ops.object.metaball_add if name == "Meta" else bpy.ops.surface.primitive_nurbs_surface_sphere_add
+            add(radius=0.4, location=location)
+            ob = bpy.context.active_object
+            ob.name = name
+        else:
+            ob = bpy.data.objects.new(name, data)
+            ob.location = location
+            scene.collection.objects.link(ob)
+        ob.rotation_euler = (math.radians(90), 0.0, 0.0) if name in ("Curve", "Text") else (0, 0, 0)
+        if ob.type != "META":
+            ob.data.materials.append(oh.emission_material(name + "Mat", (0.1 + 0.2 * len(kinds) % 0.8, 0.8, 0.3)))
+        kinds[name.lower()] = [ob]
+    meta = kinds["meta"][0].data
+    el = meta.elements.new()
+    el.co = (0.45, 0.0, 0.0)
+    el.radius = 0.4
+    meta.materials.append(oh.emission_material("BlobMat", (0.2, 0.4, 0.95)))
+    oh.constant_world()
+    oh.camera((0.0, -6.5, 2.6), (0.0, 1.0, 0.2), size=(96, 64))
+    bpy.context.view_layer.update()
+    return kinds
+
+
+# Where each kind of geometry sits (the particles: over their emitter), to tell the meshes
+# of one kind from the arrays.
+INSTANCE_KINDS = {"collection instance": ((-2.2, 1.0, 0.5), 1), "linked duplicate": ((-1.2, 0.2, 0.6), 1),
+                  "particle instances": ((-3.1, -0.9, 0.4), 5), "geometry-nodes instances": ((2.2, 0.5, 0.6), 2),
+                  "curve": ((0.3, -0.6, 0.7), 1), "text": ((-0.3, 2.6, 0.8), 1),
+                  "surface": ((1.8, 2.8, 0.9), 1), "meta": ((-1.8, 3.0, 0.6), 1)}
+
+
+def _kind_of(mesh):
+    lo, hi = mesh.bounds()
+    c = (lo + hi) / 2
+    return min(INSTANCE_KINDS, key=lambda k: np.linalg.norm(c - np.array(INSTANCE_KINDS[k][0])))
+
+
+def test_instances_and_evaluated_geometry(empty, monkeypatch):
+    """Every kind of geometry a user has, read once each, reflected and seen as Cycles
+    renders them (Cycles evaluates the instances itself)."""
+    import bpy
+    from glossy_planes.operators import scene_reader
+    _instances_scene()
+    arrays = scene_reader.read_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get())
+    names = [m.name for m in arrays.meshes]
+    assert len(names) == len(set(names)), names
+    kinds = [_kind_of(m) for m in arrays.targets]
+    # each kind as many times as it has objects (the particles: four and their emitter):
+    # none lost, none read twice (Blender 5
+    # yields a curve, a text, a surface and a metaball twice: itself and its mesh)
+    assert {k: kinds.count(k) for k in INSTANCE_KINDS} == {k: n for k, (_, n) in INSTANCE_KINDS.items()}, names
+    ref = oh.cycles()
+    ours, mask = oh.ours()
+    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, what="all pixels")
+    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, mask, what="mirror pixels")
+    # Negative controls, one kind at a time left out of what we draw and reflect. Measured
+    # on the pixels where leaving it out changes our render (its footprint, direct and in
+    # the mirror): there ours must agree with Cycles and the broken render must not.
+    # Measured: ours mean 0.03-0.09, share 0.03-0.14 (small objects at 96×64 are mostly
+    # silhouette); left out 0.39-0.72, share 0.70-0.96. Bounds 0.15 and 0.3.
+    real = scene_reader.read_scene
+    for kind in INSTANCE_KINDS:
+        def without(scene, depsgraph, kind=kind):
+            a = real(scene, depsgraph)
+            a.meshes = [m for m in a.meshes if m.role != "TARGET" or _kind_of(m) != kind]
+            return a
+        monkeypatch.setattr(scene_reader, "read_scene", without)
+        broken, _ = oh.ours()
+        monkeypatch.setattr(scene_reader, "read_scene", real)
+        footprint = np.abs(broken - ours).max(axis=-1) > 0.2
+        assert footprint.sum() >= 4, (kind, int(footprint.sum()))
+        mirrored = footprint & mask
+        assert mirrored.sum() >= 2, (kind, "not reflected", int(mirrored.sum()))
+        assert_agree(ours, ref, 0.15, 0.3, footprint, what=f"{kind}: footprint")
+        assert_caught(broken, ref, 0.15, 0.3, footprint, what=f"{kind} left out")
