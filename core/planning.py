@@ -121,8 +121,9 @@ def mirror(v: np.ndarray, n: np.ndarray) -> np.ndarray:
 @dataclass
 class MirrorSamples:
     """A reflector cut finer than one size, as seen from the camera: the corners of its
-    front-facing triangles in the frustum (T, 3, 3) and their mirror rays (T, 3, 3)."""
+    front-facing triangles in the frustum (T, 3, 3), their normals and mirror rays (T, 3, 3)."""
     points: np.ndarray
+    normals: np.ndarray
     rays: np.ndarray
 
 
@@ -141,7 +142,7 @@ def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float) -> Opt
     st, sn = subdivide_large(tris[keep], cn[keep], size, max_level=8)
     v = st - cam.eye
     v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
-    return MirrorSamples(st, mirror(v, sn))
+    return MirrorSamples(st, sn, mirror(v, sn))
 
 
 def sample_size(radius: float) -> float:
@@ -155,10 +156,10 @@ def sample_size(radius: float) -> float:
 def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
                                 bv: BoundingVolume, cache: Optional[dict] = None) -> Visibility:
     """§4.1 step 2: front-facing reflector triangles in the frustum whose three mirror rays
-    all hit the initial 2λ×2λ plane through c, perpendicular to the line from c to the
-    nearest of those triangles' corners (the paper: to the reflector's centre, which for a
-    small target on a large floor is far off to one side, so that the floor's mirror rays
-    run nearly parallel to the plane and miss it).
+    all hit the initial 2λ×2λ plane through c, parallel to the reflector where it comes
+    nearest to c (the paper: perpendicular to the line from c to the reflector's centre,
+    which for a small target on a large floor is far off to one side, so that the floor's
+    mirror rays run nearly parallel to the plane and miss it; on a ball the two agree).
     `cache` keeps the reflectors' MirrorSamples per size across the targets of one plan."""
     pts, dirs, count = [], [], 0
     size = sample_size(bv.radius)
@@ -171,18 +172,15 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
             samples.append(cache[(k, size)])
     if not samples:
         return Visibility(0, None, None)
-    nearest = min((smp.points.reshape(-1, 3)[np.argmin(np.sum((smp.points.reshape(-1, 3) - bv.center) ** 2,
-                                                                axis=1))] for smp in samples),
-                  key=lambda p: float(np.sum((p - bv.center) ** 2)))
-    to_refl = nearest - bv.center
-    dist = np.linalg.norm(to_refl)
-    if not np.isfinite(dist) or dist < EPS:
-        # The reflector passes through c: any orientation; face the camera.
-        to_refl = cam.eye - bv.center
-        dist = np.linalg.norm(to_refl)
-        if dist < EPS:
-            to_refl, dist = np.array([0.0, 0.0, 1.0]), 1.0
-    plane_n = to_refl / dist
+    # The reflector's normal at its sample corner nearest c (the direction from c to that
+    # corner is ill-conditioned for a target standing on the reflector).
+    best = (math.inf, None)
+    for smp in samples:
+        d2 = np.sum((smp.points.reshape(-1, 3) - bv.center) ** 2, axis=1)
+        i = int(np.argmin(d2))
+        if d2[i] < best[0]:
+            best = (float(d2[i]), smp.normals.reshape(-1, 3)[i])
+    plane_n = best[1] / max(float(np.linalg.norm(best[1])), EPS)
     pt, pb = orthonormal_basis(plane_n)
     for smp in samples:
         st, r = smp.points, smp.rays
@@ -489,19 +487,25 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     return tp
 
 
-def fit_texture_budget(targets: List[TargetPlan], budget_mb: float, bytes_per_texel: int = 24) -> bool:
-    """Halve the largest sample textures until all of them fit the budget. True if it bit.
-    All slabs share one texture array whose layers have the largest slab's size; RGBA16F
-    is 8 bytes a texel, and the level-0 array plus the 2S × S mip atlas make it 24."""
+# RGBA16F is 8 bytes a texel, and the level-0 array plus the 2S × S mip atlas make it 24.
+SAMPLE_TEXEL_BYTES = 24
+
+
+def sample_texture_megabytes(targets: List[TargetPlan]) -> float:
+    """GPU memory of all sample textures: every slab shares one texture array whose layers
+    have the largest slab's size."""
+    live = [t for t in targets if not t.skipped]
+    if not live:
+        return 0.0
+    layers = sum(1 for t in live for r in t.resolutions if r)
+    side = max(max(t.resolutions) for t in live)
+    return layers * side * side * SAMPLE_TEXEL_BYTES / 2 ** 20
+
+
+def fit_texture_budget(targets: List[TargetPlan], budget_mb: float) -> bool:
+    """Halve the largest sample textures until all of them fit the budget. True if it bit."""
     bit = False
-    def total():
-        live = [t for t in targets if not t.skipped]
-        if not live:
-            return 0.0
-        layers = sum(1 for t in live for r in t.resolutions if r)
-        side = max(max(t.resolutions) for t in live)
-        return layers * side * side * bytes_per_texel / 2 ** 20
-    while targets and total() > budget_mb:
+    while targets and sample_texture_megabytes(targets) > budget_mb:
         t = max((t for t in targets if not t.skipped), key=lambda t: max(t.resolutions))
         top = max(t.resolutions)
         if top <= 8:

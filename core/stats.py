@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 from typing import Dict
 
-from .planning import Plan
+from .planning import Plan, sample_texture_megabytes
 
 
 def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str) -> dict:
@@ -13,6 +13,8 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str) -
     for t in plan.targets:
         entry = {"name": t.name, "skipped": t.skipped, "reason": t.reason,
                  "visible_reflector_triangles": t.visible_triangles}
+        if t.members != [t.name]:
+            entry["members"] = list(t.members)      # the objects sharing this slab stack
         if not t.skipped:
             entry.update({
                 "planes": t.slab_count,
@@ -31,6 +33,7 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str) -
     layers = sum(1 for t in plan.active_targets for r in t.resolutions if r)
     return {"mode": mode, "psi": plan.psi, "targets": targets, "reflectors": reflectors,
             "sample_texture_layers": layers,
+            "sample_texture_megabytes": round(sample_texture_megabytes(plan.targets), 3),
             "passes": {k: round(v, 6) for k, v in timings.items()}, "total_seconds": round(total, 6),
             "notes": list(plan.notes)}
 
