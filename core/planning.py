@@ -13,7 +13,7 @@ from typing import List, Optional
 import numpy as np
 
 from .camera import orthonormal_basis, triangles_in_frustum
-from .scene_arrays import CameraArrays, MeshArrays, SceneArrays
+from .scene_arrays import ROLE_TARGET, CameraArrays, MeshArrays, SceneArrays
 
 EPS = 1e-12
 
@@ -165,11 +165,12 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
     size = sample_size(bv.radius)
     cache = {} if cache is None else cache
     samples = []
-    for k, refl in enumerate(reflectors):
-        if (k, size) not in cache:
-            cache[(k, size)] = mirror_samples(refl, cam, size)
-        if cache[(k, size)] is not None:
-            samples.append(cache[(k, size)])
+    for refl in reflectors:
+        key = (refl.name, size)
+        if key not in cache:
+            cache[key] = mirror_samples(refl, cam, size)
+        if cache[key] is not None:
+            samples.append(cache[key])
     if not samples:
         return Visibility(0, None, None)
     # The reflector's normal at its sample corner nearest c (the direction from c to that
@@ -366,6 +367,7 @@ class TargetPlan:
     skipped: bool
     reason: str = ""
     members: List[str] = field(default_factory=list)  # meshes drawn into its slabs (a group's)
+    reflector: str = ""                      # the reflector whose mirror rays placed its planes
     visible_triangles: int = 0
     center: Optional[np.ndarray] = None
     radius: float = 0.0
@@ -588,49 +590,76 @@ def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, 
                        [m.name for m in meshes], cache)
 
 
+def black_occluder(reflector: MeshArrays) -> MeshArrays:
+    """A reflector as another reflector's target: its geometry, drawn black (the renderer
+    draws a reflector member of a slab stack black)."""
+    zeros = np.zeros(reflector.positions.shape, np.float32)
+    return MeshArrays(reflector.name, ROLE_TARGET, reflector.positions, zeros, zeros)
+
+
+def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, psi: float,
+                 cache: dict, limit: int):
+    """The targets' plans for the given reflectors, and a note when they were grouped: each
+    target alone while `limit` slab stacks take them all, else grouped (group_targets)."""
+    limit = max(int(limit), 1)
+    if len(meshes) <= limit:
+        return [plan_target(t, reflectors, cam, settings, psi, cache=cache) for t in meshes], None
+    # Many targets: the visibility test (§4.1 step 2) runs on candidate groups, a fixed
+    # number whatever the object count; the groups the reflectors see are then merged into
+    # at most `limit` slab stacks.
+    live = [i for i, m in enumerate(meshes) if m.bounds() is not None
+            and np.all(np.isfinite(m.bounds()[0])) and np.all(np.isfinite(m.bounds()[1]))]
+    targets = [plan_target(meshes[i], reflectors, cam, settings, psi, cache=cache)
+               for i in range(len(meshes)) if i not in set(live)]
+    bounds = [meshes[i].bounds() for i in live]
+    candidates = group_targets(bounds, CANDIDATES_PER_GROUP * limit)
+    seen = []
+    for k, g in enumerate(candidates):
+        tp = _plan_group([meshes[live[i]] for i in g], f"candidates {k + 1} ({len(g)} objects)",
+                         reflectors, cam, settings, psi, cache)
+        if tp.skipped:
+            targets.append(tp)
+        else:
+            seen.append(g)
+    lo_hi = [(np.min([bounds[i][0] for i in g], axis=0), np.max([bounds[i][1] for i in g], axis=0))
+             for g in seen]
+    stacks = group_targets(lo_hi, limit)
+    for k, gg in enumerate(stacks):
+        members = [meshes[live[i]] for c in gg for i in seen[c]]
+        targets.append(_plan_group(members, f"group {k + 1} ({len(members)} objects)",
+                                   reflectors, cam, settings, psi, cache))
+    note = (f"{len(meshes)} targets: {sum(len(g) for g in seen)} in view of "
+            f"{reflectors[0].name if len(reflectors) == 1 else 'a reflector'}, grouped into "
+            f"{len(stacks)} slab stacks (one reflector pass takes {limit})")
+    return targets, note
+
+
 def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
+    """Per reflector its own plans of the targets: its mirror rays decide which targets it
+    sees and the direction R̄ of their planes (a floor's rays rise, a wall's run level;
+    planes placed for their mean would serve neither), and its own ray set."""
     cam = scene.camera
     psi = settings.psi if settings.psi > 0 else default_psi(cam)
-    reflectors = scene.reflectors
-    meshes = scene.targets
     cache: dict = {}                     # the reflectors' MirrorSamples, per size
-    notes: List[str] = []
-    limit = max(int(settings.max_target_groups), 1)
-    if len(meshes) <= limit:
-        targets = [plan_target(t, reflectors, cam, settings, psi, cache=cache) for t in meshes]
-    else:
-        # Many targets: the visibility test (§4.1 step 2) runs on candidate groups, a fixed
-        # number whatever the object count; the groups the reflectors see are then merged
-        # into at most `limit` slab stacks.
-        live = [i for i, m in enumerate(meshes) if m.bounds() is not None
-                and np.all(np.isfinite(m.bounds()[0])) and np.all(np.isfinite(m.bounds()[1]))]
-        targets = [plan_target(meshes[i], reflectors, cam, settings, psi, cache=cache)
-                   for i in range(len(meshes)) if i not in set(live)]
-        bounds = [meshes[i].bounds() for i in live]
-        candidates = group_targets(bounds, CANDIDATES_PER_GROUP * limit)
-        seen = []
-        for k, g in enumerate(candidates):
-            tp = _plan_group([meshes[live[i]] for i in g], f"candidates {k + 1} ({len(g)} objects)",
-                             reflectors, cam, settings, psi, cache)
-            if tp.skipped:
-                targets.append(tp)
-            else:
-                seen.append(g)
-        lo_hi = [(np.min([bounds[i][0] for i in g], axis=0), np.max([bounds[i][1] for i in g], axis=0))
-                 for g in seen]
-        stacks = group_targets(lo_hi, limit)
-        for k, gg in enumerate(stacks):
-            members = [meshes[live[i]] for c in gg for i in seen[c]]
-            targets.append(_plan_group(members, f"group {k + 1} ({len(members)} objects)",
-                                       reflectors, cam, settings, psi, cache))
-        notes.append(f"{len(meshes)} targets: {sum(len(g) for g in seen)} in view of a reflector, "
-                     f"grouped into {len(stacks)} slab stacks (one reflector pass takes {limit})")
-    plan = Plan(targets, [], settings, psi, notes)
-    if fit_texture_budget(targets, settings.texture_budget_mb):
+    plan = Plan([], [], settings, psi, [])
+    for refl in scene.reflectors:
+        # The other reflectors are black occluders in this one's reflection: the radiance
+        # model has one glossy bounce, so a reflector seen in a reflector shows nothing (as
+        # Mitsuba's max_depth = 2 renders it), and it hides what lies behind it.
+        others = [black_occluder(o) for o in scene.reflectors if o is not refl and o.triangle_count]
+        limit = max(int(settings.max_target_groups) - len(others), 1)
+        targets, note = plan_targets(scene.targets, [refl], cam, settings, psi, cache, limit)
+        targets += [plan_target(o, [refl], cam, settings, psi, cache=cache) for o in others]
+        for t in targets:
+            t.reflector = refl.name
+        plan.targets += targets
+        if note:
+            plan.notes.append(note)
+    if fit_texture_budget(plan.targets, settings.texture_budget_mb):
         plan.notes.append(f"sample textures halved to fit {settings.texture_budget_mb:g} MB")
-    # One ray set per reflector: its lobe, spaced by the finest δ any visible target needs.
-    spacings = [t.spacing for t in targets if not t.skipped]
-    spacing = min(spacings) if spacings else math.inf
-    for refl in reflectors:
+    # One ray set per reflector: its lobe, spaced by the finest δ its visible targets need.
+    for refl in scene.reflectors:
+        spacings = [t.spacing for t in plan.targets if not t.skipped and t.reflector == refl.name]
+        spacing = min(spacings) if spacings else math.inf
         plan.reflectors.append(ReflectorPlan(refl.name, sample_rays(refl.shine, settings, spacing)))
     return plan

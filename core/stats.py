@@ -9,10 +9,11 @@ from .planning import Plan, sample_texture_megabytes
 
 def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str) -> dict:
     rays = max((len(r.rays.weights) for r in plan.reflectors), default=0)
+    rays_of = {r.name: int(len(r.rays.weights)) for r in plan.reflectors}
     targets = []
     for t in plan.targets:
         entry = {"name": t.name, "skipped": t.skipped, "reason": t.reason,
-                 "visible_reflector_triangles": t.visible_triangles}
+                 "visible_reflector_triangles": t.visible_triangles, "reflector": t.reflector}
         if t.members != [t.name]:
             entry["members"] = list(t.members)      # the objects sharing this slab stack
         if not t.skipped:
@@ -24,7 +25,7 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str) -
                 "planes_capped": t.planes_capped,
                 "texture_clamped": t.texture_clamped,
                 "ray_spacing": float(t.spacing) if t.spacing != float("inf") else None,
-                "rays": rays,
+                "rays": rays_of.get(t.reflector, rays),
             })
         targets.append(entry)
     reflectors = [{"name": r.name, "rays": int(len(r.rays.weights)), "rays_capped": r.rays.capped,

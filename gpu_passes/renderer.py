@@ -152,8 +152,16 @@ class GpuScene:
         self.white = scope.keep(_image_texture(np.ones((1, 1, 4), np.float32)))
 
     def draw_appearance(self, name, view_proj):
+        """A mesh's appearance; a reflector (another reflector's occluder in the radiance
+        model's single bounce, planning.black_occluder) is drawn black."""
         batch = self.appearance.get(name)
         if batch is None:
+            if name in self.reflectors:
+                sh = shaders.get("flat")
+                sh.bind()
+                sh.uniform_float("view_proj", view_proj)
+                sh.uniform_float("color", (0.0, 0.0, 0.0, 1.0))
+                self.reflectors[name].draw(sh)
             return
         sh = shaders.get("appearance")
         sh.bind()
@@ -224,16 +232,22 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
         inv_view_proj = _matrix(np.linalg.inv(cam_math.view_projection(cam, origin)))
         eye = (0.0, 0.0, 0.0)
         layers_tex = scope.keep(_data_texture(layer_rows))
-        targets_tex = scope.keep(_data_texture(target_rows))
+        # Each reflector traces its own targets' slab stacks (planned from its mirror rays).
+        own = {rp.name: [j for j, t in enumerate(plan.active_targets) if t.reflector in ("", rp.name)]
+               for rp in plan.reflectors}
+        targets_tex = {name: scope.keep(_data_texture(target_rows[rows])) for name, rows in own.items()}
+        target_count = {name: len(rows) for name, rows in own.items()}
+        slab_order = {name: [(layer, rows.index(j)) for layer, j in slab_order if j in rows]
+                      for name, rows in own.items()}
         world = scene.world
         env_tex = scope.keep(envmap_texture(world.envmap if world.envmap is not None
                                             else np.zeros((1, 1, 3), np.float32)))
         world_color = (*[float(c) * world.strength for c in world.color], float(world.strength))
         common_f = {"view_proj": view_proj, "eye": eye, "world_color": world_color,
                     "layer_size": float(layer_size)}
-        common_i = {"target_count": len(target_rows), "use_envmap": int(world.envmap is not None),
+        common_i = {"use_envmap": int(world.envmap is not None),
                     "mip_levels": levels}
-        common_s = {"slabs": slab_tex, "layers": layers_tex, "targets": targets_tex, "envmap": env_tex}
+        common_s = {"slabs": slab_tex, "layers": layers_tex, "envmap": env_tex}
         spacing = {rp.name: float(rp.rays.spacing) for rp in plan.reflectors}
         refl_meshes = {m.name: m for m in scene.reflectors}
         ray_tex = {rp.name: scope.keep(_data_texture(np.concatenate(
@@ -249,7 +263,8 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
             t0 = time.perf_counter()
             if mode == "MULTIPASS":
                 accum = _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
-                                   ray_tex, ray_count, spacing, slab_order, progress)
+                                   ray_tex, ray_count, spacing, slab_order, progress, targets_tex,
+                                   target_count)
                 refl_tex = {name: off.texture_color for name, off in accum.items()}
                 timings["reflect_and_blend"] = time.perf_counter() - t0
             else:
@@ -265,8 +280,9 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
                     for name, batch in gscene.reflectors.items():
                         tint = (*[float(c) for c in refl_meshes[name].tint], 1.0)
                         shaders.set_uniforms(sh, {**common_f, "tint": tint, "ray_spacing": spacing[name]},
-                                             {**common_i, "ray_count": ray_count[name], "ray_index": 0},
-                                             {**common_s, "rays": ray_tex[name]})
+                                             {**common_i, "ray_count": ray_count[name], "ray_index": 0,
+                                              "target_count": target_count[name]},
+                                             {**common_s, "rays": ray_tex[name], "targets": targets_tex[name]})
                         batch.draw(sh)
                     _sync(fb)
                 refl_tex = {name: fused.texture_color for name in gscene.reflectors}
@@ -349,8 +365,8 @@ def _slab_key(scene: SceneArrays, plan: Plan):
     """Everything the sample textures depend on: each active target's geometry and
     appearance, its planes and resolutions, and the mip setting."""
     h = hashlib.blake2b(digest_size=16)
-    by_name = {m.name: m for m in scene.targets}
-    for t in plan.active_targets[: shaders.MAX_TARGETS]:
+    by_name = {m.name: m for m in scene.meshes}
+    for t in plan.active_targets:
         for name in t.members:
             mesh = by_name[name]
             for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture):
@@ -360,7 +376,7 @@ def _slab_key(scene: SceneArrays, plan: Plan):
         for a in (t.center, t.direction, t.axis_u, t.axis_v, t.offsets, np.asarray(t.resolutions),
                   t.radius):
             h.update(np.ascontiguousarray(a).tobytes())
-        h.update(t.name.encode())
+        h.update((t.name + "\0" + t.reflector).encode())
     h.update(repr(plan.settings.use_mipmaps).encode())
     return h.hexdigest()
 
@@ -368,7 +384,7 @@ def _slab_key(scene: SceneArrays, plan: Plan):
 def _sample_textures(scene, plan: Plan, gscene: GpuScene, scope: _Scope, origin, progress, draw=True):
     """§4.3: every non-empty slab of every active target into one texture-array layer
     (with draw=False only the layer tables, for textures reused from the cache)."""
-    active = plan.active_targets[: shaders.MAX_TARGETS]
+    active = plan.active_targets
     slabs = [(t, s) for t in active for s in t.slabs()]
     layer_size = max([res for _, (_, _, _, res) in slabs], default=8)
     max_layers = getattr(gpu.capabilities, "max_texture_layers_get", lambda: 256)()
@@ -457,7 +473,7 @@ def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
 
 
 def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s, ray_tex,
-               ray_count, spacing, slab_order, progress) -> Dict[str, object]:
+               ray_count, spacing, slab_order, progress, targets_tex, target_count) -> Dict[str, object]:
     """One reflect texture per sample ray (fragment or per-vertex coordinates), each blended
     with its weight and the environment into the reflector's accumulator."""
     per_vertex = plan.settings.per_vertex
@@ -467,6 +483,8 @@ def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
     done = 0
     for name, batch in gscene.reflectors.items():
         acc = accum[name] = scope.offscreen(width, height, "RGBA32F")
+        own_i = {**common_i, "target_count": target_count[name]}
+        own_s = {**common_s, "targets": targets_tex[name]}
         with acc.bind():
             fb = gpu.state.active_framebuffer_get()
             fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
@@ -485,12 +503,12 @@ def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
                     gpu.state.blend_set("ALPHA_PREMULT")
                     sh = shaders.get("per_vertex")
                     sh.bind()
-                    for layer, target in slab_order:
+                    for layer, target in slab_order[name]:
                         shaders.set_uniforms(sh, {"view_proj": common_f["view_proj"], "eye": common_f["eye"],
                                                   "layer_size": common_f["layer_size"]},
                                              {"ray_index": i, "layer_index": layer, "target_index": target},
                                              {"slabs": common_s["slabs"], "layers": common_s["layers"],
-                                              "targets": common_s["targets"], "rays": ray_tex[name]})
+                                              "targets": targets_tex[name], "rays": ray_tex[name]})
                         batch.draw(sh)
                     gpu.state.blend_set("NONE")
                 else:
@@ -498,8 +516,8 @@ def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
                     sh.bind()
                     shaders.set_uniforms(sh, {**common_f, "tint": (1.0, 1.0, 1.0, 1.0),
                                               "ray_spacing": spacing[name]},
-                                         {**common_i, "ray_count": ray_count[name], "ray_index": i},
-                                         {**common_s, "rays": ray_tex[name]})
+                                         {**own_i, "ray_count": ray_count[name], "ray_index": i},
+                                         {**own_s, "rays": ray_tex[name]})
                     batch.draw(sh)
             with acc.bind():
                 gpu.state.depth_test_set("LESS_EQUAL")
@@ -508,8 +526,8 @@ def _multipass(gscene, plan, scope, width, height, common_f, common_i, common_s,
                 sh = shaders.get("blend")
                 sh.bind()
                 shaders.set_uniforms(sh, {**common_f, "tint": (1.0, 1.0, 1.0, 1.0)},
-                                     {**common_i, "ray_count": ray_count[name], "ray_index": i},
-                                     {**common_s, "rays": ray_tex[name], "reflect_tex": reflect.texture_color})
+                                     {**own_i, "ray_count": ray_count[name], "ray_index": i},
+                                     {**own_s, "rays": ray_tex[name], "reflect_tex": reflect.texture_color})
                 batch.draw(sh)
                 gpu.state.blend_set("NONE")
             done += 1

@@ -127,6 +127,132 @@ def build_floor_low(resolution, shine=400.0):
     return _finish(scene, resolution)
 
 
+PRIMITIVES = ("cube", "sphere", "cylinder", "cone")
+
+
+def _primitive(kind, location, r):
+    """A small cube, sphere, cylinder or cone of half-size r, standing at `location`."""
+    x, y, z = location
+    if kind == "cube":
+        bpy.ops.mesh.primitive_cube_add(size=2 * r, location=(x, y, z + r))
+    elif kind == "sphere":
+        bpy.ops.mesh.primitive_uv_sphere_add(radius=r, location=(x, y, z + r), segments=16, ring_count=8)
+    elif kind == "cylinder":
+        bpy.ops.mesh.primitive_cylinder_add(radius=r, depth=2 * r, location=(x, y, z + r), vertices=16)
+    else:
+        bpy.ops.mesh.primitive_cone_add(radius1=r, depth=2 * r, location=(x, y, z + r), vertices=16)
+    return bpy.context.active_object
+
+
+def _colour(i):
+    """A fixed, well-spread colour per index (golden-ratio hues)."""
+    import colorsys
+    return colorsys.hsv_to_rgb((i * 0.618034) % 1.0, 0.75, 0.9)
+
+
+def build_floor_objects(count, resolution=(256, 256), shine=300.0):
+    """A glossy 8 m floor with `count` small objects (cubes, spheres, cylinders, cones) on a
+    grid over its middle 4 m, each with its own colour, all left at the default role
+    (automatic targets): the issue-11 bench of cost against object count."""
+    scene = _fresh()
+    bpy.ops.mesh.primitive_plane_add(size=8.0, location=(0, 0, 0))
+    floor = bpy.context.active_object
+    floor.name = "Floor"
+    floor.data.materials.append(_material("Floor", (0.9, 0.9, 0.9), roughness=0.2, metallic=1.0))
+    floor.glossy_planes.role = "REFLECTOR"
+    floor.glossy_planes.shine = shine
+    side = math.ceil(math.sqrt(count))
+    step = 4.0 / side
+    for i in range(count):
+        x, y = (i % side - (side - 1) / 2) * step, (i // side - (side - 1) / 2) * step
+        ob = _primitive(PRIMITIVES[i % 4], (x, y, 0.0), 0.3 * step)
+        ob.name = f"Obj{i:03d}"
+        ob.data.materials.append(_material(ob.name, _colour(i)))
+    _camera(scene, (0.0, -5.5, 2.2), (0.0, 0.3, 0.0), lens=35.0)
+    _world(scene, (0.25, 0.3, 0.35))
+    return _finish(scene, resolution)
+
+
+def _image(name, rgba_top_first):
+    import numpy as np
+    a = np.asarray(rgba_top_first, np.float32)
+    img = bpy.data.images.new(name, a.shape[1], a.shape[0], alpha=True, float_buffer=True)
+    img.pixels.foreach_set(np.ascontiguousarray(a[::-1]).ravel())
+    img.pack()
+    return img
+
+
+def _image_material(name, image):
+    mat = _material(name, (1.0, 1.0, 1.0))
+    nodes = mat.node_tree.nodes
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    bsdf = next(n for n in nodes if n.type == "BSDF_PRINCIPLED")
+    mat.node_tree.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    return mat
+
+
+def build_room(resolution=(128, 128)):
+    """About twenty objects in front of two reflectors with different shine and tint: a warm
+    glossy floor (shine 300) and a cool, rougher glossy back wall (shine 60). On the floor:
+    twelve primitives at the default role, a collection of two objects instanced three
+    times, and a box with three material slots (two images and a plain colour)."""
+    import numpy as np
+    scene = _fresh()
+    bpy.ops.mesh.primitive_plane_add(size=8.0, location=(0, 0.5, 0))
+    floor = bpy.context.active_object
+    floor.name = "Floor"
+    floor.data.materials.append(_material("Floor", (0.95, 0.85, 0.7), roughness=0.2, metallic=1.0))
+    floor.glossy_planes.role = "REFLECTOR"
+    floor.glossy_planes.shine = 300.0
+    bpy.ops.mesh.primitive_plane_add(size=1.0, location=(0, 2.6, 1.2), rotation=(math.radians(90), 0, 0))
+    wall = bpy.context.active_object
+    wall.name = "Wall"
+    wall.scale = (6.0, 2.4, 1.0)
+    # the plane's normal is +z, turned to -y: it faces the camera
+    wall.data.materials.append(_material("Wall", (0.6, 0.75, 0.95), roughness=0.3, metallic=1.0))
+    wall.glossy_planes.role = "REFLECTOR"
+    wall.glossy_planes.shine = 60.0
+    for i in range(12):
+        x, y = -1.8 + (i % 6) * 0.72, -0.6 + (i // 6) * 1.2
+        ob = _primitive(PRIMITIVES[i % 4], (x, y, 0.0), 0.18)
+        ob.name = f"Obj{i:02d}"
+        ob.data.materials.append(_material(ob.name, _colour(i)))
+    props = bpy.data.collections.new("Props")
+    scene.collection.children.link(props)
+    for k, (kind, dx) in enumerate((("cube", -0.12), ("sphere", 0.14))):
+        ob = _primitive(kind, (dx, 0.0, 0.0), 0.1)
+        ob.name = f"Prop{k}"
+        for c in ob.users_collection:
+            c.objects.unlink(ob)
+        props.objects.link(ob)
+        ob.data.materials.append(_material(ob.name, _colour(20 + k)))
+    bpy.context.view_layer.layer_collection.children["Props"].exclude = True
+    for k, x in enumerate((-1.2, 0.0, 1.2)):
+        inst = bpy.data.objects.new(f"PropsInstance{k}", None)
+        inst.instance_type = "COLLECTION"
+        inst.instance_collection = props
+        inst.location = (x, 1.4, 0.0)
+        inst.rotation_euler = (0.0, 0.0, 0.5 * k)
+        scene.collection.objects.link(inst)
+    bpy.ops.mesh.primitive_cube_add(size=0.5, location=(0.0, -1.4, 0.25))
+    slots = bpy.context.active_object
+    slots.name = "Slots"
+    yy, xx = np.mgrid[0:4, 0:4]
+    checker = np.ones((4, 4, 4), np.float32)
+    checker[..., :3] = np.where(((xx + yy) % 2 == 0)[..., None], [0.9, 0.2, 0.1], [0.1, 0.2, 0.9])
+    ramp = np.ones((2, 8, 4), np.float32)
+    ramp[..., 0], ramp[..., 1], ramp[..., 2] = xx[:2, :1] * 0 + np.linspace(0.1, 0.9, 8), 0.8, 0.2
+    for mat in (_image_material("SlotChecker", _image("Checker", checker)),
+                _image_material("SlotRamp", _image("Ramp", ramp)), _material("SlotPlain", (0.9, 0.9, 0.2))):
+        slots.data.materials.append(mat)
+    # faces: -x, +y, +x, -y, -z, +z of Blender's cube; the camera sees -y, +z and +x
+    slots.data.polygons.foreach_set("material_index", [0, 1, 2, 0, 2, 1])
+    _camera(scene, (0.9, -4.6, 1.7), (0.0, 0.8, 0.35), lens=32.0)
+    _world(scene, (0.2, 0.22, 0.25))
+    return _finish(scene, resolution)
+
+
 def build(name, resolution=(512, 512)):
     return {"demo": build_demo, "sphere": build_sphere, "floor_low": build_floor_low}[name](resolution)
 
