@@ -150,17 +150,23 @@ def _colour(i):
     return colorsys.hsv_to_rgb((i * 0.618034) % 1.0, 0.75, 0.9)
 
 
+def _glossy_plane(name, size, location, rgb, shine, rotation=(0.0, 0.0, 0.0)):
+    """A metallic plane as a reflector with the given shine and tint."""
+    bpy.ops.mesh.primitive_plane_add(size=size, location=location, rotation=rotation)
+    ob = bpy.context.active_object
+    ob.name = name
+    ob.data.materials.append(_material(name, rgb, roughness=0.2, metallic=1.0))
+    ob.glossy_planes.role = "REFLECTOR"
+    ob.glossy_planes.shine = shine
+    return ob
+
+
 def build_floor_objects(count, resolution=(256, 256), shine=300.0):
     """A glossy 8 m floor with `count` small objects (cubes, spheres, cylinders, cones) on a
     grid over its middle 4 m, each with its own colour, all left at the default role
     (automatic targets): the issue-11 bench of cost against object count."""
     scene = _fresh()
-    bpy.ops.mesh.primitive_plane_add(size=8.0, location=(0, 0, 0))
-    floor = bpy.context.active_object
-    floor.name = "Floor"
-    floor.data.materials.append(_material("Floor", (0.9, 0.9, 0.9), roughness=0.2, metallic=1.0))
-    floor.glossy_planes.role = "REFLECTOR"
-    floor.glossy_planes.shine = shine
+    _glossy_plane("Floor", 8.0, (0, 0, 0), (0.9, 0.9, 0.9), shine)
     side = math.ceil(math.sqrt(count))
     step = 4.0 / side
     for i in range(count):
@@ -199,20 +205,10 @@ def build_room(resolution=(128, 128)):
     times, and a box with three material slots (two images and a plain colour)."""
     import numpy as np
     scene = _fresh()
-    bpy.ops.mesh.primitive_plane_add(size=8.0, location=(0, 0.5, 0))
-    floor = bpy.context.active_object
-    floor.name = "Floor"
-    floor.data.materials.append(_material("Floor", (0.95, 0.85, 0.7), roughness=0.2, metallic=1.0))
-    floor.glossy_planes.role = "REFLECTOR"
-    floor.glossy_planes.shine = 300.0
-    bpy.ops.mesh.primitive_plane_add(size=1.0, location=(0, 2.6, 1.2), rotation=(math.radians(90), 0, 0))
-    wall = bpy.context.active_object
-    wall.name = "Wall"
-    wall.scale = (6.0, 2.4, 1.0)
+    _glossy_plane("Floor", 8.0, (0, 0.5, 0), (0.95, 0.85, 0.7), 300.0)
     # the plane's normal is +z, turned to -y: it faces the camera
-    wall.data.materials.append(_material("Wall", (0.6, 0.75, 0.95), roughness=0.3, metallic=1.0))
-    wall.glossy_planes.role = "REFLECTOR"
-    wall.glossy_planes.shine = 60.0
+    wall = _glossy_plane("Wall", 1.0, (0, 2.6, 1.2), (0.6, 0.75, 0.95), 60.0, (math.radians(90), 0, 0))
+    wall.scale = (6.0, 2.4, 1.0)
     for i in range(12):
         x, y = -1.8 + (i % 6) * 0.72, -0.6 + (i // 6) * 1.2
         ob = _primitive(PRIMITIVES[i % 4], (x, y, 0.0), 0.18)
