@@ -1,0 +1,113 @@
+"""The renderer's structure: shaders from one spec table that refuse unknown uniform names,
+one data-texture layout shared with the GLSL, the tint applied in one place."""
+import re
+
+import numpy as np
+import pytest
+
+from blender_helpers import render
+
+
+def test_glsl_reads_data_textures_by_layout_names(addon):
+    from glossy_planes.gpu_passes import layout, shaders
+    defines = layout.defines()
+    for name, spec in shaders.SPECS.items():
+        src = spec.vertex + spec.fragment
+        # every data-texture read names its texel through the layout's defines
+        for table, texel in re.findall(r"texelFetch\((targets|layers|rays), ivec2\((\w+),", src):
+            prefix = {"targets": "TARGET", "layers": "LAYER", "rays": "RAY"}[table]
+            assert texel in defines and texel.startswith(prefix + "_"), (name, table, texel)
+    assert layout.TARGETS.width == len(layout.TARGETS.doc)
+    assert defines["TARGET_UNION_RECT"] == str(layout.TARGETS.width - 1)
+
+
+def test_unknown_uniform_is_an_error(demo):
+    from glossy_planes.gpu_passes import shaders
+    render()                                   # a GPU context exists from here on
+    sh = shaders.get("flat").bind()
+    sh.set(color=(1.0, 1.0, 1.0, 1.0))         # declared: accepted
+    with pytest.raises(KeyError, match="no_such_uniform"):
+        sh.set(no_such_uniform=1.0)
+    with pytest.raises(KeyError):
+        shaders.get("no such shader")
+
+
+def test_tint_applied_once_in_both_modes(demo):
+    """The floor's reflection scales with its tint, channel by channel, in both modes: the
+    tint is applied exactly once (in the composite)."""
+    import bpy
+    from glossy_planes.operators.demo_scene import principled_material
+    floor = bpy.data.objects["Floor"]
+    settings = demo.glossy_planes
+    tints = {"white": (0.9, 0.9, 0.9), "orange": (0.9, 0.3, 0.1)}
+    images = {}
+    for mode in ("FUSED", "MULTIPASS"):
+        settings.mode = mode
+        for label, rgb in tints.items():
+            floor.data.materials.clear()
+            floor.data.materials.append(principled_material(label, rgb, 0.2, 1.0))
+            images[mode, label], _ = render()
+    rows = slice(-20, None)                    # the bottom rows see only the floor
+    for mode in ("FUSED", "MULTIPASS"):
+        white, orange = images[mode, "white"][rows], images[mode, "orange"][rows]
+        ratio = orange[..., :3].sum(axis=(0, 1)) / white[..., :3].sum(axis=(0, 1))
+        assert np.allclose(ratio, np.array(tints["orange"]) / 0.9, rtol=0.02), (mode, ratio)
+    diff = np.abs(images["FUSED", "orange"][..., :3] - images["MULTIPASS", "orange"][..., :3])
+    assert diff.mean() < 2e-3
+
+
+def test_slab_reads_counted(demo):
+    """The fused pass counts each pixel's slab reads: a mip-mapped lookup is two bilinear
+    reads where a plain lookup is one (over the same slab walk, which a blurred slab's lower
+    coverage stops a little later); fewer rays read less; the per-vertex mode reads every
+    layer once per ray."""
+    from glossy_planes.core.stats import summary_lines
+    settings = demo.glossy_planes
+    settings.use_mipmaps = True
+    _, mip = render()
+    r = mip["reads_per_pixel"]
+    assert r["pixels"] > 0 and 0 < r["mean"] <= r["p99"] <= r["max"]
+    assert any(line.startswith("slab reads per reflector pixel") for line in summary_lines(mip))
+    settings.use_mipmaps = False
+    _, plain = render()
+    assert 0.9 * r["mean"] / 2 <= plain["reads_per_pixel"]["mean"] <= r["mean"] / 2 * (1 + 1e-9)
+    settings.max_rays = 1
+    _, one = render()
+    assert one["reads_per_pixel"]["mean"] < plain["reads_per_pixel"]["mean"]
+    settings.use_mipmaps = True
+    settings.max_rays = 8
+    settings.mode, settings.per_vertex = "MULTIPASS", True
+    _, pv = render()
+    rays = pv["reflectors"][0]["rays"]
+    assert pv["reads_per_pixel"]["mean"] == rays * pv["sample_texture_layers"]
+    settings.per_vertex = False
+    _, mp = render()
+    assert mp["reads_per_pixel"] is None          # not counted in multi-pass per-fragment mode
+
+
+def _residual_structure(img, ref, k=7):
+    """RMS of the residual after a k×k box blur: noise averages out, rings and streaks stay."""
+    r = (img[..., :3] - ref[..., :3]).mean(axis=2)
+    c = np.cumsum(np.cumsum(np.pad(r, ((1, 0), (1, 0))), axis=0), axis=1)
+    box = (c[k:, k:] - c[:-k, k:] - c[k:, :-k] + c[:-k, :-k]) / (k * k)
+    return float(np.sqrt(np.mean(box ** 2)))
+
+
+def test_rotated_lobe_pattern_leaves_no_structured_error(demo):
+    """Issue 9 §3: with the ray pattern rotated per pixel, what remains of 8 rays' error
+    against a 256-ray render is noise, which a blur removes; the same rays in every pixel
+    leave rings that survive it."""
+    import dataclasses
+    import bpy
+    from glossy_planes.operators import pipeline
+    pipeline.ensure_gpu_context(demo)
+    arrays = pipeline.scene_reader.read_scene(demo, bpy.context.evaluated_depsgraph_get())
+    base = dataclasses.replace(pipeline.settings_for(demo), sampling="LOBE")
+    ref, _ = pipeline.render_arrays(arrays, dataclasses.replace(base, max_rays=256), "FUSED")
+    errors = {}
+    for rotate in (True, False):
+        img, stats = pipeline.render_arrays(
+            arrays, dataclasses.replace(base, max_rays=8, rotate_pattern=rotate), "FUSED")
+        assert stats["reflectors"][0]["rays"] == 8
+        errors[rotate] = _residual_structure(img, ref)
+    assert errors[True] < 0.5 * errors[False], errors
