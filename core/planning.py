@@ -194,6 +194,17 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
         if d2[i] < best[0]:
             best = (float(d2[i]), smp.normals.reshape(-1, 3)[i])
     plane_n = best[1] / max(float(np.linalg.norm(best[1])), EPS)
+    if math.sqrt(best[0]) < 0.25 * bv.radius:
+        # c on or in the reflector (a target cut by it): a plane parallel to the surface
+        # through c would hold the reflection points themselves; take the paper's rule.
+        lo = np.min([r.bounds()[0] for r in reflectors if r.bounds() is not None], axis=0)
+        hi = np.max([r.bounds()[1] for r in reflectors if r.bounds() is not None], axis=0)
+        to_refl = (lo + hi) / 2 - bv.center
+        if not np.isfinite(np.linalg.norm(to_refl)) or np.linalg.norm(to_refl) < EPS:
+            to_refl = cam.eye - bv.center       # the reflector centred on c: face the camera
+        if np.linalg.norm(to_refl) < EPS:
+            to_refl = np.array([0.0, 0.0, 1.0])
+        plane_n = to_refl / np.linalg.norm(to_refl)
     pt, pb = orthonormal_basis(plane_n)
     for smp in samples:
         st, r = smp.points, smp.rays

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..core import comparison, image_io, presets as presets_mod
 from ..core.report import ReportIncomplete
+from ..core.scene_arrays import ROLE_OTHER
 from ..gpu_passes import renderer
 from . import pipeline, scene_reader
 
@@ -110,6 +111,13 @@ def compare(scene, depsgraph, directory: str, reference_spp: int = 1024,
         "presets": {n: dict(zip(("d_pix", "psi_pixels", "max_rays", "max_planes", "mode",
                                  "per_vertex", "supersample"), presets_mod.PRESETS[n])) for n in names},
         "timing": f"warm wall clock, median of {repeats} after one untimed run",
+        # What the two renderers reflect: Mitsuba every mesh, the fast method its targets.
+        "automatic_targets": (
+            "on: every visible mesh left at role Automatic is a target, so both renderers "
+            "reflect the same objects" if scene.glossy_planes.auto_targets else
+            "off: only meshes with role Target are reflected by the fast method"),
+        "reflected_by_mitsuba_only": sorted({m.name.split("/")[0] for m in arrays.meshes
+                                             if m.role == ROLE_OTHER}),
     }
     try:
         return comparison.run(directory, ref, fast, names, mitsuba, list(spp_sweep), meta,
