@@ -13,7 +13,7 @@ from typing import List, Optional
 import numpy as np
 
 from .camera import orthonormal_basis, triangles_in_frustum
-from .scene_arrays import CameraArrays, MeshArrays, SceneArrays
+from .scene_arrays import ROLE_TARGET, CameraArrays, MeshArrays, SceneArrays
 
 EPS = 1e-12
 
@@ -42,6 +42,7 @@ class Settings:
     # already spread each pixel's rays.
     lobe_footprint: float = 0.125
     resolve: bool = True          # LOBE, rotated: edge-aware 3×3 average of the reflection
+    max_target_groups: int = 8    # slab stacks one reflector pass takes; the glue passes the shader's
 
 
 # ---------------------------------------------------------------- §4.1 bounding volume
@@ -129,42 +130,84 @@ def mirror(v: np.ndarray, n: np.ndarray) -> np.ndarray:
     return v - 2.0 * np.sum(v * n, axis=-1, keepdims=True) * n
 
 
+@dataclass
+class MirrorSamples:
+    """A reflector cut finer than one size, as seen from the camera: the corners of its
+    front-facing triangles in the frustum (T, 3, 3), their normals and mirror rays (T, 3, 3)."""
+    points: np.ndarray
+    normals: np.ndarray
+    rays: np.ndarray
+
+
+def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float) -> Optional[MirrorSamples]:
+    """§4.1 step 2's per-vertex mirror rays R = reflect(v, n) of the reflector's triangles that
+    face the camera and lie in the frustum, split until no edge is longer than `size`."""
+    if reflector.triangle_count == 0:
+        return None
+    tris, cn, fn = reflector_corner_rays(reflector)
+    finite = np.all(np.isfinite(tris), axis=(1, 2))
+    front = np.einsum("ij,ij->i", fn, cam.eye - tris[:, 0]) > 0
+    keep = finite & front & (np.linalg.norm(fn, axis=1) > 0)
+    keep &= triangles_in_frustum(np.where(finite[:, None, None], tris, 0.0), cam)
+    if not keep.any():
+        return None
+    st, sn = subdivide_large(tris[keep], cn[keep], size, max_level=8)
+    v = st - cam.eye
+    v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
+    return MirrorSamples(st, sn, mirror(v, sn))
+
+
+def sample_size(radius: float) -> float:
+    """The subdivision size for a target of radius λ: a quarter of λ (the mirror image of a
+    patch may be magnified a few times on the plane, and all three of a triangle's rays must
+    land on the 2λ square), rounded down to a power of two so that targets of similar size
+    share one subdivided reflector (MirrorSamples are cached per size in plan_scene)."""
+    return 2.0 ** math.floor(math.log2(max(radius / 4.0, 1e-300)))
+
+
 def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
-                                bv: BoundingVolume) -> Visibility:
+                                bv: BoundingVolume, cache: Optional[dict] = None) -> Visibility:
     """§4.1 step 2: front-facing reflector triangles in the frustum whose three mirror rays
-    all hit the initial 2λ×2λ plane through c, perpendicular to c → reflector centre."""
+    all hit the initial 2λ×2λ plane through c, parallel to the reflector where it comes
+    nearest to c (the paper: perpendicular to the line from c to the reflector's centre,
+    which for a small target on a large floor is far off to one side, so that the floor's
+    mirror rays run nearly parallel to the plane and miss it; on a ball the two agree).
+    `cache` keeps the reflectors' MirrorSamples per size across the targets of one plan."""
     pts, dirs, count = [], [], 0
-    all_lo = [r.bounds()[0] for r in reflectors if r.bounds() is not None]
-    if not all_lo:
-        return Visibility(0, None, None)
-    lo = np.min(all_lo, axis=0)
-    hi = np.max([r.bounds()[1] for r in reflectors if r.bounds() is not None], axis=0)
-    to_refl = (lo + hi) / 2 - bv.center
-    dist = np.linalg.norm(to_refl)
-    if not np.isfinite(dist) or dist < EPS:
-        # Reflector centred inside the target: any orientation; face the camera.
-        to_refl = cam.eye - bv.center
-        dist = np.linalg.norm(to_refl)
-        if dist < EPS:
-            to_refl, dist = np.array([0.0, 0.0, 1.0]), 1.0
-    plane_n = to_refl / dist
-    pt, pb = orthonormal_basis(plane_n)
+    size = sample_size(bv.radius)
+    cache = {} if cache is None else cache
+    samples = []
     for refl in reflectors:
-        if refl.triangle_count == 0:
-            continue
-        tris, cn, fn = reflector_corner_rays(refl)
-        finite = np.all(np.isfinite(tris), axis=(1, 2))
-        front = np.einsum("ij,ij->i", fn, cam.eye - tris[:, 0]) > 0
-        keep = finite & front & (np.linalg.norm(fn, axis=1) > 0)
-        keep &= triangles_in_frustum(np.where(finite[:, None, None], tris, 0.0), cam)
-        if not keep.any():
-            continue
-        # A quarter of λ: the mirror image of a patch may be magnified a few times on the
-        # plane, and all three of a triangle's rays must land on the 2λ square.
-        st, sn = subdivide_large(tris[keep], cn[keep], bv.radius / 4, max_level=8)
-        v = st - cam.eye
-        v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
-        r = mirror(v, sn)
+        key = (refl.name, size)
+        if key not in cache:
+            cache[key] = mirror_samples(refl, cam, size)
+        if cache[key] is not None:
+            samples.append(cache[key])
+    if not samples:
+        return Visibility(0, None, None)
+    # The reflector's normal at its sample corner nearest c (the direction from c to that
+    # corner is ill-conditioned for a target standing on the reflector).
+    best = (math.inf, None)
+    for smp in samples:
+        d2 = np.sum((smp.points.reshape(-1, 3) - bv.center) ** 2, axis=1)
+        i = int(np.argmin(d2))
+        if d2[i] < best[0]:
+            best = (float(d2[i]), smp.normals.reshape(-1, 3)[i])
+    plane_n = best[1] / max(float(np.linalg.norm(best[1])), EPS)
+    if math.sqrt(best[0]) < 0.25 * bv.radius:
+        # c on or in the reflector (a target cut by it): a plane parallel to the surface
+        # through c would hold the reflection points themselves; take the paper's rule.
+        lo = np.min([r.bounds()[0] for r in reflectors if r.bounds() is not None], axis=0)
+        hi = np.max([r.bounds()[1] for r in reflectors if r.bounds() is not None], axis=0)
+        to_refl = (lo + hi) / 2 - bv.center
+        if not np.isfinite(np.linalg.norm(to_refl)) or np.linalg.norm(to_refl) < EPS:
+            to_refl = cam.eye - bv.center       # the reflector centred on c: face the camera
+        if np.linalg.norm(to_refl) < EPS:
+            to_refl = np.array([0.0, 0.0, 1.0])
+        plane_n = to_refl / np.linalg.norm(to_refl)
+    pt, pb = orthonormal_basis(plane_n)
+    for smp in samples:
+        st, r = smp.points, smp.rays
         denom = r @ plane_n
         with np.errstate(divide="ignore", invalid="ignore"):
             t = ((bv.center - st) @ plane_n) / denom
@@ -381,6 +424,8 @@ class TargetPlan:
     name: str
     skipped: bool
     reason: str = ""
+    members: List[str] = field(default_factory=list)  # meshes drawn into its slabs (a group's)
+    reflector: str = ""                      # the reflector whose mirror rays placed its planes
     visible_triangles: int = 0
     center: Optional[np.ndarray] = None
     radius: float = 0.0
@@ -465,8 +510,9 @@ def occupied_slabs(mesh: MeshArrays, bv: BoundingVolume, direction, offsets) -> 
     return (ends_before + starts_after) < len(tmin)
 
 
-def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: float) -> TargetPlan:
-    tp = TargetPlan(target.name, skipped=True)
+def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: float,
+                members: Optional[List[str]] = None, cache: Optional[dict] = None) -> TargetPlan:
+    tp = TargetPlan(target.name, skipped=True, members=list(members or [target.name]))
     if target.triangle_count == 0:
         tp.reason = "empty mesh"
         return tp
@@ -475,7 +521,7 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
         tp.reason = "mesh has no finite vertices"
         return tp
     tp.center, tp.radius = bv.center, bv.radius
-    vis = visible_reflector_triangles(reflectors, cam, bv)
+    vis = visible_reflector_triangles(reflectors, cam, bv, cache)
     tp.visible_triangles = abs(vis.count)
     if vis.count == 0:
         tp.reason = "no reflector triangle's mirror rays reach it (n = 0)"
@@ -506,19 +552,25 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     return tp
 
 
-def fit_texture_budget(targets: List[TargetPlan], budget_mb: float, bytes_per_texel: int = 24) -> bool:
-    """Halve the largest sample textures until all of them fit the budget. True if it bit.
-    All slabs share one texture array whose layers have the largest slab's size; RGBA16F
-    is 8 bytes a texel, and the level-0 array plus the 2S × S mip atlas make it 24."""
+# RGBA16F is 8 bytes a texel, and the level-0 array plus the 2S × S mip atlas make it 24.
+SAMPLE_TEXEL_BYTES = 24
+
+
+def sample_texture_megabytes(targets: List[TargetPlan]) -> float:
+    """GPU memory of all sample textures: every slab shares one texture array whose layers
+    have the largest slab's size."""
+    live = [t for t in targets if not t.skipped]
+    if not live:
+        return 0.0
+    layers = sum(1 for t in live for r in t.resolutions if r)
+    side = max(max(t.resolutions) for t in live)
+    return layers * side * side * SAMPLE_TEXEL_BYTES / 2 ** 20
+
+
+def fit_texture_budget(targets: List[TargetPlan], budget_mb: float) -> bool:
+    """Halve the largest sample textures until all of them fit the budget. True if it bit."""
     bit = False
-    def total():
-        live = [t for t in targets if not t.skipped]
-        if not live:
-            return 0.0
-        layers = sum(1 for t in live for r in t.resolutions if r)
-        side = max(max(t.resolutions) for t in live)
-        return layers * side * side * bytes_per_texel / 2 ** 20
-    while targets and total() > budget_mb:
+    while targets and sample_texture_megabytes(targets) > budget_mb:
         t = max((t for t in targets if not t.skipped), key=lambda t: max(t.resolutions))
         top = max(t.resolutions)
         if top <= 8:
@@ -528,22 +580,154 @@ def fit_texture_budget(targets: List[TargetPlan], budget_mb: float, bytes_per_te
     return bit
 
 
+# ------------------------------------------------------------------- grouping of targets
+def _merged_radius(lo_a, hi_a, lo_b, hi_b) -> np.ndarray:
+    """λ of the AABB holding both boxes (broadcasting over the leading axes)."""
+    return 0.5 * np.linalg.norm(np.maximum(hi_a, hi_b) - np.minimum(lo_a, lo_b), axis=-1)
+
+
+GROUPING_UNITS = 1024     # more targets than this are first binned on a grid (the pairwise step is O(n²))
+
+
+def group_targets(bounds: List[tuple], max_groups: int) -> List[List[int]]:
+    """Nearby targets share one bounding volume and one slab stack, so one reflector pass
+    takes any number of them: agglomerative clustering of the targets' AABBs into at most
+    `max_groups` groups, always merging the two groups whose union has the smallest λ (the
+    sample textures of a group grow with λ², and their slab count with its depth). With no
+    more targets than groups each keeps its own. Returns lists of indices into `bounds`,
+    each sorted, groups in order of their first member."""
+    n = len(bounds)
+    max_groups = max(int(max_groups), 1)
+    if n <= max_groups:
+        return [[i] for i in range(n)]
+    lo = np.array([b[0] for b in bounds], float)
+    hi = np.array([b[1] for b in bounds], float)
+    groups = [[i] for i in range(n)]
+    if n > GROUPING_UNITS:
+        # Bin the centres on a grid of about GROUPING_UNITS cells first; each occupied cell
+        # starts as one group.
+        c = (lo + hi) / 2
+        span = np.maximum(c.max(axis=0) - c.min(axis=0), 1e-12)
+        cell = np.maximum(span / np.ceil(GROUPING_UNITS ** (1 / 3)), span.max() * 1e-9)
+        _, inverse = np.unique(np.floor((c - c.min(axis=0)) / cell), axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        groups = [list(np.flatnonzero(inverse == u)) for u in range(inverse.max() + 1)]
+        lo = np.array([lo[g].min(axis=0) for g in groups])
+        hi = np.array([hi[g].max(axis=0) for g in groups])
+    m = len(groups)
+    alive = np.ones(m, bool)
+    cost = _merged_radius(lo[:, None], hi[:, None], lo[None], hi[None])
+    np.fill_diagonal(cost, np.inf)
+    for _ in range(m - max_groups):
+        a, b = np.unravel_index(np.argmin(cost), cost.shape)
+        a, b = min(a, b), max(a, b)
+        groups[a] += groups[b]
+        groups[b] = []
+        lo[a], hi[a] = np.minimum(lo[a], lo[b]), np.maximum(hi[a], hi[b])
+        alive[b] = False
+        cost[b, :] = cost[:, b] = np.inf
+        row = _merged_radius(lo[a], hi[a], lo, hi)
+        row[~alive] = np.inf
+        row[a] = np.inf
+        cost[a, :] = cost[:, a] = row
+    return sorted(sorted(int(i) for i in g) for g in groups if g)
+
+
+def merged_mesh(name: str, meshes: List[MeshArrays]) -> MeshArrays:
+    """One mesh of several targets' triangles, for planning a group's slab stack (only its
+    geometry is read; the renderer draws each member with its own appearance)."""
+    pos = np.concatenate([m.positions for m in meshes])
+    zeros = np.zeros(pos.shape, np.float32)
+    return MeshArrays(name, meshes[0].role, pos, zeros, zeros)
+
+
+# Candidate groups per final group, for the visibility test of many targets: finer than the
+# final groups so a group of objects the reflectors do not see is dropped as a whole.
+CANDIDATES_PER_GROUP = 4
+
+
+def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, psi, cache):
+    if len(meshes) == 1:
+        return plan_target(meshes[0], reflectors, cam, settings, psi, cache=cache)
+    return plan_target(merged_mesh(name, meshes), reflectors, cam, settings, psi,
+                       [m.name for m in meshes], cache)
+
+
+def black_occluder(reflector: MeshArrays) -> MeshArrays:
+    """A reflector as another reflector's target: its geometry, drawn black (the renderer
+    draws a reflector member of a slab stack black)."""
+    zeros = np.zeros(reflector.positions.shape, np.float32)
+    return MeshArrays(reflector.name, ROLE_TARGET, reflector.positions, zeros, zeros)
+
+
+def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, psi: float,
+                 cache: dict, limit: int):
+    """The targets' plans for the given reflectors, and a note when they were grouped: each
+    target alone while `limit` slab stacks take them all, else grouped (group_targets)."""
+    limit = max(int(limit), 1)
+    if len(meshes) <= limit:
+        return [plan_target(t, reflectors, cam, settings, psi, cache=cache) for t in meshes], None
+    # Many targets: the visibility test (§4.1 step 2) runs on candidate groups, a fixed
+    # number whatever the object count; the groups the reflectors see are then merged into
+    # at most `limit` slab stacks.
+    live = [i for i, m in enumerate(meshes) if m.bounds() is not None
+            and np.all(np.isfinite(m.bounds()[0])) and np.all(np.isfinite(m.bounds()[1]))]
+    targets = [plan_target(meshes[i], reflectors, cam, settings, psi, cache=cache)
+               for i in range(len(meshes)) if i not in set(live)]
+    bounds = [meshes[i].bounds() for i in live]
+    candidates = group_targets(bounds, CANDIDATES_PER_GROUP * limit)
+    seen = []
+    for k, g in enumerate(candidates):
+        tp = _plan_group([meshes[live[i]] for i in g], f"candidates {k + 1} ({len(g)} objects)",
+                         reflectors, cam, settings, psi, cache)
+        if tp.skipped:
+            targets.append(tp)
+        else:
+            seen.append(g)
+    lo_hi = [(np.min([bounds[i][0] for i in g], axis=0), np.max([bounds[i][1] for i in g], axis=0))
+             for g in seen]
+    stacks = group_targets(lo_hi, limit)
+    for k, gg in enumerate(stacks):
+        members = [meshes[live[i]] for c in gg for i in seen[c]]
+        targets.append(_plan_group(members, f"group {k + 1} ({len(members)} objects)",
+                                   reflectors, cam, settings, psi, cache))
+    note = (f"{len(meshes)} targets: {sum(len(g) for g in seen)} in view of "
+            f"{reflectors[0].name if len(reflectors) == 1 else 'a reflector'}, grouped into "
+            f"{len(stacks)} slab stacks (one reflector pass takes {limit})")
+    return targets, note
+
+
 def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
+    """Per reflector its own plans of the targets: its mirror rays decide which targets it
+    sees and the direction R̄ of their planes (a floor's rays rise, a wall's run level;
+    planes placed for their mean would serve neither), and its own ray set."""
     cam = scene.camera
     psi = settings.psi if settings.psi > 0 else default_psi(cam)
-    reflectors = scene.reflectors
-    targets = [plan_target(t, reflectors, cam, settings, psi) for t in scene.targets]
-    plan = Plan(targets, [], settings, psi)
-    if fit_texture_budget(targets, settings.texture_budget_mb):
+    cache: dict = {}                     # the reflectors' MirrorSamples, per size
+    plan = Plan([], [], settings, psi, [])
+    for refl in scene.reflectors:
+        # The other reflectors are black occluders in this one's reflection: the radiance
+        # model has one glossy bounce, so a reflector seen in a reflector shows nothing (as
+        # Mitsuba's max_depth = 2 renders it), and it hides what lies behind it.
+        others = [black_occluder(o) for o in scene.reflectors if o is not refl and o.triangle_count]
+        limit = max(int(settings.max_target_groups) - len(others), 1)
+        targets, note = plan_targets(scene.targets, [refl], cam, settings, psi, cache, limit)
+        targets += [plan_target(o, [refl], cam, settings, psi, cache=cache) for o in others]
+        for t in targets:
+            t.reflector = refl.name
+        plan.targets += targets
+        if note:
+            plan.notes.append(note)
+    if fit_texture_budget(plan.targets, settings.texture_budget_mb):
         plan.notes.append(f"sample textures halved to fit {settings.texture_budget_mb:g} MB")
-    # One ray set per reflector: its lobe, spaced by the finest δ any visible target needs.
-    spacings = [t.spacing for t in targets if not t.skipped]
-    spacing = min(spacings) if spacings else math.inf
     if settings.sampling not in SAMPLINGS:
         raise ValueError(f"unknown sampling {settings.sampling!r}; use one of {SAMPLINGS}")
     # The per-vertex mode interpolates one direction per vertex: it keeps the ring pattern.
     lobe = settings.sampling == "LOBE" and not settings.per_vertex
-    for refl in reflectors:
+    # One ray set per reflector: its lobe, spaced by the finest δ its visible targets need.
+    for refl in scene.reflectors:
+        spacings = [t.spacing for t in plan.targets if not t.skipped and t.reflector == refl.name]
+        spacing = min(spacings) if spacings else math.inf
         plan.reflectors.append(ReflectorPlan(
             refl.name, sample_rays(refl.shine, settings, spacing),
             lobe_sample_count(refl.shine, settings, spacing) if lobe else None))

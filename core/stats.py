@@ -7,7 +7,7 @@ from typing import Dict, Optional
 
 import numpy as np
 
-from .planning import Plan
+from .planning import Plan, sample_texture_megabytes
 
 
 @dataclass
@@ -36,10 +36,13 @@ class ReadCount:
 def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str,
                reads: Optional[ReadCount] = None) -> dict:
     rays = max((r.ray_count for r in plan.reflectors), default=0)
+    rays_of = {r.name: int(r.ray_count) for r in plan.reflectors}
     targets = []
     for t in plan.targets:
         entry = {"name": t.name, "skipped": t.skipped, "reason": t.reason,
-                 "visible_reflector_triangles": t.visible_triangles}
+                 "visible_reflector_triangles": t.visible_triangles, "reflector": t.reflector}
+        if t.members != [t.name]:
+            entry["members"] = list(t.members)      # the objects sharing this slab stack
         if not t.skipped:
             entry.update({
                 "planes": t.slab_count,
@@ -49,7 +52,7 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str,
                 "planes_capped": t.planes_capped,
                 "texture_clamped": t.texture_clamped,
                 "ray_spacing": float(t.spacing) if t.spacing != float("inf") else None,
-                "rays": rays,
+                "rays": rays_of.get(t.reflector, rays),
             })
         targets.append(entry)
     reflectors = [{"name": r.name, "rays": int(r.ray_count),
@@ -61,6 +64,7 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str,
     layers = sum(1 for t in plan.active_targets for r in t.resolutions if r)
     return {"mode": mode, "psi": plan.psi, "targets": targets, "reflectors": reflectors,
             "sample_texture_layers": layers,
+            "sample_texture_megabytes": round(sample_texture_megabytes(plan.targets), 3),
             "passes": {k: round(v, 6) for k, v in timings.items()}, "total_seconds": round(total, 6),
             # None where the mode does not count them (multi-pass per-fragment)
             "reads_per_pixel": None if reads is None else asdict(reads),

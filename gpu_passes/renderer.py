@@ -165,8 +165,14 @@ class GpuScene:
         self.white = scope.keep(_image_texture(np.ones((1, 1, 4), np.float32)))
 
     def draw_appearance(self, name, view_proj):
+        """A mesh's appearance; a reflector (another reflector's occluder in the radiance
+        model's single bounce, planning.black_occluder) is drawn black."""
         batch = self.appearance.get(name)
         if batch is None:
+            if name in self.reflectors:
+                sh = shaders.get("flat").bind()
+                sh.set(view_proj=view_proj, color=(0.0, 0.0, 0.0, 1.0))
+                sh.draw(self.reflectors[name])
             return
         image = self.images.get(name)
         sh = shaders.get("appearance").bind()
@@ -221,6 +227,9 @@ class ReflectorInput:
     lobe: bool                    # rays drawn from the lobe's pdf on the GPU
     half_angle: float             # the cone every ray stays in
     u_max: float                  # LOBE: the lobe's share inside that cone
+    targets: object = None        # layout.TARGETS data texture of its own slab stacks
+    target_count: int = 0
+    order: List[Tuple[int, int]] = field(default_factory=list)  # its (layer, target), back to front
 
     def uniforms(self, settings) -> dict:
         return dict(ray_spacing=self.spacing, ray_count=self.ray_count, rays=self.rays,
@@ -267,7 +276,6 @@ class Frame:
     eye: Tuple[float, float, float] = (0.0, 0.0, 0.0)   # the origin is the eye
     slabs: Optional[SlabSet] = None
     layers_tex: object = None
-    targets_tex: object = None
     reflectors: List[ReflectorInput] = field(default_factory=list)
     reflection: Dict[str, object] = field(default_factory=dict)   # untinted, per reflector
     final: object = None          # the composite's offscreen (k× size)
@@ -276,13 +284,14 @@ class Frame:
     reads: Optional[ReadCount] = None     # slab reads per shaded reflector pixel
     timings: Dict[str, float] = field(default_factory=dict)
 
-    def trace_uniforms(self) -> dict:
-        """The per-render uniforms every slab-walk shader takes."""
+    def trace_uniforms(self, r: ReflectorInput) -> dict:
+        """The uniforms every slab-walk shader takes, for reflector r: each reflector traces
+        its own slab stacks (planned from its mirror rays)."""
         return dict(view_proj=self.view_proj, eye=self.eye, world_color=self.world_color,
                     use_envmap=self.use_envmap, layer_size=float(self.slabs.layer_size),
                     atlas_width=float(self.slabs.atlas_width),
-                    target_count=len(self.slabs.target_rows), mip_levels=self.slabs.levels,
-                    slabs=self.slabs.atlas, layers=self.layers_tex, targets=self.targets_tex,
+                    target_count=r.target_count, mip_levels=self.slabs.levels,
+                    slabs=self.slabs.atlas, layers=self.layers_tex, targets=r.targets,
                     envmap=self.envmap)
 
 
@@ -346,7 +355,7 @@ def pass_sample_textures(frame: Frame):
 
 def _sample_textures(frame: Frame, key: str, draw: bool) -> SlabSet:
     plan, scope, origin = frame.plan, frame.scope, frame.origin
-    active = plan.active_targets[: shaders.MAX_TARGETS]
+    active = plan.active_targets
     slabs = [(t, s) for t in active for s in t.slabs()]
     layer_size = max([res for _, (_, _, _, res) in slabs], default=8)
     max_layers = getattr(gpu.capabilities, "max_texture_layers_get", lambda: 256)()
@@ -385,7 +394,8 @@ def _sample_textures(frame: Frame, key: str, draw: bool) -> SlabSet:
                     gpu.state.viewport_set(0, 0, res, res)
                     gpu.state.depth_test_set("LESS_EQUAL")
                     gpu.state.depth_mask_set(True)
-                    frame.gscene.draw_appearance(t.name, _matrix(m))
+                    for name in t.members:          # a group's slab holds all its members
+                        frame.gscene.draw_appearance(name, _matrix(m))
             L.set(layer_rows, layer, "RANGE", (near, far, res))
             # one texel wider than the triangles: bilinear reads reach that far
             rect = np.clip(t.content_rects[index] + np.array([-1.0, -1.0, 1.0, 1.0]) / res, 0.0, 1.0)
@@ -452,7 +462,6 @@ def pass_reflection(frame: Frame):
     """The reflected radiance of every reflector, untinted, at one lookup per output pixel."""
     s, scope = frame.slabs, frame.scope
     frame.layers_tex = scope.keep(_data_texture(s.layer_rows))
-    frame.targets_tex = scope.keep(_data_texture(s.target_rows))
     meshes = {m.name: m for m in frame.scene.reflectors}
     for rp in frame.plan.reflectors:
         batch = frame.gscene.reflectors.get(rp.name)
@@ -467,6 +476,11 @@ def pass_reflection(frame: Frame):
             float(meshes[rp.name].shine), rp.lobe is not None,
             float(rp.lobe.half_angle if rp.lobe else rp.rays.half_angle),
             float(rp.lobe.u_max if rp.lobe else 1.0)))
+        own = [j for j, t in enumerate(frame.plan.active_targets) if t.reflector in ("", rp.name)]
+        r = frame.reflectors[-1]
+        r.targets = scope.keep(_data_texture(s.target_rows[own]))
+        r.target_count = len(own)
+        r.order = [(layer, own.index(j)) for layer, j in s.order if j in own]
     if not frame.reflectors:
         return
     if frame.mode == "MULTIPASS":
@@ -485,7 +499,7 @@ def _fused(frame: Frame) -> Dict[str, object]:
     with _reflector_target(frame, 2) as (fb, (color, _)):
         for r in frame.reflectors:
             sh = shaders.get(r.variant("fused", frame.slabs.levels)).bind()
-            sh.set(**frame.trace_uniforms(), **r.uniforms(frame.plan.settings))
+            sh.set(**frame.trace_uniforms(r), **r.uniforms(frame.plan.settings))
             sh.draw(r.batch)
         counts = read_rgba(fb, frame.width, frame.height, slot=1)
     shaded = counts[..., 1] > 0.5
@@ -543,21 +557,21 @@ def _multipass(frame: Frame) -> Dict[str, object]:
                            layer_size=float(frame.slabs.layer_size),
                            atlas_width=float(frame.slabs.atlas_width), ray_index=i,
                            slabs=frame.slabs.atlas, layers=frame.layers_tex,
-                           targets=frame.targets_tex, rays=r.rays)
-                    for layer, target in frame.slabs.order:
+                           targets=r.targets, rays=r.rays)
+                    for layer, target in r.order:
                         sh.set(layer_index=layer, target_index=target)
                         sh.draw(r.batch)
                     gpu.state.blend_set("NONE")
                 else:
                     sh = shaders.get(r.variant("reflect", frame.slabs.levels)).bind()
-                    sh.set(**frame.trace_uniforms(), **r.uniforms(frame.plan.settings), ray_index=i)
+                    sh.set(**frame.trace_uniforms(r), **r.uniforms(frame.plan.settings), ray_index=i)
                     sh.draw(r.batch)
             with acc.bind():
                 gpu.state.depth_test_set("LESS_EQUAL")
                 gpu.state.depth_mask_set(False)
                 gpu.state.blend_set("ADDITIVE_PREMULT")
                 sh = shaders.get(r.variant("blend", 1)).bind()
-                sh.set(**frame.trace_uniforms(), **r.uniforms(frame.plan.settings), ray_index=i,
+                sh.set(**frame.trace_uniforms(r), **r.uniforms(frame.plan.settings), ray_index=i,
                        reflect_tex=reflect.texture_color)
                 sh.draw(r.batch)
                 gpu.state.blend_set("NONE")
@@ -681,14 +695,18 @@ def _slab_key(scene: SceneArrays, plan: Plan):
     """Everything the sample textures depend on: each active target's geometry and
     appearance, its planes and resolutions, and the mip setting."""
     h = hashlib.blake2b(digest_size=16)
-    by_name = {m.name: m for m in scene.targets}
-    for t in plan.active_targets[: shaders.MAX_TARGETS]:
-        mesh = by_name[t.name]
-        for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture, t.center, t.direction,
-                  t.axis_u, t.axis_v, t.offsets, np.asarray(t.resolutions), t.radius):
-            if a is not None:
-                h.update(np.ascontiguousarray(a).tobytes())
-        h.update(t.name.encode())
+    by_name = {m.name: m for m in scene.meshes}
+    for t in plan.active_targets:
+        for name in t.members:
+            mesh = by_name[name]
+            for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture):
+                if a is not None:
+                    h.update(np.ascontiguousarray(a).tobytes())
+            h.update(name.encode())
+        for a in (t.center, t.direction, t.axis_u, t.axis_v, t.offsets, np.asarray(t.resolutions),
+                  t.radius):
+            h.update(np.ascontiguousarray(a).tobytes())
+        h.update((t.name + "\0" + t.reflector).encode())
     h.update(repr(plan.settings.use_mipmaps).encode())
     return h.hexdigest()
 
