@@ -26,10 +26,39 @@ def projection_matrix(cam: CameraArrays) -> np.ndarray:
     m = np.zeros((4, 4))
     m[0, 0] = f / cam.aspect
     m[1, 1] = f
+    m[0, 2], m[1, 2] = cam.frustum_offset
     m[2, 2] = (fa + n) / (n - fa)
     m[2, 3] = 2 * fa * n / (n - fa)
     m[3, 2] = -1.0
     return m
+
+
+class UnsupportedView(ValueError):
+    """A view the method cannot render (orthographic); the message is for the user."""
+
+
+def camera_from_view(view: np.ndarray, projection: np.ndarray, width: int, height: int) -> CameraArrays:
+    """The pinhole camera of a viewport: `view` world → camera (RegionView3D.view_matrix),
+    `projection` camera → clip (window_matrix), an image of width × height. The inverse of
+    view_matrix() and projection_matrix() above. Orthographic projections raise
+    UnsupportedView: the planes' spacing and footprints (eq. 1-3) assume an eye point."""
+    view = np.asarray(view, np.float64)
+    p = np.asarray(projection, np.float64)
+    if abs(p[3, 3]) > 1e-9 or abs(p[3, 2] + 1.0) > 1e-6:
+        raise UnsupportedView("orthographic views are not supported by Glossy Planes: switch the "
+                              "viewport to perspective (View > Perspective/Orthographic, numpad 5)")
+    lin = view[:3, :3]
+    # The view matrix may carry scale (a scaled camera object): keep its rotation alone.
+    rotation = np.linalg.inv(lin)
+    rotation /= np.linalg.norm(rotation, axis=0, keepdims=True)
+    eye = -np.linalg.solve(lin, view[:3, 3])
+    # p[2, 2] = (f + n) / (n - f), p[2, 3] = 2 f n / (n - f)
+    a, b = p[2, 2], p[2, 3]
+    near, far = b / (a - 1.0), b / (a + 1.0)
+    # The aspect is the image's; p[0, 0] follows from it (Blender sizes a view's frustum to its region).
+    return CameraArrays(eye=eye, rotation=rotation, fov_y=float(2.0 * np.arctan(1.0 / p[1, 1])),
+                        width=int(width), height=int(height), clip_start=float(near),
+                        clip_end=float(far), frustum_offset=(float(p[0, 2]), float(p[1, 2])))
 
 
 def view_projection(cam: CameraArrays, origin: np.ndarray) -> np.ndarray:

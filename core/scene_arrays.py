@@ -8,7 +8,7 @@ flat and smooth shading both survive.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 import numpy as np
 
@@ -56,6 +56,9 @@ class CameraArrays:
     height: int
     clip_start: float = 0.01
     clip_end: float = 1000.0
+    # Entries (0, 2) and (1, 2) of the projection: an off-centre frustum, as a viewport's
+    # panned camera view has. Zero for a scene camera (its lens shift is ignored).
+    frustum_offset: Tuple[float, float] = (0.0, 0.0)
 
     @property
     def forward(self) -> np.ndarray:

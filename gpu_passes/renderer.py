@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import hashlib
 import time
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Tuple
@@ -33,7 +32,7 @@ from ..core import camera as cam_math
 from ..core.stats import ReadCount
 from ..core.planning import Plan
 from ..core.scene_arrays import ROLE_REFLECTOR, SceneArrays
-from . import compat, layout, shaders
+from . import compat, layout, shaders, slab_cache
 
 MODES = ("FUSED", "MULTIPASS")
 
@@ -203,6 +202,8 @@ class SlabSet:
     level0: object = None         # the slab renders (None when reused)
     atlas: object = None          # the mip atlas the reflection reads (level 0 alone: S wide)
     levels: int = 1
+    layers: Dict[str, List[int]] = field(default_factory=dict)   # target key → its layers
+    drawn: List[str] = field(default_factory=list)   # targets drawn from their meshes, not copied
 
     @property
     def atlas_width(self) -> int:
@@ -244,6 +245,7 @@ class RenderOutput:
     mask: Optional[np.ndarray]    # (H, W) bool visible reflector pixels, when asked
     reads: Optional[ReadCount]    # sample-texture reads per reflector pixel, where counted
     textures_reused: bool
+    targets_drawn: Tuple[str, ...] = ()     # targets whose slabs were drawn, not reused or copied
 
 
 @dataclass
@@ -326,7 +328,8 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
             t0 = time.perf_counter()
             p(frame)
             frame.timings[p.__name__[len("pass_"):]] = time.perf_counter() - t0
-        return RenderOutput(frame.rgba, frame.timings, frame.mask, frame.reads, frame.slabs.reused)
+        return RenderOutput(frame.rgba, frame.timings, frame.mask, frame.reads, frame.slabs.reused,
+                            tuple(frame.slabs.drawn))
     finally:
         gpu.state.depth_test_set("NONE")
         gpu.state.depth_mask_set(False)
@@ -338,13 +341,15 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
 # ------------------------------------------------------------------ pass: sample textures
 def pass_sample_textures(frame: Frame):
     """§4.3: every non-empty slab of every active target into one texture-array layer, and
-    the layer and target tables (only the tables when the cache holds these textures)."""
-    key = _slab_key(frame.scene, frame.plan)
-    reuse = _slab_cache.get("key") == key
-    frame.slabs = _sample_textures(frame, key, draw=not reuse)
+    the layer and target tables (only the tables when the cache holds these textures; a
+    target the cache holds in another set is copied from there, see slab_cache.py)."""
+    keys = slab_cache.target_keys(frame.scene, frame.plan)
+    key = slab_cache.set_key(keys, frame.plan.settings.use_mipmaps)
+    reuse = _slab_cache.get(key) is not None
+    frame.slabs = _sample_textures(frame, key, draw=not reuse, keys=keys)
 
 
-def _sample_textures(frame: Frame, key: str, draw: bool) -> SlabSet:
+def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> SlabSet:
     plan, scope, origin = frame.plan, frame.scope, frame.origin
     active = plan.active_targets[: shaders.MAX_TARGETS]
     slabs = [(t, s) for t in active for s in t.slabs()]
@@ -367,7 +372,14 @@ def _sample_textures(frame: Frame, key: str, draw: bool) -> SlabSet:
     order = []                                    # (distance from Ō, layer) for per-vertex mode
     resolutions = []
     layer = 0
+    layers: Dict[str, List[int]] = {}
+    drawn: List[str] = []
+    copier = slab_cache.LayerCopier(scope.keep) if draw else None
     for j, t in enumerate(active):
+        source = _slab_cache.layers_of(keys[j]) if draw else None
+        if draw and source is None:
+            drawn.append(t.name)
+        layers[keys[j]] = []
         T.set(target_rows, j, "HEAD", (layer, sum(1 for _ in t.slabs()), 1.0 / (2.0 * t.radius)))
         T.set(target_rows, j, "CENTER", t.center - origin)
         T.set(target_rows, j, "AXIS_R", (*t.direction, t.offsets[0]))
@@ -382,10 +394,14 @@ def _sample_textures(frame: Frame, key: str, draw: bool) -> SlabSet:
             if draw:
                 with target.layer(layer) as fb:
                     fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-                    gpu.state.viewport_set(0, 0, res, res)
-                    gpu.state.depth_test_set("LESS_EQUAL")
-                    gpu.state.depth_mask_set(True)
-                    frame.gscene.draw_appearance(t.name, _matrix(m))
+                    if source is not None:
+                        copier.copy(source[0], source[1][len(layers[keys[j]])], res)
+                    else:
+                        gpu.state.viewport_set(0, 0, res, res)
+                        gpu.state.depth_test_set("LESS_EQUAL")
+                        gpu.state.depth_mask_set(True)
+                        frame.gscene.draw_appearance(t.name, _matrix(m))
+            layers[keys[j]].append(layer)
             L.set(layer_rows, layer, "RANGE", (near, far, res))
             # one texel wider than the triangles: bilinear reads reach that far
             rect = np.clip(t.content_rects[index] + np.array([-1.0, -1.0, 1.0, 1.0]) / res, 0.0, 1.0)
@@ -401,7 +417,8 @@ def _sample_textures(frame: Frame, key: str, draw: bool) -> SlabSet:
     gpu.state.depth_mask_set(False)
     slab_order = [(l, j) for _, l, j in sorted(order, reverse=True)]   # back to front
     return SlabSet(layer_rows, target_rows, layer_size, resolutions, slab_order, key,
-                   reused=not draw, level0=target.finish() if target is not None else None)
+                   reused=not draw, level0=target.finish() if target is not None else None,
+                   layers=layers, drawn=drawn)
 
 
 # ------------------------------------------------------------------ pass: mip pyramid
@@ -410,13 +427,12 @@ def pass_mip_pyramid(frame: Frame):
     if frame.plan.settings.use_mipmaps:
         s.levels = max(1, min(shaders.MIP_LEVELS, int(np.log2(max(s.layer_size, 1))) + 1))
     if s.reused:
-        s.atlas = _slab_cache["atlas"]
+        s.atlas = _slab_cache.get(s.key).atlas
         return
-    _slab_cache.clear()
     # Without mip levels the lookups read the slab renders themselves: no atlas to build.
     s.atlas = s.level0 if s.levels == 1 else \
         _mip_atlas(s.level0, s.layer_size, s.resolutions, frame.scope, s.levels)
-    _slab_cache.update(key=s.key, atlas=s.atlas)
+    _slab_cache.store(slab_cache.CachedSlabs(s.key, s.atlas, s.level0, s.layers))
 
 
 def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
@@ -663,9 +679,10 @@ def pass_mask(frame: Frame):
     frame.mask = mask > 0.5
 
 
-# Sample textures of the last render, reused while the targets, their planes and the
-# texture sizes are unchanged (a camera move changes R̄ and so the key). Freed in unregister().
-_slab_cache: Dict[str, object] = {}
+# Sample textures of the last renders, reused while the targets, their planes and the
+# texture sizes are unchanged (a camera move changes R̄ and so the key); per target, see
+# slab_cache.py. Freed in unregister().
+_slab_cache = slab_cache.SlabCache()
 
 
 def free_caches():
@@ -675,22 +692,6 @@ def free_caches():
 # A texture still alive when Blender tears its GPU context down crashes the process on exit;
 # atexit handlers run last-registered first, so this one runs before bpy's own.
 atexit.register(free_caches)
-
-
-def _slab_key(scene: SceneArrays, plan: Plan):
-    """Everything the sample textures depend on: each active target's geometry and
-    appearance, its planes and resolutions, and the mip setting."""
-    h = hashlib.blake2b(digest_size=16)
-    by_name = {m.name: m for m in scene.targets}
-    for t in plan.active_targets[: shaders.MAX_TARGETS]:
-        mesh = by_name[t.name]
-        for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture, t.center, t.direction,
-                  t.axis_u, t.axis_v, t.offsets, np.asarray(t.resolutions), t.radius):
-            if a is not None:
-                h.update(np.ascontiguousarray(a).tobytes())
-        h.update(t.name.encode())
-    h.update(repr(plan.settings.use_mipmaps).encode())
-    return h.hexdigest()
 
 
 def _depth_only(batches, view_proj):

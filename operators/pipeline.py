@@ -57,12 +57,13 @@ def settings_for(scene) -> planning.Settings:
 
 
 def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None, supersample=1,
-                  want_mask=False):
+                  want_mask=False, plan: planning.Plan = None):
     """(rgba row 0 = top, stats dict[, reflector mask]) for scene arrays; RenderFailed on
     bad input. `supersample` k composites the direct view at k×k samples per pixel and
-    box-filters it, as Mitsuba's box filter does; reflections stay at one lookup per pixel."""
+    box-filters it, as Mitsuba's box filter does; reflections stay at one lookup per pixel.
+    `plan` replaces planning (the viewport passes one that keeps earlier targets' plans)."""
     t0 = time.perf_counter()
-    plan = planning.plan_scene(arrays, settings)
+    plan = plan if plan is not None else planning.plan_scene(arrays, settings)
     t_plan = time.perf_counter() - t0
     if len(plan.active_targets) > renderer.shaders.MAX_TARGETS:
         raise RenderFailed(f"{len(plan.active_targets)} visible targets; at most "
@@ -82,6 +83,7 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
     stats = stats_mod.plan_stats(plan, timings, total, mode, out.reads)
     stats["supersample"] = k
     stats["sample_textures_reused"] = out.textures_reused
+    stats["sample_textures_drawn"] = list(out.targets_drawn)
     return (rgba, stats, mask) if want_mask else (rgba, stats)
 
 

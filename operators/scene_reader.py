@@ -268,9 +268,10 @@ def read_world(scene) -> WorldArrays:
     return WorldArrays(color=np.array(world.color[:3], np.float32))
 
 
-def read_scene(scene, depsgraph) -> SceneArrays:
-    """Everything the renderers need; SceneError with a message on bad input."""
-    camera = read_camera(scene)
+def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None) -> SceneArrays:
+    """Everything the renderers need; SceneError with a message on bad input. `camera`
+    replaces the scene camera (a viewport's view, core.camera.camera_from_view)."""
+    camera = camera if camera is not None else read_camera(scene)
     lights = _lights(depsgraph) if scene.glossy_planes.use_lights else None
     meshes: List[MeshArrays] = []
     for ob in scene.objects:

@@ -87,7 +87,7 @@ MUTATIONS = [
                "m[:3, 2] / np.linalg.norm(m[:3, 2]), rgb))")],
              [ORACLE, "-k", "lambert"]),
     Mutation("stale sample textures", "the reuse key ignores the targets' colours and images",
-             [("gpu_passes/renderer.py",
+             [("gpu_passes/slab_cache.py",
                "for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture, t.center,",
                "for a in (mesh.positions, t.center,")],
              ["tests/test_render.py", "-k", "reuse"]),

@@ -1,0 +1,137 @@
+"""What the viewport decides without bpy or gpu: which target plans a new view may keep, so
+that the renderer's sample-texture cache hits, and when a draft frame is refined.
+
+A target's sample textures are orthographic slab renders along its R̄; they depend on the
+target's geometry, appearance, planes and texture sizes, not on where the eye is. A view
+that turns R̄ only a little can therefore keep the previous plan of that target: the shader
+intersects each ray with the kept planes, which is the same method with planes whose normal
+is a little off the mean reflection direction. A target whose own arrays changed is always
+re-planned (and so re-rendered).
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Optional, Tuple
+
+import numpy as np
+
+from .planning import Plan, Settings, TargetPlan, plan_scene
+from .scene_arrays import MeshArrays, SceneArrays
+
+# How far R̄ may turn before a target's planes are placed anew. Measured on the demo
+# (tests/test_viewport.py::test_camera_move_reuses_within_tolerance prints the figures): turning
+# R̄ by up to this angle with the kept planes changes the reflector's pixels by less than a
+# quarter of what a fresh draft-versus-default difference does.
+R_BAR_TOLERANCE = math.radians(3.0)
+
+DRAFT, FINAL = "draft", "final"
+# The view counts as resting this long after its last change; then the scene's own settings
+# replace the draft preset.
+REST_SECONDS = 0.35
+
+
+def mesh_fingerprint(mesh: MeshArrays) -> str:
+    """Everything of a target that its sample textures are drawn from."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture):
+        if a is not None:
+            h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def r_bar_angle(a: TargetPlan, b: TargetPlan) -> float:
+    """Angle between two plans' R̄, radians."""
+    c = float(np.clip(np.dot(a.direction, b.direction), -1.0, 1.0))
+    return math.acos(c)
+
+
+@dataclass
+class PlanReuse:
+    """Which targets kept their previous plan (their sample textures), and by how much R̄
+    had turned for each target that could have kept it."""
+    kept: List[str] = field(default_factory=list)
+    replanned: List[str] = field(default_factory=list)
+    angles: Dict[str, float] = field(default_factory=dict)    # radians
+
+
+def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[[str], bool],
+                      tolerance: float = R_BAR_TOLERANCE) -> PlanReuse:
+    """Replace, in `plan`, each active target's plan by its `previous` one where the target is
+    `unchanged`, the settings and footprint are the same, and R̄ turned by less than
+    `tolerance`. The reflectors' rays stay the new plan's."""
+    reuse = PlanReuse()
+    before = {t.name: t for t in previous.targets} if previous is not None else {}
+    same_settings = previous is not None and previous.settings == plan.settings and \
+        math.isclose(previous.psi, plan.psi, rel_tol=1e-9)
+    for i, t in enumerate(plan.targets):
+        if t.skipped:
+            continue
+        old = before.get(t.name)
+        if not same_settings or old is None or old.skipped or not unchanged(t.name):
+            reuse.replanned.append(t.name)
+            continue
+        angle = r_bar_angle(t, old)
+        reuse.angles[t.name] = angle
+        if angle < tolerance:
+            plan.targets[i] = old
+            reuse.kept.append(t.name)
+        else:
+            reuse.replanned.append(t.name)
+    return reuse
+
+
+class PlanCache:
+    """The last plan per quality, with the fingerprints of the targets it was made from."""
+
+    def __init__(self, tolerance: float = R_BAR_TOLERANCE):
+        self.tolerance = tolerance
+        self.entries: Dict[str, Tuple[Plan, Dict[str, str]]] = {}
+
+    def plan(self, scene: SceneArrays, settings: Settings, quality: str) -> Tuple[Plan, PlanReuse]:
+        plan = plan_scene(scene, settings)
+        prints = {m.name: mesh_fingerprint(m) for m in scene.targets}
+        previous, old_prints = self.entries.get(quality, (None, {}))
+        reuse = keep_target_plans(plan, previous, lambda name: old_prints.get(name) == prints[name],
+                                  self.tolerance)
+        self.entries[quality] = (plan, prints)
+        return plan, reuse
+
+    def clear(self):
+        self.entries.clear()
+
+
+@dataclass
+class Refinement:
+    """Draft while the view changes, the scene's settings once it rests. `key` is anything
+    that identifies what a frame shows (view, size, scene revision)."""
+    rest_seconds: float = REST_SECONDS
+    clock: Callable[[], float] = time.monotonic
+    key: object = None
+    changed_at: float = -math.inf
+    shown: Optional[str] = None      # the quality on screen for `key`, None before any
+
+    def next(self, key) -> Optional[str]:
+        """The quality to render now, or None when the image on screen is still the one to show."""
+        now = self.clock()
+        if key != self.key:
+            self.key, self.changed_at, self.shown = key, now, None
+            return DRAFT
+        if self.shown is None:
+            return DRAFT
+        if self.shown == DRAFT and now - self.changed_at >= self.rest_seconds:
+            return FINAL
+        return None
+
+    def done(self, quality: str):
+        """`quality` is on screen now; a failed frame passes FINAL, so it is not retried
+        until the view or the scene changes."""
+        self.shown = quality
+
+    def wait(self) -> Optional[float]:
+        """Seconds until the pending refinement is due, or None when none is pending."""
+        if self.shown != DRAFT:
+            return None
+        return max(self.rest_seconds - (self.clock() - self.changed_at), 0.0)

@@ -1,0 +1,106 @@
+"""Sample textures kept between renders, per render and per target.
+
+A render whose every target is unchanged (same arrays, planes and texture sizes) reuses the
+whole slab set. Otherwise the renderer draws a new set, but a target found unchanged in a
+cached set has its layers copied from there on the GPU instead of drawn from its mesh: a
+moved target redraws its own slabs only. Copying a layer is one full-layer quad; drawing it
+is the target's triangles (cheaper only for a target of a few triangles).
+
+The cache holds the last `ENTRIES` slab sets: the viewport alternates a draft and a final
+frame, whose planes differ, and each must find its own set. Freed in renderer.free_caches().
+"""
+from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Tuple
+
+import gpu
+import numpy as np
+from gpu_extras.batch import batch_for_shader
+
+from ..core.planning import Plan, TargetPlan
+from ..core.scene_arrays import SceneArrays
+from . import shaders
+
+ENTRIES = 2
+
+
+def target_key(scene: SceneArrays, t: TargetPlan) -> str:
+    """Everything one target's sample textures depend on: its geometry and appearance, its
+    planes and their resolutions."""
+    mesh = next(m for m in scene.targets if m.name == t.name)
+    h = hashlib.blake2b(digest_size=16)
+    for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture, t.center, t.direction,
+              t.axis_u, t.axis_v, t.offsets, np.asarray(t.resolutions), t.radius):
+        if a is not None:
+            h.update(np.ascontiguousarray(a).tobytes())
+    h.update(t.name.encode())
+    return h.hexdigest()
+
+
+def target_keys(scene: SceneArrays, plan: Plan) -> List[str]:
+    return [target_key(scene, t) for t in plan.active_targets[: shaders.MAX_TARGETS]]
+
+
+def set_key(keys: List[str], use_mipmaps: bool) -> str:
+    """The key of a whole slab set: its targets in order, and the mip setting."""
+    h = hashlib.blake2b(digest_size=16)
+    for k in keys:
+        h.update(k.encode())
+    h.update(repr(use_mipmaps).encode())
+    return h.hexdigest()
+
+
+@dataclass
+class CachedSlabs:
+    key: str
+    atlas: object                          # what the reflection reads
+    level0: object                         # the slab renders (the atlas itself without mips)
+    layers: Dict[str, List[int]]           # target key → its layers in level0, in slab order
+
+
+class SlabCache:
+    def __init__(self, entries: int = ENTRIES):
+        self.limit = entries
+        self.entries: "OrderedDict[str, CachedSlabs]" = OrderedDict()
+
+    def get(self, key: str) -> Optional[CachedSlabs]:
+        entry = self.entries.get(key)
+        if entry is not None:
+            self.entries.move_to_end(key)
+        return entry
+
+    def store(self, entry: CachedSlabs):
+        self.entries[entry.key] = entry
+        self.entries.move_to_end(entry.key)
+        while len(self.entries) > self.limit:
+            self.entries.popitem(last=False)
+
+    def layers_of(self, tkey: str) -> Optional[Tuple[object, List[int]]]:
+        """(level-0 texture, layers) of a target in the most recent set that holds it."""
+        for entry in reversed(self.entries.values()):
+            if tkey in entry.layers:
+                return entry.level0, entry.layers[tkey]
+        return None
+
+    def clear(self):
+        self.entries.clear()
+
+
+class LayerCopier:
+    """Copies one layer of a cached level-0 texture into the bound layer, texel for texel
+    (the mip shader's level-0 path is a texelFetch)."""
+
+    def __init__(self, keep):
+        self.shader = shaders.get("downsample")
+        self.quad = keep(batch_for_shader(self.shader.gpu, "TRI_STRIP",
+                                          {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
+
+    def copy(self, src, layer: int, res: int):
+        gpu.state.depth_test_set("NONE")
+        gpu.state.depth_mask_set(False)
+        gpu.state.viewport_set(0, 0, res, res)
+        self.shader.bind().set(src_size=float(res), layer=layer, region=(0.0, 0.0, 1.0, 0.0), src=src)
+        self.shader.draw(self.quad)

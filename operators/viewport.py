@@ -1,0 +1,106 @@
+"""Viewport frames without a window: (depsgraph, view matrix, projection matrix, width,
+height) → a linear RGBA frame, through the same pipeline as F12. The render engine's
+view_update / view_draw (operators/engine.py) are thin glue over a `ViewportSession`.
+
+What a session keeps between frames, and why:
+- the scene arrays, re-read only after a depsgraph update (a view change alone swaps the
+  camera), so orbiting costs no mesh export;
+- the last plan per quality (core.viewport.PlanCache): a target whose arrays are unchanged
+  and whose R̄ turned by less than core.viewport.R_BAR_TOLERANCE keeps its plan, so the
+  renderer's sample-texture cache hits for it; a moved or edited target is re-planned and
+  only its own sample textures are drawn again (gpu_passes/slab_cache.py);
+- the displayed texture (gpu_passes/display.py), freed with the session.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Optional
+
+import numpy as np
+
+from ..core import presets
+from ..core.camera import UnsupportedView, camera_from_view
+from ..core.viewport import DRAFT, FINAL, PlanCache, PlanReuse
+from ..gpu_passes.display import DisplayImage
+from . import pipeline, scene_reader
+
+
+@dataclass
+class ViewFrame:
+    rgba: np.ndarray              # (H, W, 4) linear, row 0 = top
+    stats: dict                   # as pipeline.render_arrays gives them, plus the viewport's
+    quality: str                  # core.viewport.DRAFT or FINAL
+    reuse: PlanReuse              # which targets kept their plans
+
+
+def quality_settings(scene, camera, quality: str):
+    """(Settings, mode, supersample): the draft preset on top of the scene's settings, or
+    the scene's own."""
+    base = pipeline.settings_for(scene)
+    if quality == DRAFT:
+        return presets.preset("draft", base, camera.fov_y / camera.height)
+    return base, scene.glossy_planes.mode, scene.glossy_planes.supersample
+
+
+class ViewportSession:
+    """One viewport's state between frames (see the module's docstring)."""
+
+    def __init__(self):
+        self.arrays = None
+        self.scene_dirty = True
+        self.plans = PlanCache()
+        self.display = DisplayImage()
+
+    def scene_changed(self):
+        """The depsgraph reported updates: read the scene again on the next frame."""
+        self.scene_dirty = True
+
+    def render(self, depsgraph, view, projection, width: int, height: int,
+               quality: str = FINAL) -> ViewFrame:
+        """One frame; RenderFailed with a message for the user on anything it cannot draw."""
+        t0 = time.perf_counter()
+        try:
+            camera = camera_from_view(np.array(view, np.float64), np.array(projection, np.float64),
+                                      max(int(width), 1), max(int(height), 1))
+        except UnsupportedView as exc:
+            raise pipeline.RenderFailed(str(exc)) from exc
+        scene = depsgraph.scene
+        if self.scene_dirty or self.arrays is None:
+            try:
+                self.arrays = scene_reader.read_scene(scene, depsgraph, camera)
+            except scene_reader.SceneError as exc:
+                raise pipeline.RenderFailed(str(exc)) from exc
+            self.scene_dirty = False
+        else:
+            self.arrays = replace(self.arrays, camera=camera)
+        t_read = time.perf_counter() - t0
+        pipeline.ensure_gpu_context(scene)
+        settings, mode, supersample = quality_settings(scene, camera, quality)
+        t1 = time.perf_counter()
+        plan, reuse = self.plans.plan(self.arrays, settings, quality)
+        t_plan = time.perf_counter() - t1
+        rgba, stats = pipeline.render_arrays(self.arrays, settings, mode, supersample=supersample,
+                                             plan=plan)
+        stats["passes"] = {"read_scene": round(t_read, 6), **stats["passes"], "plan": round(t_plan, 6)}
+        stats["total_seconds"] = round(time.perf_counter() - t0, 6)
+        stats["viewport"] = {"quality": quality, "plans_kept": reuse.kept,
+                             "plans_redone": reuse.replanned}
+        return ViewFrame(rgba, stats, quality, reuse)
+
+    def free(self):
+        self.display.free()
+        self.plans.clear()
+        self.arrays = None
+
+
+def render_view(depsgraph, view, projection, width: int, height: int, quality: str = FINAL,
+                session: Optional[ViewportSession] = None) -> ViewFrame:
+    """A viewport frame offscreen, as view_draw renders it; a one-off session unless given."""
+    own = session is None
+    session = session or ViewportSession()
+    try:
+        return session.render(depsgraph, view, projection, width, height, quality)
+    finally:
+        if own:
+            session.free()
