@@ -14,6 +14,7 @@ What a session keeps between frames, and why:
 from __future__ import annotations
 
 import time
+import traceback
 from dataclasses import dataclass, replace
 from typing import Optional
 
@@ -21,7 +22,7 @@ import numpy as np
 
 from ..core import presets
 from ..core.camera import UnsupportedView, camera_from_view
-from ..core.viewport import DRAFT, FINAL, PlanCache, PlanReuse
+from ..core.viewport import DRAFT, FINAL, PlanCache, PlanReuse, Refinement
 from ..gpu_passes.display import DisplayImage
 from . import pipeline, scene_reader
 
@@ -32,6 +33,16 @@ class ViewFrame:
     stats: dict                   # as pipeline.render_arrays gives them, plus the viewport's
     quality: str                  # core.viewport.DRAFT or FINAL
     reuse: PlanReuse              # which targets kept their plans
+
+
+@dataclass
+class Step:
+    """What one view_draw call did: the frame it rendered (None when the one on screen was
+    still current), the message to show instead of an image, and the seconds until it wants
+    to be drawn again (the refinement once the view rests), or None."""
+    frame: Optional[ViewFrame]
+    message: Optional[str]
+    wait: Optional[float]
 
 
 def quality_settings(scene, camera, quality: str):
@@ -46,15 +57,44 @@ def quality_settings(scene, camera, quality: str):
 class ViewportSession:
     """One viewport's state between frames (see the module's docstring)."""
 
-    def __init__(self):
+    def __init__(self, refinement: Optional[Refinement] = None):
         self.arrays = None
         self.scene_dirty = True
         self.plans = PlanCache()
         self.display = DisplayImage()
+        self.refinement = refinement or Refinement()
+        self.revision = 0            # depsgraph updates seen, part of what a frame shows
+        self.message: Optional[str] = None
+        self.logged: Optional[str] = None
 
     def scene_changed(self):
         """The depsgraph reported updates: read the scene again on the next frame."""
         self.scene_dirty = True
+        self.revision += 1
+
+    def step(self, depsgraph, view, projection, width: int, height: int) -> Step:
+        """One redraw: render the draft or the final frame when the refinement asks for one
+        and put it on the display texture. Every failure becomes the message, and the view
+        is not tried again until it or the scene changes: a broken scene costs one attempt,
+        not one per redraw."""
+        key = (tuple(map(tuple, view)), tuple(map(tuple, projection)), int(width), int(height),
+               self.revision)
+        quality = self.refinement.next(key)
+        frame = None
+        if quality is not None:
+            try:
+                frame = self.render(depsgraph, view, projection, width, height, quality)
+                self.display.upload(frame.rgba)
+                self.message = None
+                self.refinement.done(quality)
+            except Exception as exc:  # noqa: BLE001 - shown in the viewport, never re-raised per redraw
+                self.display.free()
+                self.refinement.done(FINAL)
+                self.message = f"Glossy Planes: {exc}"
+                if not isinstance(exc, pipeline.RenderFailed) and self.logged != self.message:
+                    self.logged = self.message     # an unexpected error: its traceback, once
+                    traceback.print_exc()
+        return Step(frame, self.message, self.refinement.wait())
 
     def render(self, depsgraph, view, projection, width: int, height: int,
                quality: str = FINAL) -> ViewFrame:

@@ -1,0 +1,246 @@
+"""The viewport without a window: frames from view and projection matrices agree with F12,
+a moved target redraws only its own sample textures, a camera move keeps them while R̄ turns
+less than the tolerance, the draft is refined once the view rests, failures are a message
+tried once, and many redraws leak no GPU object."""
+import math
+
+import numpy as np
+import pytest
+
+from blender_helpers import masked_error, render, render_masked
+
+W, H = 160, 120
+
+
+def test_camera_from_view_inverts_the_camera_matrices():
+    from core import camera as cm
+    from core.scene_arrays import CameraArrays
+    rng = np.random.default_rng(3)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))
+    cam = CameraArrays(eye=np.array([3.0, -2.0, 1.5]), rotation=q, fov_y=0.8, width=200, height=120,
+                       clip_start=0.1, clip_end=50.0, frustum_offset=(0.2, -0.1))
+    view = cm.view_matrix(cam, np.zeros(3))
+    view[:3, :3] *= 2.0          # a scaled camera object: its rotation alone is kept
+    view[:3, 3] *= 2.0
+    got = cm.camera_from_view(view, cm.projection_matrix(cam), 200, 120)
+    assert np.allclose(got.eye, cam.eye) and np.allclose(got.rotation, cam.rotation)
+    assert math.isclose(got.fov_y, cam.fov_y) and got.frustum_offset == pytest.approx((0.2, -0.1))
+    assert got.clip_start == pytest.approx(0.1) and got.clip_end == pytest.approx(50.0)
+    # the offset moves the image: the eye's forward axis projects off the centre
+    px = cm.project_to_pixel(cam.eye + 10 * cam.forward, cam)[0]
+    assert px == pytest.approx((100 - 0.2 * 100, 60 - 0.1 * 60))   # ndc = -offset
+    ortho = np.eye(4)
+    ortho[2, 2] = -0.04
+    with pytest.raises(cm.UnsupportedView, match="orthographic"):
+        cm.camera_from_view(view, ortho, 200, 120)
+
+
+def _matrices(scene, bpy, w=W, h=H):
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    cam = scene.camera
+    return depsgraph, cam.matrix_world.inverted(), cam.calc_matrix_camera(depsgraph, x=w, y=h)
+
+
+def _orbit(scene, degrees):
+    """The scene camera's view matrix after orbiting it about the demo's centre."""
+    import mathutils
+    pivot = mathutils.Vector((0.45, 0.9, 0.35))
+    turn = (mathutils.Matrix.Translation(pivot) @ mathutils.Matrix.Rotation(math.radians(degrees), 4, "Z")
+            @ mathutils.Matrix.Translation(-pivot))
+    return (turn @ scene.camera.matrix_world).inverted()
+
+
+def test_viewport_frame_agrees_with_f12(demo, tmp_path):
+    import bpy
+    from glossy_planes.operators import pipeline, viewport
+    demo.render.resolution_x, demo.render.resolution_y = W, H
+    demo.render.engine = "GLOSSY_PLANES"
+    demo.render.image_settings.file_format = "OPEN_EXR"
+    demo.render.filepath = str(tmp_path / "f12_")
+    bpy.ops.render.render(write_still=True)
+    f12 = pipeline.read_image(str(next(tmp_path.glob("*.exr"))))
+    frame = viewport.render_view(*_matrices(demo, bpy), W, H)
+    assert frame.quality == "final" and frame.rgba.shape == (H, W, 4)
+    d = np.abs(frame.rgba[..., :3] - f12)
+    # the same camera through its matrices: only float rounding and the EXR's half floats differ
+    assert d.mean() < 1e-4 and d.max() < 2e-3, (d.mean(), d.max())
+    draft = viewport.render_view(*_matrices(demo, bpy), W, H, quality="draft")
+    assert draft.quality == "draft" and draft.stats["viewport"]["quality"] == "draft"
+    assert np.abs(draft.rgba[..., :3] - f12).mean() > 10 * d.mean()   # the draft is another preset
+
+
+def test_region_aspect_and_size(demo):
+    """A region wider than the camera's frame: the projection Blender builds for it."""
+    import bpy
+    from glossy_planes.operators import viewport
+    depsgraph, view, _ = _matrices(demo, bpy)
+    proj = demo.camera.calc_matrix_camera(depsgraph, x=200, y=90)
+    frame = viewport.render_view(depsgraph, view, proj, 200, 90, quality="draft")
+    assert frame.rgba.shape == (90, 200, 4) and np.all(np.isfinite(frame.rgba))
+    assert all(not t["skipped"] for t in frame.stats["targets"])
+
+
+def test_target_move_redraws_only_its_own_textures(demo):
+    import bpy
+    from glossy_planes.gpu_passes import renderer
+    from glossy_planes.operators import viewport
+    demo.objects["Floor"].glossy_planes.shine = 5000.0
+    session = viewport.ViewportSession()
+    try:
+        first = session.render(*_matrices(demo, bpy), W, H)
+        assert sorted(first.stats["sample_textures_drawn"]) == ["BlueBox", "RedBox"]
+        demo.objects["RedBox"].location.x += 0.3
+        bpy.context.view_layer.update()
+        session.scene_changed()
+        moved = session.render(*_matrices(demo, bpy), W, H)
+        assert moved.stats["sample_textures_drawn"] == ["RedBox"]
+        assert "RedBox" in moved.reuse.replanned and moved.reuse.kept == ["BlueBox"]
+        renderer.free_caches()
+        fresh = viewport.render_view(*_matrices(demo, bpy), W, H)
+    finally:
+        session.free()
+    assert sorted(fresh.stats["sample_textures_drawn"]) == ["BlueBox", "RedBox"]
+    # BlueBox's copied layers are its drawn ones, texel for texel
+    assert np.abs(moved.rgba - fresh.rgba).max() < 1e-5
+    assert np.abs(moved.rgba - first.rgba).max() > 0.1          # the move shows
+
+
+def test_camera_move_reuses_within_tolerance(demo):
+    import bpy
+    from glossy_planes.core.viewport import R_BAR_TOLERANCE
+    from glossy_planes.gpu_passes import renderer
+    from glossy_planes.operators import viewport
+    demo.render.resolution_x, demo.render.resolution_y = W, H
+    _, mask = render_masked()
+    no_reflection, _ = render_masked(no_reflection=True)
+    depsgraph, view0, proj = _matrices(demo, bpy)
+    session = viewport.ViewportSession()
+    try:
+        session.render(depsgraph, view0, proj, W, H)
+        near = session.render(depsgraph, _orbit(demo, 2.5), proj, W, H)
+        far = session.render(depsgraph, _orbit(demo, 12.0), proj, W, H)
+    finally:
+        session.free()
+    assert sorted(near.reuse.kept) == ["BlueBox", "RedBox"]
+    assert max(near.reuse.angles.values()) < R_BAR_TOLERANCE
+    assert near.stats["sample_textures_reused"] and near.stats["sample_textures_drawn"] == []
+    assert sorted(far.reuse.replanned) == ["BlueBox", "RedBox"]
+    assert min(far.reuse.angles.values()) > R_BAR_TOLERANCE
+    renderer.free_caches()
+    fresh = viewport.render_view(depsgraph, _orbit(demo, 2.5), proj, W, H)
+    err = masked_error(near.rgba[..., :3], fresh.rgba[..., :3], mask)
+    yardstick = masked_error(fresh.rgba[..., :3], no_reflection, mask)
+    # measured 4.6e-4 against 0.050 at 2.4° here (core/viewport.py has the sweep)
+    print(f"R̄ turned {math.degrees(max(near.reuse.angles.values())):.2f}°: reuse error {err:.2e}, "
+          f"no reflection {yardstick:.3f}")
+    assert err < yardstick / 40, (err, yardstick)
+
+
+def test_draft_then_final_once_the_view_rests(demo):
+    import bpy
+    from glossy_planes.core.viewport import DRAFT, FINAL, REST_SECONDS, Refinement
+    from glossy_planes.operators import viewport
+    clock = [100.0]
+    session = viewport.ViewportSession(Refinement(clock=lambda: clock[0]))
+    depsgraph, view, proj = _matrices(demo, bpy)
+    try:
+        a = session.step(depsgraph, view, proj, W, H)
+        assert a.frame.quality == DRAFT and a.wait == pytest.approx(REST_SECONDS)
+        clock[0] += REST_SECONDS / 2
+        b = session.step(depsgraph, view, proj, W, H)      # an overlay redraw: nothing to render
+        assert b.frame is None and 0 < b.wait < REST_SECONDS
+        clock[0] += REST_SECONDS / 2 + 1e-6
+        c = session.step(depsgraph, view, proj, W, H)
+        assert c.frame.quality == FINAL and c.wait is None
+        assert session.step(depsgraph, view, proj, W, H).frame is None
+        d = session.step(depsgraph, _orbit(demo, 1.0), proj, W, H)  # the user moves again
+        assert d.frame.quality == DRAFT
+        session.scene_changed()                                       # an edit, same view
+        assert session.step(depsgraph, _orbit(demo, 1.0), proj, W, H).frame.quality == DRAFT
+        assert session.display.size == (W, H)
+    finally:
+        session.free()
+
+
+def test_failures_are_a_message_tried_once(demo, capsys):
+    import bpy
+    from glossy_planes.gpu_passes import display
+    from glossy_planes.operators import viewport
+    depsgraph, view, proj = _matrices(demo, bpy)
+    ortho = np.eye(4)
+    ortho[2, 2] = -0.02
+    session = viewport.ViewportSession()
+    calls = []
+    real = session.render
+    session.render = lambda *a, **k: calls.append(1) or real(*a, **k)
+    try:
+        first = session.step(depsgraph, view, ortho, W, H)
+        assert first.frame is None and "orthographic" in first.message and first.wait is None
+        again = session.step(depsgraph, view, ortho, W, H)
+        assert again.message == first.message and len(calls) == 1
+        assert display.live_textures() == 0          # no stale image under the message
+        ok = session.step(depsgraph, view, proj, W, H)
+        assert ok.message is None and ok.frame is not None
+        demo.objects["Floor"].glossy_planes.role = "NONE"
+        bpy.context.view_layer.update()
+        session.scene_changed()
+        broken = session.step(depsgraph, view, proj, W, H)
+        assert "no visible reflector" in broken.message
+        assert "Traceback" not in capsys.readouterr().err   # user errors print nothing
+    finally:
+        session.free()
+
+
+def test_many_redraws_leak_nothing(demo):
+    import bpy
+    from glossy_planes.core.viewport import Refinement
+    from glossy_planes.gpu_passes import display, renderer
+    from glossy_planes.operators import viewport
+    clock = [0.0]
+    session = viewport.ViewportSession(Refinement(clock=lambda: clock[0]))
+    depsgraph, _, proj = _matrices(demo, bpy, 64, 48)
+    rendered = 0
+    try:
+        for i in range(24):
+            clock[0] += 1.0 if i % 3 == 2 else 0.01       # every third redraw after a rest
+            step = session.step(depsgraph, _orbit(demo, 2.0 * (i // 3)), proj, 64, 48)
+            rendered += step.frame is not None
+            assert renderer.live_offscreens() == 0 and display.live_textures() == 1
+    finally:
+        session.free()
+    assert rendered >= 16
+    assert renderer.live_offscreens() == 0 and display.live_textures() == 0
+
+
+def test_display_image_draws_the_frame_upright(demo):
+    """The texture view_draw shows, drawn in pixel space into an offscreen: the frame's
+    pixels, row 0 at the top, values unrounded (RGBA32F)."""
+    import gpu
+    import mathutils
+    from glossy_planes.gpu_passes import display, renderer
+    from glossy_planes.operators import pipeline
+    pipeline.ensure_gpu_context(demo)
+    rgba = np.zeros((H, W, 4), np.float32)
+    rgba[..., 0] = np.linspace(0.0, 2.0, W)[None, :]          # linear, above 1
+    rgba[..., 1] = np.linspace(1.0, 0.0, H)[:, None]          # 1 at the top row
+    rgba[..., 3] = 1.0
+    image = display.DisplayImage()
+    off = gpu.types.GPUOffScreen(W, H, format="RGBA32F")
+    try:
+        image.upload(rgba)
+        with off.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+            with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
+                gpu.matrix.load_identity()
+                proj = mathutils.Matrix.Identity(4)
+                proj[0][0], proj[1][1], proj[0][3], proj[1][3] = 2.0 / W, 2.0 / H, -1.0, -1.0
+                gpu.matrix.load_projection_matrix(proj)
+                image.draw(W, H)
+            got = renderer.read_rgba(fb, W, H)
+    finally:
+        off.free()
+        image.free()
+    assert display.live_textures() == 0
+    assert np.abs(got - rgba).max() < 1e-5, np.abs(got - rgba).max()
