@@ -1,8 +1,9 @@
 """Glossy Planes benchmark (`make bench`): our presets against Mitsuba, Cycles and EEVEE on
-three scenes built by code, plus the scaling of the default preset.
+three scenes built by code, the viewport's frames, and the scaling of the default preset.
 
     .venv/bin/python tools/bench.py --out bench_out [--quick] [--scenes demo,sphere,floor_low]
                                     [--skip-cycles] [--skip-eevee] [--skip-scaling]
+                                    [--skip-viewport] [--viewport-only]
 
 Every method runs in its own worker process (this script with --worker), so that its peak
 memory (getrusage maxrss of that worker, bpy and the scene included) is its own; the parent
@@ -361,8 +362,70 @@ def worker_scaling(spec, result):
         bpy.ops.wm.read_homefile(use_empty=True)
 
 
+def worker_viewport(spec, result):
+    """Viewport frames (operators/viewport.py) at each quality: a full frame from scratch, a
+    frame after the camera orbits by VIEWPORT_ORBIT_DEG (within the R̄ tolerance: the
+    sample textures are kept), and one after a target moves (its own textures redrawn)."""
+    import bpy
+    import mathutils
+    import bench_scenes
+    from glossy_planes.core.viewport import DRAFT, FINAL
+    from glossy_planes.gpu_passes import renderer
+    from glossy_planes.operators import pipeline, viewport
+    res = spec["res"]
+    scene = bench_scenes.build(spec["scene"], (res, res))
+    pipeline.ensure_gpu_context(scene)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    cam = scene.camera
+    proj = cam.calc_matrix_camera(depsgraph, x=res, y=res)
+    targets = [ob for ob in scene.objects if ob.glossy_planes.role == "TARGET" and ob.visible_get()]
+    pivot = sum((ob.matrix_world.translation for ob in targets), mathutils.Vector()) / len(targets)
+
+    def view(deg):
+        turn = (mathutils.Matrix.Translation(pivot) @ mathutils.Matrix.Rotation(math.radians(deg), 4, "Z")
+                @ mathutils.Matrix.Translation(-pivot))
+        return (turn @ cam.matrix_world).inverted()
+
+    for quality in (DRAFT, FINAL):
+        def full():
+            renderer.free_caches()
+            return viewport.render_view(depsgraph, view(0.0), proj, res, res, quality)
+
+        session = viewport.ViewportSession()
+        session.render(depsgraph, view(0.0), proj, res, res, quality)
+        turns = iter(range(10 ** 6))
+
+        def camera_move():
+            # back and forth around the primed view, always within the tolerance
+            side = 1.0 if next(turns) % 2 == 0 else -1.0
+            return session.render(depsgraph, view(side * VIEWPORT_ORBIT_DEG), proj, res, res, quality)
+
+        def target_move():
+            # always a new place, so no cached set holds it
+            targets[0].location.x += VIEWPORT_TARGET_STEP
+            bpy.context.view_layer.update()
+            session.scene_changed()
+            return session.render(depsgraph, view(0.0), proj, res, res, quality)
+
+        for case, fn in (("full frame", full), ("camera move", camera_move),
+                         ("target move", target_move)):
+            frame, sec, times, tw = timed(fn)
+            st = frame.stats
+            _record(result, quality=quality, case=case, seconds=sec, times=times, warmup_seconds=tw,
+                    textures_reused=bool(st["sample_textures_reused"]),
+                    textures_drawn=st["sample_textures_drawn"], plans_kept=frame.reuse.kept,
+                    passes=st["passes"])
+            say(f"viewport {spec['scene']} {quality} {case}: {sec:.3f} s "
+                f"(drawn {st['sample_textures_drawn']})")
+        session.free()
+
+
+# The viewport bench's camera orbit (about the targets' centre) and target step (metres).
+VIEWPORT_ORBIT_DEG = 1.0
+VIEWPORT_TARGET_STEP = 0.02
+
 WORKERS = {"ours": worker_ours, "mitsuba": worker_mitsuba, "cycles": worker_cycles,
-           "eevee": worker_eevee, "scaling": worker_scaling}
+           "eevee": worker_eevee, "scaling": worker_scaling, "viewport": worker_viewport}
 
 
 def worker_main(spec_path):
@@ -651,6 +714,15 @@ class Bench:
             }
         return out
 
+    def viewport(self, scenes):
+        out = {}
+        for name in scenes:
+            res = self.run_worker(f"viewport {name}", {"kind": "viewport", "scene": name,
+                                                       "res": self.cfg["res"]})
+            if res:
+                out[name] = res["runs"]
+        return out
+
     def plot_scaling(self, scaling, path):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -779,6 +851,23 @@ class Bench:
                              f"{sum(p['rays'].values())} | {p['target_triangles']} | "
                              f"{sl} {ps.get(sl, 0):.3f} s |")
             L += ["", "![scaling](scaling.png)", ""]
+        if doc.get("viewport"):
+            L += ["## Viewport frames", "",
+                  f"`operators/viewport.py` at {self.cfg['res']}², warm: a full frame from scratch, "
+                  f"a frame after the view orbits {VIEWPORT_ORBIT_DEG:g}° about the targets' centre "
+                  f"(sample textures kept), a frame after one target moves "
+                  f"{VIEWPORT_TARGET_STEP:g} m (scene re-read, its own textures redrawn).", "",
+                  "| scene | quality | case | seconds (median) | fastest | textures drawn | slowest pass |",
+                  "|---|---|---|---|---|---|---|"]
+            for sname, runs in doc["viewport"].items():
+                for r in runs:
+                    ps = {k: v for k, v in (r.get("passes") or {}).items() if k != "read_scene"}
+                    sl = max(ps, key=ps.get) if ps else ""
+                    drawn = ", ".join(r["textures_drawn"]) or ("none (reused)" if r["textures_reused"]
+                                                               else "none (copied)")
+                    L.append(f"| {sname} | {r['quality']} | {r['case']} | {r['seconds']:.3f} | "
+                             f"{min(r['times']):.3f} | {drawn} | {sl} {ps.get(sl, 0):.3f} s |")
+            L.append("")
         if doc.get("warnings"):
             L += ["## Warnings", ""]
             for w in doc["warnings"]:
@@ -802,7 +891,7 @@ class Bench:
         gpu, blender, variant = None, None, None
         mode = "quick" if self.args.quick else "full"
         self.log(f"benchmark ({mode}): scenes {', '.join(scenes)}; output {self.out}")
-        for name in scenes:
+        for name in scenes if not self.args.viewport_only else []:
             self.log(f"=== scene {name}")
             reference, results = self.scene_workers(name)
             for r in results:
@@ -817,7 +906,10 @@ class Bench:
             runs, raws, meta, paths = self.score_scene(name, reference, results)
             doc["scenes"][name] = self.summarise_scene(name, runs, raws, meta)
             self.log(f"{name}: report {paths['md']}")
-        if not self.args.skip_scaling:
+        if not self.args.skip_viewport:
+            self.log("=== viewport frames")
+            doc["viewport"] = self.viewport(scenes)
+        if not self.args.skip_scaling and not self.args.viewport_only:
             self.log("=== scaling (demo scene, default preset)")
             doc["scaling"] = self.scaling()
             self.plot_scaling(doc["scaling"], os.path.join(self.out, "scaling.png"))
@@ -872,6 +964,9 @@ def main(argv=None):
     ap.add_argument("--skip-cycles", action="store_true")
     ap.add_argument("--skip-eevee", action="store_true")
     ap.add_argument("--skip-scaling", action="store_true")
+    ap.add_argument("--skip-viewport", action="store_true")
+    ap.add_argument("--viewport-only", action="store_true",
+                    help="only the viewport frames (no references, other renderers or scaling)")
     args = ap.parse_args(argv)
     import bench_scenes  # noqa: F401  (fails early if bpy is missing)
     for s in args.scenes.split(","):
