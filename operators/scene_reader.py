@@ -286,14 +286,15 @@ def _role(inst, auto_targets: bool) -> str:
     return {"REFLECTOR": ROLE_REFLECTOR, "TARGET": ROLE_TARGET}.get(role, ROLE_OTHER)
 
 
-def read_scene(scene, depsgraph) -> SceneArrays:
-    """Everything the renderers need; SceneError with a message on bad input.
+def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None) -> SceneArrays:
+    """Everything the renderers need; SceneError with a message on bad input. `camera`
+    replaces the scene camera (a viewport's view, core.camera.camera_from_view).
 
     Every geometry the depsgraph yields counts, instances included: collection instances,
     geometry-nodes and particle instances, linked duplicates; curves, text, surfaces and
     metaballs as the meshes they evaluate to. Blender 5 yields a curve-like object twice,
     itself and the mesh it evaluates to as an instance of itself: only the mesh is read."""
-    camera = read_camera(scene)
+    camera = camera if camera is not None else read_camera(scene)
     settings = scene.glossy_planes
     lights = _lights(depsgraph) if settings.use_lights else None
     meshes: List[MeshArrays] = []
