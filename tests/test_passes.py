@@ -93,10 +93,9 @@ def _residual_structure(img, ref, k=7):
     return float(np.sqrt(np.mean(box ** 2)))
 
 
-def test_rotated_lobe_pattern_leaves_no_structured_error(demo):
-    """Issue 9 §3: with the ray pattern rotated per pixel, what remains of 8 rays' error
-    against a 256-ray render is noise, which a blur removes; the same rays in every pixel
-    leave rings that survive it."""
+def _lobe_renders(demo, variants):
+    """The demo through the pipeline at 256 lobe rays (the reference) and at each variant's
+    Settings overrides."""
     import dataclasses
     import bpy
     from glossy_planes.operators import pipeline
@@ -104,10 +103,22 @@ def test_rotated_lobe_pattern_leaves_no_structured_error(demo):
     arrays = pipeline.scene_reader.read_scene(demo, bpy.context.evaluated_depsgraph_get())
     base = dataclasses.replace(pipeline.settings_for(demo), sampling="LOBE")
     ref, _ = pipeline.render_arrays(arrays, dataclasses.replace(base, max_rays=256), "FUSED")
-    errors = {}
-    for rotate in (True, False):
-        img, stats = pipeline.render_arrays(
-            arrays, dataclasses.replace(base, max_rays=8, rotate_pattern=rotate), "FUSED")
-        assert stats["reflectors"][0]["rays"] == 8
-        errors[rotate] = _residual_structure(img, ref)
-    assert errors[True] < 0.5 * errors[False], errors
+    out = {}
+    for name, over in variants.items():
+        img, stats = pipeline.render_arrays(arrays, dataclasses.replace(base, **over), "FUSED")
+        assert stats["reflectors"][0]["rays"] == over["max_rays"]
+        out[name] = img
+    return ref, out
+
+
+def test_rotated_lobe_pattern_leaves_no_structured_error(demo):
+    """Issue 9 §3: with the ray pattern rotated per pixel, what remains of 8 rays' error
+    against a 256-ray render is noise, which a blur removes; the same rays in every pixel
+    leave rings that survive it. The edge-aware resolve lowers the noise on the floor."""
+    ref, img = _lobe_renders(demo, {
+        "rotated": dict(max_rays=8, rotate_pattern=True),
+        "fixed": dict(max_rays=8, rotate_pattern=False),
+        "unresolved": dict(max_rays=8, rotate_pattern=True, resolve=False)})
+    assert _residual_structure(img["rotated"], ref) < 0.5 * _residual_structure(img["fixed"], ref)
+    rms = {k: float(np.sqrt(np.mean((v[..., :3] - ref[..., :3]) ** 2))) for k, v in img.items()}
+    assert rms["rotated"] < 0.8 * rms["unresolved"], rms
