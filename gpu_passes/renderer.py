@@ -248,6 +248,8 @@ class Frame:
     envmap: object
     progress: object = None
     eye: Tuple[float, float, float] = (0.0, 0.0, 0.0)   # the origin is the eye
+    view_proj_np: Optional[np.ndarray] = None
+    frame_ubo: object = None      # shaders.FRAME_BLOCK, filled when the slabs are known
     slabs: Optional[SlabSet] = None
     layers_tex: object = None
     targets_tex: object = None
@@ -259,14 +261,20 @@ class Frame:
     reads: Optional[ReadCount] = None     # slab reads per shaded reflector pixel
     timings: Dict[str, float] = field(default_factory=dict)
 
+    def frame_block(self) -> np.ndarray:
+        """shaders.FRAME_BLOCK's std140 contents: the per-render constants of the slab walk."""
+        b = np.zeros(28, np.float32)
+        b[:16] = np.asarray(self.view_proj_np, np.float32).T.ravel()   # GLSL: column-major
+        b[16:20] = (*self.eye, self.slabs.layer_size)
+        b[20:24] = self.world_color
+        b[24:28] = (self.slabs.atlas_width, len(self.slabs.target_rows), self.use_envmap,
+                    self.slabs.levels)
+        return b
+
     def trace_uniforms(self) -> dict:
         """The per-render uniforms every slab-walk shader takes."""
-        return dict(view_proj=self.view_proj, eye=self.eye, world_color=self.world_color,
-                    use_envmap=self.use_envmap, layer_size=float(self.slabs.layer_size),
-                    atlas_width=float(self.slabs.atlas_width),
-                    target_count=len(self.slabs.target_rows), mip_levels=self.slabs.levels,
-                    slabs=self.slabs.atlas, layers=self.layers_tex, targets=self.targets_tex,
-                    envmap=self.envmap)
+        return dict(frame_c=self.frame_ubo, slabs=self.slabs.atlas, layers=self.layers_tex,
+                    targets=self.targets_tex, envmap=self.envmap)
 
 
 def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _Scope,
@@ -286,7 +294,7 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
     frame = Frame(scene, plan, mode, width, height, max(int(supersample), 1), origin,
                   _matrix(vp), _matrix(np.linalg.inv(vp)), scope, gscene,
                   (*[float(c) * world.strength for c in world.color], float(world.strength)),
-                  int(world.envmap is not None), envmap, progress)
+                  int(world.envmap is not None), envmap, progress, view_proj_np=vp)
     frame.timings["upload"] = time.perf_counter() - t0
     return frame
 
@@ -438,6 +446,7 @@ def pass_reflection(frame: Frame):
     s, scope = frame.slabs, frame.scope
     frame.layers_tex = scope.keep(_data_texture(s.layer_rows))
     frame.targets_tex = scope.keep(_data_texture(s.target_rows))
+    frame.frame_ubo = scope.keep(gpu.types.GPUUniformBuf(_float_buffer(frame.frame_block())))
     meshes = {m.name: m for m in frame.scene.reflectors}
     for rp in frame.plan.reflectors:
         batch = frame.gscene.reflectors.get(rp.name)

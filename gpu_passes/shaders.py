@@ -557,11 +557,28 @@ WORLD_UNIFORMS = (("VEC4", "world_color"), ("INT", "use_envmap"))
 # the same sampler slots.
 TRACE_SAMPLERS = (("FLOAT_2D_ARRAY", "slabs"), ("FLOAT_2D", "layers"), ("FLOAT_2D", "targets"),
                   ("FLOAT_2D", "rays"), ("FLOAT_2D", "envmap"))
-TRACE_UNIFORMS = (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "target_count"),
-                  ("FLOAT", "layer_size"), ("FLOAT", "atlas_width"), ("INT", "mip_levels"),
-                  ("FLOAT", "ray_spacing"), ("FLOAT", "lobe_half"), ("FLOAT", "lobe_u_max"),
+# The slab-walk shaders take the per-render constants from one uniform block (std140,
+# filled by FrameBlock.pack in renderer.py), under their usual names through defines; only
+# the per-reflector and per-ray values stay push constants.
+FRAME_BLOCK = ("FrameConstants", "frame_c")
+FRAME_BLOCK_TYPEDEF = """
+struct FrameConstants {
+  mat4 view_proj;
+  vec4 eye_layer;   /* eye, layer size */
+  vec4 world_color;
+  vec4 sizes;       /* atlas width, target count, use_envmap, mip levels */
+};
+"""
+# In the sources, not as create-info defines: those precede Blender's own headers, which
+# use some of these names.
+FRAME_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
+    ("view_proj", "(frame_c.view_proj)"), ("eye", "(frame_c.eye_layer.xyz)"),
+    ("layer_size", "(frame_c.eye_layer.w)"), ("world_color", "(frame_c.world_color)"),
+    ("atlas_width", "(frame_c.sizes.x)"), ("target_count", "int(frame_c.sizes.y)"),
+    ("use_envmap", "int(frame_c.sizes.z)"), ("mip_levels", "int(frame_c.sizes.w)")))
+TRACE_UNIFORMS = (("FLOAT", "ray_spacing"), ("FLOAT", "lobe_half"), ("FLOAT", "lobe_u_max"),
                   ("INT", "ray_count"), ("INT", "ray_index"), ("FLOAT", "shine"),
-                  ("INT", "rotate_pattern"), ("FLOAT", "lobe_footprint")) + WORLD_UNIFORMS
+                  ("INT", "rotate_pattern"), ("FLOAT", "lobe_footprint"))
 
 
 @dataclass(frozen=True)
@@ -574,6 +591,8 @@ class ShaderSpec:
     iface: Tuple[Tuple[str, str], ...] = ()           # smooth vertex → fragment values
     outputs: Tuple[Tuple[str, str], ...] = (("VEC4", "fragColor"),)
     defines: Tuple[Tuple[str, str], ...] = ()
+    blocks: Tuple[Tuple[str, str], ...] = ()          # (struct type, name) uniform blocks
+    typedefs: str = ""                                # the blocks' struct declarations
 
     def kind(self, name: str) -> str:
         for t, n in self.uniforms:
@@ -582,13 +601,17 @@ class ShaderSpec:
         for _, n in self.samplers:
             if n == name:
                 return "sampler"
+        for _, n in self.blocks:
+            if n == name:
+                return "block"
         raise KeyError(name)
 
 
 def _trace_spec(body, extra_samplers=(), outputs=(("VEC4", "fragColor"),)):
     return ShaderSpec(REFLECTOR_IN, TRACE_UNIFORMS, TRACE_SAMPLERS + tuple(extra_samplers),
-                      REFLECTOR_VERT, FRAME + WORLD + TRACE + body, REFLECTOR_IFACE,
-                      outputs=outputs)
+                      FRAME_BLOCK_ALIASES + REFLECTOR_VERT,
+                      FRAME_BLOCK_ALIASES + FRAME + WORLD + TRACE + body, REFLECTOR_IFACE,
+                      outputs=outputs, blocks=(FRAME_BLOCK,), typedefs=FRAME_BLOCK_TYPEDEF)
 
 
 _QUAD_VERT = "void main()\n{\n  gl_Position = vec4(pos, 0.0, 1.0);\n}\n"
@@ -670,6 +693,8 @@ class Shader:
                 raise KeyError(f"shader {self.name!r} declares no uniform or sampler {name!r}") from None
             if kind == "sampler":
                 self.gpu.uniform_sampler(name, value)
+            elif kind == "block":
+                self.gpu.uniform_block(name, value)
             elif self._used(name):      # declared, but the GLSL compiler may drop it
                 (self.gpu.uniform_int if kind == "int" else self.gpu.uniform_float)(name, value)
         return self
@@ -694,6 +719,10 @@ def _build(name: str) -> Shader:
             iface.smooth(kind, var)
         info.vertex_out(iface)
         keep.append(iface)
+    if spec.typedefs:
+        info.typedef_source(spec.typedefs)
+    for slot, (kind, var) in enumerate(spec.blocks):
+        info.uniform_buf(slot, kind, var)
     for kind, var in spec.uniforms:
         info.push_constant(kind, var)
     for slot, (kind, var) in enumerate(spec.samplers):
