@@ -49,7 +49,7 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
     mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="FUSED")
     per_vertex: BoolProperty(name="Per-vertex coordinates", default=False,
                              description="The paper's per-vertex texture coordinates (multi-pass only)")
-    supersample: IntProperty(name="Antialiasing", default=2, min=1, max=4,
+    supersample: IntProperty(name="Antialiasing", default=3, min=1, max=4,
                              description="Samples per pixel along each axis for the direct view "
                                          "(silhouettes); reflections are computed once per pixel")
     sampling: EnumProperty(name="Ray sampling", items=SAMPLING_ITEMS, default=Settings.sampling)

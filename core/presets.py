@@ -3,7 +3,10 @@
 ψ is given in image pixels (multiples of the default one-pixel footprint), d_pix in pixels;
 supersample k composites the direct view at k×k samples per pixel (reflections stay at one).
 The ray counts are for lobe sampling (the scene's default); the paper's per-vertex mode uses
-the ring pattern, whose 64 rays the default preset had before lobe sampling."""
+the ring pattern, whose 64 rays the default preset had before lobe sampling. With 16 rays
+the direct view's silhouettes are most of the default preset's error: 3×3 antialiasing
+instead of 2×2 lowers FLIP 0.0060 → 0.0056 and relMSE 0.00020 → 0.00013 on the demo at 512²
+for about 0.1 s (measured with tools/ablate.py)."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -15,10 +18,10 @@ from .planning import Settings
 PRESETS: Dict[str, Tuple] = {
     "draft":   (16.0, 4.0, 4, 8, "FUSED", False, 1),
     "low":     (8.0, 2.0, 8, 16, "FUSED", False, 1),
-    "default": (4.0, 1.0, 16, 32, "FUSED", False, 2),
-    "high":    (2.0, 0.5, 32, 64, "FUSED", False, 3),
-    "multipass": (4.0, 1.0, 16, 32, "MULTIPASS", False, 2),
-    "paper_per_vertex": (4.0, 1.0, 64, 32, "MULTIPASS", True, 2),
+    "default": (4.0, 1.0, 16, 32, "FUSED", False, 3),
+    "high":    (2.0, 0.5, 32, 64, "FUSED", False, 4),
+    "multipass": (4.0, 1.0, 16, 32, "MULTIPASS", False, 3),
+    "paper_per_vertex": (4.0, 1.0, 64, 32, "MULTIPASS", True, 3),
 }
 SWEEP = ["draft", "low", "default", "high"]
 EXTRA = ["multipass", "paper_per_vertex"]
