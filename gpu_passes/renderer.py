@@ -230,6 +230,7 @@ class ReflectorInput:
     u_max: float                  # LOBE: the lobe's share inside that cone
     targets: object = None        # layout.TARGETS data texture of its own slab stacks
     target_count: int = 0
+    frame_ubo: object = None      # shaders.FRAME_BLOCK for this reflector (Frame.frame_block)
     order: List[Tuple[int, int]] = field(default_factory=list)  # its (layer, target), back to front
 
     def uniforms(self, settings) -> dict:
@@ -276,6 +277,7 @@ class Frame:
     envmap: object
     progress: object = None
     eye: Tuple[float, float, float] = (0.0, 0.0, 0.0)   # the origin is the eye
+    view_proj_np: Optional[np.ndarray] = None
     slabs: Optional[SlabSet] = None
     layers_tex: object = None
     reflectors: List[ReflectorInput] = field(default_factory=list)
@@ -286,15 +288,22 @@ class Frame:
     reads: Optional[ReadCount] = None     # slab reads per shaded reflector pixel
     timings: Dict[str, float] = field(default_factory=dict)
 
+    def frame_block(self, r: ReflectorInput) -> np.ndarray:
+        """shaders.FRAME_BLOCK's std140 contents: the per-render constants of the slab walk,
+        for reflector r (each reflector traces its own slab stacks, so the target count is
+        its own)."""
+        b = np.zeros(28, np.float32)
+        b[:16] = np.asarray(self.view_proj_np, np.float32).T.ravel()   # GLSL: column-major
+        b[16:20] = (*self.eye, self.slabs.layer_size)
+        b[20:24] = self.world_color
+        b[24:28] = (self.slabs.atlas_width, r.target_count, self.use_envmap, self.slabs.levels)
+        return b
+
     def trace_uniforms(self, r: ReflectorInput) -> dict:
-        """The uniforms every slab-walk shader takes, for reflector r: each reflector traces
-        its own slab stacks (planned from its mirror rays)."""
-        return dict(view_proj=self.view_proj, eye=self.eye, world_color=self.world_color,
-                    use_envmap=self.use_envmap, layer_size=float(self.slabs.layer_size),
-                    atlas_width=float(self.slabs.atlas_width),
-                    target_count=r.target_count, mip_levels=self.slabs.levels,
-                    slabs=self.slabs.atlas, layers=self.layers_tex, targets=r.targets,
-                    envmap=self.envmap)
+        """The uniforms every slab-walk shader takes, for reflector r (planned from its own
+        mirror rays)."""
+        return dict(frame_c=r.frame_ubo, slabs=self.slabs.atlas, layers=self.layers_tex,
+                    targets=r.targets, envmap=self.envmap)
 
 
 def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _Scope,
@@ -314,7 +323,7 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
     frame = Frame(scene, plan, mode, width, height, max(int(supersample), 1), origin,
                   _matrix(vp), _matrix(np.linalg.inv(vp)), scope, gscene,
                   (*[float(c) * world.strength for c in world.color], float(world.strength)),
-                  int(world.envmap is not None), envmap, progress)
+                  int(world.envmap is not None), envmap, progress, view_proj_np=vp)
     frame.timings["upload"] = time.perf_counter() - t0
     return frame
 
@@ -496,6 +505,7 @@ def pass_reflection(frame: Frame):
         r = frame.reflectors[-1]
         r.targets = scope.keep(_data_texture(s.target_rows[own]))
         r.target_count = len(own)
+        r.frame_ubo = scope.keep(gpu.types.GPUUniformBuf(_float_buffer(frame.frame_block(r))))
         r.order = [(layer, own.index(j)) for layer, j in s.order if j in own]
     if not frame.reflectors:
         return
