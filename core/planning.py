@@ -7,13 +7,13 @@ together into a `Plan` the GPU passes execute.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import List, Optional
 
 import numpy as np
 
-from .camera import orthonormal_basis, triangles_in_frustum
-from .scene_arrays import CameraArrays, MeshArrays, SceneArrays
+from .camera import orthonormal_basis, to_clip, triangles_in_frustum
+from .scene_arrays import ROLE_REFLECTOR, CameraArrays, MeshArrays, SceneArrays
 
 EPS = 1e-12
 
@@ -290,10 +290,41 @@ def ring_pattern(half_angle: float, spacing: float, limit: int):
     return np.array(alphas), np.array(betas), np.array(omegas)
 
 
+def _log_cos_pow(angle, power):
+    """log(cos(angle)^power), -inf at and beyond π/2."""
+    c = np.cos(np.minimum(angle, math.pi / 2))
+    with np.errstate(divide="ignore"):
+        return power * np.log(np.where(c > 0, c, 0.0))
+
+
+def band_log_weights(alpha, delta, shine):
+    """log of each ray's share of the normalised Phong lobe: ring j (angle jδ, m_j rays) covers
+    the band [jδ - δ/2, jδ + δ/2] of angles from the mirror direction, the central ray [0, δ/2],
+    and the outermost ring also the lobe's tail out to π/2, so the weights are the lobe's
+    integral over each ray's band, cos^(n+1)(lo) - cos^(n+1)(hi), and sum to one.
+
+    Weighting each ray by its solid angle times the lobe at its centre instead, renormalised
+    over the cone, gave the tail beyond the cutoff (1 % of the lobe at lobe_cutoff 0.01) to
+    the whole cone and over-weighted the centre of each band; measured at the default preset,
+    FLIP 0.0075 → 0.0069 on the demo, 0.0158 → 0.0143 on the low floor, 0.0067 → 0.0063 on a
+    box standing on a shine-80 floor (512² and 384²)."""
+    alpha = np.asarray(alpha, float)
+    rings, index, counts = np.unique(np.round(alpha / delta).astype(int), return_inverse=True,
+                                     return_counts=True)
+    lo = np.maximum(rings * delta - delta / 2, 0.0)
+    hi = np.where(rings == rings.max(), math.pi / 2, rings * delta + delta / 2)
+    la, lb = _log_cos_pow(lo, shine + 1.0), _log_cos_pow(hi, shine + 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        band = la + np.log1p(-np.exp(np.minimum(lb - la, 0.0)))
+    band = np.where(np.isfinite(band), band, -1e300)
+    return band[index] - np.log(counts[index])
+
+
 def sample_rays(shine: float, settings: Settings, spacing: float) -> RaySet:
     """The lobe's sample rays spaced by δ on concentric rings, capped at max_rays by widening
-    δ, weighted by the Phong lobe times each ray's solid angle (log space: stable to 1e7),
-    rays under lobe_cutoff · max k dropped."""
+    δ, each weighted by the lobe's integral over its band of angles, the outermost ring taking
+    the tail (band_log_weights; log space: stable to 1e7), rays under lobe_cutoff · max k
+    dropped."""
     half = settings.phi / 2 if settings.phi > 0 else lobe_half_angle(shine, settings.lobe_cutoff)
     half = float(min(max(half, 0.0), math.pi / 2))
     limit = max(int(settings.max_rays), 1)
@@ -315,8 +346,8 @@ def sample_rays(shine: float, settings: Settings, spacing: float) -> RaySet:
     if pattern is None or limit == 1:
         pattern = (np.zeros(1), np.zeros(1), np.ones(1))
         delta = max(delta, half)
-    alpha, beta, omega = pattern
-    log_w = np.log(np.maximum(omega, 1e-300)) + shine * np.log(np.maximum(np.cos(alpha), 1e-300))
+    alpha, beta, _ = pattern
+    log_w = band_log_weights(alpha, delta, shine) if len(alpha) > 1 else np.zeros(1)
     log_w -= log_w.max()
     k = np.exp(log_w)
     k /= k.sum()
@@ -326,6 +357,133 @@ def sample_rays(shine: float, settings: Settings, spacing: float) -> RaySet:
     sa = np.sin(alpha)
     dirs = np.stack([sa * np.cos(beta), sa * np.sin(beta), np.cos(alpha)], axis=1)
     return RaySet(dirs, k, half, delta, wanted, capped, dropped)
+
+
+def ray_spacing(cam, o_bar, bv, direction, offsets, psi) -> float:
+    """δ this target asks of the rays: w_i / l_osi at its farthest plane, the spacing at which
+    neighbouring rays' footprints leave no gap on any of its planes.
+
+    The paper's δ = w_0 / l_os0 (footprints must not overlap on the nearest plane) grows
+    without bound as l_os0 → 0, i.e. for a target standing on or sunk into the reflector:
+    the lobe then got its mirror ray alone and the reflection was a sharp mirror image cut
+    into slab steps. w_i / l_osi = ψ' (l_eo / l_osi + 1) falls with distance, so the farthest
+    plane gives the smaller of the two and the ray count no longer hangs on the nearest
+    plane's distance alone; max_rays still caps it."""
+    l_eo = float(np.linalg.norm(cam.eye - o_bar))
+    l_far = distance_to_plane(o_bar, bv, direction, offsets[-1])
+    if l_far <= 1e-9 * bv.radius:
+        return math.inf
+    return texel_footprint(l_eo + l_far, psi) / l_far
+
+
+# ------------------------------------------------------ per-vertex mode: a fine enough reflector
+# The paper computes texture coordinates at the reflector's vertices and interpolates them,
+# which assumes a reflector tessellated finely enough for the interpolation: the map from a
+# surface point to where its ray crosses a plane is projective, not affine, so over a coarse
+# triangle the interpolated coordinate drifts far from the true one (on a floor of two
+# triangles the whole floor took a target's colour). Coarse reflector triangles are split in
+# memory, never in the user's mesh, until no edge spans more than per_vertex_edge_angle(ψ)
+# from the eye, where the interpolation is off by at most half a texel footprint.
+
+# Splitting stops a whole level early rather than pass this many triangles per reflector.
+PER_VERTEX_MAX_TRIANGLES = 400_000
+PER_VERTEX_MAX_LEVELS = 20
+
+# Each case of "which of the three edges are split" (bit k = edge k, from corner k to corner
+# k+1) as triangles over the corners 0-2 and the edge midpoints 3-5, winding kept.
+_SPLIT_CASES = {
+    0: [(0, 1, 2)],
+    1: [(0, 3, 2), (3, 1, 2)],
+    2: [(0, 1, 4), (0, 4, 2)],
+    4: [(0, 1, 5), (5, 1, 2)],
+    3: [(3, 1, 4), (0, 3, 4), (0, 4, 2)],
+    6: [(5, 4, 2), (0, 1, 4), (0, 4, 5)],
+    5: [(0, 3, 5), (3, 1, 2), (3, 2, 5)],
+    7: [(0, 3, 5), (3, 1, 4), (5, 4, 2), (3, 4, 5)],
+}
+
+
+def per_vertex_edge_angle(psi: float, tolerance: float = 0.5) -> float:
+    """Largest angle, seen from the eye, that a reflector edge may span in per-vertex mode.
+
+    Seen from the mirrored eye, a flat reflector maps onto a sample plane by a central
+    projection. Interpolating it linearly along an edge that spans the angle α from the eye
+    is off, at the edge's middle, by up to α / 4 of the edge's image on the plane, i.e. by
+    α² / (4ψ) footprints w_i = 2 l_i tan(ψ/2) (the texel size of §4.2), whatever the
+    plane's distance. Keeping that under `tolerance` footprints gives α = 2 sqrt(tolerance ψ)."""
+    return 2.0 * math.sqrt(max(float(tolerance), 0.0) * max(float(psi), 1e-12))
+
+
+def _edges_to_split(a: np.ndarray, b: np.ndarray, cam: CameraArrays, max_angle: float) -> np.ndarray:
+    """(N,3) endpoints → bool (N,): the edge spans more than max_angle from the eye (at its
+    nearest point, no nearer than the clip start) and is not wholly outside one frustum
+    plane. A function of the unordered pair, evaluated both ways round and or-ed, so the two
+    triangles sharing an edge always agree and the refined mesh has no T-junctions."""
+    def one_way(p, q):
+        d = q - p
+        length2 = np.sum(d * d, axis=1)
+        t = np.clip(np.sum((cam.eye - p) * d, axis=1) / np.maximum(length2, 1e-300), 0.0, 1.0)
+        near = np.linalg.norm(p + t[:, None] * d - cam.eye, axis=1)
+        near = np.maximum(near, max(float(cam.clip_start), 1e-9))
+        return np.sqrt(length2) > max_angle * near
+    split = one_way(a, b) | one_way(b, a)
+    ca, cb = to_clip(a, cam), to_clip(b, cam)
+    outside = np.zeros(len(a), bool)
+    for k, sign in ((0, 1), (0, -1), (1, 1), (1, -1), (2, 1), (2, -1)):
+        outside |= (sign * ca[:, k] > ca[:, 3]) & (sign * cb[:, k] > cb[:, 3])
+    return split & ~outside & np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1)
+
+
+def refine_for_per_vertex(mesh: MeshArrays, cam: CameraArrays, max_angle: float,
+                          max_triangles: int = PER_VERTEX_MAX_TRIANGLES):
+    """(mesh, levels used, capped): the mesh with its edges split, level by level, until none
+    spans more than max_angle from the eye. Per-corner normals are interpolated and
+    renormalised, colours and UVs interpolated; the input mesh is not modified."""
+    pos = mesh.positions.reshape(-1, 3, 3).astype(np.float64)
+    attrs = {"normals": mesh.normals.reshape(-1, 3, 3).astype(np.float64),
+             "colors": mesh.colors.reshape(-1, 3, 3).astype(np.float64)}
+    if mesh.uvs is not None:
+        attrs["uvs"] = mesh.uvs.reshape(-1, 3, 2).astype(np.float64)
+    levels, capped = 0, False
+    for _ in range(PER_VERTEX_MAX_LEVELS):
+        a, b = pos, np.roll(pos, -1, axis=1)          # edge k: corner k → corner k+1
+        split = _edges_to_split(a.reshape(-1, 3), b.reshape(-1, 3), cam, max_angle).reshape(-1, 3)
+        case = split[:, 0] * 1 + split[:, 1] * 2 + split[:, 2] * 4
+        if not case.any():
+            break
+        counts = np.array([len(_SPLIT_CASES[c]) for c in range(8)])
+        if int(counts[case].sum()) > max_triangles:
+            capped = True
+            break
+
+        def six(x):
+            mid = 0.5 * (x + np.roll(x, -1, axis=1))
+            return np.concatenate([x, mid], axis=1)     # corners 0-2, midpoints of edges 0-2
+        p6 = six(pos)
+        a6 = {k: six(v) for k, v in attrs.items()}
+        if "normals" in a6:
+            n = a6["normals"][:, 3:]
+            ln = np.linalg.norm(n, axis=2, keepdims=True)
+            a6["normals"][:, 3:] = np.where(ln > 1e-12, n / np.maximum(ln, 1e-300), 0.0)
+        out_p, out_a = [], {k: [] for k in attrs}
+        for c, tris in _SPLIT_CASES.items():
+            sel = np.nonzero(case == c)[0]
+            if len(sel) == 0:
+                continue
+            idx = np.array(tris)
+            out_p.append(p6[sel][:, idx].reshape(-1, 3, 3))
+            for k in attrs:
+                out_a[k].append(a6[k][sel][:, idx].reshape(-1, 3, a6[k].shape[2]))
+        pos = np.concatenate(out_p)
+        attrs = {k: np.concatenate(v) for k, v in out_a.items()}
+        levels += 1
+    if levels == 0:
+        return mesh, 0, capped
+    refined = replace(mesh, positions=pos.reshape(-1, 3),
+                      normals=attrs["normals"].reshape(-1, 3).astype(np.float32),
+                      colors=attrs["colors"].reshape(-1, 3).astype(np.float32),
+                      uvs=attrs["uvs"].reshape(-1, 2).astype(np.float32) if "uvs" in attrs else None)
+    return refined, levels, capped
 
 
 # ------------------------------------------------------------------------------ the plan
@@ -364,6 +522,10 @@ class TargetPlan:
 class ReflectorPlan:
     name: str
     rays: RaySet
+    # per-vertex mode: the reflector split finely enough to interpolate over (None otherwise)
+    refined: Optional[MeshArrays] = None
+    refine_levels: int = 0
+    refine_capped: bool = False
 
 
 @dataclass
@@ -445,11 +607,7 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     if not any(tp.resolutions):
         tp.reason = "every slab is empty"
         return tp
-    # δ = w_0 / l_os0: neighbouring rays' footprints must not overlap on the nearest plane.
-    l_eo = float(np.linalg.norm(cam.eye - tp.o_bar))
-    l_os0 = distance_to_plane(tp.o_bar, bv, tp.direction, planes.offsets[0])
-    w0 = texel_footprint(l_eo + l_os0, psi)
-    tp.spacing = w0 / l_os0 if l_os0 > 1e-9 * bv.radius else math.inf
+    tp.spacing = ray_spacing(cam, tp.o_bar, bv, tp.direction, planes.offsets, psi)
     tp.skipped = False
     return tp
 
@@ -488,5 +646,22 @@ def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
     spacings = [t.spacing for t in targets if not t.skipped]
     spacing = min(spacings) if spacings else math.inf
     for refl in reflectors:
-        plan.reflectors.append(ReflectorPlan(refl.name, sample_rays(refl.shine, settings, spacing)))
+        rp = ReflectorPlan(refl.name, sample_rays(refl.shine, settings, spacing))
+        if settings.per_vertex and refl.triangle_count:
+            rp.refined, rp.refine_levels, rp.refine_capped = refine_for_per_vertex(
+                refl, cam, per_vertex_edge_angle(psi))
+            if rp.refine_capped:
+                plan.notes.append(f"{refl.name}: per-vertex refinement stopped at "
+                                  f"{rp.refined.triangle_count} triangles")
+        plan.reflectors.append(rp)
     return plan
+
+
+def drawn_scene(scene: SceneArrays, plan: Plan) -> SceneArrays:
+    """The scene the passes draw: in per-vertex mode each reflector is replaced by its refined
+    copy (in memory; the scene's own arrays are left as they are)."""
+    refined = {rp.name: rp.refined for rp in plan.reflectors if rp.refined is not None}
+    if not refined:
+        return scene
+    return replace(scene, meshes=[refined.get(m.name, m) if m.role == ROLE_REFLECTOR else m
+                                  for m in scene.meshes])

@@ -6,7 +6,8 @@ No bpy, no mitsuba: stdlib, numpy and (lazily, Agg canvas only, no pyplot) matpl
 report.json:
     {"meta": {...},
      "runs": [{"method", "setting", "seconds", "rmse", "relmse", "psnr", "ssim", "flip",
-               ...extra keys flattened in (e.g. flip_reflector, peak_memory_mb, image)}]}
+               ...extra keys flattened in (e.g. flip_reflector, peak_memory_mb, image)}],
+     "sweep": {"settings", "flags", "stalled"}}     (sweep_check: does our preset sweep converge?)
 Non-finite floats (NaN, Inf) are written as null so the file is strict JSON.
 """
 from __future__ import annotations
@@ -30,6 +31,7 @@ __all__ = [
     "write_markdown",
     "plot_error_vs_time",
     "equal_error_speedup",
+    "sweep_check",
     "PLOT_SIZE_PX",
 ]
 
@@ -226,10 +228,65 @@ def equal_error_speedup(ours: Run, other_runs: Sequence[Run], metric: str = "fli
     return None
 
 
+# --------------------------------------------------------------------------- sweep check
+
+#: a step of our preset sweep must lower an error by more than this fraction of it to count
+#: as an improvement (our renders are deterministic: what moves between presets is the
+#: method's own error, not noise)
+SWEEP_MIN_GAIN = 0.05
+
+#: an error under this many times the reference's own noise is at the noise floor: a sweep
+#: may level out there without a flag
+SWEEP_NOISE_FLOOR = 2.0
+
+
+def sweep_check(runs: Sequence[Run], noise: Optional[Mapping] = None,
+                order: Optional[Sequence[str]] = None,
+                metrics: Sequence[str] = ("flip", "relmse"), min_gain: float = SWEEP_MIN_GAIN,
+                ) -> Dict[str, Any]:
+    """Does our preset sweep converge? The runs of OURS whose setting is in `order` (the
+    presets from draft to high), in that order, or with order=None all of them in the order
+    given, are checked step by step: a step that does not lower an error by more than `min_gain` of
+    it, while that error is above SWEEP_NOISE_FLOOR × the reference's own noise (`noise`,
+    e.g. {"flip": ..., "relmse": ...}; without it every level counts), is flagged. More
+    quality that buys no accuracy means what is left is a systematic error, not a setting.
+
+    Returns {"settings": [...], "flags": [str, ...], "stalled": [{"metric", "from", "to",
+    "before", "after"}, ...]}; no flags when fewer than two runs are ours."""
+    ours = [r for r in runs if r.method == OURS]
+    if order is not None:
+        rank = {name: i for i, name in enumerate(order)}
+        ours = sorted((r for r in ours if r.setting in rank), key=lambda r: rank[r.setting])
+    out: Dict[str, Any] = {"settings": [r.setting for r in ours], "flags": [], "stalled": []}
+    for metric in metrics:
+        floor = None
+        if noise and _finite(noise.get(metric)):
+            floor = SWEEP_NOISE_FLOOR * float(noise[metric])
+        for a, b in zip(ours, ours[1:]):
+            ea, eb = a.get(metric), b.get(metric)
+            if not (_finite(ea) and _finite(eb)):
+                continue
+            ea, eb = float(ea), float(eb)
+            if floor is not None and ea <= floor:
+                continue
+            if eb < ea * (1.0 - min_gain):
+                continue
+            out["stalled"].append({"metric": metric, "from": a.setting, "to": b.setting,
+                                   "before": ea, "after": eb})
+            verb = "rises" if eb > ea else "stops improving"
+            out["flags"].append(
+                f"{metric} {verb} from {a.setting} to {b.setting} ({_fmt(ea)} → {_fmt(eb)})"
+                + (f", above the reference's noise floor {_fmt(floor)}" if floor is not None else "")
+                + ": a systematic error, not a quality setting")
+    return out
+
+
 # --------------------------------------------------------------------------- writers
 
-def write_json(path, runs: Sequence[Run], meta: Mapping) -> str:
+def write_json(path, runs: Sequence[Run], meta: Mapping, sweep: Optional[Mapping] = None) -> str:
     doc = {"meta": _jsonable(dict(meta)), "runs": [_jsonable(r.to_dict()) for r in runs]}
+    if sweep is not None:
+        doc["sweep"] = _jsonable(dict(sweep))
     with open(path, "w", encoding="utf-8") as f:
         json.dump(doc, f, indent=2, allow_nan=False)
         f.write("\n")
@@ -278,7 +335,7 @@ def _speedup_table(groups: Dict[str, List[Run]], metric: str) -> List[str]:
 
 
 def write_markdown(path, runs: Sequence[Run], meta: Mapping, plot_name: Optional[str] = None,
-                   csv_name: Optional[str] = None) -> str:
+                   csv_name: Optional[str] = None, sweep: Optional[Mapping] = None) -> str:
     """report.md: the meta as a list (image file names as links), the plot, one table per
     method sorted by time (extra columns included; image file names become links), and the
     equal-error speed-up of each of our runs against each other method."""
@@ -294,6 +351,12 @@ def write_markdown(path, runs: Sequence[Run], meta: Mapping, plot_name: Optional
             else:
                 lines.append(f"- **{k}**: {_fmt(v)}")
         lines.append("")
+    if sweep is not None and len(sweep.get("settings", [])) > 1:
+        lines += ["## Preset sweep", ""]
+        if sweep.get("flags"):
+            lines += [f"- **Warning:** {f}" for f in sweep["flags"]] + [""]
+        else:
+            lines += [f"FLIP and relMSE fall at every step of {' → '.join(sweep['settings'])}.", ""]
     if plot_name:
         lines += [f"![error vs time]({plot_name})", ""]
     if csv_name:
@@ -383,10 +446,13 @@ def write_report(directory, runs: Sequence[Run], meta: Mapping) -> Dict[str, str
         "csv": os.path.join(directory, "error_vs_time.csv"),
         "png": os.path.join(directory, "error_vs_time.png"),
     }
-    write_json(paths["json"], runs, meta)
+    from .presets import SWEEP
+    noise = meta.get("reference_noise")
+    sweep = sweep_check(runs, noise if isinstance(noise, Mapping) else None, order=SWEEP)
+    write_json(paths["json"], runs, meta, sweep)
     write_csv(paths["csv"], runs)
     title = meta.get("scene") if isinstance(meta.get("scene"), str) else None
     plot_error_vs_time(paths["png"], runs, title=f"Error vs time: {title}" if title else "Error vs time")
     write_markdown(paths["md"], runs, meta, plot_name="error_vs_time.png",
-                   csv_name="error_vs_time.csv")
+                   csv_name="error_vs_time.csv", sweep=sweep)
     return paths

@@ -27,7 +27,11 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str) -
         targets.append(entry)
     reflectors = [{"name": r.name, "rays": int(len(r.rays.weights)), "rays_capped": r.rays.capped,
                    "rays_dropped": r.rays.dropped, "half_angle": r.rays.half_angle,
-                   "ray_spacing": r.rays.spacing} for r in plan.reflectors]
+                   "ray_spacing": r.rays.spacing,
+                   **({"per_vertex_triangles": r.refined.triangle_count,
+                       "per_vertex_levels": r.refine_levels,
+                       "per_vertex_capped": r.refine_capped} if r.refined is not None else {})}
+                  for r in plan.reflectors]
     layers = sum(1 for t in plan.active_targets for r in t.resolutions if r)
     return {"mode": mode, "psi": plan.psi, "targets": targets, "reflectors": reflectors,
             "sample_texture_layers": layers,

@@ -287,15 +287,18 @@ void main()
   vec2 puv = vec2(dot(d, u), dot(d, v)) * head.z + 0.5;
   vec2 quv = vec2(dot(q, u), dot(q, v));
   vec2 uv;
-  if (qd > 1e-6 && tm > 0.0) {
+  if (qd > 1e-6) {
+    /* Also where the slab's middle lies behind the vertex (tm < 0): the line's crossing
+     * continues the coordinate smoothly, and the fragment drops what lies behind (slab_t). */
     uv = puv + (tm / qd) * quv * head.z;
   }
   else {
     /* The ray never meets this plane: clamp to the border it heads for (the paper's
      * "miss" case), so the interpolation does not sweep across the texture. */
-    uv = puv + quv * (1e4 / max(length(quv), 1e-12));
+    uv = clamp(puv + quv * (1e4 / max(length(quv), 1e-12)), vec2(-1.0), vec2(2.0));
   }
-  slab_uv = clamp(uv, vec2(0.0), vec2(1.0));
+  slab_uv = uv;
+  slab_t = tm;
   wpos = pos;
   wnrm = nrm;
   gl_Position = view_proj * vec4(pos, 1.0);
@@ -308,6 +311,12 @@ void main()
   vec3 N = normalize(wnrm);
   vec3 V = normalize(wpos - eye);
   if (!gl_FrontFacing || dot(N, -V) <= 0.0) {
+    fragColor = vec4(0.0);
+    return;
+  }
+  /* tm is linear in the position, so its interpolation is exact: a fragment whose slab lies
+   * behind it, or whose coordinate leaves the plane's square, sees nothing of this slab. */
+  if (slab_t <= 0.0 || any(lessThan(slab_uv, vec2(0.0))) || any(greaterThan(slab_uv, vec2(1.0)))) {
     fragColor = vec4(0.0);
     return;
   }
@@ -494,7 +503,8 @@ def _build(name):
         info.fragment_source(FRAME + WORLD + BACKGROUND_FRAG)
     else:
         per_vertex = name == "per_vertex"
-        iface = _reflector_iface("gp_%s_iface" % name, [("VEC2", "slab_uv")] if per_vertex else [])
+        iface = _reflector_iface("gp_%s_iface" % name,
+                                 [("VEC2", "slab_uv"), ("FLOAT", "slab_t")] if per_vertex else [])
         keep.append(iface)
         info.vertex_in(0, "VEC3", "pos")
         info.vertex_in(1, "VEC3", "nrm")

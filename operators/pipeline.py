@@ -69,7 +69,8 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
                            f"{renderer.shaders.MAX_TARGETS} are supported per render")
     k = max(int(supersample), 1)
     try:
-        rgba, timings, mask = renderer.render(arrays, plan, mode=mode, progress=progress,
+        rgba, timings, mask = renderer.render(planning.drawn_scene(arrays, plan), plan, mode=mode,
+                                              progress=progress,
                                               want_mask=want_mask, supersample=k)
     except renderer.RenderError as exc:
         raise RenderFailed(str(exc)) from exc

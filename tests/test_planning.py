@@ -230,3 +230,129 @@ def test_plan_scene_skips_unseen_and_plans_seen():
     assert not by["seen"].skipped and by["seen"].slab_count >= 1
     assert by["hidden"].skipped
     assert len(plan.reflectors) == 1 and len(plan.reflectors[0].rays.weights) >= 1
+
+
+# ---------------------------------------------------------------- issue 9: contact, per-vertex
+@pytest.mark.parametrize("sunk", [0.0, 0.3])
+def test_ray_spacing_of_a_target_on_or_in_the_reflector(sunk):
+    """A box standing on (sunk = 0) or sunk into the floor has its nearest plane through Ō
+    (l_os0 = 0): the paper's δ = w_0 / l_os0 is infinite there and the lobe got its mirror ray
+    alone. δ now comes from the farthest plane and is finite, so shine 80 gets its rings."""
+    floor = floor_mesh(10.0)
+    floor.shine = 80.0
+    box = box_mesh("Box", [-0.5, -0.5, -sunk], [0.5, 0.5, 1.0 - sunk])
+    cam = look_at([0, -4.3, 2.75], [0, -0.6, 0.25], 96, 96, math.radians(48))
+    scene = SceneArrays(cam, WorldArrays(), [floor, box])
+    plan = planning.plan_scene(scene, planning.Settings(max_rays=64))
+    t = plan.targets[0]
+    assert not t.skipped
+    bv = planning.bounding_volume(box)
+    half = plan.reflectors[0].rays.half_angle
+    l_eo = np.linalg.norm(cam.eye - t.o_bar)
+    l_os0 = planning.distance_to_plane(t.o_bar, bv, t.direction, t.offsets[0])
+    if sunk:
+        assert l_os0 == 0.0                          # the degenerate case of DESIGN.md step 6
+    else:
+        # standing on it: the paper's δ leaves the lobe a ring or two at most
+        assert planning.texel_footprint(l_eo + l_os0, plan.psi) / l_os0 > half / 3
+    assert math.isfinite(t.spacing) and t.spacing < half / 3
+    # by hand: w at the farthest plane over its distance, ψ = one pixel
+    l_far = planning.distance_to_plane(t.o_bar, bv, t.direction, t.offsets[-1])
+    assert t.spacing == pytest.approx(2 * (l_eo + l_far) * math.tan(plan.psi / 2) / l_far)
+    assert len(plan.reflectors[0].rays.weights) == 64        # the cap, not the mirror ray
+
+
+def test_ray_spacing_is_the_finer_of_near_and_far():
+    """w_i / l_osi falls with l_osi, so the farthest plane's spacing is never coarser than
+    the paper's nearest-plane one."""
+    cam = look_at([0, -5, 1], [0, 0, 0.5])
+    box = box_mesh("Box", [-0.5, 2, 0], [0.5, 3, 1])
+    bv = planning.bounding_volume(box)
+    o_bar, r = np.array([0.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    offsets = np.array([-0.5, 0.0, 0.5])
+    psi = cam.fov_y / cam.height
+    l_eo = np.linalg.norm(cam.eye - o_bar)
+    paper = planning.texel_footprint(l_eo + 2.0, psi) / 2.0     # nearest plane at y = 2
+    far = planning.ray_spacing(cam, o_bar, bv, r, offsets, psi)
+    assert far == pytest.approx(planning.texel_footprint(l_eo + 3.0, psi) / 3.0) and far < paper
+    # a target wholly behind Ō asks for no rays at all
+    assert planning.ray_spacing(cam, np.array([0.0, 5.0, 0.0]), bv, r, offsets, psi) == math.inf
+
+
+def _edge_counts(tris):
+    """{unordered edge (rounded corner tuples): how many triangles use it}."""
+    from collections import Counter
+    key = lambda p: tuple(np.round(p, 9))
+    c = Counter()
+    for t in tris:
+        for k in range(3):
+            c[frozenset((key(t[k]), key(t[(k + 1) % 3])))] += 1
+    return c
+
+
+def test_refine_for_per_vertex_is_conforming_and_fine_enough():
+    """Per-vertex mode splits a floor of two triangles in memory until no edge in view spans
+    more than the derived angle, leaves no T-junction (every inner edge shared by exactly
+    two triangles), keeps the area, the winding and the normals, and leaves the input alone."""
+    floor = floor_mesh(14.0)
+    before = floor.positions.copy()
+    cam = look_at([0.9, -4.4, 1.5], [0.45, 0.9, 0.35], 96, 96, math.radians(54.4))
+    psi = cam.fov_y / cam.height
+    angle = planning.per_vertex_edge_angle(psi)
+    assert angle == pytest.approx(2 * math.sqrt(0.5 * psi))
+    fine, levels, capped = planning.refine_for_per_vertex(floor, cam, angle)
+    assert np.array_equal(floor.positions, before) and floor.triangle_count == 2
+    assert not capped and levels > 3 and fine.triangle_count > 100
+    tris = fine.triangles()
+    area = lambda t: 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    assert area(tris).sum() == pytest.approx(14.0 ** 2)
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    assert np.all(n[:, 2] > 0)                                    # winding kept (faces up)
+    assert np.allclose(fine.normals, [0, 0, 1])
+    counts = _edge_counts(tris)
+    boundary = [e for e, k in counts.items() if k == 1]
+    assert all(k in (1, 2) for k in counts.values())
+    # every once-used edge lies on the floor's outline: no T-junction inside
+    for e in boundary:
+        a, b = (np.array(p) for p in e)
+        assert np.isclose(abs(a[0]), 7.0) and np.isclose(a[0], b[0]) or \
+            np.isclose(abs(a[1]), 7.0) and np.isclose(a[1], b[1])
+    a, b = tris.reshape(-1, 3), np.roll(tris, -1, axis=1).reshape(-1, 3)
+    assert not planning._edges_to_split(a, b, cam, angle).any()
+    # a finer footprint asks for more triangles; the triangle budget stops a whole level early
+    finer, _, _ = planning.refine_for_per_vertex(floor, cam, planning.per_vertex_edge_angle(psi / 4))
+    assert finer.triangle_count > fine.triangle_count
+    small, _, capped = planning.refine_for_per_vertex(floor, cam, angle, max_triangles=40)
+    assert capped and small.triangle_count <= 40
+
+
+def test_plan_refines_reflectors_only_in_per_vertex_mode():
+    floor, box = floor_mesh(14.0), box_mesh("Box", [-0.4, -0.2, 0], [0.4, 0.6, 1])
+    cam = look_at([0.9, -4.4, 1.5], [0.45, 0.9, 0.35], 64, 64)
+    scene = SceneArrays(cam, WorldArrays(), [floor, box])
+    plain = planning.plan_scene(scene, planning.Settings())
+    assert plain.reflectors[0].refined is None and planning.drawn_scene(scene, plain) is scene
+    pv = planning.plan_scene(scene, planning.Settings(per_vertex=True))
+    drawn = planning.drawn_scene(scene, pv)
+    assert drawn.reflectors[0].triangle_count == pv.reflectors[0].refined.triangle_count > 2
+    assert drawn.targets[0] is box and scene.reflectors[0].triangle_count == 2
+
+
+def test_ray_weights_are_the_lobe_integral_over_each_band():
+    """k of the central ray = 1 - cos^(n+1)(δ/2); ring j shares cos^(n+1)(jδ - δ/2) -
+    cos^(n+1)(jδ + δ/2) among its rays; the outermost ring's band reaches π/2, so the lobe's
+    tail beyond the cutoff lands next to it and the weights sum to one before any drop."""
+    n, delta = 80.0, 0.06
+    s = planning.Settings(max_rays=1000, lobe_cutoff=1e-9, phi=2 * 0.2)
+    rays = planning.sample_rays(n, s, spacing=delta)
+    assert rays.spacing == pytest.approx(delta) and rays.dropped == 0
+    ang = np.arccos(np.clip(rays.directions[:, 2], -1, 1))
+    ring = np.round(ang / delta).astype(int)
+    cp = lambda a: math.cos(min(a, math.pi / 2)) ** (n + 1)
+    last = ring.max()
+    for j in range(last + 1):
+        hi = math.pi / 2 if j == last else j * delta + delta / 2
+        want = cp(max(j * delta - delta / 2, 0.0)) - cp(hi)
+        assert rays.weights[ring == j].sum() == pytest.approx(want, rel=1e-9)
+        assert np.allclose(rays.weights[ring == j], rays.weights[ring == j][0])
+    assert rays.weights.sum() == pytest.approx(1.0, abs=1e-12)

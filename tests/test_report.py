@@ -123,3 +123,37 @@ def test_report_with_no_positive_errors(tmp_path):
     runs = [_run("glossy_planes", "a", 0.1, 0.0, relmse=0.0)]
     paths = report.write_report(tmp_path, runs, {})
     assert os.path.getsize(paths["png"]) > 0
+
+
+def test_sweep_check_flags_a_sweep_that_stops_improving(tmp_path):
+    """Issue 9: an error that does not fall from draft to high is a systematic error (the
+    sunk cube's FLIP stayed at 0.034 at every preset); the report must say so."""
+    def sweep(flips, relmses):
+        return [_run("glossy_planes", s, 0.1 * (i + 1), f, relmse=r)
+                for i, (s, f, r) in enumerate(zip(("draft", "low", "default", "high"), flips, relmses))]
+    good = report.sweep_check(sweep([0.04, 0.02, 0.01, 0.007], [4e-3, 2e-3, 5e-4, 2e-4]))
+    assert good["flags"] == [] and good["settings"] == ["draft", "low", "default", "high"]
+    flat = report.sweep_check(sweep([0.034, 0.0345, 0.034, 0.0338], [4e-3, 2e-3, 5e-4, 2e-4]))
+    assert [(s["metric"], s["from"], s["to"]) for s in flat["stalled"]] == [
+        ("flip", "draft", "low"), ("flip", "low", "default"), ("flip", "default", "high")]
+    assert "rises" in flat["flags"][0] and "stops improving" in flat["flags"][1]
+    # relMSE rising at the last step is caught too
+    up = report.sweep_check(sweep([0.04, 0.02, 0.01, 0.007], [4e-3, 2e-3, 5e-4, 6e-4]))
+    assert [(s["metric"], s["to"]) for s in up["stalled"]] == [("relmse", "high")]
+    # at the reference's own noise floor a sweep may level out without a flag
+    floor = report.sweep_check(sweep([0.04, 0.02, 0.0041, 0.0040], [4e-3, 2e-3, 5e-4, 2e-4]),
+                               noise={"flip": 0.0025, "relmse": 1e-5})
+    assert floor["flags"] == []
+    # other methods and our other modes are not part of the sweep
+    mixed = sweep([0.04, 0.02, 0.01, 0.007], [4e-3, 2e-3, 5e-4, 2e-4]) + [
+        _run("glossy_planes_multipass", "multipass", 0.5, 0.5), _run("mitsuba", "spp=1", 0.1, 0.9)]
+    assert report.sweep_check(mixed)["flags"] == []
+
+    paths = report.write_report(tmp_path, sweep([0.034, 0.0345, 0.034, 0.0338], [4e-3, 2e-3, 5e-4, 2e-4]),
+                                dict(META, reference_noise={"flip": 0.002, "relmse": 1e-5}))
+    doc = json.load(open(paths["json"]))
+    assert len(doc["sweep"]["flags"]) == 3 and doc["sweep"]["stalled"][0]["before"] == 0.034
+    md = open(paths["md"]).read()
+    assert "## Preset sweep" in md and md.count("**Warning:**") == 3
+    ok = report.write_report(tmp_path / "ok", sweep([0.04, 0.02, 0.01, 0.007], [4e-3, 2e-3, 5e-4, 2e-4]), META)
+    assert "fall at every step of draft → low → default → high" in open(ok["md"]).read()

@@ -620,8 +620,11 @@ class Bench:
                                                  "skipped_targets", "passes", "supersample",
                                                  "sample_textures_reused", "cached_rerun")})
             table.append(row)
+        from glossy_planes.core.presets import SWEEP
+        from glossy_planes.core.report import sweep_check
+        sweep = sweep_check(runs, meta.get("reference_noise"), order=SWEEP)
         return {"runs": table, "equal_error_speedup": speed, "fused_vs_multipass": ratio,
-                "default_passes": passes, "meta": meta,
+                "default_passes": passes, "meta": meta, "sweep": sweep,
                 "report": os.path.join(name, "report.md")}
 
     # ------------------------------------------------------------------ scaling
@@ -729,6 +732,11 @@ class Bench:
                 mi, cy = d.get("mitsuba", {}), d.get("cycles", {})
                 L.append(f"| {p} | {f(mi.get('flip'))} | {f(mi.get('relmse'))} | "
                          f"{f(cy.get('flip'))} | {f(cy.get('relmse'))} |")
+            sw = s.get("sweep") or {}
+            if len(sw.get("settings", [])) > 1:
+                L += [""] + ([f"- **Preset sweep warning:** {w}" for w in sw["flags"]] or
+                             [f"Preset sweep {' → '.join(sw['settings'])}: FLIP and relMSE fall at "
+                              f"every step."])
             fm = s["fused_vs_multipass"]
             if fm:
                 L += ["", f"Fused vs multi-pass (default quality): fused {fm['fused_seconds']:.3f} s, "
