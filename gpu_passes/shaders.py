@@ -378,15 +378,18 @@ void main()
   vec2 puv = vec2(dot(d, u), dot(d, v)) * head.z + 0.5;
   vec2 quv = vec2(dot(q, u), dot(q, v));
   vec2 uv;
-  if (qd > 1e-6 && tm > 0.0) {
+  if (qd > 1e-6) {
+    /* Also where the slab's middle lies behind the vertex (tm < 0): the line's crossing
+     * continues the coordinate smoothly, and the fragment drops what lies behind (slab_t). */
     uv = puv + (tm / qd) * quv * head.z;
   }
   else {
     /* The ray never meets this plane: clamp to the border it heads for (the paper's
      * "miss" case), so the interpolation does not sweep across the texture. */
-    uv = puv + quv * (1e4 / max(length(quv), 1e-12));
+    uv = clamp(puv + quv * (1e4 / max(length(quv), 1e-12)), vec2(-1.0), vec2(2.0));
   }
-  slab_uv = clamp(uv, vec2(0.0), vec2(1.0));
+  slab_uv = uv;
+  slab_t = tm;
   wpos = pos;
   wnrm = nrm;
   gl_Position = view_proj * vec4(pos, 1.0);
@@ -399,6 +402,12 @@ void main()
   vec3 N = normalize(wnrm);
   vec3 V = normalize(wpos - eye);
   if (!gl_FrontFacing || dot(N, -V) <= 0.0) {
+    fragColor = vec4(0.0);
+    return;
+  }
+  /* tm is linear in the position, so its interpolation is exact: a fragment whose slab lies
+   * behind it, or whose coordinate leaves the plane's square, sees nothing of this slab. */
+  if (slab_t <= 0.0 || any(lessThan(slab_uv, vec2(0.0))) || any(greaterThan(slab_uv, vec2(1.0)))) {
     fragColor = vec4(0.0);
     return;
   }
@@ -647,7 +656,7 @@ SPECS: Dict[str, ShaderSpec] = {
                        ("INT", "layer_index"), ("INT", "target_index"), ("FLOAT", "layer_size"),
                        ("FLOAT", "atlas_width")),
         TRACE_SAMPLERS[:4], FRAME + PER_VERTEX_VERT, PER_VERTEX_FRAG,
-        REFLECTOR_IFACE + (("VEC2", "slab_uv"),)),
+        REFLECTOR_IFACE + (("VEC2", "slab_uv"), ("FLOAT", "slab_t"))),
     # second output: the fragment's slab reads, for the stats
     "guide": ShaderSpec(REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "jittered"),
                                        ("FLOAT", "shine")),

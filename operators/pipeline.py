@@ -69,8 +69,8 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
     t_plan = time.perf_counter() - t0
     k = max(int(supersample), 1)
     try:
-        out = renderer.render(arrays, plan, mode=mode, progress=progress, want_mask=want_mask,
-                              supersample=k)
+        out = renderer.render(planning.drawn_scene(arrays, plan), plan, mode=mode, progress=progress,
+                              want_mask=want_mask, supersample=k)
     except renderer.RenderError as exc:
         raise RenderFailed(str(exc)) from exc
     rgba, mask = out.rgba, out.mask
