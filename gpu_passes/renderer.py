@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Tuple
@@ -637,6 +638,8 @@ def pass_resolve(frame: Frame):
     sh = shaders.get("resolve")
     quad = scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
     resolved = {}
+    rays = max([r.ray_count for r in frame.reflectors] + [1])
+    resolve_range = shaders.RESOLVE_RANGE_K / math.sqrt(rays)
     for name, src in frame.reflection.items():
         if id(src) not in resolved:
             out = scope.texture(w, h, "RGBA32F")
@@ -644,7 +647,7 @@ def pass_resolve(frame: Frame):
             with ofb.bind():
                 gpu.state.viewport_set(0, 0, w, h)
                 sh.bind().set(resolve_depth=shaders.RESOLVE_DEPTH, resolve_sigma=shaders.RESOLVE_SIGMA,
-                              src=src, guide_tex=guide)
+                              resolve_range=resolve_range, src=src, guide_tex=guide)
                 sh.draw(quad)
                 _sync(ofb)
             resolved[id(src)] = out

@@ -23,6 +23,12 @@ MIP_LEVELS = 6
 # directions with a width of RESOLVE_SIGMA lobe widths.
 RESOLVE_DEPTH = 0.02
 RESOLVE_SIGMA = 0.25
+# ...and whose colour lies within about RESOLVE_RANGE_K / sqrt(rays) of the pixel's own,
+# relative to its brightness: the rotated pattern's noise falls as 1/sqrt(rays), a real edge
+# does not. Measured (tests/test_convergence.py, 96²): 1.4 keeps a cube standing on or sunk
+# into a shine-400 floor under Mitsuba's 64-spp error at the high preset (32 rays, range
+# 0.25), which the resolve without it missed by 60 % (reflection FLIP 0.0105 against 0.0064).
+RESOLVE_RANGE_K = 1.4
 # Fraction of a ray's cone (spacing δ times distance) that picks its mip level. Measured on the
 # demo scene against the Mitsuba reference (512², 16 and 64 rays): 1.0 and 0.5 blur more
 # than the lobe does; 0.25 lowers both FLIP and relMSE below the unfiltered lookups.
@@ -463,6 +469,8 @@ void main()
     return;
   }
   ivec2 size = textureSize(src, 0);
+  vec3 c0 = c.rgb / max(c.a, 1e-4);
+  float scale = resolve_range * (max(max(c0.r, c0.g), c0.b) + 0.02);
   vec3 sum = vec3(0.0);
   float wsum = 0.0;
   for (int y = -1; y <= 1; y++) {
@@ -474,7 +482,12 @@ void main()
       float w = dd < resolve_depth && dot(gq.xyz, gq.xyz) > 0.25 ? exp(-0.5 * dot(dr, dr)) : 0.0;
       vec4 cq = texelFetch(src, q, 0);
       /* colour renormalised by coverage, as the composite reads it */
-      sum += w * cq.rgb / max(cq.a, 1e-4);
+      vec3 cn = cq.rgb / max(cq.a, 1e-4);
+      /* and near the pixel's own colour: the rotated pattern's noise is averaged away, a
+       * real edge of the reflection (sharp where a target touches the reflector) is kept */
+      vec3 dc = (cn - c0) / scale;
+      w *= exp(-0.5 * dot(dc, dc));
+      sum += w * cn;
       wsum += w;
     }
   }
@@ -661,7 +674,8 @@ SPECS: Dict[str, ShaderSpec] = {
     "guide": ShaderSpec(REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "jittered"),
                                        ("FLOAT", "shine")),
                         (), REFLECTOR_VERT, GUIDE_FRAG, REFLECTOR_IFACE, outputs=(("VEC4", "guide"),)),
-    "resolve": ShaderSpec(QUAD_IN, (("FLOAT", "resolve_depth"), ("FLOAT", "resolve_sigma")),
+    "resolve": ShaderSpec(QUAD_IN, (("FLOAT", "resolve_depth"), ("FLOAT", "resolve_sigma"),
+                                    ("FLOAT", "resolve_range")),
                           (("FLOAT_2D", "src"), ("FLOAT_2D", "guide_tex")), _QUAD_VERT, RESOLVE_FRAG),
     "fused": _trace_spec(FUSED_FRAG, outputs=(("VEC4", "fragColor"), ("VEC4", "readCount"))),
     "reflect": _trace_spec(REFLECT_FRAG),

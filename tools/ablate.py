@@ -102,7 +102,7 @@ def main(argv=None):
         os.makedirs(directory, exist_ok=True)
         ref = None
         if not args.no_reference:
-            mod = compare_run.mitsuba_or_fail()
+            mod = compare_run.preflight()[0]
             scene_dir = os.path.join(directory, "mitsuba_scene")
             compare_run.export(scene, depsgraph, scene_dir)
             ref, _ = compare_run.cached_reference(mod, scene_dir, args.cache or os.path.join(out, "cache"),
