@@ -41,17 +41,8 @@ def _box(bpy, name, location, size, rgb, rotation_z=0.0):
 
 
 def _camera(bpy, scene, location, look_at, lens=35.0):
-    import mathutils
-    data = bpy.data.cameras.new("Camera")
-    data.lens = lens
-    data.clip_start = 0.05
-    data.clip_end = 100.0
-    cam = bpy.data.objects.new("Camera", data)
-    scene.collection.objects.link(cam)
-    cam.location = location
-    cam.rotation_euler = (mathutils.Vector(look_at) - cam.location).to_track_quat("-Z", "Y").to_euler()
-    scene.camera = cam
-    return cam
+    import bench_scenes                  # tools/ is on sys.path (tests/conftest.py)
+    return bench_scenes.camera(scene, location, look_at, lens)
 
 
 def _world(bpy, scene, rgb=(0.05, 0.06, 0.08)):

@@ -201,25 +201,9 @@ def image_pixels(img):
 
 # ------------------------------------------------------------------------------ renders
 def _configure_cycles(scene, samples):
-    scene.render.engine = "CYCLES"
-    c = scene.cycles
-    c.device = "CPU"
-    c.samples = samples
-    c.use_adaptive_sampling = False
-    c.use_denoising = False
-    c.pixel_filter_type = "BOX"
-    c.filter_width = 1.0
-    c.max_bounces = 2
-    c.glossy_bounces = 2
-    c.diffuse_bounces = 0
-    c.transmission_bounces = 0
-    c.volume_bounces = 0
-    c.transparent_max_bounces = 0
-    c.caustics_reflective = True
-    c.sample_clamp_direct = 0.0
-    c.sample_clamp_indirect = 0.0
-    c.seed = 1
-    c.use_animated_seed = False
+    import bench_scenes                  # tools/ is on sys.path (tests/conftest.py)
+    bench_scenes.configure_cycles(scene, samples, bounces=2, seed=1)
+    scene.cycles.use_animated_seed = False
 
 
 def _prepare_output(scene):

@@ -49,7 +49,8 @@ def _cylinder(name, location, radius, depth, rgb):
     return _target(bpy.context.active_object, name, rgb)
 
 
-def _camera(scene, location, look_at, lens=35.0):
+def camera(scene, location, look_at, lens=35.0):
+    """A perspective camera at `location` looking at `look_at`, made the scene's camera."""
     data = bpy.data.cameras.new("Camera")
     data.lens = lens
     data.clip_start = 0.05
@@ -103,7 +104,7 @@ def build_sphere(resolution, shine=300.0):
     sph.glossy_planes.role = "REFLECTOR"
     sph.glossy_planes.shine = shine
     _box("OrangeBox", (1.55, -0.35, 0.0), (0.4, 1.3, 1.3), (0.95, 0.45, 0.05), rotation_z=-0.35)
-    _camera(scene, (-0.3, -4.8, 0.7), (0.55, 0.0, 0.0), lens=42.0)
+    camera(scene, (-0.3, -4.8, 0.7), (0.55, 0.0, 0.0), lens=42.0)
     _world(scene)
     return _finish(scene, resolution)
 
@@ -122,7 +123,7 @@ def build_floor_low(resolution, shine=400.0):
     _cylinder("GreenPillar", (0.7, 4.2, 0.8), 0.35, 1.6, (0.1, 0.75, 0.2))
     _box("BlueBox", (-0.3, 6.5, 1.0), (1.2, 0.8, 2.0), (0.1, 0.25, 0.9), rotation_z=-0.4)
     _box("YellowBox", (1.8, 9.0, 0.6), (1.0, 1.0, 1.2), (0.9, 0.8, 0.1), rotation_z=0.2)
-    _camera(scene, (0.0, -1.5, 0.45), (0.0, 6.0, -0.08), lens=35.0)
+    camera(scene, (0.0, -1.5, 0.45), (0.0, 6.0, -0.08), lens=35.0)
     _world(scene)
     return _finish(scene, resolution)
 
@@ -174,7 +175,7 @@ def build_floor_objects(count, resolution=(256, 256), shine=300.0):
         ob = _primitive(PRIMITIVES[i % 4], (x, y, 0.0), 0.3 * step)
         ob.name = f"Obj{i:03d}"
         ob.data.materials.append(_material(ob.name, _colour(i)))
-    _camera(scene, (0.0, -5.5, 2.2), (0.0, 0.3, 0.0), lens=35.0)
+    camera(scene, (0.0, -5.5, 2.2), (0.0, 0.3, 0.0), lens=35.0)
     _world(scene, (0.25, 0.3, 0.35))
     return _finish(scene, resolution)
 
@@ -244,7 +245,7 @@ def build_room(resolution=(128, 128)):
         slots.data.materials.append(mat)
     # faces: -x, +y, +x, -y, -z, +z of Blender's cube; the camera sees -y, +z and +x
     slots.data.polygons.foreach_set("material_index", [0, 1, 2, 0, 2, 1])
-    _camera(scene, (0.9, -4.6, 1.7), (0.0, 0.8, 0.35), lens=32.0)
+    camera(scene, (0.9, -4.6, 1.7), (0.0, 0.8, 0.35), lens=32.0)
     _world(scene, (0.2, 0.22, 0.25))
     return _finish(scene, resolution)
 
@@ -333,9 +334,9 @@ def _common(scene, exr=True):
     im.color_mode = "RGB"
 
 
-def use_cycles(scene, samples=16):
-    """Cycles CPU, one glossy bounce, box filter 1 px, no denoising, no adaptive sampling."""
-    rough = _convert_materials(scene)
+def configure_cycles(scene, samples, bounces=1, seed=0):
+    """Cycles CPU with `bounces` glossy bounces, box filter 1 px, no denoising, no adaptive
+    sampling, no clamping: the settings under which it computes the project's radiance model."""
     scene.render.engine = "CYCLES"
     c = scene.cycles
     c.device = "CPU"
@@ -344,8 +345,8 @@ def use_cycles(scene, samples=16):
     c.use_denoising = False
     c.pixel_filter_type = "BOX"
     c.filter_width = 1.0
-    c.max_bounces = 1
-    c.glossy_bounces = 1
+    c.max_bounces = bounces
+    c.glossy_bounces = bounces
     c.diffuse_bounces = 0
     c.transmission_bounces = 0
     c.volume_bounces = 0
@@ -353,7 +354,13 @@ def use_cycles(scene, samples=16):
     c.caustics_reflective = True
     c.sample_clamp_direct = 0.0
     c.sample_clamp_indirect = 0.0
-    c.seed = 0
+    c.seed = seed
+
+
+def use_cycles(scene, samples=16):
+    """Cycles CPU, one glossy bounce, box filter 1 px, no denoising, no adaptive sampling."""
+    rough = _convert_materials(scene)
+    configure_cycles(scene, samples)
     _common(scene)
     return rough
 
