@@ -56,6 +56,9 @@ def run_installed(bpy_version, zip_path, out, *flags):
 
 def test_zip_layout(linux_zip):
     assert os.path.basename(linux_zip) == f"glossy_planes-{package.version()}-linux_x64.zip"
+    # the name scripts install from is this (linux) machine's zip
+    generic = os.path.join(os.path.dirname(linux_zip), f"glossy_planes-{package.version()}.zip")
+    assert os.path.samefile(generic, linux_zip) or open(generic, "rb").read() == open(linux_zip, "rb").read()
     names = zipfile.ZipFile(linux_zip).namelist()
     assert "blender_manifest.toml" in names and "gpu_passes/renderer.py" in names
     assert not [n for n in names if n.startswith(("tests/", "tools/", ".ci/", ".venv/", ".cache/"))

@@ -282,7 +282,25 @@ def build(out_dir: str, platforms: Sequence[str] = tuple(PLATFORM_TAGS), progres
     missing = [p for p in paths if not os.path.exists(p)]
     if missing:
         raise SystemExit(f"the extension CLI did not write {missing} (found {os.listdir(out_dir)})")
+    host = host_platform()
+    if host in platforms:
+        # The name scripts install from (glossy_planes-<version>.zip): this machine's zip.
+        generic = os.path.join(out_dir, f"glossy_planes-{version()}.zip")
+        if os.path.exists(generic):
+            os.remove(generic)
+        try:
+            os.link(paths[platforms.index(host)], generic)
+        except OSError:
+            shutil.copy2(paths[platforms.index(host)], generic)
     return paths
+
+
+def host_platform() -> str:
+    """This machine's Blender platform name (linux-x64, windows-x64, macos-arm64, ...)."""
+    import platform
+    system = {"Linux": "linux", "Windows": "windows", "Darwin": "macos"}.get(platform.system(), "")
+    machine = {"x86_64": "x64", "AMD64": "x64", "arm64": "arm64", "aarch64": "arm64"}.get(platform.machine(), "")
+    return f"{system}-{machine}"
 
 
 def main(argv=None):
