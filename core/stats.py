@@ -104,3 +104,17 @@ def summary_lines(stats: dict):
         lines.append(f"{name}: {sec * 1000:.1f} ms")
     lines.append(f"total: {stats.get('total_seconds', 0.0) * 1000:.1f} ms")
     return lines
+
+
+def skipped_targets(stats: dict) -> list:
+    """[(name, reason)] of the targets no reflector drew: a target is planned once per
+    reflector, and is skipped only when every one of those plans skipped it. Reflectors,
+    which stand in each other's plans as black occluders, are not targets."""
+    reflectors = {r["name"] for r in stats.get("reflectors", [])}
+    plans: dict = {}
+    for t in stats.get("targets", []):
+        if t["name"] not in reflectors:
+            plans.setdefault(t["name"], []).append(t)
+    return [(name, ts[0].get("reason") or "skipped") for name, ts in plans.items()
+            if all(t["skipped"] for t in ts)]
+

@@ -45,10 +45,12 @@ import numpy as np
 
 try:  # inside the installed extension package
     from ..core.envmap import envmap_uv
+    from ..core.files import sha256_of
     from ..core.scene_arrays import (ROLE_REFLECTOR, CameraArrays, MeshArrays, SceneArrays,
                                      WorldArrays)
 except (ImportError, ValueError):  # repository root on sys.path (tests, tools)
     from core.envmap import envmap_uv
+    from core.files import sha256_of
     from core.scene_arrays import (ROLE_REFLECTOR, CameraArrays, MeshArrays, SceneArrays,
                                    WorldArrays)
 
@@ -471,44 +473,70 @@ def _check_writable(directory: str) -> None:
 MANIFEST = "glossy_planes_export.json"
 
 
-def _check_not_foreign(directory: str, planned: List[str]) -> None:
-    """Refuse to replace a file this exporter did not write before (the manifest of the last
-    export into DIR lists what it wrote)."""
+def _read_manifest(directory: str) -> Dict[str, Optional[str]]:
+    """{relative path: sha256 as written} of the last export into DIR (None: a manifest of an
+    older version, which listed names only)."""
     import json
-    own = set()
     try:
         with open(os.path.join(directory, MANIFEST), encoding="utf-8") as f:
-            own = set(json.load(f).get("files", []))
+            files = json.load(f).get("files", {})
     except (OSError, ValueError):
-        pass
+        return {}
+    return dict(files) if isinstance(files, dict) else {rel: None for rel in files}
+
+
+def _edited(directory: str, rel: str, digest: Optional[str]) -> bool:
+    path = os.path.join(directory, rel)
+    return digest is not None and os.path.exists(path) and sha256_of(path) != digest
+
+
+def _check_not_foreign(directory: str, planned: List[str]) -> None:
+    """Refuse to replace a file this exporter did not write, or one edited since it wrote it
+    (the manifest of the last export into DIR has every file's sha256)."""
+    own = _read_manifest(directory)
     foreign = [rel for rel in planned
                if os.path.exists(os.path.join(directory, rel)) and rel not in own]
     if foreign:
         raise FileExistsError(17, "Mitsuba export: %s already exist(s) in %r and were not written "
                               "by Glossy Planes; choose another directory"
                               % (", ".join(foreign[:3]), directory))
+    edited = [rel for rel in planned if rel in own and _edited(directory, rel, own[rel])]
+    if edited:
+        raise FileExistsError(17, "Mitsuba export: %s in %r changed since Glossy Planes wrote it; "
+                              "move your edits away or choose another directory"
+                              % (", ".join(edited[:3]), directory))
 
 
-def _write_manifest(directory: str, written: List[str]) -> None:
-    """Everything any export into DIR wrote, so a later export may replace it again."""
+def _write_manifest(directory: str, written: List[str]) -> List[str]:
+    """Record what this export wrote (with sha256), and remove the files an earlier export
+    into DIR wrote that this one did not (a deleted object's mesh), unless edited since.
+    Returns the removed paths."""
     import json
-    rel = {os.path.relpath(p, directory).replace(os.sep, "/") for p in written}
-    try:
-        with open(os.path.join(directory, MANIFEST), encoding="utf-8") as f:
-            rel |= set(json.load(f).get("files", []))
-    except (OSError, ValueError):
-        pass
-    rel = sorted(rel)
+    previous = _read_manifest(directory)
+    files = {os.path.relpath(p, directory).replace(os.sep, "/"): sha256_of(p) for p in written}
+    removed = []
+    for rel, digest in previous.items():
+        path = os.path.join(directory, rel)
+        if rel in files or not os.path.exists(path):
+            continue
+        if digest is None or _edited(directory, rel, digest):
+            files[rel] = digest          # not provably ours as written: keep it, still listed
+            continue
+        os.remove(path)
+        removed.append(path)
     _atomic_write(os.path.join(directory, MANIFEST),
-                  json.dumps({"files": rel}, indent=1).encode("utf-8"))
+                  json.dumps({"files": dict(sorted(files.items()))}, indent=1).encode("utf-8"))
+    return removed
 
 
 def export_scene(scene: SceneArrays, directory, spp: int = 256) -> Dict:
     """Write DIR/scene.xml, DIR/meshes/*.ply, DIR/textures/*.pfm, DIR/phong_plugin.py and
-    DIR/render_groundtruth.py. Only those files are replaced; nothing else is touched.
+    DIR/render_groundtruth.py. Only files an earlier export wrote, unedited, are replaced, and
+    those of them this export does not write again are removed; nothing else is touched.
 
     Returns {"directory", "scene", "meshes", "textures", "envmap", "plugin", "script",
-    "skipped": [(mesh name, reason)], "files": [every path written]} (absolute paths).
+    "skipped": [(mesh name, reason)], "files": [every path written], "removed": [stale
+    files of an earlier export, deleted]} (absolute paths).
     Raises PermissionError / OSError with a message when DIR cannot be written."""
     directory = os.path.abspath(os.fspath(directory))
     _check_writable(directory)
@@ -568,8 +596,9 @@ def export_scene(scene: SceneArrays, directory, spp: int = 256) -> Dict:
     except OSError:
         pass
     written += [plugin, script]
-    _write_manifest(directory, written)
+    removed = _write_manifest(directory, written)
     return {"directory": directory, "scene": scene_path, "meshes": mesh_paths,
             "textures": tex_paths,
             "envmap": os.path.join(directory, env_rel) if env_rel else None,
-            "plugin": plugin, "script": script, "skipped": skipped, "files": written}
+            "plugin": plugin, "script": script, "skipped": skipped, "files": written,
+            "removed": removed}

@@ -173,8 +173,11 @@ def write_image(rgba: np.ndarray, filepath: str):
     both through Blender's writers: no wheel is needed to save a render."""
     import os
     from ..core.image_io import to_display_uint8
+    # Blender's writer resolves a plain relative path against the .blend, not the working
+    # directory, and fails without one: hand it the absolute path.
+    filepath = os.path.abspath(filepath)
     ext = os.path.splitext(filepath)[1].lower()
-    os.makedirs(os.path.dirname(os.path.abspath(filepath)), exist_ok=True)
+    os.makedirs(os.path.dirname(filepath), exist_ok=True)
     if ext == ".png":
         rgba = np.asarray(rgba, np.float32)
         if rgba.shape[2] == 3:

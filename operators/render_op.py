@@ -4,6 +4,7 @@ import os
 import bpy
 from bpy.props import EnumProperty, StringProperty
 
+from ..core import stats as stats_mod
 from ..properties import ROLE_ITEMS, shine_from_material
 from . import pipeline, scene_reader
 from .reporting import run_reported
@@ -37,10 +38,10 @@ class GLOSSY_PLANES_OT_render(bpy.types.Operator):
         ok, stats = run_reported(self, context, work, f"cannot write '{self.filepath}'")
         if not ok:
             return {"CANCELLED"}
-        skipped = [t["name"] for t in stats["targets"] if t["skipped"]]
+        skipped = stats_mod.skipped_targets(stats)
         msg = f"Glossy Planes: rendered in {stats['total_seconds'] * 1000:.0f} ms"
         if skipped:
-            msg += f"; skipped {', '.join(skipped)} (no reflector sees it)"
+            msg += "; skipped " + ", ".join(f"{name} ({reason})" for name, reason in skipped)
         self.report({"INFO"}, msg)
         return {"FINISHED"}
 

@@ -301,8 +301,8 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None) -> Scene
     for ob in scene.objects:
         role = ob.glossy_planes.role
         if role not in {"NONE", "AUTO"} and not can_have_role(ob):
-            raise SceneError(f"'{ob.name}' is a {ob.type.lower()} object: only geometry can be a "
-                             f"{role.lower()}")
+            raise SceneError(f"'{ob.name}' is an object of type {ob.type.lower()}: only geometry "
+                             f"can be a {role.lower()}")
     as_mesh = {inst.parent.original.name for inst in depsgraph.object_instances
                if inst.is_instance and inst.parent is not None and inst.object.type == "MESH"
                and inst.parent.original == inst.object.original}

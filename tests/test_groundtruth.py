@@ -635,3 +635,28 @@ def test_reference_api(mi, tmp_path):
     assert s3 is not s1
     with pytest.raises(FileNotFoundError):
         reference.render_reference(tmp_path / "nothing", 4)
+
+
+def test_export_keeps_edits_and_removes_stale_files(tmp_path):
+    """A re-export never overwrites a file edited since the last export, and removes the
+    files of objects that are gone (an unedited mesh of a deleted object)."""
+    cam = CameraArrays(eye=np.array([0, 0, 5.0]), rotation=np.eye(3), fov_y=0.5,
+                       width=8, height=8)
+    two = SceneArrays(cam, WorldArrays(), [quad((0, 0, 0), (0, 0, 1), 1.0, "q"),
+                                           quad((0, 0, 1), (0, 0, 1), 0.5, "gone")])
+    one = SceneArrays(cam, WorldArrays(), [quad((0, 0, 0), (0, 0, 1), 1.0, "q")])
+    d = tmp_path / "exp"
+    ms.export_scene(two, d)
+    info = ms.export_scene(one, d)
+    assert not (d / "meshes" / "gone.ply").exists()
+    assert info["removed"] == [str(d / "meshes" / "gone.ply")]
+    (d / "scene.xml").write_text("my edits")
+    with pytest.raises(FileExistsError, match="changed since Glossy Planes wrote it"):
+        ms.export_scene(one, d)
+    assert (d / "scene.xml").read_text() == "my edits"
+    # an edited file of a deleted object is kept, not removed
+    (d / "scene.xml").unlink()
+    ms.export_scene(two, d)
+    (d / "meshes" / "gone.ply").write_text("edited")
+    ms.export_scene(one, d)
+    assert (d / "meshes" / "gone.ply").read_text() == "edited"

@@ -20,7 +20,9 @@ STOCK_BLENDER = {"bpy", "bpy_extras", "bpy_types", "gpu", "gpu_extras", "mathuti
 #: Run only by Mitsuba's side (loaded by the ground-truth script or reference.py after
 #: Mitsuba imported), so they may import it at module level.
 MITSUBA_SIDE = {"groundtruth/phong_plugin.py"}
-NOT_SHIPPED = ("tests/", "tools/", "docs/", ".venv/", ".cache/", "wheels/", "build/", "dist/", ".git/")
+# What blender_manifest.toml leaves out of the zip, and generated output.
+NOT_SHIPPED = ("tests/", "tools/", "docs/", ".venv/", ".cache/", "wheels/", "build/", "dist/", ".git/",
+               "demo_out/", "bench_out/", "out/", ".pytest_cache/")
 
 
 def addon_sources():

@@ -407,3 +407,30 @@ def test_mitsuba_missing_fast_renderer_still_works(bpy_empty, tmp_path, monkeypa
     assert bpy.ops.glossy_planes.export_mitsuba(directory=str(tmp_path / "e")) == {"FINISHED"}
     out = capfd.readouterr()
     assert "exported; to render it: Mitsuba is not importable: broken wheel" in out.out + out.err
+
+
+def test_relative_output_path_and_skip_reasons(bpy_empty, tmp_path, monkeypatch, capfd):
+    """A plain relative filepath is written to the working directory (Blender's writer alone
+    resolves it against the .blend and fails without one). The render summary names a target
+    skipped by every reflector with its own reason, and not one only an empty extra
+    reflector skips."""
+    import bpy
+    from glossy_planes.core import stats as stats_mod
+    small_demo(bpy_empty, size=32)
+    monkeypatch.chdir(tmp_path)
+    img, stats, err = render_or_error(filepath="rel.png")
+    assert err is None, err
+    assert (tmp_path / "rel.png").stat().st_size > 0
+    empty = bpy.data.objects.new("EmptyMesh", bpy.data.meshes.new("EmptyMesh"))
+    bpy.context.scene.collection.objects.link(empty)
+    empty.glossy_planes.role = "TARGET"
+    mirror = bpy.data.objects.new("EmptyMirror", bpy.data.meshes.new("EmptyMirror"))
+    bpy.context.scene.collection.objects.link(mirror)
+    mirror.glossy_planes.role = "REFLECTOR"
+    capfd.readouterr()
+    img, stats, err = render_or_error()
+    assert err is None, err
+    assert stats_mod.skipped_targets(stats) == [("EmptyMesh", "empty mesh")]
+    out = capfd.readouterr()
+    assert "skipped EmptyMesh (empty mesh)" in out.out + out.err
+    assert "RedBox" not in (out.out + out.err).split("skipped", 1)[-1]

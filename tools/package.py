@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import glob
-import hashlib
 import json
 import os
 import re
@@ -33,6 +32,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LOCK = os.path.join(ROOT, "wheels.lock.json")
 WHEELS = os.path.join(ROOT, "wheels")
 MANIFEST = os.path.join(ROOT, "blender_manifest.toml")
+sys.path.insert(0, ROOT)
+from core.files import sha256_of  # noqa: E402  (the add-on's own helper, no bpy)
 
 #: What the add-on imports that stock Blender lacks: the top-level pins, and what each is for.
 REQUIREMENTS = {
@@ -93,14 +94,6 @@ def parse_wheel_name(filename: str):
     return parts[0], parts[1], parts[-3], parts[-2], parts[-1]
 
 
-def sha256(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def read_lock(path: str = LOCK) -> List[Wheel]:
     with open(path, encoding="utf-8") as f:
         data = json.load(f)
@@ -148,7 +141,7 @@ def lock() -> List[Wheel]:
                     if _normal(name) in STOCK_DISTRIBUTIONS or fn in found:
                         continue
                     pure = plat_tag == "any"
-                    found[fn] = Wheel(fn, _normal(name), version, sha256(os.path.join(dest, fn)),
+                    found[fn] = Wheel(fn, _normal(name), version, sha256_of(os.path.join(dest, fn)),
                                       "any" if pure else plat, "any" if pure else py)
                     os.makedirs(WHEELS, exist_ok=True)
                     shutil.copy2(os.path.join(dest, fn), os.path.join(WHEELS, fn))
@@ -208,7 +201,7 @@ def fetch(wheels: Sequence[Wheel], progress=print) -> None:
     os.makedirs(WHEELS, exist_ok=True)
     groups: Dict[tuple, List[Wheel]] = {}
     for w in wheels:
-        if not (os.path.exists(w.path) and sha256(w.path) == w.sha256):
+        if not (os.path.exists(w.path) and sha256_of(w.path) == w.sha256):
             groups.setdefault((w.platform, w.python), []).append(w)
     for (plat, py), group in sorted(groups.items()):
         progress(f"downloading {len(group)} wheel(s) for {plat} / CPython {py}")
@@ -221,7 +214,7 @@ def fetch(wheels: Sequence[Wheel], progress=print) -> None:
                 if not os.path.exists(src):
                     raise SystemExit(f"pip did not fetch {w.file} (got {sorted(os.listdir(tmp))})")
                 shutil.move(src, w.path)
-    bad = [w.file for w in wheels if sha256(w.path) != w.sha256]
+    bad = [w.file for w in wheels if sha256_of(w.path) != w.sha256]
     if bad:
         raise SystemExit(f"sha256 mismatch against wheels.lock.json: {bad}")
 
