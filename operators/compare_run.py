@@ -67,6 +67,12 @@ def compare(scene, depsgraph, directory: str, reference_spp: int = 1024,
             llvm_path: str = ""):
     """Run the whole comparison into `directory`; returns the report paths.
     core.report.ReportIncomplete when a late step failed after the numbers were written."""
+    if spp_sweep and max(spp_sweep) >= reference_spp:
+        # Scored against a reference no better than itself, a run's error is mostly the
+        # reference's own noise: refuse before any work rather than report meaningless numbers.
+        raise pipeline.RenderFailed(
+            f"the reference ({reference_spp} spp) needs more samples than the largest swept "
+            f"Mitsuba render ({max(spp_sweep)} spp): raise the reference or lower the sweep")
     reference, status = preflight(llvm_path)
     directory = os.path.abspath(directory)
     scene_dir = os.path.join(directory, "mitsuba_scene")

@@ -404,6 +404,9 @@ def test_mitsuba_missing_fast_renderer_still_works(bpy_empty, tmp_path, monkeypa
         bpy.ops.glossy_planes.compare(directory=str(tmp_path / "c"))
     assert not (tmp_path / "c").exists()
     capfd.readouterr()
+    with pytest.raises(RuntimeError, match=r"reference \(2 spp\) needs more samples than the largest"):
+        bpy.ops.glossy_planes.compare(directory=str(tmp_path / "c"), reference_spp=2, max_spp=8)
+    assert not (tmp_path / "c").exists()
     assert bpy.ops.glossy_planes.export_mitsuba(directory=str(tmp_path / "e")) == {"FINISHED"}
     out = capfd.readouterr()
     assert "exported; to render it: Mitsuba is not importable: broken wheel" in out.out + out.err
