@@ -6,13 +6,8 @@ import math
 
 
 def _material(bpy, name, rgb, metallic=0.0, roughness=0.5):
-    mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
-    bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
-    bsdf.inputs["Base Color"].default_value = (*rgb, 1.0)
-    bsdf.inputs["Metallic"].default_value = metallic
-    bsdf.inputs["Roughness"].default_value = roughness
-    return mat
+    from glossy_planes.operators.demo_scene import principled_material
+    return principled_material(name, rgb, roughness=roughness, metallic=metallic)
 
 
 def _floor(bpy, size, shine, subdivisions=None, location=(0.0, 0.0, 0.0)):

@@ -207,18 +207,8 @@ def _configure_cycles(scene, samples):
 
 
 def _prepare_output(scene):
-    vs = scene.view_settings
-    vs.view_transform = "Standard"
-    vs.look = "None"
-    vs.exposure = 0.0
-    vs.gamma = 1.0
-    scene.render.film_transparent = False
-    scene.render.use_compositing = False
-    scene.render.use_sequencer = False
-    im = scene.render.image_settings
-    im.file_format = "OPEN_EXR"
-    im.color_depth = "32"
-    im.color_mode = "RGB"
+    import bench_scenes                  # tools/ is on sys.path (tests/conftest.py)
+    bench_scenes.output_settings(scene)
 
 
 def render_engine(engine, samples=CYCLES_SAMPLES):

@@ -35,6 +35,12 @@ def assert_agree(ours, ref, mean, frac, mask=None, what=""):
     return a
 
 
+def assert_agree_everywhere(ours, ref, mean, frac, mask):
+    """The same bounds on all pixels and on the mirror's pixels alone."""
+    assert_agree(ours, ref, mean, frac, what="all pixels")
+    assert_agree(ours, ref, mean, frac, mask, what="mirror pixels")
+
+
 def assert_caught(ours, ref, mean, frac, mask=None, what=""):
     a = Agreement(ours, ref, mask)
     print(f"caught {what}: {a}")
@@ -72,8 +78,7 @@ def test_camera_aspect_and_sensor_fit(empty, size, fit):
     ours, mask = oh.ours()
     assert ours.shape == ref.shape == (size[1], size[0], 3)
     assert mask.mean() > 0.3                 # the mirror fills a good part of the frame
-    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, what="all pixels")
-    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, mask, what="mirror pixels")
+    assert_agree_everywhere(ours, ref, CUBES_MEAN, CUBES_FRAC, mask)
     # negative control: the same render one pixel to the side
     assert_caught(np.roll(ours, 1, axis=1), ref, CUBES_MEAN, CUBES_FRAC, what="shifted one pixel")
 
@@ -127,8 +132,7 @@ def test_parenting_and_negative_scale(empty):
     ref = oh.cycles()
     ours, mask = oh.ours()
     # Measured: mean 0.006, share 0.000 (mirror 0.008, 0.001). Bounds: TEX_MEAN, TEX_FRAC.
-    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, what="all pixels")
-    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, mask, what="mirror pixels")
+    assert_agree_everywhere(ours, ref, TEX_MEAN, TEX_FRAC, mask)
     # negative control: the parent's mirroring ignored (scale +1) on our side
     parent.scale = (1.0, 1.0, 1.2)
     bpy.context.view_layer.update()
@@ -183,8 +187,7 @@ def test_image_textures_8bit_srgb_and_float(empty):
     empty.context.view_layer.update()
     ref = oh.cycles()
     ours, mask = oh.ours()
-    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, what="all pixels")
-    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, mask, what="mirror pixels")
+    assert_agree_everywhere(ours, ref, TEX_MEAN, TEX_FRAC, mask)
     assert_caught(np.roll(ours, 1, axis=1), ref, TEX_MEAN, TEX_FRAC, what="shifted one pixel in x")
     assert_caught(np.roll(ours, 1, axis=0), ref, TEX_MEAN, TEX_FRAC, what="shifted one pixel in y")
     for img in (byte, flt):                   # each image upside down, on our side only
@@ -305,8 +308,7 @@ def test_material_per_slot(empty):
     ours, mask = oh.ours()
     # Measured: mean 0.010, share 0.002 (mirror 0.015, 0.003): textured card edges, as in
     # the image test.
-    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, what="all pixels")
-    assert_agree(ours, ref, TEX_MEAN, TEX_FRAC, mask, what="mirror pixels")
+    assert_agree_everywhere(ours, ref, TEX_MEAN, TEX_FRAC, mask)
     # negative controls: the first slot's colour, and the first slot's image, everywhere
     # (the latter is what this reader did before it split meshes by image)
     for ob in (box, card):
@@ -445,8 +447,7 @@ def test_lambert_term_matches_cycles(empty, light):
     # shading, the faces' ratio 0.94-1.16) mean 0.0025, share 0.000. Bounds: the cubes'.
     # Before this test the sun was π times too bright (mean 0.072, share 0.12), and the
     # Lambert term skipped measures 0.08 / 0.15.
-    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, what="all pixels")
-    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, mask, what="mirror pixels")
+    assert_agree_everywhere(ours, ref, CUBES_MEAN, CUBES_FRAC, mask)
     scene.glossy_planes.use_lights = False   # negative control: no Lambert term
     flat, _ = oh.ours()
     assert_caught(flat, ref, CUBES_MEAN, CUBES_FRAC, what="Lambert term skipped")
@@ -572,8 +573,7 @@ def test_instances_and_evaluated_geometry(empty, monkeypatch):
     assert {k: kinds.count(k) for k in INSTANCE_KINDS} == {k: n for k, (_, n) in INSTANCE_KINDS.items()}, names
     ref = oh.cycles()
     ours, mask = oh.ours()
-    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, what="all pixels")
-    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, mask, what="mirror pixels")
+    assert_agree_everywhere(ours, ref, CUBES_MEAN, CUBES_FRAC, mask)
     # Negative controls, one kind at a time left out of what we draw and reflect. Measured
     # on the pixels where leaving it out changes our render (its footprint, direct and in
     # the mirror): there ours must agree with Cycles and the broken render must not.

@@ -319,7 +319,9 @@ def _convert_materials(scene):
     return out
 
 
-def _common(scene, exr=True):
+def output_settings(scene):
+    """Standard view, no compositing or sequencer, 32-bit float RGB EXR output: the render
+    result as linear radiance, as the comparisons read it."""
     vs = scene.view_settings
     vs.view_transform = "Standard"
     vs.look = "None"
@@ -361,7 +363,7 @@ def use_cycles(scene, samples=16):
     """Cycles CPU, one glossy bounce, box filter 1 px, no denoising, no adaptive sampling."""
     rough = _convert_materials(scene)
     configure_cycles(scene, samples)
-    _common(scene)
+    output_settings(scene)
     return rough
 
 
@@ -374,5 +376,5 @@ def use_eevee(scene, raytracing=True, samples=16):
     e.ray_tracing_method = "SCREEN"
     e.ray_tracing_options.trace_max_roughness = 0.5
     scene.render.filter_size = 1.0
-    _common(scene)
+    output_settings(scene)
     return rough
