@@ -460,11 +460,13 @@ def write_report(directory, runs: Sequence[Run], meta: Mapping,
         "png": os.path.join(directory, "error_vs_time.png"),
         "md": os.path.join(directory, "report.md"),
     }
-    meta = dict(meta, failed_steps=failures) if failures else meta
     from .presets import SWEEP
     noise = meta.get("reference_noise")
     sweep = sweep_check(runs, noise if isinstance(noise, Mapping) else None, order=SWEEP)
-    write_json(paths["json"], runs, meta, sweep)
+    def meta_now():
+        return dict(meta, failed_steps=list(failures)) if failures else meta
+    write_json(paths["json"], runs, meta_now(), sweep)
+    failures_written = list(failures)
     write_csv(paths["csv"], runs)
     title = meta.get("scene") if isinstance(meta.get("scene"), str) else None
     plot = "error_vs_time.png"
@@ -474,9 +476,10 @@ def write_report(directory, runs: Sequence[Run], meta: Mapping,
         failures.append(f"plot ({type(exc).__name__}: {exc})")
         plot = None
         del paths["png"]
-    write_markdown(paths["md"], runs, meta, plot_name=plot, csv_name="error_vs_time.csv", sweep=sweep)
+    write_markdown(paths["md"], runs, meta_now(), plot_name=plot, csv_name="error_vs_time.csv",
+                   sweep=sweep)
+    if failures != failures_written:         # the plot failed after the numbers were written
+        write_json(paths["json"], runs, meta_now(), sweep)
     if failures:
-        if "failed_steps" not in meta or meta["failed_steps"] != failures:
-            write_json(paths["json"], runs, dict(meta, failed_steps=failures), sweep)
         raise ReportIncomplete(paths, failures)
     return paths

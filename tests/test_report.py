@@ -197,3 +197,21 @@ def test_sweep_check_flags_a_sweep_that_stops_improving(tmp_path):
     assert "## Preset sweep" in md and md.count("**Warning:**") == 3
     ok = report.write_report(tmp_path / "ok", sweep([0.04, 0.02, 0.01, 0.007], [4e-3, 2e-3, 5e-4, 2e-4]), META)
     assert "fall at every step of draft → low → default → high" in open(ok["md"]).read()
+
+
+def test_failed_render_and_plot_both_reach_the_json(tmp_path, monkeypatch):
+    """An earlier failure and a failed plot are both named in report.json."""
+    def broken(*a, **k):
+        raise ImportError("No module named 'matplotlib'")
+    monkeypatch.setattr(report, "plot_error_vs_time", broken)
+
+    def mitsuba(spp, seed):
+        if spp == 2:
+            raise RuntimeError("JIT out of memory")
+        return np.zeros((24, 32, 3), np.float32)
+    with pytest.raises(report.ReportIncomplete) as info:
+        _sweep(tmp_path, mitsuba)
+    assert len(info.value.failures) == 2
+    data = json.loads((tmp_path / "report.json").read_text())
+    assert data["meta"]["failed_steps"] == info.value.failures
+    assert "plot" in data["meta"]["failed_steps"][1] and "spp=2" in data["meta"]["failed_steps"][0]
