@@ -76,19 +76,21 @@ def run(directory: str, reference: np.ndarray, fast: Callable, presets: Sequence
     failures: List[str] = []
     steps = len(presets) + len(spp_sweep)
     shown = {}
-    jobs = [(f"glossy_planes {n}", lambda n=n: _time_preset(n, fast, reference, directory, mask, repeats))
+    # (progress label, key of its image in the strip, the timed and scored run)
+    jobs = [(f"glossy_planes {n}", n, lambda n=n: _time_preset(n, fast, reference, directory, mask, repeats))
             for n in presets]
     if mitsuba is not None:
-        jobs += [(f"mitsuba spp={spp}", lambda spp=spp: _time_mitsuba(spp, mitsuba, reference, directory,
-                                                                        mask, repeats)) for spp in spp_sweep]
-    for done, (label, job) in enumerate(jobs, 1):
+        jobs += [(f"mitsuba spp={spp}", f"mitsuba spp={spp}",
+                  lambda spp=spp: _time_mitsuba(spp, mitsuba, reference, directory, mask, repeats))
+                 for spp in spp_sweep]
+    for done, (label, key, job) in enumerate(jobs, 1):
         try:
             run_, image = job()
         except Exception as exc:  # noqa: BLE001 - keep what was measured so far
             failures.append(f"{label} ({type(exc).__name__}: {exc})")
             break
         runs.append(run_)
-        shown.setdefault(label.replace("glossy_planes ", ""), image)
+        shown.setdefault(key, image)
         if progress:
             progress(f"{label}: {run_.seconds * 1000:.0f} ms", done / steps)
     try:
