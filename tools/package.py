@@ -4,6 +4,7 @@ platform, each carrying the Python wheels the add-on needs for every supported P
     python tools/package.py lock                         # resolve the pins, write wheels.lock.json
     python tools/package.py build --out dist             # every platform
     python tools/package.py build --out dist --platforms linux-x64
+    python tools/package.py table                        # the README's table of wheels
 
 `build` downloads the wheels named in `wheels.lock.json` into `wheels/` (once; a file already
 there is reused), checks every file's sha256 against the lock, and fails on any mismatch.
@@ -296,6 +297,25 @@ def host_platform() -> str:
     return f"{system}-{machine}"
 
 
+def wheel_table(wheels: Sequence[Wheel] = ()) -> str:
+    """The README's table: each locked distribution, what it is for, and the MiB it adds to
+    each platform's zip (both Pythons together). The wheels must have been fetched."""
+    wheels = list(wheels) or read_lock()
+    size: Dict[str, Dict[str, float]] = {}
+    versions: Dict[str, set] = {}
+    for w in wheels:
+        for plat in (PLATFORM_TAGS if w.platform == "any" else [w.platform]):
+            size.setdefault(w.name, {}).setdefault(plat, 0.0)
+            size[w.name][plat] += os.path.getsize(w.path) / 2**20
+        versions.setdefault(w.name, set()).add(w.version)
+    rows = ["| wheel | version | for | " + " | ".join(PLATFORM_TAGS) + " |",
+            "|---|---|---|" + "---|" * len(PLATFORM_TAGS)]
+    for name in sorted(size, key=lambda n: -size[n].get("linux-x64", 0.0)):
+        rows.append(f"| {name} | {', '.join(sorted(versions[name]))} | {purpose(name)} | "
+                    + " | ".join(f"{size[name].get(p, 0.0):.1f}" for p in PLATFORM_TAGS) + " |")
+    return "\n".join(rows)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd")
@@ -303,9 +323,14 @@ def main(argv=None):
     b = sub.add_parser("build", help="download the locked wheels and build the zips")
     b.add_argument("--out", default=os.path.join(ROOT, "dist"))
     b.add_argument("--platforms", nargs="+", default=list(PLATFORM_TAGS), choices=list(PLATFORM_TAGS))
+    sub.add_parser("table", help="print the README's table of bundled wheels (fetches them)")
     args = ap.parse_args(argv)
     if args.cmd == "lock":
         print(f"{len(lock())} wheels locked in {LOCK}")
+    elif args.cmd == "table":
+        wheels = read_lock()
+        fetch(wheels, progress=lambda m: None)
+        print(wheel_table(wheels))
     else:
         for path in build(getattr(args, "out", os.path.join(ROOT, "dist")),
                           getattr(args, "platforms", list(PLATFORM_TAGS))):
