@@ -53,8 +53,9 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
     per_vertex: BoolProperty(name="Per-vertex coordinates", default=False,
                              description="The paper's per-vertex texture coordinates (multi-pass only)")
     supersample: IntProperty(name="Antialiasing", default=3, min=1, max=4,
-                             description="Samples per pixel along each axis for the direct view "
-                                         "(silhouettes); reflections are computed once per pixel")
+                             description="At least this many squared samples per pixel for the "
+                                         "direct view (silhouettes): 1, 5, 10 or 17, on a rotated "
+                                         "lattice; reflections are computed once per pixel")
     sampling: EnumProperty(name="Ray sampling", items=SAMPLING_ITEMS, default=Settings.sampling)
     use_mipmaps: BoolProperty(name="Mip-mapped lookups", default=Settings.use_mipmaps,
                               description="Read sample textures at the level of each ray's footprint "

@@ -206,14 +206,18 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
             to_refl = np.array([0.0, 0.0, 1.0])
         plane_n = to_refl / np.linalg.norm(to_refl)
     pt, pb = orthonormal_basis(plane_n)
+    axes = np.stack([plane_n, pt, pb], axis=1)           # (3, 3): columns n, t, b
     for smp in samples:
         st, r = smp.points, smp.rays
-        denom = r @ plane_n
+        # The hit x = s + t r in the plane's frame, without forming x (the planning's
+        # largest arrays: every sample corner of a big floor): (x - c)·a = (s - c)·a + t r·a.
+        sa = (st - bv.center) @ axes                     # (T, 3, 3)
+        ra = r @ axes
+        denom = ra[..., 0]
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = ((bv.center - st) @ plane_n) / denom
-        hit = st + t[..., None] * r
-        rel = hit - bv.center
-        inside = (np.abs(rel @ pt) <= bv.radius) & (np.abs(rel @ pb) <= bv.radius)
+            t = -sa[..., 0] / denom
+            inside = (np.abs(sa[..., 1] + t * ra[..., 1]) <= bv.radius) & \
+                     (np.abs(sa[..., 2] + t * ra[..., 2]) <= bv.radius)
         ok = (np.abs(denom) > EPS) & (t > 0) & inside
         ok_tri = ok.all(axis=1)
         count += int(ok_tri.sum())

@@ -1,7 +1,8 @@
 """Quality presets: the sweep the comparison and the benchmark run, from draft to high.
 
 ψ is given in image pixels (multiples of the default one-pixel footprint), d_pix in pixels;
-supersample k composites the direct view at k×k samples per pixel (reflections stay at one).
+supersample k composites the direct view with at least k×k samples per pixel, on the rotated
+lattice of core/antialias.py (reflections stay at one).
 The ray counts are for lobe sampling (the scene's default); the paper's per-vertex mode uses
 the ring pattern, whose 64 rays the default preset had before lobe sampling. With 16 rays
 the direct view's silhouettes are most of the default preset's error: 3×3 antialiasing

@@ -30,19 +30,23 @@ def layer_attachments_work() -> bool:
     return _probe["layers"]
 
 
+FORMAT = "RGBA16F"
+
+
 class LayeredTarget:
     """An RGBA16F array texture of `layers` layers of width × height, drawn one layer at a
-    time through `layer(i)`; `finish()` returns the texture. GPU objects go to `keep` (the
+    time through `layer(i)`; `finish()` returns the texture. `allocate(size, layers, format)`
+    makes the array and the scratch texture (layers 0); other GPU objects go to `keep` (the
     render's scope), so they are dropped with it."""
 
-    def __init__(self, width: int, height: int, layers: int, keep, depth=None):
+    def __init__(self, width: int, height: int, layers: int, keep, allocate, depth=None):
         self.size, self.layers, self.keep, self.depth = (width, height), layers, keep, depth
         self.direct = layer_attachments_work()
         if self.direct:
-            self.texture = keep(gpu.types.GPUTexture(self.size, layers=layers, format="RGBA16F"))
+            self.texture = allocate(self.size, layers, FORMAT)
         else:
             self.texture = None
-            self.scratch = keep(gpu.types.GPUTexture(self.size, format="RGBA16F"))
+            self.scratch = allocate(self.size, 0, FORMAT)
             self.scratch_fb = keep(gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=self.scratch))
             self.pixels = np.zeros((layers, height, width, 4), np.float32)
 
@@ -65,5 +69,5 @@ class LayeredTarget:
         if self.texture is None:
             data = gpu.types.Buffer("FLOAT", self.pixels.size, self.pixels.ravel())
             self.texture = self.keep(gpu.types.GPUTexture(self.size, layers=self.layers,
-                                                          format="RGBA16F", data=data))
+                                                          format=FORMAT, data=data))
         return self.texture

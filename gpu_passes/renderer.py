@@ -29,11 +29,11 @@ import mathutils
 import numpy as np
 from gpu_extras.batch import batch_for_shader
 
-from ..core import camera as cam_math
+from ..core import antialias, camera as cam_math
 from ..core.stats import ReadCount
 from ..core.planning import Plan
 from ..core.scene_arrays import ROLE_REFLECTOR, SceneArrays
-from . import compat, layout, shaders, slab_cache
+from . import compat, layout, pool, shaders, slab_cache
 
 MODES = ("FUSED", "MULTIPASS")
 
@@ -100,45 +100,88 @@ def _sync(fb):
     fb.read_color(0, 0, 1, 1, 4, 0, "FLOAT")
 
 
-_live = {"offscreens": 0}     # offscreens allocated and not yet freed, for the leak test
+_live = {"offscreens": 0}     # offscreens a render holds and has not given back, for the leak test
+_pool = pool.Pool()           # render targets kept between renders (see pool.py)
 
 
 def live_offscreens() -> int:
     return _live["offscreens"]
 
 
+def pooled_objects() -> int:
+    """Render targets and sample-texture arrays the pool keeps for the next render."""
+    return len(_pool)
+
+
+def _release(obj):
+    if isinstance(obj, gpu.types.GPUOffScreen):
+        obj.free()
+
+
+def _allocate(make, what: str):
+    try:
+        return make()
+    except Exception as exc:  # the driver refuses the size or runs out of memory
+        raise RenderError(f"the GPU cannot allocate {what} ({exc})") from exc
+
+
 class _Scope:
-    """Holds every GPU object of one render; `close` drops them all."""
+    """Holds every GPU object of one render; `close` gives its render targets back to the
+    pool and drops the rest. Sample-texture arrays are not the scope's: the slab cache keeps
+    them, and gives them back to the pool when it drops them."""
 
     def __init__(self):
-        self.offscreens = []
+        self.pooled = []          # (pool key, object) to give back
+        self.arrays = []          # (pool key, sample-texture array) for the slab cache
         self.objects = []
 
     def offscreen(self, w, h, fmt):
-        try:
-            off = gpu.types.GPUOffScreen(w, h, format=fmt)
-        except Exception as exc:  # the driver refuses the size or runs out of memory
-            raise RenderError(f"the GPU cannot allocate a {w}×{h} {fmt} buffer ({exc})") from exc
-        self.offscreens.append(off)
+        key = ("offscreen", w, h, fmt)
+        off = _pool.take(key, lambda: _allocate(lambda: gpu.types.GPUOffScreen(w, h, format=fmt),
+                                                f"a {w}×{h} {fmt} buffer"))
+        self.pooled.append((key, off))
         _live["offscreens"] += 1
         return off
 
     def texture(self, w, h, fmt):
-        try:
-            return self.keep(gpu.types.GPUTexture((w, h), format=fmt))
-        except Exception as exc:
-            raise RenderError(f"the GPU cannot allocate a {w}×{h} {fmt} texture ({exc})") from exc
+        key = ("texture", w, h, fmt)
+        tex = _pool.take(key, lambda: _allocate(lambda: gpu.types.GPUTexture((w, h), format=fmt),
+                                                f"a {w}×{h} {fmt} texture"))
+        self.pooled.append((key, tex))
+        return tex
+
+    def array(self, size, layers: int, fmt):
+        """compat.LayeredTarget's allocator: a sample-texture array from the pool (owned by the
+        slab cache once stored), or with `layers` 0 a scratch texture of this render."""
+        if layers == 0:
+            return self.texture(size[0], size[1], fmt)
+        key = ("array", tuple(size), layers, fmt)
+        tex = _pool.take(key, lambda: _allocate(
+            lambda: gpu.types.GPUTexture(size, layers=layers, format=fmt),
+            f"{layers} sample textures of {size[0]}×{size[1]}"))
+        self.arrays.append((key, tex))
+        return tex
 
     def keep(self, obj):
         self.objects.append(obj)
         return obj
 
     def close(self):
-        for off in self.offscreens:
-            off.free()
-            _live["offscreens"] -= 1
-        self.offscreens.clear()
+        for key, obj in self.pooled:
+            _pool.give(key, obj)
+            if key[0] == "offscreen":
+                _live["offscreens"] -= 1
+        self.pooled.clear()
+        self.arrays.clear()
         self.objects.clear()
+        _pool.end_render(_release)
+
+
+def _give_back_slabs(entry: slab_cache.CachedSlabs):
+    """The slab cache dropped `entry`: its arrays go back to the pool for the next plan of the
+    same size."""
+    for key, tex in entry.allocations:
+        _pool.give(key, tex)
 
 
 class GpuScene:
@@ -229,8 +272,7 @@ class ReflectorInput:
     lobe: bool                    # rays drawn from the lobe's pdf on the GPU
     half_angle: float             # the cone every ray stays in
     u_max: float                  # LOBE: the lobe's share inside that cone
-    targets: object = None        # layout.TARGETS data texture of its own slab stacks
-    target_count: int = 0
+    target_count: int = 0         # its own slab stacks (their rows lead its frame block)
     frame_ubo: object = None      # shaders.FRAME_BLOCK for this reflector (Frame.frame_block)
     order: List[Tuple[int, int]] = field(default_factory=list)  # its (layer, target), back to front
 
@@ -280,31 +322,34 @@ class Frame:
     eye: Tuple[float, float, float] = (0.0, 0.0, 0.0)   # the origin is the eye
     view_proj_np: Optional[np.ndarray] = None
     slabs: Optional[SlabSet] = None
-    layers_tex: object = None
     reflectors: List[ReflectorInput] = field(default_factory=list)
     reflection: Dict[str, object] = field(default_factory=dict)   # untinted, per reflector
     final: object = None          # the composite's offscreen (k× size)
     rgba: Optional[np.ndarray] = None
     mask: Optional[np.ndarray] = None
+    reflector_coverage: Optional[np.ndarray] = None   # (H, W) share of reflector samples
     reads: Optional[ReadCount] = None     # slab reads per shaded reflector pixel
     timings: Dict[str, float] = field(default_factory=dict)
 
-    def frame_block(self, r: ReflectorInput) -> np.ndarray:
-        """shaders.FRAME_BLOCK's std140 contents: the per-render constants of the slab walk,
-        for reflector r (each reflector traces its own slab stacks, so the target count is
-        its own)."""
-        b = np.zeros(28, np.float32)
-        b[:16] = np.asarray(self.view_proj_np, np.float32).T.ravel()   # GLSL: column-major
-        b[16:20] = (*self.eye, self.slabs.layer_size)
-        b[20:24] = self.world_color
-        b[24:28] = (self.slabs.atlas_width, r.target_count, self.use_envmap, self.slabs.levels)
-        return b
+    def frame_block(self, r: ReflectorInput, target_rows: np.ndarray) -> np.ndarray:
+        """shaders.FRAME_BLOCK's std140 contents for reflector r: the per-render constants of
+        the slab walk, its own targets' rows (each reflector traces its own slab stacks, so
+        the target count is its own) and every layer's row."""
+        head = np.zeros(28, np.float32)
+        head[:16] = np.asarray(self.view_proj_np, np.float32).T.ravel()   # GLSL: column-major
+        head[16:20] = (*self.eye, self.slabs.layer_size)
+        head[20:24] = self.world_color
+        head[24:28] = (self.slabs.atlas_width, r.target_count, self.use_envmap, self.slabs.levels)
+        targets = np.zeros((shaders.MAX_TARGETS, layout.TARGETS.width, 4), np.float32)
+        targets[:len(target_rows)] = target_rows[:shaders.MAX_TARGETS]
+        layers = np.zeros((shaders.MAX_LAYERS, layout.LAYERS.width, 4), np.float32)
+        layers[:len(self.slabs.layer_rows)] = self.slabs.layer_rows
+        return np.concatenate([head, targets.ravel(), layers.ravel()])
 
     def trace_uniforms(self, r: ReflectorInput) -> dict:
         """The uniforms every slab-walk shader takes, for reflector r (planned from its own
         mirror rays)."""
-        return dict(frame_c=r.frame_ubo, slabs=self.slabs.atlas, layers=self.layers_tex,
-                    targets=r.targets, envmap=self.envmap)
+        return dict(frame_c=r.frame_ubo, slabs=self.slabs.atlas, envmap=self.envmap)
 
 
 def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _Scope,
@@ -374,15 +419,16 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
     slabs = [(t, s) for t in active for s in t.slabs()]
     layer_size = max([res for _, (_, _, _, res) in slabs], default=8)
     max_layers = getattr(gpu.capabilities, "max_texture_layers_get", lambda: 256)()
-    if len(slabs) > max_layers:
-        raise RenderError(f"{len(slabs)} sample textures exceed this GPU's {max_layers} array layers;"
-                          " lower max_planes or raise d_pix")
+    if len(slabs) > min(max_layers, shaders.MAX_LAYERS):
+        limit = (f"this GPU's {max_layers} array layers" if max_layers <= shaders.MAX_LAYERS
+                 else f"the renderer's table of {shaders.MAX_LAYERS}")
+        raise RenderError(f"{len(slabs)} sample textures exceed {limit}; lower max_planes or raise d_pix")
     n_layers = max(len(slabs), 1)
     target = None
     try:
         if draw:
-            depth = scope.keep(gpu.types.GPUTexture((layer_size, layer_size), format="DEPTH_COMPONENT32F"))
-            target = compat.LayeredTarget(layer_size, layer_size, n_layers, scope.keep, depth)
+            depth = scope.texture(layer_size, layer_size, "DEPTH_COMPONENT32F")
+            target = compat.LayeredTarget(layer_size, layer_size, n_layers, scope.keep, scope.array, depth)
     except Exception as exc:
         raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {layer_size}² ({exc})") from exc
     L, T = layout.LAYERS, layout.TARGETS
@@ -452,7 +498,8 @@ def pass_mip_pyramid(frame: Frame):
     # Without mip levels the lookups read the slab renders themselves: no atlas to build.
     s.atlas = s.level0 if s.levels == 1 else \
         _mip_atlas(s.level0, s.layer_size, s.resolutions, frame.scope, s.levels)
-    _slab_cache.store(slab_cache.CachedSlabs(s.key, s.atlas, s.level0, s.layers))
+    _slab_cache.store(slab_cache.CachedSlabs(s.key, s.atlas, s.level0, s.layers,
+                                             list(frame.scope.arrays)))
 
 
 def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
@@ -463,11 +510,11 @@ def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
     pass reads the texture it writes."""
     n = max(len(resolutions), 1)
     try:
-        atlas = compat.LayeredTarget(2 * size, size, n, scope.keep)
+        atlas = compat.LayeredTarget(2 * size, size, n, scope.keep, scope.array)
     except Exception as exc:
         raise RenderError(f"the GPU cannot allocate the mip atlas ({n} × {2 * size}×{size}) ({exc})") from exc
     sh = shaders.get("downsample")
-    quad = scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
+    quad = _quad(scope, sh)
     gpu.state.depth_test_set("NONE")
     gpu.state.blend_set("NONE")
     for layer, res in enumerate(resolutions or [size]):
@@ -487,7 +534,6 @@ def _mip_atlas(level0, size: int, resolutions, scope: _Scope, levels: int):
 def pass_reflection(frame: Frame):
     """The reflected radiance of every reflector, untinted, at one lookup per output pixel."""
     s, scope = frame.slabs, frame.scope
-    frame.layers_tex = scope.keep(_data_texture(s.layer_rows))
     meshes = {m.name: m for m in frame.scene.reflectors}
     for rp in frame.plan.reflectors:
         batch = frame.gscene.reflectors.get(rp.name)
@@ -504,9 +550,9 @@ def pass_reflection(frame: Frame):
             float(rp.lobe.u_max if rp.lobe else 1.0)))
         own = [j for j, t in enumerate(frame.plan.active_targets) if t.reflector in ("", rp.name)]
         r = frame.reflectors[-1]
-        r.targets = scope.keep(_data_texture(s.target_rows[own]))
         r.target_count = len(own)
-        r.frame_ubo = scope.keep(gpu.types.GPUUniformBuf(_float_buffer(frame.frame_block(r))))
+        r.frame_ubo = scope.keep(gpu.types.GPUUniformBuf(_float_buffer(
+            frame.frame_block(r, s.target_rows[own]))))
         r.order = [(layer, own.index(j)) for layer, j in s.order if j in own]
     if not frame.reflectors:
         return
@@ -580,11 +626,7 @@ def _multipass(frame: Frame) -> Dict[str, object]:
                 if per_vertex:
                     gpu.state.blend_set("ALPHA_PREMULT")
                     sh = shaders.get("per_vertex").bind()
-                    sh.set(view_proj=frame.view_proj, eye=frame.eye,
-                           layer_size=float(frame.slabs.layer_size),
-                           atlas_width=float(frame.slabs.atlas_width), ray_index=i,
-                           slabs=frame.slabs.atlas, layers=frame.layers_tex,
-                           targets=r.targets, rays=r.rays)
+                    sh.set(frame_c=r.frame_ubo, ray_index=i, slabs=frame.slabs.atlas, rays=r.rays)
                     for layer, target in r.order:
                         sh.set(layer_index=layer, target_index=target)
                         sh.draw(r.batch)
@@ -636,7 +678,7 @@ def pass_resolve(frame: Frame):
     gpu.state.depth_test_set("NONE")
     gpu.state.depth_mask_set(False)
     sh = shaders.get("resolve")
-    quad = scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
+    quad = _quad(scope, sh)
     resolved = {}
     rays = max([r.ray_count for r in frame.reflectors] + [1])
     resolve_range = shaders.RESOLVE_RANGE_K / math.sqrt(rays)
@@ -657,63 +699,95 @@ def pass_resolve(frame: Frame):
 # ------------------------------------------------------------------ pass: composite
 def pass_composite(frame: Frame):
     """Background, targets and other meshes, then the reflectors: each reads its reflection
-    and multiplies in its tint. The direct view runs at k×k samples per pixel so that
-    silhouettes are box-filtered as Mitsuba's are; reflections stay at one per pixel."""
-    k = frame.supersample
-    w, h = frame.width * k, frame.height * k
+    and multiplies in its tint. The direct view is drawn once through a rotated camera that
+    samples core/antialias.py's lattice (1 + (k-1)² samples per pixel for supersample k), so
+    that silhouettes are box-filtered as Mitsuba's are; reflections stay at one per pixel.
+    The lattice image never leaves the GPU: `_downsample` averages each pixel's samples."""
+    lattice = antialias.Lattice.for_supersample(frame.supersample, frame.width, frame.height)
+    w, h = lattice.target_size
+    limit = gpu.capabilities.max_texture_size_get()
+    if max(w, h) > limit:
+        raise RenderError(f"antialiasing {frame.supersample} at {frame.width}×{frame.height} needs a "
+                          f"{w}×{h} buffer, over this GPU's {limit}: lower Antialiasing")
+    vp = lattice.clip_matrix() @ frame.view_proj_np
+    view_proj, inv_view_proj = _matrix(vp), _matrix(np.linalg.inv(vp))
     frame.final = final = frame.scope.offscreen(w, h, "RGBA32F")
     with final.bind():
         fb = gpu.state.active_framebuffer_get()
+        gpu.state.viewport_set(0, 0, w, h)
         fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
         if not frame.scene.world.is_black:
             gpu.state.depth_test_set("NONE")
             gpu.state.depth_mask_set(False)
             sh = shaders.get("background").bind()
-            sh.set(inv_view_proj=frame.inv_view_proj, eye=frame.eye, world_color=frame.world_color,
+            sh.set(inv_view_proj=inv_view_proj, eye=frame.eye, world_color=frame.world_color,
                    use_envmap=frame.use_envmap, envmap=frame.envmap)
-            sh.draw(frame.scope.keep(batch_for_shader(
-                sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]})))
+            sh.draw(_quad(frame.scope, sh))
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
         for name in frame.gscene.appearance:
-            frame.gscene.draw_appearance(name, frame.view_proj)
+            frame.gscene.draw_appearance(name, view_proj)
         sh = shaders.get("accumulate").bind()
-        sh.set(view_proj=frame.view_proj, eye=frame.eye, inv_target_size=(1.0 / w, 1.0 / h))
+        sh.set(view_proj=view_proj, screen_proj=frame.view_proj, eye=frame.eye)
         for r in frame.reflectors:
             sh.set(tint=r.tint, accum_tex=frame.reflection[r.name])
             sh.draw(r.batch)
+        # A reflector without a reflection (no plan for it) still counts in the mask.
+        drawn = {r.name for r in frame.reflectors}
+        rest = [b for n, b in frame.gscene.reflectors.items() if n not in drawn]
+        if rest:
+            sh = shaders.get("flat").bind().set(view_proj=view_proj,
+                                                color=(0.0, 0.0, 0.0, shaders.REFLECTOR_ALPHA))
+            for batch in rest:
+                sh.draw(batch)
+    gpu.state.depth_test_set("NONE")
+    gpu.state.depth_mask_set(False)
+    frame.rgba, frame.reflector_coverage = _downsample(frame, final.texture_color, lattice)
+
+
+def _quad(scope: _Scope, sh) -> object:
+    return scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
+
+
+def _downsample(frame: Frame, src, lattice: antialias.Lattice) -> Tuple[np.ndarray, np.ndarray]:
+    """The lattice image box-filtered to W × H on the GPU: (rgba, reflector coverage), each
+    (H, W) row 0 = top. Alpha is the drawn fraction of a pixel; the reflectors' composite
+    alpha (shaders.REFLECTOR_ALPHA) marks their samples, so the mask costs no pass of its own."""
+    w, h, scope = frame.width, frame.height, frame.scope
+    color, cover = scope.texture(w, h, "RGBA32F"), scope.texture(w, h, "RGBA32F")
+    fb = scope.keep(gpu.types.GPUFrameBuffer(color_slots=(color, cover)))
+    sh = shaders.get("downsample_lattice")
+    with fb.bind():
+        gpu.state.viewport_set(0, 0, w, h)
+        ox, oy = lattice.origin
+        sh.bind().set(lattice_g=lattice.g, samples=lattice.samples, origin_x=ox, origin_y=oy, src=src)
+        sh.draw(_quad(scope, sh))
         rgba = read_rgba(fb, w, h)
-    frame.rgba = rgba.reshape(frame.height, k, frame.width, k, 4).mean(axis=(1, 3)) if k > 1 else rgba
+        coverage = read_rgba(fb, w, h, slot=1)[..., 0]
+    return rgba, coverage
 
 
 # ------------------------------------------------------------------ pass: mask
 def pass_mask(frame: Frame):
-    """The composite's depth buffer holds every surface: reflector fragments that pass
-    LESS_EQUAL are the visible reflector pixels."""
-    k = frame.supersample
-    w, h = frame.width * k, frame.height * k
-    with frame.final.bind():
-        fb = gpu.state.active_framebuffer_get()
-        fb.clear(color=(0.0, 0.0, 0.0, 0.0))
-        gpu.state.depth_test_set("LESS_EQUAL")
-        gpu.state.depth_mask_set(False)
-        sh = shaders.get("flat").bind().set(view_proj=frame.view_proj, color=(1.0, 1.0, 1.0, 1.0))
-        for batch in frame.gscene.reflectors.values():
-            sh.draw(batch)
-        mask = read_rgba(fb, w, h)[..., 0]
-    if k > 1:
-        mask = mask.reshape(frame.height, k, frame.width, k).mean(axis=(1, 3))
-    frame.mask = mask > 0.5
+    """The visible reflector pixels: those whose samples are mostly reflector samples in the
+    composite (its depth test settled which surface each sample shows)."""
+    frame.mask = frame.reflector_coverage > 0.5
 
 
 # Sample textures of the last renders, reused while the targets, their planes and the
 # texture sizes are unchanged (a camera move changes R̄ and so the key); per target, see
 # slab_cache.py. Freed in unregister().
-_slab_cache = slab_cache.SlabCache()
+_slab_cache = slab_cache.SlabCache(on_drop=_give_back_slabs)
 
 
-def free_caches():
+def free_caches(keep_allocations: bool = False):
+    """Forget every cached sample texture, so the next render draws its own. With
+    `keep_allocations` their memory and the render targets stay in the pool, as between the
+    frames of a running renderer (how the bench and the comparison time a render "from
+    scratch"); without, everything is freed (unregister, exit)."""
     _slab_cache.clear()
+    if not keep_allocations:
+        _pool.clear(_release)
 
 
 # A texture still alive when Blender tears its GPU context down crashes the process on exit;

@@ -29,10 +29,15 @@ RESOLVE_SIGMA = 0.25
 # into a shine-400 floor under Mitsuba's 64-spp error at the high preset (32 rays, range
 # 0.25), which the resolve without it missed by 60 % (reflection FLIP 0.0105 against 0.0064).
 RESOLVE_RANGE_K = 1.4
+# Neighbours each side of the pixel: 1 is the 3×3 average.
+RESOLVE_RADIUS = 1
 # Fraction of a ray's cone (spacing δ times distance) that picks its mip level. Measured on the
 # demo scene against the Mitsuba reference (512², 16 and 64 rays): 1.0 and 0.5 blur more
 # than the lobe does; 0.25 lowers both FLIP and relMSE below the unfiltered lookups.
 MIP_FOOTPRINT = 0.25
+# The composite's alpha on reflector samples (1 elsewhere, 0 where nothing is drawn): the
+# box downsample counts them for the mask, and returns alpha as the drawn fraction.
+REFLECTOR_ALPHA = 2.0
 
 FRAME = """
 const float PI = 3.14159265358979;
@@ -96,21 +101,21 @@ vec4 sample_slab(vec2 uv, float layer, float res, float lod)
 vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
 {
   t_hit = 1e30;
-  vec4 head = texelFetch(targets, ivec2(TARGET_HEAD, j), 0);
-  vec3 c = texelFetch(targets, ivec2(TARGET_CENTER, j), 0).xyz;
+  vec4 head = TARGET(j, TARGET_HEAD);
+  vec3 c = TARGET(j, TARGET_CENTER).xyz;
   vec3 d = P - c;
   float lam = 0.5 / head.z;
   float b = -dot(d, q); /* the ray's closest approach to c, along the ray */
   if (b < -lam || dot(d, d) - b * b > lam * lam) {
     return vec4(0.0); /* the ray misses the target's bounding sphere */
   }
-  vec4 r4 = texelFetch(targets, ivec2(TARGET_AXIS_R, j), 0);
+  vec4 r4 = TARGET(j, TARGET_AXIS_R);
   float qd = dot(q, r4.xyz);
   if (qd <= 1e-6) {
     return vec4(0.0); /* parallel to or away from the planes: they are never reached */
   }
-  vec4 u4 = texelFetch(targets, ivec2(TARGET_AXIS_U, j), 0);
-  vec3 v = texelFetch(targets, ivec2(TARGET_AXIS_V, j), 0).xyz;
+  vec4 u4 = TARGET(j, TARGET_AXIS_U);
+  vec3 v = TARGET(j, TARGET_AXIS_V).xyz;
   float sp = dot(d, r4.xyz);
   float inv_qd = 1.0 / qd;
   float ta = max((r4.w - sp) * inv_qd, 0.0);
@@ -122,7 +127,7 @@ vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
   vec2 quv = vec2(dot(q, u4.xyz), dot(q, v)) * head.z;
   vec2 ua = puv + ta * quv;
   vec2 ub = puv + tb * quv;
-  vec4 box = texelFetch(targets, ivec2(TARGET_UNION_RECT, j), 0);
+  vec4 box = TARGET(j, TARGET_UNION_RECT);
   if (any(lessThan(max(ua, ub), box.xy)) || any(greaterThan(min(ua, ub), box.zw))) {
     return vec4(0.0); /* the ray passes beside everything the target's slabs hold */
   }
@@ -140,7 +145,7 @@ vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
   int last = first + int(head.y);
   for (int l = first; l < last; l++) {
     slab_steps += 1.0;
-    vec4 slab = texelFetch(layers, ivec2(LAYER_RANGE, l), 0); /* near, far, resolution */
+    vec4 slab = LAYER(l, LAYER_RANGE); /* near, far, resolution */
     float t1 = (slab.y - sp) * inv_qd;
     if (t1 <= 0.0 || t1 < t_in) {
       continue; /* slab behind the surface point, or before the ray reaches the content */
@@ -150,7 +155,7 @@ vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
       break; /* the ray has left the content's rectangle for good */
     }
     vec2 uv = puv + (0.5 * (t0 + t1)) * quv;
-    vec4 rect = texelFetch(layers, ivec2(LAYER_RECT, l), 0);
+    vec4 rect = LAYER(l, LAYER_RECT);
     if (any(lessThan(uv, rect.xy)) || any(greaterThan(uv, rect.zw))) {
       continue;
     }
@@ -182,8 +187,8 @@ int lobe_targets(vec3 P, vec3 R)
   int mask = 0;
   int n = min(target_count, MAX_TARGETS);
   for (int j = 0; j < n; j++) {
-    float lam = 0.5 / texelFetch(targets, ivec2(TARGET_HEAD, j), 0).z;
-    vec3 d = texelFetch(targets, ivec2(TARGET_CENTER, j), 0).xyz - P;
+    float lam = 0.5 / TARGET(j, TARGET_HEAD).z;
+    vec3 d = TARGET(j, TARGET_CENTER).xyz - P;
     float dist = length(d);
     if (dist <= lam || acos(clamp(dot(R, d) / dist, -1.0, 1.0)) <= lobe_half + asin(lam / dist)) {
       mask |= 1 << j;
@@ -372,12 +377,12 @@ void main()
   lobe_frame(R, T, B);
   vec4 r = texelFetch(rays, ivec2(RAY_DIR, ray_index), 0);
   vec3 q = normalize(T * r.x + B * r.y + R * r.z);
-  vec4 head = texelFetch(targets, ivec2(TARGET_HEAD, target_index), 0);
-  vec3 c = texelFetch(targets, ivec2(TARGET_CENTER, target_index), 0).xyz;
-  vec3 rbar = texelFetch(targets, ivec2(TARGET_AXIS_R, target_index), 0).xyz;
-  vec3 u = texelFetch(targets, ivec2(TARGET_AXIS_U, target_index), 0).xyz;
-  vec3 v = texelFetch(targets, ivec2(TARGET_AXIS_V, target_index), 0).xyz;
-  vec4 slab = texelFetch(layers, ivec2(LAYER_RANGE, layer_index), 0);
+  vec4 head = TARGET(target_index, TARGET_HEAD);
+  vec3 c = TARGET(target_index, TARGET_CENTER).xyz;
+  vec3 rbar = TARGET(target_index, TARGET_AXIS_R).xyz;
+  vec3 u = TARGET(target_index, TARGET_AXIS_U).xyz;
+  vec3 v = TARGET(target_index, TARGET_AXIS_V).xyz;
+  vec4 slab = LAYER(layer_index, LAYER_RANGE);
   float qd = dot(q, rbar);
   float tm = 0.5 * (slab.x + slab.y) - dot(pos - c, rbar);
   vec3 d = pos - c;
@@ -417,9 +422,21 @@ void main()
     fragColor = vec4(0.0);
     return;
   }
-  float res = texelFetch(layers, ivec2(LAYER_RANGE, layer_index), 0).z;
+  float res = LAYER(layer_index, LAYER_RANGE).z;
   vec2 t = clamp(slab_uv, vec2(0.5 / res), vec2(1.0 - 0.5 / res)) * res;
   fragColor = textureLod(slabs, vec3(t.x / atlas_width, t.y / layer_size, float(layer_index)), 0.0);
+}
+"""
+
+# The composite's reflectors: drawn through the antialiasing lattice's camera (view_proj),
+# they read their reflection where the camera itself (screen_proj) sees the fragment.
+ACCUM_VERT = """
+void main()
+{
+  wpos = pos;
+  wnrm = nrm;
+  screen = screen_proj * vec4(pos, 1.0);
+  gl_Position = view_proj * vec4(pos, 1.0);
 }
 """
 
@@ -429,14 +446,15 @@ void main()
   vec3 N = normalize(wnrm);
   vec3 V = normalize(wpos - eye);
   if (!gl_FrontFacing || dot(N, -V) <= 0.0) {
-    fragColor = vec4(0.0, 0.0, 0.0, 1.0);
+    fragColor = vec4(0.0, 0.0, 0.0, REFLECTOR_ALPHA);
     return;
   }
-  /* The reflection was computed once per output pixel; the composite may run at k× to
-   * antialias silhouettes, so read it bilinearly and renormalise by its coverage (alpha 1
-   * on reflector pixels, 0 elsewhere) so no dark fringe bleeds in from outside. */
-  vec4 c = textureLod(accum_tex, gl_FragCoord.xy * inv_target_size, 0.0);
-  fragColor = vec4(tint.rgb * c.rgb / max(c.a, 1e-4), 1.0);
+  /* The reflection was computed once per output pixel, the composite samples several points
+   * of a pixel: read it bilinearly at the sample's own position and renormalise by its
+   * coverage (alpha 1 on reflector pixels, 0 elsewhere) so no dark fringe bleeds in from
+   * outside. */
+  vec4 c = textureLod(accum_tex, screen.xy / screen.w * 0.5 + 0.5, 0.0);
+  fragColor = vec4(tint.rgb * c.rgb / max(c.a, 1e-4), REFLECTOR_ALPHA);
 }
 """
 
@@ -473,8 +491,8 @@ void main()
   float scale = resolve_range * (max(max(c0.r, c0.g), c0.b) + 0.02);
   vec3 sum = vec3(0.0);
   float wsum = 0.0;
-  for (int y = -1; y <= 1; y++) {
-    for (int x = -1; x <= 1; x++) {
+  for (int y = -RESOLVE_RADIUS; y <= RESOLVE_RADIUS; y++) {
+    for (int x = -RESOLVE_RADIUS; x <= RESOLVE_RADIUS; x++) {
       ivec2 q = clamp(p + ivec2(x, y), ivec2(0), size - 1);
       vec4 gq = texelFetch(guide_tex, q, 0);
       vec3 dr = (gq.xyz - g.xyz) / resolve_sigma;
@@ -544,6 +562,31 @@ void main()
 }
 """
 
+# The lattice image (core/antialias.py) to W × H: each pixel the mean of its N samples (a box
+# filter, as Mitsuba's film), alpha the share of samples drawn, and in `coverage` the share of
+# reflector samples (alpha REFLECTOR_ALPHA). Sample i of pixel P sits at texel
+# M⁻¹ P + (i - g q, -q) - origin, q = floor(i g / N), M⁻¹ = ((1, g), (-g, 1)).
+DOWNSAMPLE_LATTICE_FRAG = """
+void main()
+{
+  ivec2 p = ivec2(gl_FragCoord.xy);
+  ivec2 base = ivec2(p.x + lattice_g * p.y, p.y - lattice_g * p.x) - ivec2(origin_x, origin_y);
+  vec3 rgb = vec3(0.0);
+  float drawn = 0.0;
+  float reflector = 0.0;
+  for (int i = 0; i < samples; i++) {
+    int q = (i * lattice_g) / samples;
+    vec4 c = texelFetch(src, base + ivec2(i - lattice_g * q, -q), 0);
+    rgb += c.rgb;
+    drawn += c.a > 0.5 ? 1.0 : 0.0;
+    reflector += c.a > 0.5 * (1.0 + REFLECTOR_ALPHA) ? 1.0 : 0.0;
+  }
+  float n = float(samples);
+  fragColor = vec4(rgb / n, drawn / n);
+  coverage = vec4(reflector / n, 0.0, 0.0, 0.0);
+}
+"""
+
 FLAT_VERT = """
 void main()
 {
@@ -585,19 +628,26 @@ QUAD_IN = (("VEC2", "pos"),)
 WORLD_UNIFORMS = (("VEC4", "world_color"), ("INT", "use_envmap"))
 # Data textures and slabs of the slab walk; `envmap` last so that every trace shader has
 # the same sampler slots.
-TRACE_SAMPLERS = (("FLOAT_2D_ARRAY", "slabs"), ("FLOAT_2D", "layers"), ("FLOAT_2D", "targets"),
-                  ("FLOAT_2D", "rays"), ("FLOAT_2D", "envmap"))
-# The slab-walk shaders take the per-render constants from one uniform block (std140,
-# filled by FrameBlock.pack in renderer.py), under their usual names through defines; only
-# the per-reflector and per-ray values stay push constants.
+TRACE_SAMPLERS = (("FLOAT_2D_ARRAY", "slabs"), ("FLOAT_2D", "rays"), ("FLOAT_2D", "envmap"))
+# The slab-walk shaders take the per-render constants and the target and layer tables
+# (layout.TARGETS, layout.LAYERS) from one uniform block per reflector (std140, filled by
+# Frame.frame_block in renderer.py): a uniform load costs llvmpipe less than a texelFetch of
+# a data texture, and the walk makes two per slab step. The constants keep their usual names
+# through defines; only the per-reflector and per-ray values stay push constants.
 FRAME_BLOCK = ("FrameConstants", "frame_c")
-FRAME_BLOCK_TYPEDEF = """
-struct FrameConstants {
+# Sample textures one render can hold: the block's layer table. The block is then 33 KiB,
+# over OpenGL's 16 KiB minimum for a uniform block but within the 64 KiB that NVIDIA, AMD,
+# Intel and Mesa's llvmpipe drivers give; the renderer names this limit when a plan exceeds it.
+MAX_LAYERS = 1024
+FRAME_BLOCK_TYPEDEF = f"""
+struct FrameConstants {{
   mat4 view_proj;
   vec4 eye_layer;   /* eye, layer size */
   vec4 world_color;
   vec4 sizes;       /* atlas width, target count, use_envmap, mip levels */
-};
+  vec4 target_data[{MAX_TARGETS * layout.TARGETS.width}];  /* layout.TARGETS rows */
+  vec4 layer_data[{MAX_LAYERS * layout.LAYERS.width}];   /* layout.LAYERS rows */
+}};
 """
 # In the sources, not as create-info defines: those precede Blender's own headers, which
 # use some of these names.
@@ -605,7 +655,9 @@ FRAME_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
     ("view_proj", "(frame_c.view_proj)"), ("eye", "(frame_c.eye_layer.xyz)"),
     ("layer_size", "(frame_c.eye_layer.w)"), ("world_color", "(frame_c.world_color)"),
     ("atlas_width", "(frame_c.sizes.x)"), ("target_count", "int(frame_c.sizes.y)"),
-    ("use_envmap", "int(frame_c.sizes.z)"), ("mip_levels", "int(frame_c.sizes.w)")))
+    ("use_envmap", "int(frame_c.sizes.z)"), ("mip_levels", "int(frame_c.sizes.w)"),
+    ("TARGET(j, texel)", f"(frame_c.target_data[(j) * {layout.TARGETS.width} + (texel)])"),
+    ("LAYER(l, texel)", f"(frame_c.layer_data[(l) * {layout.LAYERS.width} + (texel)])")))
 TRACE_UNIFORMS = (("FLOAT", "ray_spacing"), ("FLOAT", "lobe_half"), ("FLOAT", "lobe_u_max"),
                   ("INT", "ray_count"), ("INT", "ray_index"), ("FLOAT", "shine"),
                   ("INT", "rotate_pattern"), ("FLOAT", "lobe_footprint"))
@@ -654,6 +706,10 @@ SPECS: Dict[str, ShaderSpec] = {
     "downsample": ShaderSpec(
         QUAD_IN, (("FLOAT", "src_size"), ("VEC4", "region"), ("INT", "layer")),
         (("FLOAT_2D_ARRAY", "src"),), _QUAD_VERT, DOWNSAMPLE_FRAG),
+    "downsample_lattice": ShaderSpec(
+        QUAD_IN, (("INT", "lattice_g"), ("INT", "samples"), ("INT", "origin_x"), ("INT", "origin_y")),
+        (("FLOAT_2D", "src"),), _QUAD_VERT, DOWNSAMPLE_LATTICE_FRAG,
+        outputs=(("VEC4", "fragColor"), ("VEC4", "coverage"))),
     "flat": ShaderSpec((("VEC3", "pos"),), (("MAT4", "view_proj"), ("VEC4", "color")), (),
                        FLAT_VERT, FLAT_FRAG),
     "background": ShaderSpec(
@@ -661,15 +717,14 @@ SPECS: Dict[str, ShaderSpec] = {
         (("FLOAT_2D", "envmap"),), BACKGROUND_VERT, FRAME + WORLD + BACKGROUND_FRAG,
         (("VEC2", "ndc"),)),
     "accumulate": ShaderSpec(
-        REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC3", "eye"), ("VEC4", "tint"),
-                       ("VEC2", "inv_target_size")),
-        (("FLOAT_2D", "accum_tex"),), REFLECTOR_VERT, ACCUM_FRAG, REFLECTOR_IFACE),
+        REFLECTOR_IN, (("MAT4", "view_proj"), ("MAT4", "screen_proj"), ("VEC3", "eye"), ("VEC4", "tint")),
+        (("FLOAT_2D", "accum_tex"),), ACCUM_VERT, ACCUM_FRAG, REFLECTOR_IFACE + (("VEC4", "screen"),)),
     "per_vertex": ShaderSpec(
-        REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "ray_index"),
-                       ("INT", "layer_index"), ("INT", "target_index"), ("FLOAT", "layer_size"),
-                       ("FLOAT", "atlas_width")),
-        TRACE_SAMPLERS[:4], FRAME + PER_VERTEX_VERT, PER_VERTEX_FRAG,
-        REFLECTOR_IFACE + (("VEC2", "slab_uv"), ("FLOAT", "slab_t"))),
+        REFLECTOR_IN, (("INT", "ray_index"), ("INT", "layer_index"), ("INT", "target_index")),
+        TRACE_SAMPLERS[:2], FRAME_BLOCK_ALIASES + FRAME + PER_VERTEX_VERT,
+        FRAME_BLOCK_ALIASES + PER_VERTEX_FRAG,
+        REFLECTOR_IFACE + (("VEC2", "slab_uv"), ("FLOAT", "slab_t")),
+        blocks=(FRAME_BLOCK,), typedefs=FRAME_BLOCK_TYPEDEF),
     # second output: the fragment's slab reads, for the stats
     "guide": ShaderSpec(REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "jittered"),
                                        ("FLOAT", "shine")),
@@ -692,7 +747,9 @@ for _name in ("fused", "reflect", "blend"):
                                                       + ((("USE_MIP", ""),) if _mip else ())
                                                       + ((("USE_LOBE", ""),) if _lobe else ()))
 
-_COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT))) + \
+_COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT)),
+                   ("REFLECTOR_ALPHA", repr(REFLECTOR_ALPHA)),
+                   ("RESOLVE_RADIUS", str(RESOLVE_RADIUS))) + \
     tuple(layout.defines().items())
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Tuple
 
 import gpu
@@ -64,11 +64,16 @@ class CachedSlabs:
     atlas: object                          # what the reflection reads
     level0: object                         # the slab renders (the atlas itself without mips)
     layers: Dict[str, List[int]]           # target key → its layers in level0, in slab order
+    allocations: List[Tuple[object, object]] = field(default_factory=list)   # (pool key, array)
 
 
 class SlabCache:
-    def __init__(self, entries: int = ENTRIES):
+    """`on_drop(entry)` is called for every entry evicted or cleared (the renderer gives its
+    textures back to the allocation pool)."""
+
+    def __init__(self, entries: int = ENTRIES, on_drop=lambda entry: None):
         self.limit = entries
+        self.on_drop = on_drop
         self.entries: "OrderedDict[str, CachedSlabs]" = OrderedDict()
 
     def get(self, key: str) -> Optional[CachedSlabs]:
@@ -81,7 +86,7 @@ class SlabCache:
         self.entries[entry.key] = entry
         self.entries.move_to_end(entry.key)
         while len(self.entries) > self.limit:
-            self.entries.popitem(last=False)
+            self.on_drop(self.entries.popitem(last=False)[1])
 
     def layers_of(self, tkey: str) -> Optional[Tuple[object, List[int]]]:
         """(level-0 texture, layers) of a target in the most recent set that holds it."""
@@ -91,6 +96,8 @@ class SlabCache:
         return None
 
     def clear(self):
+        for entry in self.entries.values():
+            self.on_drop(entry)
         self.entries.clear()
 
 

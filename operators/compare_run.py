@@ -94,8 +94,9 @@ def compare(scene, depsgraph, directory: str, reference_spp: int = 1024,
     mask_holder = {}
 
     def fast(name):
-        # Timed from scratch: no sample textures carried over from the previous render.
-        renderer.free_caches()
+        # Timed from scratch: no sample textures carried over from the previous render (their
+        # allocations are, as a renderer keeps its buffers between frames: gpu_passes/pool.py).
+        renderer.free_caches(keep_allocations=True)
         settings, mode, ss = presets_mod.preset(name, base, pixel)
         rgba, stats, mask = pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True)
         mask_holder.setdefault("mask", mask)

@@ -133,9 +133,11 @@ def test_scaled_and_translated_scene_matches(bpy_empty, scale, offset):
     moved, stats, err = render_or_error()
     assert err is None, err
     diff = np.abs(moved[..., :3] - base[..., :3])
-    # Tolerance: float32 on the GPU relative to the camera; 0.5% of pixels may flip at
-    # silhouettes (a rasterisation tie), the rest agrees to 1e-3 on average.
-    assert np.mean(diff.max(axis=2) > 0.05) < 0.005, np.mean(diff.max(axis=2) > 0.05)
+    # Tolerance: float32 on the GPU relative to the camera; a rasterisation tie at a
+    # silhouette flips one of a pixel's antialiasing samples (1/10 of the edge's contrast at
+    # the default 10, core/antialias.py), so 0.5% of pixels may differ by up to 0.12; the rest
+    # agrees to 1e-3 on average.
+    assert np.mean(diff.max(axis=2) > 0.12) < 0.005, np.mean(diff.max(axis=2) > 0.12)
     assert diff.mean() < 1e-3, diff.mean()
 
 
@@ -229,8 +231,10 @@ def test_resolution_limits(bpy_empty):
     scene.glossy_planes.max_rays = 1
     scene.glossy_planes.max_planes = 4
     img, stats, err = render_or_error()
-    # llvmpipe allocates it: a finished, finite 8192² image, or a clear allocation error
-    assert (err is None and img.shape[:2] == (8192, 8192)) or "cannot allocate" in err
+    # llvmpipe allocates it: a finished, finite 8192² image, or a clear error naming the
+    # buffer it could not have (the antialiasing lattice's, over the GPU's texture size)
+    assert (err is None and img.shape[:2] == (8192, 8192)) or "cannot allocate" in err \
+        or "lower Antialiasing" in err
     del img
     gc.collect()
 
@@ -352,16 +356,21 @@ def test_repeated_renders_keep_memory_flat(bpy_empty):
         return sum(1 for o in gc.get_objects()
                    if isinstance(o, (gpu.types.GPUOffScreen, gpu.types.GPUTexture, gpu.types.GPUBatch,
                                      gpu.types.GPUFrameBuffer)))
-    start, objs = rss_mb(), gpu_objects()
+    start, objs, pooled = rss_mb(), gpu_objects(), None
     for i in range(100):
-        renderer.free_caches()        # every render builds and frees its sample textures
+        # every render draws its own sample textures, into the pool's allocations
+        renderer.free_caches(keep_allocations=True)
         render_or_error()
         assert renderer.live_offscreens() == 0
+        pooled = renderer.pooled_objects() if pooled is None else pooled
+        assert renderer.pooled_objects() == pooled     # the pool holds one working set
     gc.collect()
     grown = rss_mb() - start
     # Bound: 30 MB over 100 renders of 48×48 (each allocates ~1 MB of GPU buffers and frees them).
     assert grown < 30, f"resident memory grew {grown:.1f} MB over 100 renders"
     assert gpu_objects() == objs      # batches (the GC-tracked GPU objects) are all dropped
+    renderer.free_caches()
+    assert renderer.pooled_objects() == 0
 
 
 # ---------------------------------------------------------------------- export corner cases

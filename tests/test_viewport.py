@@ -63,8 +63,11 @@ def test_viewport_frame_agrees_with_f12(demo, tmp_path):
     frame = viewport.render_view(*_matrices(demo, bpy), W, H)
     assert frame.quality == "final" and frame.rgba.shape == (H, W, 4)
     d = np.abs(frame.rgba[..., :3] - f12)
-    # the same camera through its matrices: only float rounding and the EXR's half floats differ
-    assert d.mean() < 1e-4 and d.max() < 2e-3, (d.mean(), d.max())
+    # the same camera through its matrices: only float rounding and the EXR's half floats
+    # differ, and where rounding decides a rasterisation tie at a silhouette, one of a pixel's
+    # ten antialiasing samples (at most 1/10 of the edge's contrast)
+    off = d.max(axis=2) > 2e-3
+    assert d.mean() < 1e-4 and off.mean() < 1e-3 and d.max() < 0.12, (d.mean(), off.mean(), d.max())
     draft = viewport.render_view(*_matrices(demo, bpy), W, H, quality="draft")
     assert draft.quality == "draft" and draft.stats["viewport"]["quality"] == "draft"
     assert np.abs(draft.rgba[..., :3] - f12).mean() > 10 * d.mean()   # the draft is another preset

@@ -119,7 +119,7 @@ def main(argv=None):
             settings, mode, ss = variant_settings(v, base, pixel)
 
             def fn():
-                renderer.free_caches()
+                renderer.free_caches(keep_allocations=True)
                 return pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True)
 
             fn()                                    # warm-up: shader compilation
@@ -136,6 +136,7 @@ def main(argv=None):
                    "passes": stats.get("passes")}
             if args.save_npy:
                 np.save(os.path.join(directory, v + ".npy"), rgba[..., :3].astype(np.float32))
+                np.save(os.path.join(directory, "mask.npy"), mask)
             if args.compare_to:
                 other = os.path.join(args.compare_to, scene_name, v + ".npy")
                 if os.path.exists(other):

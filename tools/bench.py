@@ -192,7 +192,8 @@ def worker_ours(spec, result):
 
         def fn():
             # from scratch, as compare_run times it: no sample textures kept from the last run
-            renderer.free_caches()
+            # (their allocations are: gpu_passes/pool.py)
+            renderer.free_caches(keep_allocations=True)
             return pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True)
 
         (rgba, stats, mask), sec, times, tw = timed(fn)
@@ -346,7 +347,7 @@ def worker_scaling(spec, result):
 
         def fn():
             from glossy_planes.gpu_passes import renderer
-            renderer.free_caches()
+            renderer.free_caches(keep_allocations=True)
             return pipeline.render_arrays(arrays, settings, mode, supersample=ss)
 
         (rgba, stats), sec, times, tw = timed(fn, warm_up=not warmed, repeats=spec["repeats"])
@@ -388,7 +389,7 @@ def worker_viewport(spec, result):
 
     for quality in (DRAFT, FINAL):
         def full():
-            renderer.free_caches()
+            renderer.free_caches(keep_allocations=True)
             return viewport.render_view(depsgraph, view(0.0), proj, res, res, quality)
 
         session = viewport.ViewportSession()
@@ -983,7 +984,7 @@ def object_count_bench(counts, res, spp, out):
         settings = pipeline.settings_for(scene)
 
         def fn():
-            renderer.free_caches()
+            renderer.free_caches(keep_allocations=True)
             return pipeline.render_arrays(arrays, settings, scene.glossy_planes.mode,
                                           supersample=scene.glossy_planes.supersample)
         (rgba, stats), sec, times, _ = timed(fn)
