@@ -328,6 +328,7 @@ class Frame:
     rgba: Optional[np.ndarray] = None
     mask: Optional[np.ndarray] = None
     reflector_coverage: Optional[np.ndarray] = None   # (H, W) share of reflector samples
+    hits: object = None           # fused: per pixel (reads, shaded, steps, mean hit distance)
     reads: Optional[ReadCount] = None     # slab reads per shaded reflector pixel
     timings: Dict[str, float] = field(default_factory=dict)
 
@@ -569,12 +570,13 @@ def pass_reflection(frame: Frame):
 def _fused(frame: Frame) -> Dict[str, object]:
     """One fragment pass per reflector over rays × slabs, all into one target; a second
     attachment takes each fragment's slab-read count."""
-    with _reflector_target(frame, 2) as (fb, (color, _)):
+    with _reflector_target(frame, 2) as (fb, (color, hits)):
         for r in frame.reflectors:
             sh = shaders.get(r.variant("fused", frame.slabs.levels)).bind()
             sh.set(**frame.trace_uniforms(r), **r.uniforms(frame.plan.settings))
             sh.draw(r.batch)
         counts = read_rgba(fb, frame.width, frame.height, slot=1)
+    frame.hits = hits
     shaded = counts[..., 1] > 0.5
     frame.reads = ReadCount.from_counts(counts[..., 0][shaded], counts[..., 2][shaded])
     return {r.name: color for r in frame.reflectors}
@@ -689,7 +691,11 @@ def pass_resolve(frame: Frame):
             with ofb.bind():
                 gpu.state.viewport_set(0, 0, w, h)
                 sh.bind().set(resolve_depth=shaders.RESOLVE_DEPTH, resolve_sigma=shaders.RESOLVE_SIGMA,
-                              resolve_range=resolve_range, src=src, guide_tex=guide)
+                              resolve_range=resolve_range, src=src, guide_tex=guide,
+                              use_footprint=int(frame.hits is not None),
+                              hit_tex=frame.hits if frame.hits is not None else guide,
+                              resolve_footprint=shaders.RESOLVE_FOOTPRINT,
+                              pixel_angle=float(frame.scene.camera.fov_y) / frame.height)
                 sh.draw(quad)
                 _sync(ofb)
             resolved[id(src)] = out

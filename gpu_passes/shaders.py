@@ -29,8 +29,19 @@ RESOLVE_SIGMA = 0.25
 # into a shine-400 floor under Mitsuba's 64-spp error at the high preset (32 rays, range
 # 0.25), which the resolve without it missed by 60 % (reflection FLIP 0.0105 against 0.0064).
 RESOLVE_RANGE_K = 1.4
-# Neighbours each side of the pixel: 1 is the 3×3 average.
-RESOLVE_RADIUS = 1
+# Neighbours each side of the pixel: 2 is a 5×5 kernel.
+RESOLVE_RADIUS = 2
+# In the fused mode the kernel also knows the lobe's own blur on the image, from the distance
+# to the nearest thing the pixel's rays hit (the fused pass writes it): a Gaussian in image
+# distance RESOLVE_FOOTPRINT times that blur wide, so the average stays sharp at a contact
+# and spreads in a soft tail; there the colour term above is relaxed by
+# RESOLVE_FOOTPRINT_RANGE. Measured against the colour term alone with a 3 × 3 kernel (512²,
+# default preset): FLIP 0.0058 → 0.0052 on the demo, 0.0112 → 0.0099 on the low floor,
+# 0.00195 → 0.00200 on the sphere, and tests/test_convergence.py's contact scenes still
+# under Mitsuba's 64-spp error (0.5 missed the sunk cube's relMSE there by 1 %, the mean
+# distance instead of the nearest by 3 %).
+RESOLVE_FOOTPRINT = 0.7
+RESOLVE_FOOTPRINT_RANGE = 2.0
 # Fraction of a ray's cone (spacing δ times distance) that picks its mip level. Measured on the
 # demo scene against the Mitsuba reference (512², 16 and 64 rays): 1.0 and 0.5 blur more
 # than the lobe does; 0.25 lowers both FLIP and relMSE below the unfiltered lookups.
@@ -198,9 +209,10 @@ int lobe_targets(vec3 P, vec3 R)
 }
 
 /* All targets of `live` along one ray, nearest first, so a nearer target hides a farther
- * one. */
-vec4 trace_all(vec3 P, vec3 q, float cone, int live)
+ * one; in t_near the distance to the nearest covered slab (1e30 where none is). */
+vec4 trace_all(vec3 P, vec3 q, float cone, int live, out float t_near)
 {
+  t_near = 1e30;
   vec4 col[MAX_TARGETS];
   float dist[MAX_TARGETS];
   int n = min(target_count, MAX_TARGETS);
@@ -224,6 +236,7 @@ vec4 trace_all(vec3 P, vec3 q, float cone, int live)
     if (best < 0) {
       break;
     }
+    t_near = min(t_near, best_d);
     acc += (1.0 - acc.a) * col[best];
     dist[best] = 3e30;
   }
@@ -315,18 +328,32 @@ void main()
     return;
   }
   vec3 sum = vec3(0.0);
+  float t_min = 1e30;
   int live = lobe_targets(P, R);
+#ifdef USE_LOBE
+  if (live == 0 && use_envmap == 0 && dot(R, N) > sin(lobe_half)) {
+    /* No target in reach and the whole cone above the horizon: every ray sees the constant
+     * world, and the rays' equal weights sum to one. Most of a large reflector's pixels. */
+    fragColor = vec4(world_color.rgb, 1.0);
+    readCount = vec4(0.0, 1.0, 0.0, t_min);
+    return;
+  }
+#endif
   for (int i = 0; i < ray_count; i++) {
-    float k, cone;
+    float k, cone, t_near;
     vec3 q = ray_direction(i, T, B, R, k, cone);
     if (dot(q, N) <= 0.0) {
       continue;
     }
-    vec4 hit = trace_all(P, q, cone, live);
+    vec4 hit = trace_all(P, q, cone, live, t_near);
     sum += k * (hit.rgb + (1.0 - hit.a) * world_radiance(q));
+    if (hit.a > 0.0) {
+      t_min = min(t_min, t_near);
+    }
   }
   fragColor = vec4(sum, 1.0);
-  readCount = vec4(slab_reads, 1.0, slab_steps, 0.0); /* (reads, shaded, steps) */
+  /* (reads, shaded, steps, distance to the nearest thing a ray hit: the resolve's footprint) */
+  readCount = vec4(slab_reads, 1.0, slab_steps, t_min);
 }
 """
 
@@ -342,7 +369,8 @@ void main()
   }
   float k, cone;
   vec3 q = ray_direction(ray_index, T, B, R, k, cone);
-  fragColor = dot(q, N) <= 0.0 ? vec4(0.0, 0.0, 0.0, 1.0) : trace_all(P, q, cone, lobe_targets(P, R));
+  float t_near;
+  fragColor = dot(q, N) <= 0.0 ? vec4(0.0, 0.0, 0.0, 1.0) : trace_all(P, q, cone, lobe_targets(P, R), t_near);
 }
 """
 
@@ -489,6 +517,17 @@ void main()
   ivec2 size = textureSize(src, 0);
   vec3 c0 = c.rgb / max(c.a, 1e-4);
   float scale = resolve_range * (max(max(c0.r, c0.g), c0.b) + 0.02);
+  float inv_s2 = 0.0;
+  if (use_footprint != 0) {
+    /* The lobe's own blur on the image, in pixels (one σ = 1/√shine of angle, at the mean
+     * distance t of what the rays hit, seen from the eye across d + t): the kernel stays a
+     * fraction of it, so it adds little blur where the reflection is sharp (contact) and
+     * averages widely in a soft tail. */
+    float t = texelFetch(hit_tex, p, 0).w;
+    float footprint = t / ((g.w + t) * length(g.xyz) * pixel_angle);
+    float s = max(resolve_footprint * footprint, 1e-3);
+    inv_s2 = 1.0 / (s * s);
+  }
   vec3 sum = vec3(0.0);
   float wsum = 0.0;
   for (int y = -RESOLVE_RADIUS; y <= RESOLVE_RADIUS; y++) {
@@ -501,10 +540,17 @@ void main()
       vec4 cq = texelFetch(src, q, 0);
       /* colour renormalised by coverage, as the composite reads it */
       vec3 cn = cq.rgb / max(cq.a, 1e-4);
-      /* and near the pixel's own colour: the rotated pattern's noise is averaged away, a
-       * real edge of the reflection (sharp where a target touches the reflector) is kept */
-      vec3 dc = (cn - c0) / scale;
-      w *= exp(-0.5 * dot(dc, dc));
+      if (use_footprint != 0) {
+        w *= exp(-0.5 * float(x * x + y * y) * inv_s2);
+        vec3 dc = (cn - c0) / (scale * RESOLVE_FOOTPRINT_RANGE);
+        w *= exp(-0.5 * dot(dc, dc));
+      }
+      else {
+        /* and near the pixel's own colour: the rotated pattern's noise is averaged away, a
+         * real edge of the reflection (sharp where a target touches the reflector) is kept */
+        vec3 dc = (cn - c0) / scale;
+        w *= exp(-0.5 * dot(dc, dc));
+      }
       sum += w * cn;
       wsum += w;
     }
@@ -730,8 +776,10 @@ SPECS: Dict[str, ShaderSpec] = {
                                        ("FLOAT", "shine")),
                         (), REFLECTOR_VERT, GUIDE_FRAG, REFLECTOR_IFACE, outputs=(("VEC4", "guide"),)),
     "resolve": ShaderSpec(QUAD_IN, (("FLOAT", "resolve_depth"), ("FLOAT", "resolve_sigma"),
-                                    ("FLOAT", "resolve_range")),
-                          (("FLOAT_2D", "src"), ("FLOAT_2D", "guide_tex")), _QUAD_VERT, RESOLVE_FRAG),
+                                    ("FLOAT", "resolve_range"), ("INT", "use_footprint"),
+                                    ("FLOAT", "resolve_footprint"), ("FLOAT", "pixel_angle")),
+                          (("FLOAT_2D", "src"), ("FLOAT_2D", "guide_tex"), ("FLOAT_2D", "hit_tex")),
+                          _QUAD_VERT, RESOLVE_FRAG),
     "fused": _trace_spec(FUSED_FRAG, outputs=(("VEC4", "fragColor"), ("VEC4", "readCount"))),
     "reflect": _trace_spec(REFLECT_FRAG),
     "blend": _trace_spec(BLEND_FRAG, (("FLOAT_2D", "reflect_tex"),)),
@@ -749,7 +797,8 @@ for _name in ("fused", "reflect", "blend"):
 
 _COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT)),
                    ("REFLECTOR_ALPHA", repr(REFLECTOR_ALPHA)),
-                   ("RESOLVE_RADIUS", str(RESOLVE_RADIUS))) + \
+                   ("RESOLVE_RADIUS", str(RESOLVE_RADIUS)),
+                   ("RESOLVE_FOOTPRINT_RANGE", repr(RESOLVE_FOOTPRINT_RANGE))) + \
     tuple(layout.defines().items())
 
 

@@ -342,7 +342,7 @@ def test_render_operators_push_no_undo_step(addon):
 
 def test_repeated_renders_keep_memory_flat(bpy_empty):
     import gpu
-    from glossy_planes.gpu_passes import renderer
+    from glossy_planes.gpu_passes import pool, renderer
     small_demo(bpy_empty, size=48)
     for _ in range(10):
         render_or_error()
@@ -362,8 +362,10 @@ def test_repeated_renders_keep_memory_flat(bpy_empty):
         renderer.free_caches(keep_allocations=True)
         render_or_error()
         assert renderer.live_offscreens() == 0
-        pooled = renderer.pooled_objects() if pooled is None else pooled
-        assert renderer.pooled_objects() == pooled     # the pool holds one working set
+        if i == pool.KEEP_RENDERS + 1:                 # what earlier tests left has expired
+            pooled = renderer.pooled_objects()
+        if pooled is not None:
+            assert renderer.pooled_objects() == pooled     # the pool holds one working set
     gc.collect()
     grown = rss_mb() - start
     # Bound: 30 MB over 100 renders of 48×48 (each allocates ~1 MB of GPU buffers and frees them).
