@@ -88,6 +88,13 @@ def reflector_corner_rays(reflector: MeshArrays):
     return tris, cn, fn
 
 
+# Where refining stops although triangles are still larger than the size asked for: a floor
+# of two triangles under a small target. 50000 made planning most of a low-floor frame (0.19 s
+# of numpy at 117,000 sample triangles); at 4096 the bench scenes' images are the same to
+# FLIP 1e-5 (measured with 3000, 12000 and 50000) and planning takes 0.02 s.
+MAX_SAMPLE_TRIANGLES = 4096
+
+
 def subdivide_large(tris: np.ndarray, nrms: np.ndarray, size: float, max_level: int = 5):
     """Split triangles longer than `size` into four, up to max_level times, so the per-vertex
     visibility test of §4.1 also works on a reflector made of a few huge triangles."""
@@ -102,7 +109,7 @@ def subdivide_large(tris: np.ndarray, nrms: np.ndarray, size: float, max_level: 
             nrms = nrms[:0]
             break
         tris, nrms = tris[big], nrms[big]
-        if len(tris) > 50000:       # enough samples for Ō and R̄; stop refining
+        if len(tris) > MAX_SAMPLE_TRIANGLES:        # enough samples for Ō and R̄; stop refining
             break
         mt = (tris + np.roll(tris, -1, axis=1)) / 2        # m01, m12, m20
         mn = nrms + np.roll(nrms, -1, axis=1)

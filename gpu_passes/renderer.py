@@ -721,20 +721,31 @@ def pass_composite(frame: Frame):
     with final.bind():
         fb = gpu.state.active_framebuffer_get()
         gpu.state.viewport_set(0, 0, w, h)
-        fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-        if not frame.scene.world.is_black:
+        constant_world = not frame.scene.world.is_black and not frame.use_envmap
+        # A constant world is the clear colour: no background pass over the whole target.
+        fb.clear(color=(*frame.world_color[:3], 1.0) if constant_world else (0.0, 0.0, 0.0, 0.0),
+                 depth=1.0)
+        if not frame.scene.world.is_black and not constant_world:
             gpu.state.depth_test_set("NONE")
             gpu.state.depth_mask_set(False)
             sh = shaders.get("background").bind()
             sh.set(inv_view_proj=inv_view_proj, eye=frame.eye, world_color=frame.world_color,
                    use_envmap=frame.use_envmap, envmap=frame.envmap)
-            sh.draw(_quad(frame.scope, sh))
+            # the frame's own corners, not the whole target: the lattice's rotated frame
+            # leaves about a third of the target outside the image
+            corners = np.array([(-1, -1, 0, 1), (1, -1, 0, 1), (-1, 1, 0, 1), (1, 1, 0, 1)], float)
+            ndc = (corners @ lattice.clip_matrix().T)[:, :2]
+            sh.draw(frame.scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": ndc.astype(np.float32)})))
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
         for name in frame.gscene.appearance:
             frame.gscene.draw_appearance(name, view_proj)
+        block = np.zeros(36, np.float32)               # shaders.COMPOSITE_BLOCK, std140
+        block[:16] = vp.astype(np.float32).T.ravel()    # GLSL: column-major
+        block[16:32] = np.asarray(frame.view_proj_np, np.float32).T.ravel()
+        block[32:35] = frame.eye
         sh = shaders.get("accumulate").bind()
-        sh.set(view_proj=view_proj, screen_proj=frame.view_proj, eye=frame.eye)
+        sh.set(composite_c=frame.scope.keep(gpu.types.GPUUniformBuf(_float_buffer(block))))
         for r in frame.reflectors:
             sh.set(tint=r.tint, accum_tex=frame.reflection[r.name])
             sh.draw(r.batch)

@@ -704,6 +704,19 @@ FRAME_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
     ("use_envmap", "int(frame_c.sizes.z)"), ("mip_levels", "int(frame_c.sizes.w)"),
     ("TARGET(j, texel)", f"(frame_c.target_data[(j) * {layout.TARGETS.width} + (texel)])"),
     ("LAYER(l, texel)", f"(frame_c.layer_data[(l) * {layout.LAYERS.width} + (texel)])")))
+# The composite's reflectors take the lattice camera, the camera itself and the eye from one
+# block (two matrices are over the 128 bytes of push constants Blender guarantees).
+COMPOSITE_BLOCK = ("CompositeConstants", "composite_c")
+COMPOSITE_BLOCK_TYPEDEF = """
+struct CompositeConstants {
+  mat4 view_proj;    /* through the antialiasing lattice (core/antialias.py) */
+  mat4 screen_proj;  /* the camera's own */
+  vec4 eye;
+};
+"""
+COMPOSITE_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
+    ("view_proj", "(composite_c.view_proj)"), ("screen_proj", "(composite_c.screen_proj)"),
+    ("eye", "(composite_c.eye.xyz)")))
 TRACE_UNIFORMS = (("FLOAT", "ray_spacing"), ("FLOAT", "lobe_half"), ("FLOAT", "lobe_u_max"),
                   ("INT", "ray_count"), ("INT", "ray_index"), ("FLOAT", "shine"),
                   ("INT", "rotate_pattern"), ("FLOAT", "lobe_footprint"))
@@ -763,8 +776,10 @@ SPECS: Dict[str, ShaderSpec] = {
         (("FLOAT_2D", "envmap"),), BACKGROUND_VERT, FRAME + WORLD + BACKGROUND_FRAG,
         (("VEC2", "ndc"),)),
     "accumulate": ShaderSpec(
-        REFLECTOR_IN, (("MAT4", "view_proj"), ("MAT4", "screen_proj"), ("VEC3", "eye"), ("VEC4", "tint")),
-        (("FLOAT_2D", "accum_tex"),), ACCUM_VERT, ACCUM_FRAG, REFLECTOR_IFACE + (("VEC4", "screen"),)),
+        REFLECTOR_IN, (("VEC4", "tint"),), (("FLOAT_2D", "accum_tex"),),
+        COMPOSITE_BLOCK_ALIASES + ACCUM_VERT, COMPOSITE_BLOCK_ALIASES + ACCUM_FRAG,
+        REFLECTOR_IFACE + (("VEC4", "screen"),), blocks=(COMPOSITE_BLOCK,),
+        typedefs=COMPOSITE_BLOCK_TYPEDEF),
     "per_vertex": ShaderSpec(
         REFLECTOR_IN, (("INT", "ray_index"), ("INT", "layer_index"), ("INT", "target_index")),
         TRACE_SAMPLERS[:2], FRAME_BLOCK_ALIASES + FRAME + PER_VERTEX_VERT,
