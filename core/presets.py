@@ -4,10 +4,14 @@
 supersample k composites the direct view with at least k×k samples per pixel, on the rotated
 lattice of core/antialias.py (reflections stay at one).
 The ray counts are for lobe sampling (the scene's default); the paper's per-vertex mode uses
-the ring pattern, whose 64 rays the default preset had before lobe sampling. With 16 rays
-the direct view's silhouettes are most of the default preset's error: 3×3 antialiasing
-instead of 2×2 lowers FLIP 0.0060 → 0.0056 and relMSE 0.00020 → 0.00013 on the demo at 512²
-for about 0.1 s (measured with tools/ablate.py)."""
+the ring pattern, whose 64 rays the default preset had before lobe sampling. The lobe's rays
+form a Fibonacci lattice, at its best where the count is a Fibonacci number: 13 rays gave
+the default preset the FLIP of 16 (demo 0.0051, sphere 0.0020, low floor 0.0102 at 512²,
+tools/ablate.py) for three quarters of the reflection pass; 21 for the high preset was not
+enough for tests/test_convergence.py's contact scenes, 32 is. Every preset antialiases the
+direct view (draft and low with 5 samples per pixel): at one sample its silhouettes were
+most of their error (draft FLIP 0.0127 → 0.0095 on the demo, 0.0049 → 0.0032 on the sphere).
+"""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -17,11 +21,11 @@ from .planning import Settings
 
 # name: (d_pix, psi in pixels, max_rays, max_planes, mode, per_vertex, supersample)
 PRESETS: Dict[str, Tuple] = {
-    "draft":   (16.0, 4.0, 4, 8, "FUSED", False, 1),
-    "low":     (8.0, 2.0, 8, 16, "FUSED", False, 1),
-    "default": (4.0, 1.0, 16, 32, "FUSED", False, 3),
+    "draft":   (16.0, 4.0, 5, 8, "FUSED", False, 2),
+    "low":     (8.0, 2.0, 8, 16, "FUSED", False, 2),
+    "default": (4.0, 1.0, 13, 32, "FUSED", False, 3),
     "high":    (2.0, 0.5, 32, 64, "FUSED", False, 4),
-    "multipass": (4.0, 1.0, 16, 32, "MULTIPASS", False, 3),
+    "multipass": (4.0, 1.0, 13, 32, "MULTIPASS", False, 3),
     "paper_per_vertex": (4.0, 1.0, 64, 32, "MULTIPASS", True, 3),
 }
 SWEEP = ["draft", "low", "default", "high"]
