@@ -41,7 +41,7 @@ class Settings:
     # Křivánek and Colbert's level without their +1 bias): the resolve's 9 neighbours
     # already spread each pixel's rays.
     lobe_footprint: float = 0.125
-    resolve: bool = True          # LOBE, rotated: edge-aware 3×3 average of the reflection
+    resolve: bool = True          # LOBE, rotated: edge-aware 5×5 average of the reflection
     max_target_groups: int = 8    # slab stacks one reflector pass takes; the glue passes the shader's
 
 
@@ -131,6 +131,7 @@ class Visibility:
     count: int                       # n: reflector triangles whose three rays hit the square
     mean_point: Optional[np.ndarray]  # Ō
     mean_direction: Optional[np.ndarray]  # R̄
+    spread: float = 0.0              # radians: 90th percentile of those rays' angles from R̄
 
 
 def mirror(v: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -234,12 +235,15 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
     if count == 0:
         return Visibility(0, None, None)
     o_bar = np.concatenate(pts).mean(axis=0)
-    r_sum = np.concatenate(dirs).mean(axis=0)
+    all_dirs = np.concatenate(dirs)
+    r_sum = all_dirs.mean(axis=0)
     rn = np.linalg.norm(r_sum)
     if rn < EPS:
         # Reflections from opposite sides cancel: no single plane direction serves them.
         return Visibility(-count, None, None)
-    return Visibility(count, o_bar, r_sum / rn)
+    r_bar = r_sum / rn
+    cos = np.clip(all_dirs @ r_bar / np.maximum(np.linalg.norm(all_dirs, axis=1), EPS), -1.0, 1.0)
+    return Visibility(count, o_bar, r_bar, float(np.percentile(np.arccos(cos), 90)))
 
 
 # ------------------------------------------------------------------- §4.1 planes, eq. 1-3
@@ -261,14 +265,35 @@ def distance_to_plane(o_bar, bv, direction, offset) -> float:
     return max(float((bv.center - o_bar) @ direction) + offset, 0.0)
 
 
-def plane_spacing(cam: CameraArrays, o_bar, bv, direction, settings: Settings) -> PlaneSet:
-    """Eq. 1-3: d_i = d_pix · y_i / y_pix with y_i = 2 l_i tan(θ/2), l_i = l_eo + l_osi."""
+# A ray at angle Θ from R̄ crosses a slab of thickness d sideways by d·tan Θ, which is the
+# error of reading the slab at its middle. d_pix is the spacing for rays within this angle of
+# R̄ (lobe and mirror directions together); a target whose rays spread wider, such as one
+# seen in a convex mirror, gets planes finer by tan(reference) / tan Θ so its error stays the
+# same. Measured at 512² (default preset, d_pix 8): the bench's flat floors' targets spread
+# 12-21° and keep d_pix; the sphere's box spreads 43° and gets half of it, which took its
+# FLIP from 0.0023 back to the 0.0020 of d_pix 4 everywhere, while the floors' slab reads
+# fell by a third to a half at +1-2.5 % FLIP.
+PARALLAX_REFERENCE_ANGLE = math.radians(25.0)
+
+
+def spread_factor(spread: float) -> float:
+    """The plane spacing's factor for rays spreading `spread` radians from R̄ (1 within the
+    reference angle)."""
+    t = math.tan(min(max(spread, 0.0), math.radians(89.0)))
+    return min(1.0, math.tan(PARALLAX_REFERENCE_ANGLE) / max(t, 1e-12))
+
+
+def plane_spacing(cam: CameraArrays, o_bar, bv, direction, settings: Settings,
+                  spread: float = 0.0) -> PlaneSet:
+    """Eq. 1-3: d_i = d_pix · y_i / y_pix with y_i = 2 l_i tan(θ/2), l_i = l_eo + l_osi;
+    finer by spread_factor(spread) for rays spreading wider than the reference angle."""
     s_first, s_last = plane_extent(bv, direction)
     s_d = s_last - s_first
     if s_d <= 1e-9 * bv.radius:
         return PlaneSet(np.array([s_first, s_last]), False)
     l_eo = float(np.linalg.norm(cam.eye - o_bar))
-    per_length = max(settings.d_pix, 1e-12) * 2.0 * math.tan(cam.fov_y / 2.0) / cam.height
+    per_length = max(settings.d_pix, 1e-12) * 2.0 * math.tan(cam.fov_y / 2.0) / cam.height \
+        * spread_factor(spread)
     offsets = [s_first]
     s = s_first
     while s < s_last and len(offsets) <= settings.max_planes:
@@ -321,6 +346,11 @@ def lobe_half_angle(shine: float, cutoff: float) -> float:
         return math.pi / 2
     one_minus_cos = -math.expm1(math.log(cutoff) / shine)
     return min(2.0 * math.asin(math.sqrt(min(one_minus_cos / 2.0, 1.0))), math.pi / 2)
+
+
+def settings_half_angle(settings: "Settings", shine: float) -> float:
+    """The lobe's half-angle: the user's φ/2 where set, else where it falls to lobe_cutoff."""
+    return settings.phi / 2 if settings.phi > 0 else lobe_half_angle(shine, settings.lobe_cutoff)
 
 
 @dataclass
@@ -391,7 +421,7 @@ def sample_rays(shine: float, settings: Settings, spacing: float) -> RaySet:
     δ, each weighted by the lobe's integral over its band of angles, the outermost ring taking
     the tail (band_log_weights; log space: stable to 1e7), rays under lobe_cutoff · max k
     dropped."""
-    half = settings.phi / 2 if settings.phi > 0 else lobe_half_angle(shine, settings.lobe_cutoff)
+    half = settings_half_angle(settings, shine)
     half = float(min(max(half, 0.0), math.pi / 2))
     limit = max(int(settings.max_rays), 1)
     wanted = spacing if np.isfinite(spacing) and spacing > 0 else half
@@ -447,7 +477,7 @@ def lobe_sample_count(shine: float, settings: Settings, spacing: float) -> LobeS
     """As many rays as the ring pattern of spacing δ would lay in the lobe's cone, at most
     max_rays: a lobe narrower than one ray footprint is a mirror (one ray), a wide one gets
     max_rays. Counted ring by ring and stopped at the cap, so a tiny δ costs no time."""
-    half = settings.phi / 2 if settings.phi > 0 else lobe_half_angle(shine, settings.lobe_cutoff)
+    half = settings_half_angle(settings, shine)
     half = float(min(max(half, 0.0), math.pi / 2))
     limit = max(int(settings.max_rays), 1)
     delta = spacing if np.isfinite(spacing) and spacing > 0 else half
@@ -609,6 +639,7 @@ class TargetPlan:
     texture_clamped: bool = False
     empty_slabs: int = 0
     spacing: float = 0.0                     # δ this target asks of the rays
+    ray_spread: float = 0.0                  # radians: how far its rays stray from R̄ (planes)
 
     @property
     def slab_count(self) -> int:
@@ -704,7 +735,10 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
         return tp
     tp.o_bar, tp.direction = vis.mean_point, vis.mean_direction
     tp.axis_u, tp.axis_v = orthonormal_basis(tp.direction)
-    planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings)
+    # the rays' spread around R̄: their mirror directions', and the widest lobe's around those
+    shine = min([float(r.shine) for r in reflectors] or [0.0])
+    tp.ray_spread = vis.spread + settings_half_angle(settings, shine)
+    planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings, tp.ray_spread)
     tp.offsets, tp.planes_capped = planes.offsets, planes.capped
     res, tp.texture_clamped = texture_resolutions(cam, tp.o_bar, bv, tp.direction, planes.offsets,
                                                   psi, settings.max_texture_size)

@@ -23,9 +23,9 @@ from .planning import Settings
 PRESETS: Dict[str, Tuple] = {
     "draft":   (16.0, 4.0, 5, 8, "FUSED", False, 2),
     "low":     (8.0, 2.0, 8, 16, "FUSED", False, 2),
-    "default": (4.0, 1.0, 13, 32, "FUSED", False, 3),
+    "default": (8.0, 1.0, 13, 32, "FUSED", False, 3),
     "high":    (2.0, 0.5, 32, 64, "FUSED", False, 4),
-    "multipass": (4.0, 1.0, 13, 32, "MULTIPASS", False, 3),
+    "multipass": (8.0, 1.0, 13, 32, "MULTIPASS", False, 3),
     "paper_per_vertex": (4.0, 1.0, 64, 32, "MULTIPASS", True, 3),
 }
 SWEEP = ["draft", "low", "default", "high"]

@@ -665,9 +665,11 @@ def _multipass(frame: Frame) -> Dict[str, object]:
 
 # ------------------------------------------------------------------ pass: resolve
 def pass_resolve(frame: Frame):
-    """Where a reflector's rays were rotated per pixel, an edge-aware 3×3 average of its
-    reflection (same surface only: normal and distance from a guide drawn here), so the
-    pattern's noise averages out over 9× the directions. Nothing to do otherwise."""
+    """Where a reflector's rays were rotated per pixel, an edge-aware 5×5 average of its
+    reflection (same surface only: normal and distance from a guide drawn here; in the fused
+    mode within the lobe's footprint on the image, from the hit distances the fused pass
+    wrote), so the pattern's noise averages out over up to 25× the directions. Nothing to do
+    otherwise."""
     settings = frame.plan.settings
     if not settings.resolve or not any(r.jittered(settings) for r in frame.reflectors):
         return

@@ -213,6 +213,11 @@ int lobe_targets(vec3 P, vec3 R)
 vec4 trace_all(vec3 P, vec3 q, float cone, int live, out float t_near)
 {
   t_near = 1e30;
+  if (bitCount(live) == 1) {
+    /* one target in reach (most pixels): no ordering to do */
+    vec4 c = trace_target(findLSB(live), P, q, cone, t_near);
+    return c;
+  }
   vec4 col[MAX_TARGETS];
   float dist[MAX_TARGETS];
   int n = min(target_count, MAX_TARGETS);
@@ -498,12 +503,14 @@ void main()
 }
 """
 
-# Edge-aware resolve of a per-pixel rotated ray pattern: each pixel averages the 3 × 3
+# Edge-aware resolve of a per-pixel rotated ray pattern: each pixel averages the 5 × 5
 # pixels around it whose mirror direction is within a fraction of the lobe's width of its
 # own and whose distance is close, so neighbouring pixels' different rays add up to up to
-# 9× as many directions where that blurs the reflection by less than the lobe does (a flat
+# 25× as many directions where that blurs the reflection by less than the lobe does (a flat
 # floor), and to nothing where the reflection changes fast across pixels (a small convex
-# mirror) or at a depth edge.
+# mirror) or at a depth edge. With `use_footprint` (the fused mode's hit distances) the
+# kernel is also a Gaussian of a fraction of the lobe's blur on the image; without, the
+# neighbours must be near the pixel's colour.
 RESOLVE_FRAG = """
 void main()
 {

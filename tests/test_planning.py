@@ -22,6 +22,23 @@ def box_mesh(name, lo, hi, role="TARGET"):
     return MeshArrays(name, role, pos, np.zeros_like(pos, np.float32), np.ones_like(pos, np.float32))
 
 
+def sphere_mesh(center, radius, rings=24, segments=48, shine=300.0):
+    """A UV sphere reflector with smooth normals."""
+    c = np.asarray(center, float)
+    th = np.linspace(0, math.pi, rings + 1)
+    ph = np.linspace(0, 2 * math.pi, segments + 1)
+    n = np.stack([np.sin(th)[:, None] * np.cos(ph)[None], np.sin(th)[:, None] * np.sin(ph)[None],
+                  np.repeat(np.cos(th)[:, None], segments + 1, 1)], -1)
+    tris = []
+    for i in range(rings):
+        for j in range(segments):
+            a, b, cc, d = n[i, j], n[i + 1, j], n[i + 1, j + 1], n[i, j + 1]
+            tris += [(a, b, cc), (a, cc, d)]
+    nrm = np.array(tris).reshape(-1, 3)
+    return MeshArrays("Ball", "REFLECTOR", c + radius * nrm, nrm.astype(np.float32),
+                      np.ones_like(nrm, np.float32), shine=shine)
+
+
 def floor_mesh(size=4.0, z=0.0):
     s = size / 2
     pos = np.array([[-s, -s, z], [s, -s, z], [s, s, z], [-s, -s, z], [s, s, z], [-s, s, z]], float)
@@ -114,6 +131,38 @@ def test_plane_spacing_eq_1_3():
     steps = np.diff(ps.offsets)
     assert steps[:-1].sum() < 1.0 <= steps[:-1].sum() + 2.0 * 2 * (l_eo + steps[:-1].sum()) * math.tan(math.radians(30)) / 100
     assert not ps.capped
+
+
+def test_wide_ray_spread_gets_finer_planes():
+    """Rays straying Θ from R̄ cross a slab sideways by d·tan Θ: past the reference angle the
+    spacing shrinks by tan(reference) / tan Θ, so that error stays what d_pix allows."""
+    cam = look_at([0, -4, 2], [0, 1, 0], 100, 100, math.radians(60))
+    bv = planning.bounding_volume(box_mesh("t", [-0.5, 0.5, 0], [0.5, 1.5, 1]))
+    r, o = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+    s = planning.Settings(d_pix=2.0, max_planes=1000)
+    narrow = planning.plane_spacing(cam, o, bv, r, s, spread=math.radians(10))
+    assert np.allclose(narrow.offsets, planning.plane_spacing(cam, o, bv, r, s).offsets)
+    wide = math.radians(50)
+    f = math.tan(planning.PARALLAX_REFERENCE_ANGLE) / math.tan(wide)
+    ps = planning.plane_spacing(cam, o, bv, r, s, spread=wide)
+    l_eo = np.linalg.norm(cam.eye - o)
+    assert ps.offsets[1] - ps.offsets[0] == pytest.approx(f * 2.0 * 2 * l_eo * math.tan(math.radians(30)) / 100)
+    assert len(ps.offsets) > 1.5 * len(narrow.offsets)
+    assert planning.spread_factor(0.0) == 1.0 and 0 < planning.spread_factor(math.radians(89.9)) < 0.01
+
+
+def test_ray_spread_of_a_convex_mirror_is_wide():
+    """A target seen in a ball: its mirror rays leave the ball in many directions (the plan
+    records the spread and refines its planes); seen in a floor they run nearly parallel."""
+    cam = look_at([0, -4, 1], [0, 0, 1], 64, 64, math.radians(40))
+    box = box_mesh("t", [1.2, -0.3, 0.5], [1.6, 0.3, 1.5])
+    s = planning.Settings()
+    lobe = planning.settings_half_angle(s, 100.0)          # both reflectors at shine 100
+    floor = planning.plan_target(box, [floor_mesh(8.0)], cam, s, 0.01)
+    ball = planning.plan_target(box, [sphere_mesh((0.0, 0.0, 1.0), 0.8, shine=100.0)], cam, s, 0.01)
+    assert not floor.skipped and not ball.skipped
+    assert floor.ray_spread - lobe < math.radians(15)
+    assert ball.ray_spread - lobe > 1.5 * (floor.ray_spread - lobe)
 
 
 def test_plane_cap_bites():
