@@ -98,6 +98,24 @@ MUTATIONS = [
                "first = next(((img.name, tuple(np.round(rgb, 6))) for rgb, img in looks if img is not None), None)\n"
                "        keys = [first if uvs is not None else None for _ in looks]")],
              [ORACLE, "-k", "slot"]),
+    Mutation("antialiasing samples misplaced", "the downsample reads texels of the lattice that are not the pixel's",
+             [("gpu_passes/shaders.py", "texelFetch(src, base + ivec2(i - lattice_g * q, -q), 0)",
+               "texelFetch(src, base + ivec2(i, 0), 0)")],
+             ["tests/test_render.py", ORACLE, "-k", "demo or aspect"]),
+    Mutation("world early-out ignores targets", "pixels whose lobe clears the horizon skip their rays even with a target in reach",
+             [("gpu_passes/shaders.py", "if (live == 0 && use_envmap == 0 && dot(R, N) > sin(lobe_half)) {",
+               "if (use_envmap == 0 && dot(R, N) > sin(lobe_half)) {")],
+             [ORACLE, "tests/test_render.py", "-k", "depth_order or demo"]),
+    Mutation("resolve blurs contacts", "the resolve's kernel ignores the lobe's footprint on the image",
+             [("gpu_passes/shaders.py", "float s = max(resolve_footprint * footprint, 1e-3);",
+               "float s = 1e3;")],
+             ["tests/test_convergence.py", "-k", "agrees"]),
+    Mutation("pooled target not cleared", "the composite draws over what the last render left in its pooled buffer",
+             [("gpu_passes/renderer.py",
+               "        fb.clear(color=(*frame.world_color[:3], 1.0) if constant_world else (0.0, 0.0, 0.0, 0.0),\n"
+               "                 depth=1.0)",
+               "        fb.clear(depth=1.0)")],
+             ["tests/test_render.py", "tests/test_stability.py", "-k", "reuse or black or world or envmap"]),
 ]
 
 
