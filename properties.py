@@ -6,6 +6,7 @@ from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, P
                        StringProperty)
 
 from .core.planning import Settings
+from .core.presets import DEFAULT
 from .core.scene_arrays import phong_exponent_from_roughness
 
 # Explicit numbers: files saved before AUTO existed store NONE as 0, which stays NONE (an
@@ -38,7 +39,7 @@ class GlossyPlanesObjectSettings(bpy.types.PropertyGroup):
 
 
 class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
-    d_pix: FloatProperty(name="Plane spacing (px)", default=4.0, min=1e-3, soft_min=0.5, soft_max=64.0,
+    d_pix: FloatProperty(name="Plane spacing (px)", default=DEFAULT.d_pix, min=1e-3, soft_min=0.5, soft_max=64.0,
                          description="Distance between sample planes, in image pixels at the plane (eq. 1-3)")
     psi: FloatProperty(name="Ray footprint", default=0.0, min=0.0, max=math.pi / 4, subtype="ANGLE",
                        description="Angular footprint of one ray; 0 = the angle of one image pixel")
@@ -46,13 +47,13 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
                        description="Full angle of the sampled lobe; 0 = from shine and the lobe cutoff")
     lobe_cutoff: FloatProperty(name="Lobe cutoff", default=0.01, min=1e-6, max=0.9,
                                description="Lobe value, relative to its peak, where sampling stops")
-    max_planes: IntProperty(name="Max planes", default=32, min=1, max=1024)
-    max_rays: IntProperty(name="Max rays", default=16, min=1, max=4096,
+    max_planes: IntProperty(name="Max planes", default=DEFAULT.max_planes, min=1, max=1024)
+    max_rays: IntProperty(name="Max rays", default=DEFAULT.max_rays, min=1, max=4096,
                           description="Sample rays per reflector pixel (the default preset's count)")
     mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="FUSED")
     per_vertex: BoolProperty(name="Per-vertex coordinates", default=False,
                              description="The paper's per-vertex texture coordinates (multi-pass only)")
-    supersample: IntProperty(name="Antialiasing", default=3, min=1, max=4,
+    supersample: IntProperty(name="Antialiasing", default=DEFAULT.supersample, min=1, max=4,
                              description="At least this many squared samples per pixel for the "
                                          "direct view (silhouettes): 1, 5, 10 or 17, on a rotated "
                                          "lattice; reflections are computed once per pixel")

@@ -1,7 +1,7 @@
 """The paper's planning steps (§4.1 plane placement, §4.2 texture resolution, the sample-ray
 set and its weights) as plain functions over numpy arrays. No bpy, no gpu.
 
-One function per step, in the order DESIGN.md numbers them; `plan_scene` strings them
+One function per step, in the paper's order; `plan_scene` strings them
 together into a `Plan` the GPU passes execute.
 """
 from __future__ import annotations
@@ -145,6 +145,7 @@ class MirrorSamples:
     points: np.ndarray
     normals: np.ndarray
     rays: np.ndarray
+    coarse: bool = False     # MAX_SAMPLE_TRIANGLES stopped the splitting above `size`
 
 
 def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float) -> Optional[MirrorSamples]:
@@ -162,7 +163,8 @@ def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float) -> Opt
     st, sn = subdivide_large(tris[keep], cn[keep], size, max_level=8)
     v = st - cam.eye
     v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
-    return MirrorSamples(st, sn, mirror(v, sn))
+    edge = np.max(np.linalg.norm(st - np.roll(st, 1, axis=1), axis=2)) if len(st) else 0.0
+    return MirrorSamples(st, sn, mirror(v, sn), coarse=bool(edge > size * (1.0 + 1e-9)))
 
 
 def sample_size(radius: float) -> float:
@@ -215,6 +217,7 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
         plane_n = to_refl / np.linalg.norm(to_refl)
     pt, pb = orthonormal_basis(plane_n)
     axes = np.stack([plane_n, pt, pb], axis=1)           # (3, 3): columns n, t, b
+    corners = []
     for smp in samples:
         st, r = smp.points, smp.rays
         # The hit x = s + t r in the plane's frame, without forming x (the planning's
@@ -232,6 +235,14 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
         if ok_tri.any():
             pts.append(st[ok_tri].reshape(-1, 3))
             dirs.append(r[ok_tri].reshape(-1, 3))
+        corners.append((st[ok], r[ok]) if smp.coarse else None)
+    if count == 0 and any(c is not None and len(c[0]) for c in corners):
+        # Sample triangles coarser than the target asks (the splitting stopped at
+        # MAX_SAMPLE_TRIANGLES) can all be larger than its square's image: count the corners
+        # whose ray hits the square instead of losing a target the reflector does show.
+        pts = [c[0] for c in corners if c is not None and len(c[0])]
+        dirs = [c[1] for c in corners if c is not None and len(c[1])]
+        count = sum(len(p) for p in pts)
     if count == 0:
         return Visibility(0, None, None)
     o_bar = np.concatenate(pts).mean(axis=0)

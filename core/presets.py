@@ -15,19 +15,30 @@ most of their error (draft FLIP 0.0127 → 0.0095 on the demo, 0.0049 → 0.0032
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Dict, List, Tuple
+from typing import Dict, List, NamedTuple
 
 from .planning import Settings
 
-# name: (d_pix, psi in pixels, max_rays, max_planes, mode, per_vertex, supersample)
-PRESETS: Dict[str, Tuple] = {
-    "draft":   (16.0, 4.0, 5, 8, "FUSED", False, 2),
-    "low":     (8.0, 2.0, 8, 16, "FUSED", False, 2),
-    "default": (8.0, 1.0, 13, 32, "FUSED", False, 3),
-    "high":    (2.0, 0.5, 32, 64, "FUSED", False, 4),
-    "multipass": (8.0, 1.0, 13, 32, "MULTIPASS", False, 3),
-    "paper_per_vertex": (4.0, 1.0, 64, 32, "MULTIPASS", True, 3),
+class Preset(NamedTuple):
+    d_pix: float          # plane spacing, image pixels
+    psi_pixels: float     # ray footprint, image pixels
+    max_rays: int
+    max_planes: int
+    mode: str
+    per_vertex: bool
+    supersample: int      # antialiasing: at least supersample² samples per pixel
+
+
+PRESETS: Dict[str, Preset] = {
+    "draft":   Preset(16.0, 4.0, 5, 8, "FUSED", False, 2),
+    "low":     Preset(8.0, 2.0, 8, 16, "FUSED", False, 2),
+    "default": Preset(8.0, 1.0, 13, 32, "FUSED", False, 3),
+    "high":    Preset(2.0, 0.5, 32, 64, "FUSED", False, 4),
+    "multipass": Preset(8.0, 1.0, 13, 32, "MULTIPASS", False, 3),
+    "paper_per_vertex": Preset(4.0, 1.0, 64, 32, "MULTIPASS", True, 3),
 }
+# What a new scene starts with (properties.py): the default preset.
+DEFAULT = PRESETS["default"]
 SWEEP = ["draft", "low", "default", "high"]
 EXTRA = ["multipass", "paper_per_vertex"]
 

@@ -113,11 +113,11 @@ def phong_exponent_from_roughness(roughness: float) -> float:
     Blender's microfacet alpha is r^2; Walter et al. (2007) match Beckmann alpha to a
     half-vector Blinn exponent n_h = 2 / alpha^2 - 2, and a mirror-centred lobe is about four
     times narrower in angle-squared than its half-vector lobe, so shine = n_h / 4 (the inverse
-    of DESIGN.md's alpha = sqrt(2 / (4 shine + 2))). Clamped to [0, 1e7]."""
+    of the Beckmann match alpha = sqrt(2 / (4 shine + 2))). Clamped to [0, 1e7]."""
     alpha = max(float(roughness), 1e-4) ** 2
     return float(min(max((2.0 / (alpha * alpha) - 2.0) / 4.0, 0.0), 1e7))
 
 
 def beckmann_alpha_from_shine(shine: float) -> float:
-    """DESIGN.md's approximate Beckmann roughness for a Phong exponent (not the reference)."""
+    """The approximate Beckmann roughness for a Phong exponent (not the reference)."""
     return float(np.sqrt(2.0 / (4.0 * max(float(shine), 0.0) + 2.0)))

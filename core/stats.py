@@ -98,6 +98,8 @@ def summary_lines(stats: dict):
     if reads:
         lines.append(f"slab reads per reflector pixel: mean {reads['mean']:.0f}, "
                      f"p99 {reads['p99']:.0f}")
+    if stats.get("antialias_samples"):
+        lines.append(f"antialiasing: {stats['antialias_samples']} samples per pixel")
     if stats.get("sample_textures_reused"):
         lines.append("sample textures: reused from the last render")
     for name, sec in stats.get("passes", {}).items():

@@ -1,10 +1,12 @@
-"""The CPU↔GPU data-texture layout, defined once.
+"""The CPU↔GPU table layout, defined once.
 
-Per-render data the shaders read lives in small RGBA32F "data textures" (no uniform-array
-size limits, one upload). Each table below names its texels; the renderer fills rows by
-these names and the GLSL reads them through the matching #defines (`TARGET_CENTER`, ...),
-so the two sides cannot drift apart. All positions are relative to the render's origin (the
-camera eye); offsets along R̄ are measured from the target's centre c.
+Per-render data the shaders read is kept in tables of vec4 rows: the target and layer tables
+in each reflector's uniform block (shaders.FRAME_BLOCK, read with TARGET(j, ...) and
+LAYER(l, ...)), the ring pattern's rays in a small RGBA32F data texture. Each table below
+names its texels; the renderer fills rows by these names and the GLSL reads them through the
+matching #defines (`TARGET_CENTER`, ...), so the two sides cannot drift apart. All positions
+are relative to the render's origin (the camera eye); offsets along R̄ are measured from the
+target's centre c.
 """
 from __future__ import annotations
 

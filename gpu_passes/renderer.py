@@ -1,6 +1,6 @@
 """Turns a Plan and the scene arrays into an image with Blender's gpu module.
 
-`render()` runs these passes in order, each on one typed `Frame` (DESIGN.md §8-§10):
+`render()` runs these passes in order, each on one typed `Frame` :
   sample_textures  one orthographic slab render per non-empty slab, into one texture array
   mip_pyramid      every slab's mip chain, laid out by hand in one atlas
   reflection       fused: one fragment pass over the reflector that loops over rays and slabs;
@@ -8,12 +8,15 @@
                    with the environment into an accumulator (the paper's structure); with
                    per_vertex, texture coordinates come from the vertices as in the paper.
                    Both leave the reflected radiance untinted, one texture per reflector
-  composite        background (only with a world), targets and other meshes, reflectors
-                   (their tint is applied here, in every mode)
-  mask             the visible reflector pixels, when asked
+  resolve          the edge-aware average of a per-pixel rotated ray pattern
+  composite        through the antialiasing lattice (core/antialias.py): background (only
+                   with a world), targets and other meshes, reflectors (their tint is
+                   applied here, in every mode); averaged to the output size on the GPU
+  mask             the visible reflector pixels, when asked (from the composite's samples)
 
-Never reads bpy.data. Every offscreen, framebuffer, texture and batch of a render is dropped
-in `finally`; only compiled shaders are cached (see shaders.py).
+Never reads bpy.data. A render's offscreens and textures go back to the allocation pool
+(pool.py) in `finally`, its framebuffers and batches are dropped; only compiled shaders,
+sample textures (slab_cache.py) and the pool outlive it.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Export a SceneArrays as a Mitsuba 3 scene: the ground truth of DESIGN.md's radiance model.
+"""Export a SceneArrays as a Mitsuba 3 scene: the ground truth of the radiance model (README, Radiance model).
 
 DIR/scene.xml             Mitsuba 3 scene (version 3.0.0), `path` integrator, max_depth = 2
 DIR/meshes/*.ply          one binary PLY per mesh, corner split, normals, uv, vertex_color
@@ -419,7 +419,7 @@ def scene_xml(scene: SceneArrays, files: Dict, spp: int = 256) -> str:
         raise ValueError("scene_xml: files['meshes'/'textures'] must have one entry per mesh")
     ids = _ids([m.name for m in meshes])
     out = ['<?xml version="1.0" encoding="utf-8"?>',
-           '<!-- Glossy Planes ground truth (DESIGN.md, "The radiance model"). Render it with',
+           '<!-- Glossy Planes ground truth (the Glossy Planes README, "Radiance model"). Render it with',
            '     render_groundtruth.py next to this file (it registers phong_plugin.py). -->',
            '<scene version="3.0.0">',
            '    <default name="spp" value="%d"/>' % max(int(spp), 1),

@@ -115,8 +115,7 @@ def compare(scene, depsgraph, directory: str, reference_spp: int = 1024,
         "reference_cached": cached, "reference_noise": noise,
         "mitsuba_variant": reference.variant_used(scene_dir),
         "mitsuba_variant_cost": status.cost,
-        "presets": {n: dict(zip(("d_pix", "psi_pixels", "max_rays", "max_planes", "mode",
-                                 "per_vertex", "supersample"), presets_mod.PRESETS[n])) for n in names},
+        "presets": {n: presets_mod.PRESETS[n]._asdict() for n in names},
         "timing": f"warm wall clock, median of {repeats} after one untimed run",
         # What the two renderers reflect: Mitsuba every mesh, the fast method its targets.
         "automatic_targets": (

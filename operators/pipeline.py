@@ -9,7 +9,7 @@ import bpy
 import gpu
 import numpy as np
 
-from ..core import planning, stats as stats_mod
+from ..core import antialias, planning, stats as stats_mod
 from ..gpu_passes import renderer
 from . import scene_reader
 
@@ -81,6 +81,7 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
         timings["nonfinite_pixels_zeroed"] = 1.0
     stats = stats_mod.plan_stats(plan, timings, total, mode, out.reads)
     stats["supersample"] = k
+    stats["antialias_samples"] = antialias.Lattice.for_supersample(k, 1, 1).samples
     stats["sample_textures_reused"] = out.textures_reused
     stats["sample_textures_drawn"] = list(out.targets_drawn)
     return (rgba, stats, mask) if want_mask else (rgba, stats)

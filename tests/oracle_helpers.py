@@ -4,7 +4,7 @@ Cycles is the oracle: neither side of this project wrote it, and it reads the .b
 so a misreading shared by our renderer and the Mitsuba export (transforms, materials, sRGB,
 visibility, the environment's orientation) shows up here and nowhere else.
 
-The scenes are built so that Cycles renders DESIGN.md's radiance model exactly:
+The scenes are built so that Cycles renders the radiance model (README, Radiance model) exactly:
 - targets and other meshes are pure Emission shaders (no BSDF: they reflect nothing), which
   our reader takes as their appearance;
 - the reflector is a white metallic Principled BSDF at roughness 0, a perfect mirror in
@@ -20,7 +20,11 @@ import numpy as np
 
 MIRROR_SHINE = 1e6
 CYCLES_SAMPLES = 64     # box filter: only silhouettes and texel edges are noisy
-OUR_SUPERSAMPLE = 4     # 4×4 regular samples per pixel for our direct view
+OUR_SUPERSAMPLE = 4     # at least 4×4 samples per pixel for our direct view (17 on the lattice)
+# The oracle's mirror shows the slabs' parallax unblurred; its bounds measure how the scene
+# is read, and were set with planes every 4 px (the default preset's 8 is tuned on glossy
+# lobes, which blur it: README, Speed).
+OUR_D_PIX = 4.0
 
 
 # ------------------------------------------------------------------------- scene pieces
@@ -224,6 +228,7 @@ def render_engine(engine, samples=CYCLES_SAMPLES):
     else:
         scene.render.engine = engine
         scene.glossy_planes.supersample = OUR_SUPERSAMPLE
+        scene.glossy_planes.d_pix = OUR_D_PIX
     try:
         bpy.ops.render.render(write_still=False)
         fd, path = tempfile.mkstemp(suffix=".exr")
@@ -249,6 +254,7 @@ def ours(with_mask=True):
     from glossy_planes.operators import scene_reader
     scene = bpy.context.scene
     scene.glossy_planes.supersample = OUR_SUPERSAMPLE
+    scene.glossy_planes.d_pix = OUR_D_PIX
     pipeline.ensure_gpu_context(scene)
     arrays = scene_reader.read_scene(scene, bpy.context.evaluated_depsgraph_get())
     rgba, _, mask = pipeline.render_arrays(arrays, pipeline.settings_for(scene), scene.glossy_planes.mode,

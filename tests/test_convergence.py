@@ -146,8 +146,9 @@ def test_agrees_with_mitsuba_64spp(addon, request, tmp_path_factory, name):
     ours, mts = m["ours"]["high"], m["mitsuba"]
     assert ours["flip_reflection"] <= mts["flip_reflection"], (ours, mts)
     assert ours["relmse_reflection"] <= mts["relmse_reflection"], (ours, mts)
-    if name in CONTACT:
-        assert ours["flip"] <= mts["flip"], (ours, mts)
+    # over the whole image too: since the lattice antialiasing (core/antialias.py) the low
+    # floor's upright silhouettes no longer put it over Mitsuba's
+    assert ours["flip"] <= mts["flip"], (ours, mts)
     # the lobe is sampled by rings, not by its mirror ray alone (the cause of the contact case)
     assert all(r["rays"] > 1 for r in m["ours"]["default"]["stats"]["reflectors"])
 

@@ -1,5 +1,5 @@
 """Cycles as an independent oracle: the same .blend rendered by Cycles (CPU, a few samples,
-64×48) and by Glossy Planes must agree, on scenes where Cycles computes DESIGN.md's
+64×48) and by Glossy Planes must agree, on scenes where Cycles computes the README's
 radiance model exactly (tests/oracle_helpers.py: Emission targets, a white roughness-0
 metallic mirror, no lights). Both of our renderers read the scene through one reader, so
 this is the only place where a shared misreading of Blender (camera, transforms, images,

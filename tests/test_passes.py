@@ -68,6 +68,10 @@ def test_slab_reads_counted(demo):
     r = mip["reads_per_pixel"]
     assert r["pixels"] > 0 and 0 < r["mean"] <= r["p99"] <= r["max"]
     assert any(line.startswith("slab reads per reflector pixel") for line in summary_lines(mip))
+    # the antialiasing lattice the composite used (core/antialias.py): at least k² samples
+    k = settings.supersample
+    assert mip["antialias_samples"] >= k * k
+    assert f"antialiasing: {mip['antialias_samples']} samples per pixel" in summary_lines(mip)
     settings.use_mipmaps = False
     _, plain = render()
     assert 0.9 * r["mean"] / 2 <= plain["reads_per_pixel"]["mean"] <= r["mean"] / 2 * (1 + 1e-9)

@@ -424,7 +424,7 @@ def test_ray_spacing_of_a_target_on_or_in_the_reflector(sunk):
     l_eo = np.linalg.norm(cam.eye - t.o_bar)
     l_os0 = planning.distance_to_plane(t.o_bar, bv, t.direction, t.offsets[0])
     if sunk:
-        assert l_os0 == 0.0                          # the degenerate case of DESIGN.md step 6
+        assert l_os0 == 0.0                          # the degenerate case of the paper's δ = w₀/l_os0
     else:
         # standing on it: the paper's δ leaves the lobe a ring or two at most
         assert planning.texel_footprint(l_eo + l_os0, plan.psi) / l_os0 > half / 3

@@ -207,8 +207,8 @@ def worker_ours(spec, result):
                       "passes": cstats.get("passes", {})}
             renderer.free_caches()
         image = _save(raw, f"ours_{name}", rgba[..., :3])
-        if mask is not None and (name == "default" or not os.path.exists(os.path.join(raw, "mask.npy"))) \
-                and ss == 1:
+        # the visible reflector pixels of the output (at any antialiasing: coverage > 1/2)
+        if mask is not None and (name == "default" or not os.path.exists(os.path.join(raw, "mask.npy"))):
             _save(raw, "mask", mask.astype("float32"))
         _record(result, method=presets.method_for(name), setting=name, seconds=sec, times=times,
                 warmup_seconds=tw, image=image, mode=mode, supersample=ss,

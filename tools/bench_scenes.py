@@ -18,7 +18,7 @@ import mathutils
 SCENES = ("demo", "sphere", "floor_low")
 
 ROUGHNESS_MAPPING = ("Blender roughness r = sqrt(alpha), alpha = beckmann_alpha_from_shine(shine) "
-                     "= sqrt(2 / (4*shine + 2)) (DESIGN.md's Beckmann match; Blender's alpha = r^2); "
+                     "= sqrt(2 / (4*shine + 2)) (the README's Beckmann match; Blender's alpha = r^2); "
                      "Principled BSDF, metallic 1, base colour = tint, distribution GGX")
 
 
