@@ -101,14 +101,16 @@ def test_room_of_twenty_objects_agrees_with_mitsuba(addon, tmp_path):
 
 def test_256_objects_render_within_the_memory_budget(addon):
     """256 objects on a floor: at most one pass's slab stacks, and sample textures (the GPU
-    memory the method adds) within a stated budget: 32 MB at 96² (measured 4.8 MB; the
+    memory the method adds) within a stated budget: 32 MB at 96² (measured 2.7 MB; the
     default texture_budget_mb of 512 MB caps any frame); every object's stack is reflected."""
     bench_scenes.build_floor_objects(256, (96, 96))
     img, stats = render()
     active = [t for t in stats["targets"] if not t["skipped"]]
     assert len(active) <= 8
     drawn = sum(len(t.get("members", [t["name"]])) for t in active)
-    assert drawn >= 200, drawn
+    # none lost: a group no coarse sample triangle sees whole is counted by its corners
+    # (planning.visible_reflector_triangles); before that, 38 of the 256 were skipped
+    assert drawn == 256, drawn
     assert 0 < stats["sample_texture_megabytes"] <= 32, stats["sample_texture_megabytes"]
     # the reflections are there: the floor below the objects is not the plain world colour
     _, mask = render_masked()
