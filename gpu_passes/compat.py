@@ -7,6 +7,10 @@ Differences handled here, each found by probing the running Blender, not its ver
   cannot be interpreted as an integer"). There each layer is drawn into a 2D scratch
   texture, read back, and the array texture is uploaded once at the end: the same pixels,
   one round trip through the CPU per layer.
+- Integer push constants. Under bpy 5.3.1 an INT push constant that the driver placed at
+  uniform location 0 reads 0 in the shader (the lattice downsample's `g`: found by
+  `make test-matrix`; 4.5 to 5.2 read it). No probe here: the shader specs avoid the case
+  by passing such integers together as one IVEC4 (shaders.py, `downsample_lattice`).
 """
 from __future__ import annotations
 

@@ -781,8 +781,7 @@ def _downsample(frame: Frame, src, lattice: antialias.Lattice) -> Tuple[np.ndarr
     sh = shaders.get("downsample_lattice")
     with fb.bind():
         gpu.state.viewport_set(0, 0, w, h)
-        ox, oy = lattice.origin
-        sh.bind().set(lattice_g=lattice.g, samples=lattice.samples, origin_x=ox, origin_y=oy, src=src)
+        sh.bind().set(lattice=(lattice.g, lattice.samples, *lattice.origin), src=src)
         sh.draw(_quad(scope, sh))
         rgba = read_rgba(fb, w, h)
         coverage = read_rgba(fb, w, h, slot=1)[..., 0]

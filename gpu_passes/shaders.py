@@ -619,11 +619,14 @@ void main()
 # filter, as Mitsuba's film), alpha the share of samples drawn, and in `coverage` the share of
 # reflector samples (alpha REFLECTOR_ALPHA). Sample i of pixel P sits at texel
 # M⁻¹ P + (i - g q, -q) - origin, q = floor(i g / N), M⁻¹ = ((1, g), (-g, 1)).
+# `lattice` = (g, N, origin): one ivec4 (separate ints: see compat.py on bpy 5.3.1).
 DOWNSAMPLE_LATTICE_FRAG = """
 void main()
 {
+  int lattice_g = lattice.x;
+  int samples = lattice.y;
   ivec2 p = ivec2(gl_FragCoord.xy);
-  ivec2 base = ivec2(p.x + lattice_g * p.y, p.y - lattice_g * p.x) - ivec2(origin_x, origin_y);
+  ivec2 base = ivec2(p.x + lattice_g * p.y, p.y - lattice_g * p.x) - lattice.zw;
   vec3 rgb = vec3(0.0);
   float drawn = 0.0;
   float reflector = 0.0;
@@ -773,7 +776,7 @@ SPECS: Dict[str, ShaderSpec] = {
         QUAD_IN, (("FLOAT", "src_size"), ("VEC4", "region"), ("INT", "layer")),
         (("FLOAT_2D_ARRAY", "src"),), _QUAD_VERT, DOWNSAMPLE_FRAG),
     "downsample_lattice": ShaderSpec(
-        QUAD_IN, (("INT", "lattice_g"), ("INT", "samples"), ("INT", "origin_x"), ("INT", "origin_y")),
+        QUAD_IN, (("IVEC4", "lattice"),),
         (("FLOAT_2D", "src"),), _QUAD_VERT, DOWNSAMPLE_LATTICE_FRAG,
         outputs=(("VEC4", "fragColor"), ("VEC4", "coverage"))),
     "flat": ShaderSpec((("VEC3", "pos"),), (("MAT4", "view_proj"), ("VEC4", "color")), (),
