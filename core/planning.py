@@ -90,8 +90,9 @@ def reflector_corner_rays(reflector: MeshArrays):
 
 # Where refining stops although triangles are still larger than the size asked for: a floor
 # of two triangles under a small target. 50000 made planning most of a low-floor frame (0.19 s
-# of numpy at 117,000 sample triangles); at 4096 the bench scenes' images are the same to
-# FLIP 1e-5 (measured with 3000, 12000 and 50000) and planning takes 0.02 s.
+# of numpy at 117,000 sample triangles); at 4096 the bench scenes' images are the same within
+# FLIP 2e-5 (measured with 3000, 12000 and 50000) and planning takes 0.02 s. A target no
+# coarse triangle sees whole is counted by the corners (visible_reflector_triangles).
 MAX_SAMPLE_TRIANGLES = 4096
 
 
