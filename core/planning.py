@@ -96,13 +96,17 @@ def reflector_corner_rays(reflector: MeshArrays):
 MAX_SAMPLE_TRIANGLES = 4096
 
 
+def longest_edges(tris: np.ndarray) -> np.ndarray:
+    """(T,) each triangle's longest edge, of (T, 3, 3) corners."""
+    return np.max(np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2), axis=1)
+
+
 def subdivide_large(tris: np.ndarray, nrms: np.ndarray, size: float, max_level: int = 5):
     """Split triangles longer than `size` into four, up to max_level times, so the per-vertex
     visibility test of §4.1 also works on a reflector made of a few huge triangles."""
     out_t, out_n = [], []
     for _ in range(max_level):
-        edge = np.max(np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2), axis=1)
-        big = edge > size
+        big = longest_edges(tris) > size
         out_t.append(tris[~big])
         out_n.append(nrms[~big])
         if not big.any():
@@ -164,8 +168,8 @@ def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float) -> Opt
     st, sn = subdivide_large(tris[keep], cn[keep], size, max_level=8)
     v = st - cam.eye
     v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
-    edge = np.max(np.linalg.norm(st - np.roll(st, 1, axis=1), axis=2)) if len(st) else 0.0
-    return MirrorSamples(st, sn, mirror(v, sn), coarse=bool(edge > size * (1.0 + 1e-9)))
+    coarse = bool(len(st)) and bool(longest_edges(st).max() > size * (1.0 + 1e-9))
+    return MirrorSamples(st, sn, mirror(v, sn), coarse=coarse)
 
 
 def sample_size(radius: float) -> float:
@@ -218,7 +222,7 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
         plane_n = to_refl / np.linalg.norm(to_refl)
     pt, pb = orthonormal_basis(plane_n)
     axes = np.stack([plane_n, pt, pb], axis=1)           # (3, 3): columns n, t, b
-    corners = []
+    corner_hits = []               # (points, rays) of coarse samples' corners that hit
     for smp in samples:
         st, r = smp.points, smp.rays
         # The hit x = s + t r in the plane's frame, without forming x (the planning's
@@ -236,13 +240,13 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
         if ok_tri.any():
             pts.append(st[ok_tri].reshape(-1, 3))
             dirs.append(r[ok_tri].reshape(-1, 3))
-        corners.append((st[ok], r[ok]) if smp.coarse else None)
-    if count == 0 and any(c is not None and len(c[0]) for c in corners):
+        if smp.coarse and ok.any():
+            corner_hits.append((st[ok], r[ok]))
+    if count == 0 and corner_hits:
         # Sample triangles coarser than the target asks (the splitting stopped at
         # MAX_SAMPLE_TRIANGLES) can all be larger than its square's image: count the corners
         # whose ray hits the square instead of losing a target the reflector does show.
-        pts = [c[0] for c in corners if c is not None and len(c[0])]
-        dirs = [c[1] for c in corners if c is not None and len(c[1])]
+        pts, dirs = [p for p, _ in corner_hits], [d for _, d in corner_hits]
         count = sum(len(p) for p in pts)
     if count == 0:
         return Visibility(0, None, None)

@@ -1,6 +1,6 @@
 """Turns a Plan and the scene arrays into an image with Blender's gpu module.
 
-`render()` runs these passes in order, each on one typed `Frame` :
+`render()` runs these passes in order, each on one typed `Frame`:
   sample_textures  one orthographic slab render per non-empty slab, into one texture array
   mip_pyramid      every slab's mip chain, laid out by hand in one atlas
   reflection       fused: one fragment pass over the reflector that loops over rays and slabs;
@@ -327,11 +327,11 @@ class Frame:
     slabs: Optional[SlabSet] = None
     reflectors: List[ReflectorInput] = field(default_factory=list)
     reflection: Dict[str, object] = field(default_factory=dict)   # untinted, per reflector
-    final: object = None          # the composite's offscreen (k× size)
+    final: object = None          # the composite's offscreen (the antialiasing lattice's size)
     rgba: Optional[np.ndarray] = None
     mask: Optional[np.ndarray] = None
     reflector_coverage: Optional[np.ndarray] = None   # (H, W) share of reflector samples
-    hits: object = None           # fused: per pixel (reads, shaded, steps, mean hit distance)
+    hits: object = None           # fused: per pixel (reads, shaded, steps, nearest hit distance)
     reads: Optional[ReadCount] = None     # slab reads per shaded reflector pixel
     timings: Dict[str, float] = field(default_factory=dict)
 
@@ -699,7 +699,6 @@ def pass_resolve(frame: Frame):
                               resolve_range=resolve_range, src=src, guide_tex=guide,
                               use_footprint=int(frame.hits is not None),
                               hit_tex=frame.hits if frame.hits is not None else guide,
-                              resolve_footprint=shaders.RESOLVE_FOOTPRINT,
                               pixel_angle=float(frame.scene.camera.fov_y) / frame.height)
                 sh.draw(quad)
                 _sync(ofb)
@@ -711,7 +710,7 @@ def pass_resolve(frame: Frame):
 def pass_composite(frame: Frame):
     """Background, targets and other meshes, then the reflectors: each reads its reflection
     and multiplies in its tint. The direct view is drawn once through a rotated camera that
-    samples core/antialias.py's lattice (1 + (k-1)² samples per pixel for supersample k), so
+    samples core/antialias.py's lattice (at least k² samples per pixel for supersample k), so
     that silhouettes are box-filtered as Mitsuba's are; reflections stay at one per pixel.
     The lattice image never leaves the GPU: `_downsample` averages each pixel's samples."""
     lattice = antialias.Lattice.for_supersample(frame.supersample, frame.width, frame.height)
@@ -720,7 +719,8 @@ def pass_composite(frame: Frame):
     if max(w, h) > limit:
         raise RenderError(f"antialiasing {frame.supersample} at {frame.width}×{frame.height} needs a "
                           f"{w}×{h} buffer, over this GPU's {limit}: lower Antialiasing")
-    vp = lattice.clip_matrix() @ frame.view_proj_np
+    to_lattice = lattice.clip_matrix()
+    vp = to_lattice @ frame.view_proj_np
     view_proj, inv_view_proj = _matrix(vp), _matrix(np.linalg.inv(vp))
     frame.final = final = frame.scope.offscreen(w, h, "RGBA32F")
     with final.bind():
@@ -730,7 +730,7 @@ def pass_composite(frame: Frame):
         # A constant world is the clear colour: no background pass over the whole target.
         fb.clear(color=(*frame.world_color[:3], 1.0) if constant_world else (0.0, 0.0, 0.0, 0.0),
                  depth=1.0)
-        if not frame.scene.world.is_black and not constant_world:
+        if frame.use_envmap:
             gpu.state.depth_test_set("NONE")
             gpu.state.depth_mask_set(False)
             sh = shaders.get("background").bind()
@@ -739,7 +739,7 @@ def pass_composite(frame: Frame):
             # the frame's own corners, not the whole target: the lattice's rotated frame
             # leaves about a third of the target outside the image
             corners = np.array([(-1, -1, 0, 1), (1, -1, 0, 1), (-1, 1, 0, 1), (1, 1, 0, 1)], float)
-            ndc = (corners @ lattice.clip_matrix().T)[:, :2]
+            ndc = (corners @ to_lattice.T)[:, :2]
             sh.draw(frame.scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": ndc.astype(np.float32)})))
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)

@@ -47,7 +47,7 @@ RESOLVE_FOOTPRINT_RANGE = 2.0
 # than the lobe does; 0.25 lowers both FLIP and relMSE below the unfiltered lookups.
 MIP_FOOTPRINT = 0.25
 # The composite's alpha on reflector samples (1 elsewhere, 0 where nothing is drawn): the
-# box downsample counts them for the mask, and returns alpha as the drawn fraction.
+# lattice downsample counts them for the mask, and returns alpha as the drawn fraction.
 REFLECTOR_ALPHA = 2.0
 
 FRAME = """
@@ -215,8 +215,7 @@ vec4 trace_all(vec3 P, vec3 q, float cone, int live, out float t_near)
   t_near = 1e30;
   if (bitCount(live) == 1) {
     /* one target in reach (most pixels): no ordering to do */
-    vec4 c = trace_target(findLSB(live), P, q, cone, t_near);
-    return c;
+    return trace_target(findLSB(live), P, q, cone, t_near);
   }
   vec4 col[MAX_TARGETS];
   float dist[MAX_TARGETS];
@@ -525,14 +524,16 @@ void main()
   vec3 c0 = c.rgb / max(c.a, 1e-4);
   float scale = resolve_range * (max(max(c0.r, c0.g), c0.b) + 0.02);
   float inv_s2 = 0.0;
+  float range_scale = scale;
   if (use_footprint != 0) {
-    /* The lobe's own blur on the image, in pixels (one σ = 1/√shine of angle, at the mean
-     * distance t of what the rays hit, seen from the eye across d + t): the kernel stays a
-     * fraction of it, so it adds little blur where the reflection is sharp (contact) and
-     * averages widely in a soft tail. */
+    range_scale *= RESOLVE_FOOTPRINT_RANGE;
+    /* The lobe's own blur on the image, in pixels (one σ = 1/√shine of angle, at the
+     * distance t of the nearest thing the rays hit, seen from the eye across d + t): the
+     * kernel stays a fraction of it, so it adds little blur where the reflection is sharp
+     * (contact) and averages widely in a soft tail. */
     float t = texelFetch(hit_tex, p, 0).w;
     float footprint = t / ((g.w + t) * length(g.xyz) * pixel_angle);
-    float s = max(resolve_footprint * footprint, 1e-3);
+    float s = max(RESOLVE_FOOTPRINT * footprint, 1e-3);
     inv_s2 = 1.0 / (s * s);
   }
   vec3 sum = vec3(0.0);
@@ -547,17 +548,11 @@ void main()
       vec4 cq = texelFetch(src, q, 0);
       /* colour renormalised by coverage, as the composite reads it */
       vec3 cn = cq.rgb / max(cq.a, 1e-4);
-      if (use_footprint != 0) {
-        w *= exp(-0.5 * float(x * x + y * y) * inv_s2);
-        vec3 dc = (cn - c0) / (scale * RESOLVE_FOOTPRINT_RANGE);
-        w *= exp(-0.5 * dot(dc, dc));
-      }
-      else {
-        /* and near the pixel's own colour: the rotated pattern's noise is averaged away, a
-         * real edge of the reflection (sharp where a target touches the reflector) is kept */
-        vec3 dc = (cn - c0) / scale;
-        w *= exp(-0.5 * dot(dc, dc));
-      }
+      /* within the footprint (inv_s2 is 0 without one), and near the pixel's own colour:
+       * the rotated pattern's noise is averaged away, a real edge of the reflection (sharp
+       * where a target touches the reflector) is kept */
+      vec3 dc = (cn - c0) / range_scale;
+      w *= exp(-0.5 * float(x * x + y * y) * inv_s2 - 0.5 * dot(dc, dc));
       sum += w * cn;
       wsum += w;
     }
@@ -802,7 +797,7 @@ SPECS: Dict[str, ShaderSpec] = {
                         (), REFLECTOR_VERT, GUIDE_FRAG, REFLECTOR_IFACE, outputs=(("VEC4", "guide"),)),
     "resolve": ShaderSpec(QUAD_IN, (("FLOAT", "resolve_depth"), ("FLOAT", "resolve_sigma"),
                                     ("FLOAT", "resolve_range"), ("INT", "use_footprint"),
-                                    ("FLOAT", "resolve_footprint"), ("FLOAT", "pixel_angle")),
+                                    ("FLOAT", "pixel_angle")),
                           (("FLOAT_2D", "src"), ("FLOAT_2D", "guide_tex"), ("FLOAT_2D", "hit_tex")),
                           _QUAD_VERT, RESOLVE_FRAG),
     "fused": _trace_spec(FUSED_FRAG, outputs=(("VEC4", "fragColor"), ("VEC4", "readCount"))),
@@ -823,6 +818,7 @@ for _name in ("fused", "reflect", "blend"):
 _COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT)),
                    ("REFLECTOR_ALPHA", repr(REFLECTOR_ALPHA)),
                    ("RESOLVE_RADIUS", str(RESOLVE_RADIUS)),
+                   ("RESOLVE_FOOTPRINT", repr(RESOLVE_FOOTPRINT)),
                    ("RESOLVE_FOOTPRINT_RANGE", repr(RESOLVE_FOOTPRINT_RANGE))) + \
     tuple(layout.defines().items())
 

@@ -107,7 +107,7 @@ MUTATIONS = [
                "if (use_envmap == 0 && dot(R, N) > sin(lobe_half)) {")],
              [ORACLE, "tests/test_render.py", "-k", "depth_order or demo"]),
     Mutation("resolve blurs contacts", "the resolve's kernel ignores the lobe's footprint on the image",
-             [("gpu_passes/shaders.py", "float s = max(resolve_footprint * footprint, 1e-3);",
+             [("gpu_passes/shaders.py", "float s = max(RESOLVE_FOOTPRINT * footprint, 1e-3);",
                "float s = 1e3;")],
              ["tests/test_convergence.py", "-k", "agrees"]),
     Mutation("pooled target not cleared", "the composite draws over what the last render left in its pooled buffer",
