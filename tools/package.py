@@ -113,13 +113,15 @@ def purpose(name: str) -> str:
 
 
 def _pip_download(dest: str, pins: Sequence[str], platform_tags: Sequence[str], python: str,
-                  deps: bool) -> None:
+                  deps: bool, abis: Sequence[str] = ()) -> None:
     cmd = [sys.executable, "-m", "pip", "download", "-q", "--only-binary=:all:", "-d", dest,
            "--implementation", "cp"]
     if python != "any":
         cmd += ["--python-version", python]
     for tag in platform_tags:
         cmd += ["--platform", tag]
+    for tag in abis:
+        cmd += ["--abi", tag]
     if not deps:
         cmd.append("--no-deps")
     proc = subprocess.run(cmd + list(pins), capture_output=True, text=True)
@@ -197,25 +199,35 @@ def wheels_for(platforms: Sequence[str], wheels: Sequence[Wheel] = ()) -> List[W
     return [w for w in wheels if w.platform == "any" or w.platform in platforms]
 
 
-def fetch(wheels: Sequence[Wheel], progress=print) -> None:
-    """Download every locked wheel that is missing from wheels/, then check all sha256."""
-    os.makedirs(WHEELS, exist_ok=True)
-    groups: Dict[tuple, List[Wheel]] = {}
-    for w in wheels:
-        if not (os.path.exists(w.path) and sha256_of(w.path) == w.sha256):
-            groups.setdefault((w.platform, w.python), []).append(w)
-    for (plat, py), group in sorted(groups.items()):
-        progress(f"downloading {len(group)} wheel(s) for {plat} / CPython {py}")
-        with tempfile.TemporaryDirectory() as tmp:
-            tags = [t for w in group for t in parse_wheel_name(w.file)[4].split(".")] if plat != "any" else []
-            _pip_download(tmp, [f"{w.name}=={w.version}" for w in group], sorted(set(tags)),
-                          py if py != "any" else PYTHONS[0], deps=False)
-            for w in group:
-                src = os.path.join(tmp, w.file)
-                if not os.path.exists(src):
-                    raise SystemExit(f"pip did not fetch {w.file} (got {sorted(os.listdir(tmp))})")
-                shutil.move(src, w.path)
-    bad = [w.file for w in wheels if sha256_of(w.path) != w.sha256]
+def _download_exact(w: Wheel, dest: str) -> None:
+    """Fetch exactly the locked file into dest: pip is given that file's own Python, ABI and
+    platform tags and no others, so no other file of the release is a candidate (with a
+    platform's whole tag set pip picked, say, a universal2 wheel over the locked arm64 one)."""
+    _name, _ver, py_tags, abi_tags, plat_tags = parse_wheel_name(w.file)
+    pythons = sorted({f"{t[2]}.{t[3:]}" for t in py_tags.split(".") if t.startswith("cp") and len(t) > 3})
+    python = pythons[0] if pythons else PYTHONS[0]
+    plats = [] if plat_tags == "any" else plat_tags.split(".")
+    abis = [] if abi_tags == "none" else abi_tags.split(".")
+    with tempfile.TemporaryDirectory() as tmp:
+        _pip_download(tmp, [f"{w.name}=={w.version}"], plats, python, deps=False, abis=abis)
+        src = os.path.join(tmp, w.file)
+        if not os.path.exists(src):
+            raise SystemExit(f"pip did not fetch {w.file} (got {sorted(os.listdir(tmp))})")
+        if sha256_of(src) != w.sha256:
+            raise SystemExit(f"sha256 mismatch against wheels.lock.json: {w.file}")
+        shutil.move(src, os.path.join(dest, w.file))
+
+
+def fetch(wheels: Sequence[Wheel], progress=print, dest: str = WHEELS) -> None:
+    """Download every locked wheel that is missing from dest, one file at a time, then check
+    every sha256 against the lock."""
+    os.makedirs(dest, exist_ok=True)
+    missing = [w for w in wheels if not (os.path.exists(os.path.join(dest, w.file))
+                                         and sha256_of(os.path.join(dest, w.file)) == w.sha256)]
+    for i, w in enumerate(missing):
+        progress(f"downloading wheel {i + 1}/{len(missing)}: {w.file}")
+        _download_exact(w, dest)
+    bad = [w.file for w in wheels if sha256_of(os.path.join(dest, w.file)) != w.sha256]
     if bad:
         raise SystemExit(f"sha256 mismatch against wheels.lock.json: {bad}")
 
