@@ -250,6 +250,41 @@ def build_room(resolution=(128, 128)):
     return _finish(scene, resolution)
 
 
+#: The box room: (name, centre, size, colour) of its walls and ceiling, a 4 m × 4 m floor,
+#: 2.6 m high, the camera inside near the front wall.
+BOX_ROOM_SHELL = (("WallLeft", (-2.0, 0.0, 1.3), (0.02, 4.0, 2.6), (0.8, 0.1, 0.08)),
+                  ("WallRight", (2.0, 0.0, 1.3), (0.02, 4.0, 2.6), (0.1, 0.7, 0.15)),
+                  ("WallBack", (0.0, 2.0, 1.3), (4.0, 0.02, 2.6), (0.75, 0.75, 0.7)),
+                  ("WallFront", (0.0, -2.0, 1.3), (4.0, 0.02, 2.6), (0.2, 0.3, 0.8)),
+                  ("Ceiling", (0.0, 0.0, 2.6), (4.0, 4.0, 0.02), (0.9, 0.85, 0.6)))
+BOX_ROOM_PROPS = (("BoxTall", (-0.7, 0.6, 0.55), (0.5, 0.5, 1.1), (0.9, 0.5, 0.1)),
+                  ("BoxLow", (0.8, -0.1, 0.25), (0.6, 0.6, 0.5), (0.2, 0.6, 0.9)))
+
+
+def build_box_room(resolution=(128, 128), one_mesh=False, shine=200.0):
+    """A closed room: a glossy floor whose four walls stand on its edges, a ceiling and two
+    boxes on the floor, seen from inside. With `one_mesh` the walls, ceiling and boxes are
+    joined into one object with one material per part, as an OBJ/FBX/glTF import arrives."""
+    scene = _fresh()
+    _glossy_plane("Floor", 4.0, (0, 0, 0), (0.9, 0.9, 0.9), shine)
+    parts = []
+    for name, loc, size, rgb in BOX_ROOM_SHELL + BOX_ROOM_PROPS:
+        bpy.ops.mesh.primitive_cube_add(size=1.0, location=loc)
+        ob = bpy.context.active_object
+        ob.scale = size
+        parts.append(_target(ob, name, rgb))
+    if one_mesh:
+        bpy.ops.object.select_all(action="DESELECT")
+        for ob in parts:
+            ob.select_set(True)
+        bpy.context.view_layer.objects.active = parts[0]
+        bpy.ops.object.join()
+        bpy.context.active_object.name = "Room"
+    camera(scene, (0.3, -1.8, 1.5), (-0.1, 1.2, 0.5), lens=20.0)
+    _world(scene, (0.0, 0.0, 0.0))
+    return _finish(scene, resolution)
+
+
 def build(name, resolution=(512, 512)):
     return {"demo": build_demo, "sphere": build_sphere, "floor_low": build_floor_low}[name](resolution)
 

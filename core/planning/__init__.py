@@ -1,0 +1,31 @@
+"""The paper's planning steps as plain functions over numpy arrays, one module per step. No
+bpy, no gpu. `plan_scene` strings them together into the `Plan` the GPU passes execute.
+
+- settings:   the quality parameters (`Settings`)
+- visibility: §4.1 bounding volume and which reflector points' mirror rays reach a target
+- parts:      one mesh whose pieces lie far apart, cut into compact parts
+- planes:     §4.1 eq. 1-3, the sample planes along R̄
+- textures:   §4.2 texture resolutions, slab contents, the memory budget
+- rays:       §5 the lobe's sample rays and weights
+- refinement: the per-vertex mode's finer reflector
+- grouping:   many targets into a few slab stacks
+- plan:       the plan of a scene
+"""
+from .settings import EPS, Settings  # noqa: F401
+from .visibility import (MAX_SAMPLE_TRIANGLES, BoundingVolume, MirrorSamples, Visibility,  # noqa: F401
+                         bounding_volume, longest_edges, mirror, mirror_samples,
+                         reflector_corner_rays, sample_size, subdivide_large,
+                         visible_reflector_triangles)
+from .planes import (PARALLAX_REFERENCE_ANGLE, PlaneSet, distance_to_plane, plane_extent,  # noqa: F401
+                     plane_spacing, spread_factor)
+from .textures import (SAMPLE_TEXEL_BYTES, default_psi, fit_texture_budget, next_pow2,  # noqa: F401
+                       occupied_slabs, sample_texture_megabytes, slab_content_rects,
+                       texel_footprint, texture_resolutions)
+from .rays import (SAMPLINGS, LobeSamples, RaySet, band_log_weights, lobe_half_angle,  # noqa: F401
+                   lobe_sample_count, ray_spacing, ring_pattern, sample_rays, settings_half_angle)
+from .refinement import (PER_VERTEX_MAX_LEVELS, PER_VERTEX_MAX_TRIANGLES,  # noqa: F401
+                         per_vertex_edge_angle, refine_for_per_vertex)
+from .grouping import GROUPING_UNITS, black_occluder, group_targets, merged_mesh  # noqa: F401
+from .parts import MAX_PARTS_PER_MESH, PART_RADIUS_FRACTION, split_parts  # noqa: F401
+from .plan import (CANDIDATES_PER_GROUP, Plan, ReflectorPlan, TargetPlan, drawn_scene,  # noqa: F401
+                   plan_scene, plan_target, plan_targets)

@@ -1,0 +1,78 @@
+"""Many targets share a few slab stacks: clustering of their bounding boxes."""
+from __future__ import annotations
+
+from typing import List
+
+import numpy as np
+from ..scene_arrays import ROLE_TARGET, MeshArrays
+
+
+# ------------------------------------------------------------------- grouping of targets
+def _merged_radius(lo_a, hi_a, lo_b, hi_b) -> np.ndarray:
+    """λ of the AABB holding both boxes (broadcasting over the leading axes)."""
+    return 0.5 * np.linalg.norm(np.maximum(hi_a, hi_b) - np.minimum(lo_a, lo_b), axis=-1)
+
+
+GROUPING_UNITS = 1024     # more targets than this are first binned on a grid (the pairwise step is O(n²))
+
+
+def group_targets(bounds: List[tuple], max_groups: int) -> List[List[int]]:
+    """Nearby targets share one bounding volume and one slab stack, so one reflector pass
+    takes any number of them: agglomerative clustering of the targets' AABBs into at most
+    `max_groups` groups, always merging the two groups whose union has the smallest λ (the
+    sample textures of a group grow with λ², and their slab count with its depth). With no
+    more targets than groups each keeps its own. Returns lists of indices into `bounds`,
+    each sorted, groups in order of their first member."""
+    n = len(bounds)
+    max_groups = max(int(max_groups), 1)
+    if n <= max_groups:
+        return [[i] for i in range(n)]
+    lo = np.array([b[0] for b in bounds], float)
+    hi = np.array([b[1] for b in bounds], float)
+    groups = [[i] for i in range(n)]
+    if n > GROUPING_UNITS:
+        # Bin the centres on a grid of about GROUPING_UNITS cells first; each occupied cell
+        # starts as one group.
+        c = (lo + hi) / 2
+        span = np.maximum(c.max(axis=0) - c.min(axis=0), 1e-12)
+        cell = np.maximum(span / np.ceil(GROUPING_UNITS ** (1 / 3)), span.max() * 1e-9)
+        _, inverse = np.unique(np.floor((c - c.min(axis=0)) / cell), axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        groups = [list(np.flatnonzero(inverse == u)) for u in range(inverse.max() + 1)]
+        lo = np.array([lo[g].min(axis=0) for g in groups])
+        hi = np.array([hi[g].max(axis=0) for g in groups])
+    m = len(groups)
+    alive = np.ones(m, bool)
+    cost = _merged_radius(lo[:, None], hi[:, None], lo[None], hi[None])
+    np.fill_diagonal(cost, np.inf)
+    for _ in range(m - max_groups):
+        a, b = np.unravel_index(np.argmin(cost), cost.shape)
+        a, b = min(a, b), max(a, b)
+        groups[a] += groups[b]
+        groups[b] = []
+        lo[a], hi[a] = np.minimum(lo[a], lo[b]), np.maximum(hi[a], hi[b])
+        alive[b] = False
+        cost[b, :] = cost[:, b] = np.inf
+        row = _merged_radius(lo[a], hi[a], lo, hi)
+        row[~alive] = np.inf
+        row[a] = np.inf
+        cost[a, :] = cost[:, a] = row
+    return sorted(sorted(int(i) for i in g) for g in groups if g)
+
+
+def merged_mesh(name: str, meshes: List[MeshArrays]) -> MeshArrays:
+    """One mesh of several targets' triangles, for planning a group's slab stack (only its
+    geometry is read; the renderer draws each member with its own appearance)."""
+    pos = np.concatenate([m.positions for m in meshes])
+    zeros = np.zeros(pos.shape, np.float32)
+    return MeshArrays(name, meshes[0].role, pos, zeros, zeros)
+
+
+# Candidate groups per final group, for the visibility test of many targets: finer than the
+# final groups so a group of objects the reflectors do not see is dropped as a whole.
+
+def black_occluder(reflector: MeshArrays) -> MeshArrays:
+    """A reflector as another reflector's target: its geometry, drawn black (the renderer
+    draws a reflector member of a slab stack black)."""
+    zeros = np.zeros(reflector.positions.shape, np.float32)
+    return MeshArrays(reflector.name, ROLE_TARGET, reflector.positions, zeros, zeros)

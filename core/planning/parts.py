@@ -1,0 +1,215 @@
+"""One object, many places: a target mesh whose pieces lie far apart (a joined import, an
+Array modifier, a whole room as one mesh) is cut into compact parts, each planned with its
+own planes and textures (sized to itself) and then grouped into slab stacks as separate
+objects are.
+
+The cut, for a mesh that is not compact: first its islands (triangles connected through
+shared corners: the columns of an Array, the walls of an unwelded import). Then, while the
+reflector pass has slab stacks to spare, the least compact part of all is bisected in space
+(at the median of its triangles along its box's longest axis, its large triangles split
+first so that a wall of two triangles can be bisected too). Parts beyond the stacks a pass
+takes are grouped into shared stacks as separate objects are, so cutting further than the
+stacks available would only have them merged again, into stacks less compact than the cut
+that made them. "Compact" is measured from the eye: a part's λ at most PART_RADIUS_FRACTION
+of its centre's distance from the eye.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import List, Optional
+
+import numpy as np
+
+from ..scene_arrays import MeshArrays
+
+#: A part's λ at most this fraction of its centre's distance from the eye (it subtends at
+#: most about 2·atan(0.5) = 53° there); what is larger is cut. Measured in docs/tuning.md.
+PART_RADIUS_FRACTION = 0.5
+#: At most this many islands of one mesh are parts of their own; more are clustered into
+#: this many (an import of thousands of pebbles).
+MAX_PARTS_PER_MESH = 64
+#: Triangles of a patch are split (each into four) at most this many times before bisection.
+MAX_SPLIT_LEVELS = 6
+#: Corners closer than this fraction of the mesh's size are one vertex (welding for islands).
+WELD_FRACTION = 1e-7
+
+
+def welded_ids(positions: np.ndarray) -> np.ndarray:
+    """(3T,) one id per distinct corner position (within WELD_FRACTION of the mesh's size)."""
+    span = float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0
+    tol = max(span * WELD_FRACTION, 1e-12)
+    q = np.round((positions - positions.min(axis=0)) / tol).astype(np.int64)
+    _, ids = np.unique(q, axis=0, return_inverse=True)
+    return ids.ravel()
+
+
+def connected_components(corner_ids: np.ndarray) -> np.ndarray:
+    """(T,) a label per triangle of (T, 3) corner ids: triangles sharing a corner share a
+    label (vectorised union-find: hook roots onto the smaller root, then compress)."""
+    if len(corner_ids) == 0:
+        return np.zeros(0, np.int64)
+    parent = np.arange(int(corner_ids.max()) + 1)
+    u = np.concatenate([corner_ids[:, 0], corner_ids[:, 0]])
+    v = np.concatenate([corner_ids[:, 1], corner_ids[:, 2]])
+    while True:
+        pu, pv = parent[u], parent[v]
+        differ = pu != pv
+        if not differ.any():
+            break
+        np.minimum.at(parent, np.maximum(pu[differ], pv[differ]), np.minimum(pu[differ], pv[differ]))
+        while True:
+            nxt = parent[parent]
+            if np.array_equal(nxt, parent):
+                break
+            parent = nxt
+    _, labels = np.unique(parent[corner_ids[:, 0]], return_inverse=True)
+    return labels.ravel()
+
+
+def _radius_and_centre(tris: np.ndarray):
+    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
+    return 0.5 * float(np.linalg.norm(hi - lo)), 0.5 * (lo + hi)
+
+
+def excess(tris: np.ndarray, eye: np.ndarray) -> float:
+    """λ / (PART_RADIUS_FRACTION · distance from the eye to the centre): above 1, not compact.
+    0 for no triangles or a non-finite corner (such a mesh is planned whole, and skipped)."""
+    if len(tris) == 0 or not np.all(np.isfinite(tris)):
+        return 0.0
+    lam, c = _radius_and_centre(tris)
+    return lam / max(PART_RADIUS_FRACTION * float(np.linalg.norm(c - eye)), 1e-12)
+
+
+def split_large_triangles(attrs: List[np.ndarray], max_edge: float) -> List[np.ndarray]:
+    """Split each triangle whose longest edge exceeds `max_edge` into four (edge midpoints),
+    up to MAX_SPLIT_LEVELS times. `attrs` are per-corner arrays (T, 3, k), positions first;
+    every one is interpolated linearly."""
+    done = [[] for _ in attrs]
+    for level in range(MAX_SPLIT_LEVELS + 1):
+        tris = attrs[0]
+        edge = np.max(np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2), axis=1)
+        big = edge > max_edge if level < MAX_SPLIT_LEVELS else np.zeros(len(tris), bool)
+        for out, a in zip(done, attrs):
+            out.append(a[~big])
+        if not big.any():
+            break
+        nxt = []
+        for a in attrs:
+            a = a[big]
+            m = 0.5 * (a + np.roll(a, -1, axis=1))            # m01, m12, m20
+            p0, p1, p2, m01, m12, m20 = a[:, 0], a[:, 1], a[:, 2], m[:, 0], m[:, 1], m[:, 2]
+            nxt.append(np.concatenate([np.stack(s, axis=1) for s in
+                                       ((p0, m01, m20), (m01, p1, m12), (m20, m12, p2), (m01, m12, m20))]))
+        attrs = nxt
+    return [np.concatenate(o) for o in done]
+
+
+@dataclass
+class Piece:
+    """Part of one target mesh: per-corner arrays (T, 3, k) of its triangles (positions,
+    normals, colours[, UVs]) and the mesh it came from."""
+    source: MeshArrays
+    attrs: List[np.ndarray]
+
+    @property
+    def tris(self) -> np.ndarray:
+        return self.attrs[0]
+
+    def excess(self, eye) -> float:
+        return excess(self.tris, eye)
+
+    def select(self, index) -> "Piece":
+        return Piece(self.source, [a[index] for a in self.attrs])
+
+
+def _whole(mesh: MeshArrays) -> Piece:
+    attrs = [mesh.triangles().astype(np.float64), mesh.normals.reshape(-1, 3, 3),
+             mesh.colors.reshape(-1, 3, 3)]
+    if mesh.uvs is not None:
+        attrs.append(mesh.uvs.reshape(-1, 3, 2))
+    return Piece(mesh, attrs)
+
+
+def islands(mesh: MeshArrays) -> List[Piece]:
+    """The mesh's islands, at most MAX_PARTS_PER_MESH (more are clustered by their boxes)."""
+    from .grouping import group_targets
+    whole = _whole(mesh)
+    labels = connected_components(welded_ids(mesh.positions).reshape(-1, 3))
+    order = np.argsort(labels, kind="stable")
+    cuts = np.flatnonzero(np.diff(labels[order])) + 1
+    members = np.split(order, cuts)
+    if len(members) > MAX_PARTS_PER_MESH:
+        t = whole.tris
+        bounds = [(t[m].reshape(-1, 3).min(axis=0), t[m].reshape(-1, 3).max(axis=0)) for m in members]
+        members = [np.concatenate([members[i] for i in g])
+                   for g in group_targets(bounds, MAX_PARTS_PER_MESH)]
+    return [whole.select(np.sort(m)) for m in members]
+
+
+def bisect(piece: Piece, eye: np.ndarray) -> Optional[List[Piece]]:
+    """Two halves of a piece, at the median of its triangles' centroids along the longest
+    axis of its box, triangles longer than a quarter of that axis split first; None where
+    all centroids coincide (one triangle)."""
+    axis_len = np.ptp(piece.tris.reshape(-1, 3), axis=0)
+    axis = int(np.argmax(axis_len))
+    fine = Piece(piece.source, split_large_triangles(piece.attrs, 0.25 * float(axis_len[axis])))
+    cen = fine.tris.mean(axis=1)[:, axis]
+    order = np.argsort(cen, kind="stable")
+    half = len(order) // 2
+    if half == 0 or cen[order[0]] == cen[order[-1]]:
+        return None
+    return [fine.select(np.sort(order[:half])), fine.select(np.sort(order[half:]))]
+
+
+def cut_targets(meshes: List[MeshArrays], eye: np.ndarray, stacks: int) -> List[Piece]:
+    """Every target as pieces: a compact mesh whole, any other by its islands; then, while
+    there are fewer pieces than `stacks`, the least compact piece (if not compact) bisected."""
+    pieces: List[Piece] = []
+    for m in meshes:
+        if m.triangle_count < 2 or excess(m.triangles(), eye) <= 1.0:
+            pieces.append(_whole(m))
+        else:
+            pieces += islands(m)
+    tried = set()
+    while len(pieces) < stacks:
+        scores = [(-p.excess(eye), i) for i, p in enumerate(pieces) if id(p) not in tried]
+        if not scores or -min(scores)[0] <= 1.0:
+            break
+        i = min(scores)[1]
+        halves = bisect(pieces[i], eye)
+        if halves is None:
+            tried.add(id(pieces[i]))
+            continue
+        pieces[i:i + 1] = halves
+    return pieces
+
+
+def as_meshes(pieces: List[Piece]) -> dict:
+    """{source name: [MeshArrays of its parts, named "<name>/part <k>"]} for every mesh cut in
+    more than one piece, in piece order."""
+    by_source: dict = {}
+    for p in pieces:
+        by_source.setdefault(p.source.name, []).append(p)
+    out = {}
+    for name, ps in by_source.items():
+        src = ps[0].source
+        if len(ps) == 1:
+            continue
+        parts = []
+        for k, p in enumerate(ps):
+            nrm = p.attrs[1].reshape(-1, 3).astype(np.float64)
+            length = np.linalg.norm(nrm, axis=1, keepdims=True)
+            nrm = np.where(length > 0, nrm / np.maximum(length, 1e-12), 0.0)
+            parts.append(MeshArrays(
+                f"{name}/part {k + 1}", src.role, p.tris.reshape(-1, 3), nrm.astype(np.float32),
+                p.attrs[2].reshape(-1, 3).astype(np.float32),
+                uvs=p.attrs[3].reshape(-1, 2).astype(np.float32) if src.uvs is not None else None,
+                texture=src.texture, texture_name=src.texture_name, tint=src.tint, shine=src.shine))
+        out[name] = parts
+    return out
+
+
+def split_parts(meshes: List[MeshArrays], eye: np.ndarray, stacks: int) -> dict:
+    """The targets that are cut, as {name: parts}; the others are planned whole. The meshes
+    themselves are left as they are."""
+    return as_meshes(cut_targets(meshes, eye, stacks))

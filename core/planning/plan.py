@@ -1,0 +1,241 @@
+"""The plan: §4.1-§5 strung together per reflector and target, into what the GPU passes run."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Dict, List, Optional
+
+import numpy as np
+from ..camera import orthonormal_basis
+from ..scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays
+from .grouping import black_occluder, group_targets, merged_mesh
+from .parts import split_parts
+from .planes import plane_spacing
+from .rays import (SAMPLINGS, LobeSamples, RaySet, lobe_sample_count, ray_spacing, sample_rays,
+                   settings_half_angle)
+from .refinement import per_vertex_edge_angle, refine_for_per_vertex
+from .settings import Settings
+from .textures import default_psi, fit_texture_budget, occupied_slabs, slab_content_rects, texture_resolutions
+from .visibility import bounding_volume, visible_reflector_triangles
+
+
+# ------------------------------------------------------------------------------ the plan
+@dataclass
+class TargetPlan:
+    name: str
+    skipped: bool
+    reason: str = ""
+    members: List[str] = field(default_factory=list)  # meshes drawn into its slabs (a group's)
+    reflector: str = ""                      # the reflector whose mirror rays placed its planes
+    visible_triangles: int = 0
+    center: Optional[np.ndarray] = None
+    radius: float = 0.0
+    direction: Optional[np.ndarray] = None   # R̄
+    axis_u: Optional[np.ndarray] = None
+    axis_v: Optional[np.ndarray] = None
+    o_bar: Optional[np.ndarray] = None
+    offsets: Optional[np.ndarray] = None     # plane offsets along R̄ from c
+    resolutions: List[int] = field(default_factory=list)  # per slab; 0 = empty slab, no texture
+    content_rects: Optional[np.ndarray] = None  # (slabs, 4) uv bounds (umin, vmin, umax, vmax) of what a slab holds
+    planes_capped: bool = False
+    texture_clamped: bool = False
+    empty_slabs: int = 0
+    spacing: float = 0.0                     # δ this target asks of the rays
+    ray_spread: float = 0.0                  # radians: how far its rays stray from R̄ (planes)
+
+    @property
+    def slab_count(self) -> int:
+        return 0 if self.offsets is None else len(self.offsets) - 1
+
+    def slabs(self):
+        """(index, near, far, resolution) of every non-empty slab."""
+        for i in range(self.slab_count):
+            if self.resolutions[i] > 0:
+                yield i, float(self.offsets[i]), float(self.offsets[i + 1]), self.resolutions[i]
+
+
+@dataclass
+class ReflectorPlan:
+    name: str
+    rays: RaySet                          # the ring pattern (RINGS sampling, per-vertex mode)
+    lobe: Optional[LobeSamples] = None    # LOBE sampling, where it applies
+    # per-vertex mode: the reflector split finely enough to interpolate over (None otherwise)
+    refined: Optional[MeshArrays] = None
+    refine_levels: int = 0
+    refine_capped: bool = False
+
+    @property
+    def ray_count(self) -> int:
+        return self.lobe.count if self.lobe is not None else len(self.rays.weights)
+
+
+@dataclass
+class Plan:
+    targets: List[TargetPlan]
+    reflectors: List[ReflectorPlan]
+    settings: Settings
+    psi: float
+    notes: List[str] = field(default_factory=list)
+    # a target mesh cut into compact parts (parts.split_parts): its name → the parts, which
+    # the passes draw in its place
+    parts: Dict[str, List[MeshArrays]] = field(default_factory=dict)
+
+    @property
+    def active_targets(self) -> List[TargetPlan]:
+        return [t for t in self.targets if not t.skipped]
+
+
+def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: float,
+                members: Optional[List[str]] = None, cache: Optional[dict] = None) -> TargetPlan:
+    tp = TargetPlan(target.name, skipped=True, members=list(members or [target.name]))
+    if target.triangle_count == 0:
+        tp.reason = "empty mesh"
+        return tp
+    bv = bounding_volume(target)
+    if bv is None:
+        tp.reason = "mesh has no finite vertices"
+        return tp
+    tp.center, tp.radius = bv.center, bv.radius
+    shine = min([float(r.shine) for r in reflectors] or [0.0])
+    vis = visible_reflector_triangles(reflectors, cam, bv, cache, settings_half_angle(settings, shine))
+    tp.visible_triangles = abs(vis.count)
+    if vis.count == 0:
+        tp.reason = "no mirror ray or lobe of the reflector reaches it (n = 0)"
+        return tp
+    if vis.count < 0:
+        tp.reason = "its mirror rays arrive from opposite sides and average to no direction"
+        return tp
+    tp.o_bar, tp.direction = vis.mean_point, vis.mean_direction
+    tp.axis_u, tp.axis_v = orthonormal_basis(tp.direction)
+    # the rays' spread around R̄: their mirror directions', and the widest lobe's around those
+    tp.ray_spread = vis.spread + settings_half_angle(settings, shine)
+    planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings, tp.ray_spread)
+    tp.offsets, tp.planes_capped = planes.offsets, planes.capped
+    res, tp.texture_clamped = texture_resolutions(cam, tp.o_bar, bv, tp.direction, planes.offsets,
+                                                  psi, settings.max_texture_size)
+    occ = occupied_slabs(target, bv, tp.direction, planes.offsets)
+    tp.resolutions = [r if o else 0 for r, o in zip(res, occ)]
+    tp.content_rects = slab_content_rects(target, bv, tp.direction, tp.axis_u, tp.axis_v,
+                                          planes.offsets)
+    tp.empty_slabs = int((~occ).sum())
+    if not any(tp.resolutions):
+        tp.reason = "every slab is empty"
+        return tp
+    tp.spacing = ray_spacing(cam, tp.o_bar, bv, tp.direction, planes.offsets, psi)
+    tp.skipped = False
+    return tp
+
+
+# RGBA16F is 8 bytes a texel, and the level-0 array plus the 2S × S mip atlas make it 24.
+CANDIDATES_PER_GROUP = 4
+
+
+def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, psi, cache):
+    if len(meshes) == 1:
+        return plan_target(meshes[0], reflectors, cam, settings, psi, cache=cache)
+    return plan_target(merged_mesh(name, meshes), reflectors, cam, settings, psi,
+                       [m.name for m in meshes], cache)
+
+
+def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, psi: float,
+                 cache: dict, limit: int):
+    """The targets' plans for the given reflectors, and a note when they were grouped: each
+    target alone while `limit` slab stacks take them all, else grouped (group_targets)."""
+    limit = max(int(limit), 1)
+    if len(meshes) <= limit:
+        return [plan_target(t, reflectors, cam, settings, psi, cache=cache) for t in meshes], None
+    # Many targets: the visibility test (§4.1 step 2) runs on candidate groups, a fixed
+    # number whatever the object count; the groups the reflectors see are then merged into
+    # at most `limit` slab stacks.
+    live = [i for i, m in enumerate(meshes) if m.bounds() is not None
+            and np.all(np.isfinite(m.bounds()[0])) and np.all(np.isfinite(m.bounds()[1]))]
+    targets = [plan_target(meshes[i], reflectors, cam, settings, psi, cache=cache)
+               for i in range(len(meshes)) if i not in set(live)]
+    bounds = [meshes[i].bounds() for i in live]
+    candidates = group_targets(bounds, CANDIDATES_PER_GROUP * limit)
+    seen = []
+    for k, g in enumerate(candidates):
+        tp = _plan_group([meshes[live[i]] for i in g], f"candidates {k + 1} ({len(g)} objects)",
+                         reflectors, cam, settings, psi, cache)
+        if tp.skipped:
+            targets.append(tp)
+        else:
+            seen.append(g)
+    lo_hi = [(np.min([bounds[i][0] for i in g], axis=0), np.max([bounds[i][1] for i in g], axis=0))
+             for g in seen]
+    stacks = group_targets(lo_hi, limit)
+    for k, gg in enumerate(stacks):
+        members = [meshes[live[i]] for c in gg for i in seen[c]]
+        targets.append(_plan_group(members, f"group {k + 1} ({len(members)} objects)",
+                                   reflectors, cam, settings, psi, cache))
+    note = (f"{len(meshes)} targets: {sum(len(g) for g in seen)} in view of "
+            f"{reflectors[0].name if len(reflectors) == 1 else 'a reflector'}, grouped into "
+            f"{len(stacks)} slab stacks (one reflector pass takes {limit})")
+    return targets, note
+
+
+def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
+    """Per reflector its own plans of the targets: its mirror rays decide which targets it
+    sees and the direction R̄ of their planes (a floor's rays rise, a wall's run level;
+    planes placed for their mean would serve neither), and its own ray set."""
+    cam = scene.camera
+    psi = settings.psi if settings.psi > 0 else default_psi(cam)
+    cache: dict = {}                     # the reflectors' MirrorSamples, per size
+    plan = Plan([], [], settings, psi, [])
+    # one reflector pass takes max_target_groups stacks, the other reflectors' occluders included
+    stacks = max(int(settings.max_target_groups) - max(len(scene.reflectors) - 1, 0), 1)
+    plan.parts = split_parts(scene.targets, cam.eye, stacks) if scene.reflectors else {}
+    targets_in_parts = [p for t in scene.targets for p in plan.parts.get(t.name, [t])]
+    if plan.parts:
+        plan.notes.append("cut into compact parts: " + ", ".join(
+            f"{name} ({len(p)})" for name, p in plan.parts.items()))
+    for refl in scene.reflectors:
+        # The other reflectors are black occluders in this one's reflection: the radiance
+        # model has one glossy bounce, so a reflector seen in a reflector shows nothing (as
+        # Mitsuba's max_depth = 2 renders it), and it hides what lies behind it.
+        others = [black_occluder(o) for o in scene.reflectors if o is not refl and o.triangle_count]
+        limit = max(int(settings.max_target_groups) - len(others), 1)
+        targets, note = plan_targets(targets_in_parts, [refl], cam, settings, psi, cache, limit)
+        targets += [plan_target(o, [refl], cam, settings, psi, cache=cache) for o in others]
+        for t in targets:
+            t.reflector = refl.name
+        plan.targets += targets
+        if note:
+            plan.notes.append(note)
+    if fit_texture_budget(plan.targets, settings.texture_budget_mb):
+        plan.notes.append(f"sample textures halved to fit {settings.texture_budget_mb:g} MB")
+    if settings.sampling not in SAMPLINGS:
+        raise ValueError(f"unknown sampling {settings.sampling!r}; use one of {SAMPLINGS}")
+    # The per-vertex mode interpolates one direction per vertex: it keeps the ring pattern.
+    lobe = settings.sampling == "LOBE" and not settings.per_vertex
+    # One ray set per reflector: its lobe, spaced by the finest δ its visible targets need.
+    for refl in scene.reflectors:
+        spacings = [t.spacing for t in plan.targets if not t.skipped and t.reflector == refl.name]
+        spacing = min(spacings) if spacings else math.inf
+        rp = ReflectorPlan(refl.name, sample_rays(refl.shine, settings, spacing),
+                           lobe_sample_count(refl.shine, settings, spacing) if lobe else None)
+        if settings.per_vertex and refl.triangle_count:
+            rp.refined, rp.refine_levels, rp.refine_capped = refine_for_per_vertex(
+                refl, cam, per_vertex_edge_angle(psi))
+            if rp.refine_capped:
+                plan.notes.append(f"{refl.name}: per-vertex refinement stopped at "
+                                  f"{rp.refined.triangle_count} triangles")
+        plan.reflectors.append(rp)
+    return plan
+
+
+def drawn_scene(scene: SceneArrays, plan: Plan) -> SceneArrays:
+    """The scene the passes draw: a target cut into parts is drawn as its parts (the same
+    triangles, one batch each, so a slab stack can hold some of them), and in per-vertex mode
+    each reflector is replaced by its refined copy (in memory; the scene's own arrays are
+    left as they are)."""
+    refined = {rp.name: rp.refined for rp in plan.reflectors if rp.refined is not None}
+    if not refined and not plan.parts:
+        return scene
+    meshes = []
+    for m in scene.meshes:
+        if m.role == ROLE_REFLECTOR:
+            meshes.append(refined.get(m.name, m))
+        else:
+            meshes += plan.parts.get(m.name, [m])
+    return replace(scene, meshes=meshes)

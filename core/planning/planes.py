@@ -1,0 +1,72 @@
+"""§4.1 eq. 1-3: where the sample planes go along R̄."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from ..scene_arrays import CameraArrays
+from .settings import Settings
+from .visibility import BoundingVolume
+
+
+# ------------------------------------------------------------------- §4.1 planes, eq. 1-3
+@dataclass
+class PlaneSet:
+    offsets: np.ndarray        # (P+1,) positions along R̄ relative to c: plane i..i+1 bound slab i
+    capped: bool               # the max_planes cap decided the spacing
+
+
+def plane_extent(bv: BoundingVolume, direction: np.ndarray):
+    """First and last plane offsets along R̄: through the extreme corners of B."""
+    s = (bv.corners() - bv.center) @ direction
+    return float(s.min()), float(s.max())
+
+
+def distance_to_plane(o_bar, bv, direction, offset) -> float:
+    """l_os: distance from Ō to the plane at `offset` along R̄ (clamped ≥ 0: a target cutting
+    through the reflector has planes behind Ō, which we treat as touching it)."""
+    return max(float((bv.center - o_bar) @ direction) + offset, 0.0)
+
+
+# A ray at angle Θ from R̄ crosses a slab of thickness d sideways by d·tan Θ, which is the
+# error of reading the slab at its middle. d_pix is the spacing for rays within this angle of
+# R̄ (lobe and mirror directions together); a target whose rays spread wider, such as one
+# seen in a convex mirror, gets planes finer by tan(reference) / tan Θ so its error stays the
+# same. Measured at 512² (default preset, d_pix 8): the bench's flat floors' targets spread
+# 12-21° and keep d_pix; the sphere's box spreads 43° and gets half of it, which took its
+# FLIP from 0.0023 back to the 0.0020 of d_pix 4 everywhere, while the floors' slab reads
+# fell by a third to a half at +1-2.5 % FLIP.
+PARALLAX_REFERENCE_ANGLE = math.radians(25.0)
+
+
+def spread_factor(spread: float) -> float:
+    """The plane spacing's factor for rays spreading `spread` radians from R̄ (1 within the
+    reference angle)."""
+    t = math.tan(min(max(spread, 0.0), math.radians(89.0)))
+    return min(1.0, math.tan(PARALLAX_REFERENCE_ANGLE) / max(t, 1e-12))
+
+
+def plane_spacing(cam: CameraArrays, o_bar, bv, direction, settings: Settings,
+                  spread: float = 0.0) -> PlaneSet:
+    """Eq. 1-3: d_i = d_pix · y_i / y_pix with y_i = 2 l_i tan(θ/2), l_i = l_eo + l_osi;
+    finer by spread_factor(spread) for rays spreading wider than the reference angle."""
+    s_first, s_last = plane_extent(bv, direction)
+    s_d = s_last - s_first
+    if s_d <= 1e-9 * bv.radius:
+        return PlaneSet(np.array([s_first, s_last]), False)
+    l_eo = float(np.linalg.norm(cam.eye - o_bar))
+    per_length = max(settings.d_pix, 1e-12) * 2.0 * math.tan(cam.fov_y / 2.0) / cam.height \
+        * spread_factor(spread)
+    offsets = [s_first]
+    s = s_first
+    while s < s_last and len(offsets) <= settings.max_planes:
+        l_i = l_eo + distance_to_plane(o_bar, bv, direction, s)
+        s += max(per_length * l_i, 1e-12 * s_d)
+        offsets.append(min(s, s_last))
+    capped = s < s_last or (len(offsets) - 1) > settings.max_planes
+    if capped:
+        n = max(int(settings.max_planes), 1)
+        return PlaneSet(np.linspace(s_first, s_last, n + 1), True)
+    offsets[-1] = s_last
+    return PlaneSet(np.array(offsets), False)

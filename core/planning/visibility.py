@@ -1,0 +1,217 @@
+"""§4.1: the target's bounding volume, and which reflector points' mirror rays reach it (n,
+Ō and R̄)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import List, Optional
+
+import numpy as np
+from ..camera import triangles_in_frustum
+from ..scene_arrays import CameraArrays, MeshArrays
+from .settings import EPS
+
+
+# ---------------------------------------------------------------- §4.1 bounding volume
+@dataclass
+class BoundingVolume:
+    lo: np.ndarray
+    hi: np.ndarray
+    center: np.ndarray
+    radius: float                 # λ: centre to farthest corner
+
+    def corners(self) -> np.ndarray:
+        return np.array([[x, y, z] for x in (self.lo[0], self.hi[0])
+                         for y in (self.lo[1], self.hi[1])
+                         for z in (self.lo[2], self.hi[2])])
+
+
+def bounding_volume(mesh: MeshArrays) -> Optional[BoundingVolume]:
+    b = mesh.bounds()
+    if b is None:
+        return None
+    lo, hi = b
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return None
+    c = (lo + hi) / 2.0
+    lam = float(np.linalg.norm(hi - c))
+    # A point-like target still needs a square of non-zero size.
+    lam = max(lam, 1e-9 * max(1.0, float(np.abs(c).max())))
+    return BoundingVolume(lo, hi, c, lam)
+
+
+# ---------------------------------------------------------- §4.1 visible reflector triangles
+def reflector_corner_rays(reflector: MeshArrays):
+    """Per-corner geometry of a reflector: (tris (T,3,3), normals (T,3,3), face normals (T,3)).
+    Zero-length or NaN corner normals fall back to the face normal."""
+    tris = reflector.triangles().astype(np.float64)
+    fn = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    fl = np.linalg.norm(fn, axis=1, keepdims=True)
+    fn = np.where(fl > 0, fn / np.maximum(fl, EPS), 0.0)
+    cn = reflector.normals.reshape(-1, 3, 3).astype(np.float64)
+    cl = np.linalg.norm(cn, axis=2, keepdims=True)
+    bad = ~np.isfinite(cl) | (cl < 1e-8)
+    cn = np.where(bad, fn[:, None, :], cn / np.where(bad, 1.0, cl))
+    return tris, cn, fn
+
+
+# Where refining stops although triangles are still larger than the size asked for: a floor
+# of two triangles under a small target. 50000 made planning most of a low-floor frame (0.19 s
+# of numpy at 117,000 sample triangles); at 4096 the bench scenes' images are the same within
+# FLIP 2e-5 (measured with 3000, 12000 and 50000) and planning takes 0.02 s. A target no
+# coarse triangle sees whole is counted by the corners (visible_reflector_triangles).
+MAX_SAMPLE_TRIANGLES = 4096
+
+
+def longest_edges(tris: np.ndarray) -> np.ndarray:
+    """(T,) each triangle's longest edge, of (T, 3, 3) corners."""
+    return np.max(np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2), axis=1)
+
+
+def subdivide_large(tris: np.ndarray, nrms: np.ndarray, size: float, max_level: int = 5):
+    """Split triangles longer than `size` into four, up to max_level times, so the per-vertex
+    visibility test of §4.1 also works on a reflector made of a few huge triangles."""
+    out_t, out_n = [], []
+    for _ in range(max_level):
+        big = longest_edges(tris) > size
+        out_t.append(tris[~big])
+        out_n.append(nrms[~big])
+        if not big.any():
+            tris = tris[:0]
+            nrms = nrms[:0]
+            break
+        tris, nrms = tris[big], nrms[big]
+        if len(tris) > MAX_SAMPLE_TRIANGLES:        # enough samples for Ō and R̄; stop refining
+            break
+        mt = (tris + np.roll(tris, -1, axis=1)) / 2        # m01, m12, m20
+        mn = nrms + np.roll(nrms, -1, axis=1)
+        mn /= np.maximum(np.linalg.norm(mn, axis=2, keepdims=True), EPS)
+
+        def pick(src, mid):
+            a, b, c = src[:, 0], src[:, 1], src[:, 2]
+            m01, m12, m20 = mid[:, 0], mid[:, 1], mid[:, 2]
+            return np.concatenate([np.stack(s, axis=1) for s in
+                                   ((a, m01, m20), (m01, b, m12), (m20, m12, c), (m01, m12, m20))])
+        tris, nrms = pick(tris, mt), pick(nrms, mn)
+    out_t.append(tris)
+    out_n.append(nrms)
+    return np.concatenate(out_t), np.concatenate(out_n)
+
+
+@dataclass
+class Visibility:
+    count: int                       # n: sample triangles with a corner whose ray meets B
+    mean_point: Optional[np.ndarray]  # Ō
+    mean_direction: Optional[np.ndarray]  # R̄
+    spread: float = 0.0              # radians: 90th percentile of those rays' angles from R̄
+
+
+def mirror(v: np.ndarray, n: np.ndarray) -> np.ndarray:
+    return v - 2.0 * np.sum(v * n, axis=-1, keepdims=True) * n
+
+
+@dataclass
+class MirrorSamples:
+    """A reflector cut finer than one size, as seen from the camera: the corners of its
+    front-facing triangles in the frustum (T, 3, 3), their normals and mirror rays (T, 3, 3)."""
+    points: np.ndarray
+    normals: np.ndarray
+    rays: np.ndarray
+    coarse: bool = False     # MAX_SAMPLE_TRIANGLES stopped the splitting above `size`
+
+
+def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float) -> Optional[MirrorSamples]:
+    """§4.1 step 2's per-vertex mirror rays R = reflect(v, n) of the reflector's triangles that
+    face the camera and lie in the frustum, split until no edge is longer than `size`."""
+    if reflector.triangle_count == 0:
+        return None
+    tris, cn, fn = reflector_corner_rays(reflector)
+    finite = np.all(np.isfinite(tris), axis=(1, 2))
+    front = np.einsum("ij,ij->i", fn, cam.eye - tris[:, 0]) > 0
+    keep = finite & front & (np.linalg.norm(fn, axis=1) > 0)
+    keep &= triangles_in_frustum(np.where(finite[:, None, None], tris, 0.0), cam)
+    if not keep.any():
+        return None
+    st, sn = subdivide_large(tris[keep], cn[keep], size, max_level=8)
+    v = st - cam.eye
+    v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
+    coarse = bool(len(st)) and bool(longest_edges(st).max() > size * (1.0 + 1e-9))
+    return MirrorSamples(st, sn, mirror(v, sn), coarse=coarse)
+
+
+def sample_size(radius: float) -> float:
+    """The subdivision size for a target of radius λ: a quarter of λ (the mirror image of a
+    patch may be magnified a few times, and several corners' rays must meet the box), rounded down to a power of two so that targets of similar size
+    share one subdivided reflector (MirrorSamples are cached per size in plan_scene)."""
+    return 2.0 ** math.floor(math.log2(max(radius / 4.0, 1e-300)))
+
+
+def ray_box_hits(points: np.ndarray, rays: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(N,) whether the ray x = p + t r, t ≥ 0, meets the box [lo, hi] (slab method). A ray
+    that starts inside the box meets it; a component of r that is 0 keeps the ray inside its
+    slab or outside it for good."""
+    zero = rays == 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / np.where(zero, 1.0, rays)
+        t0, t1 = (lo - points) * inv, (hi - points) * inv
+    inside = (points >= lo) & (points <= hi)
+    t_near = np.where(zero, np.where(inside, -np.inf, np.inf), np.minimum(t0, t1)).max(axis=-1)
+    t_far = np.where(zero, np.where(inside, np.inf, -np.inf), np.maximum(t0, t1)).min(axis=-1)
+    return t_far >= np.maximum(t_near, 0.0)
+
+
+def lobe_reaches(points: np.ndarray, rays: np.ndarray, center: np.ndarray, radius: float,
+                 half_angle: float) -> np.ndarray:
+    """(N,) whether the cone of half-angle `half_angle` around each ray meets the sphere of
+    `radius` about `center` (the bounding sphere of the box): the lobe, to its cutoff,
+    reaches a target its mirror ray passes by."""
+    d = center - points
+    dist = np.linalg.norm(d, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos = np.einsum("ij,ij->i", d, rays) / np.maximum(dist * np.linalg.norm(rays, axis=-1), EPS)
+        angular = np.arcsin(np.clip(radius / np.maximum(dist, EPS), 0.0, 1.0))
+    return (dist <= radius) | (np.arccos(np.clip(cos, -1.0, 1.0)) <= half_angle + angular)
+
+
+def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
+                                bv: BoundingVolume, cache: Optional[dict] = None,
+                                lobe_half_angle: float = 0.0) -> Visibility:
+    """§4.1 step 2, decided by the rays themselves: a reflector sample corner (front-facing,
+    in the frustum) counts when its mirror ray meets the target's bounding box B. The paper's
+    test, all three rays through a 2λ square facing the reflector, skips what is not a compact
+    object beside the reflector: a wall standing on a floor's edge (its square lies where the
+    floor's rays do not arrive), a ceiling, a target that encloses the reflector or the camera.
+    Where no mirror ray meets B, the corners whose lobe (to its cutoff, `lobe_half_angle`)
+    reaches B's bounding sphere count instead. n = sample triangles with a counted corner;
+    Ō and R̄ are the mean of the counted corners and of their mirror rays. `cache` keeps the
+    reflectors' MirrorSamples per size across the targets of one plan."""
+    size = sample_size(bv.radius)
+    cache = {} if cache is None else cache
+    samples = []
+    for refl in reflectors:
+        key = (refl.name, size)
+        if key not in cache:
+            cache[key] = mirror_samples(refl, cam, size)
+        if cache[key] is not None:
+            samples.append(cache[key])
+    if not samples:
+        return Visibility(0, None, None)
+    points = [smp.points.reshape(-1, 3) for smp in samples]
+    rays = [smp.rays.reshape(-1, 3) for smp in samples]
+    pad = 1e-6 * bv.radius                  # a flat box (a wall) still has an inside
+    hits = [ray_box_hits(p, r, bv.lo - pad, bv.hi + pad) for p, r in zip(points, rays)]
+    if not any(h.any() for h in hits) and lobe_half_angle > 0:
+        hits = [lobe_reaches(p, r, bv.center, bv.radius, lobe_half_angle) for p, r in zip(points, rays)]
+    count = sum(int(h.reshape(-1, 3).any(axis=1).sum()) for h in hits)
+    if count == 0:
+        return Visibility(0, None, None)
+    o_bar = np.concatenate([p[h] for p, h in zip(points, hits)]).mean(axis=0)
+    all_dirs = np.concatenate([r[h] for r, h in zip(rays, hits)])
+    r_sum = all_dirs.mean(axis=0)
+    rn = np.linalg.norm(r_sum)
+    if rn < EPS:
+        # Reflections from opposite sides cancel: no single plane direction serves them.
+        return Visibility(-count, None, None)
+    r_bar = r_sum / rn
+    cos = np.clip(all_dirs @ r_bar / np.maximum(np.linalg.norm(all_dirs, axis=1), EPS), -1.0, 1.0)
+    return Visibility(count, o_bar, r_bar, float(np.percentile(np.arccos(cos), 90)))

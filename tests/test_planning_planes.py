@@ -1,0 +1,81 @@
+"""§4.1 eq. 1-3: the sample planes (core/planning/planes.py). Plain numpy, no Blender."""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from core import planning  # noqa: E402
+from planning_cases import box_mesh, floor_mesh, look_at, sphere_mesh  # noqa: E402
+
+
+def test_plane_spacing_eq_1_3():
+    cam = look_at([0, -4, 2], [0, 1, 0], 100, 100, math.radians(60))
+    target = box_mesh("t", [-0.5, 0.5, 0], [0.5, 1.5, 1])
+    bv = planning.bounding_volume(target)
+    r = np.array([0.0, 0.0, 1.0])           # planes horizontal
+    o = np.array([0.0, 0.0, 0.0])
+    s = planning.Settings(d_pix=2.0, max_planes=100)
+    ps = planning.plane_spacing(cam, o, bv, r, s)
+    # first plane through the lowest corner (offset -0.5 from c), last through the highest
+    assert ps.offsets[0] == pytest.approx(-0.5) and ps.offsets[-1] == pytest.approx(0.5)
+    l_eo = np.linalg.norm(cam.eye - o)
+    l0 = l_eo + 0.0                          # plane 0 touches Ō's height: l_os0 = 0
+    d0 = 2.0 * 2 * l0 * math.tan(math.radians(30)) / 100
+    assert ps.offsets[1] - ps.offsets[0] == pytest.approx(d0)
+    d1 = 2.0 * 2 * (l_eo + d0) * math.tan(math.radians(30)) / 100
+    assert ps.offsets[2] - ps.offsets[1] == pytest.approx(d1)
+    # smallest n with Σ d_i > s_d: one step fewer would not reach the last plane
+    steps = np.diff(ps.offsets)
+    assert steps[:-1].sum() < 1.0 <= steps[:-1].sum() + 2.0 * 2 * (l_eo + steps[:-1].sum()) * math.tan(math.radians(30)) / 100
+    assert not ps.capped
+
+
+def test_wide_ray_spread_gets_finer_planes():
+    """Rays straying Θ from R̄ cross a slab sideways by d·tan Θ: past the reference angle the
+    spacing shrinks by tan(reference) / tan Θ, so that error stays what d_pix allows."""
+    cam = look_at([0, -4, 2], [0, 1, 0], 100, 100, math.radians(60))
+    bv = planning.bounding_volume(box_mesh("t", [-0.5, 0.5, 0], [0.5, 1.5, 1]))
+    r, o = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+    s = planning.Settings(d_pix=2.0, max_planes=1000)
+    narrow = planning.plane_spacing(cam, o, bv, r, s, spread=math.radians(10))
+    assert np.allclose(narrow.offsets, planning.plane_spacing(cam, o, bv, r, s).offsets)
+    wide = math.radians(50)
+    f = math.tan(planning.PARALLAX_REFERENCE_ANGLE) / math.tan(wide)
+    ps = planning.plane_spacing(cam, o, bv, r, s, spread=wide)
+    l_eo = np.linalg.norm(cam.eye - o)
+    assert ps.offsets[1] - ps.offsets[0] == pytest.approx(f * 2.0 * 2 * l_eo * math.tan(math.radians(30)) / 100)
+    assert len(ps.offsets) > 1.5 * len(narrow.offsets)
+    assert planning.spread_factor(0.0) == 1.0 and 0 < planning.spread_factor(math.radians(89.9)) < 0.01
+
+
+def test_ray_spread_of_a_convex_mirror_is_wide():
+    """A target seen in a ball: its mirror rays leave the ball in many directions (the plan
+    records the spread and refines its planes); seen in a floor they run nearly parallel."""
+    cam = look_at([0, -4, 1], [0, 0, 1], 64, 64, math.radians(40))
+    box = box_mesh("t", [1.2, -0.3, 0.5], [1.6, 0.3, 1.5])
+    s = planning.Settings()
+    lobe = planning.settings_half_angle(s, 100.0)          # both reflectors at shine 100
+    floor = planning.plan_target(box, [floor_mesh(8.0)], cam, s, 0.01)
+    ball = planning.plan_target(box, [sphere_mesh((0.0, 0.0, 1.0), 0.8, shine=100.0)], cam, s, 0.01)
+    assert not floor.skipped and not ball.skipped
+    assert floor.ray_spread - lobe < math.radians(15)
+    assert ball.ray_spread - lobe > 1.5 * (floor.ray_spread - lobe)
+
+
+def test_plane_cap_bites():
+    cam = look_at([0, -4, 2], [0, 1, 0])
+    bv = planning.bounding_volume(box_mesh("t", [-0.5, 0.5, 0], [0.5, 1.5, 1]))
+    ps = planning.plane_spacing(cam, np.zeros(3), bv, np.array([0, 0, 1.0]),
+                                planning.Settings(d_pix=1e-6, max_planes=7))
+    assert ps.capped and len(ps.offsets) == 8
+
+
+def test_flat_target_one_plane():
+    cam = look_at([0, -4, 2], [0, 1, 0])
+    flat = box_mesh("t", [-0.5, 0.5, 1], [0.5, 1.5, 1])
+    bv = planning.bounding_volume(flat)
+    ps = planning.plane_spacing(cam, np.zeros(3), bv, np.array([0, 0, 1.0]), planning.Settings())
+    assert len(ps.offsets) == 2

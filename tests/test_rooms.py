@@ -1,0 +1,64 @@
+"""Rooms and imported models: a closed box room built by code (a glossy floor, four walls on
+its edges, a ceiling, two boxes), as separate objects and as one joined mesh, against Mitsuba;
+every wall's reflection is on the floor, and leaving any one out must fail the same bound."""
+import numpy as np
+import pytest
+
+import bench_scenes
+from blender_helpers import masked_error, render, render_masked
+
+SIZE = (96, 96)
+SPP = 256
+
+
+@pytest.fixture(scope="module")
+def room_reference(addon, tmp_path_factory):
+    """The separate-objects room's Mitsuba reference (the joined room is the same scene)."""
+    import bpy
+    from glossy_planes.operators import compare_run
+    bench_scenes.build_box_room(SIZE)
+    directory = str(tmp_path_factory.mktemp("room_gt"))
+    compare_run.export(bpy.context.scene, bpy.context.evaluated_depsgraph_get(), directory)
+    return compare_run.preflight()[0].render_reference(directory, SPP, seed=2)
+
+
+def _floor_error(ref):
+    img, mask = render_masked()
+    return masked_error(img, ref, mask), mask
+
+
+@pytest.mark.parametrize("one_mesh", [False, True], ids=["objects", "one_mesh"])
+def test_box_room_reflects_every_wall(room_reference, one_mesh):
+    import bpy
+    from glossy_planes.core import metrics
+    bench_scenes.build_box_room(SIZE, one_mesh=one_mesh)
+    img, stats = render()
+    assert not [t for t in stats["targets"] if t["skipped"]], stats["targets"]
+    if one_mesh:       # the joined room is planned in parts, each its own stack
+        names = [m for t in stats["targets"] for m in t.get("members", [t["name"]])]
+        assert len(names) >= 7 and all(n.startswith("Room/part ") for n in names), names
+    flip, _ = metrics.flip(img[..., :3], room_reference)
+    err, mask = _floor_error(room_reference)
+    print("box room", "one mesh" if one_mesh else "objects", "FLIP", flip, "floor error", err)
+    # Measured at 96², 256 spp: FLIP 0.026 (both), floor error 0.0088; the reference's own
+    # noise (a second seed) is FLIP 0.007. Bounds: FLIP 0.04, floor error 0.02.
+    assert flip < 0.04, flip
+    assert err < 0.02, err
+    if one_mesh:
+        return
+    # negative controls: each wall or the ceiling left out of the reflection (role None: still
+    # drawn in the direct view). Where the floor shows it (the pixels that change by more
+    # than 0.05), the render without it must be at least twice as far from the reference.
+    full, _ = render_masked()
+    for name, *_ in bench_scenes.BOX_ROOM_SHELL:
+        ob = bpy.data.objects[name]
+        ob.glossy_planes.role = "NONE"
+        bpy.context.view_layer.update()
+        without, _ = render_masked()
+        ob.glossy_planes.role = "TARGET"
+        region = mask & (np.abs(without - full).max(axis=2) > 0.05)
+        # the front wall stands behind the camera: the floor shows it along the bottom edge only
+        assert region.sum() >= 8, (name, "its reflection is not on the floor", int(region.sum()))
+        ours, left_out = masked_error(full, room_reference, region), masked_error(without, room_reference, region)
+        print(f"  {name}: {int(region.sum())} pixels, error {ours:.4f}, without it {left_out:.4f}")
+        assert left_out > 2.0 * ours, (name, ours, left_out)
