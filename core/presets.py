@@ -15,9 +15,10 @@ most of their error (draft FLIP 0.0127 → 0.0095 on the demo, 0.0049 → 0.0032
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Dict, List, NamedTuple
+from typing import TYPE_CHECKING, Dict, List, NamedTuple
 
-from .planning import Settings
+if TYPE_CHECKING:       # planning's Settings take their defaults from DEFAULT below
+    from .planning import Settings
 
 class Preset(NamedTuple):
     d_pix: float          # plane spacing, image pixels
@@ -43,7 +44,7 @@ SWEEP = ["draft", "low", "default", "high"]
 EXTRA = ["multipass", "paper_per_vertex"]
 
 
-def preset(name: str, base: Settings, pixel_angle: float):
+def preset(name: str, base: "Settings", pixel_angle: float):
     """(Settings, mode, supersample) for a preset, on top of `base` (lobe cutoff and caps
     the user set stay)."""
     d_pix, psi_px, rays, planes, mode, per_vertex, ss = PRESETS[name]

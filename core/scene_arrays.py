@@ -41,10 +41,15 @@ class MeshArrays:
         return self.positions.reshape(-1, 3, 3)
 
     def bounds(self):
-        """World AABB as (lo, hi); None for an empty mesh."""
+        """World AABB as (lo, hi); None for an empty mesh. Computed once per positions array
+        (planning asks for it many times; the arrays are never edited in place)."""
         if len(self.positions) == 0:
             return None
-        return self.positions.min(axis=0), self.positions.max(axis=0)
+        key = id(self.positions)
+        if getattr(self, "_bounds_of", None) != key:
+            self._bounds = (self.positions.min(axis=0), self.positions.max(axis=0))
+            self._bounds_of = key
+        return self._bounds
 
 
 @dataclass

@@ -217,11 +217,22 @@ def _render_hidden_collections(scene):
     return hidden
 
 
-def _hidden_for_render(ob, hidden_collections) -> bool:
+def _collections_of_objects():
+    """{object name: names of the collections that hold it}, every scene's master collection
+    included: what ob.users_collection says, read once for all objects (that property walks
+    every collection each time it is read)."""
+    users = {}
+    for coll in list(bpy.data.collections) + [s.collection for s in bpy.data.scenes]:
+        for ob in coll.objects:
+            users.setdefault(ob.name, []).append(coll.name)
+    return users
+
+
+def _hidden_for_render(ob, hidden_collections, users) -> bool:
     if ob.hide_render:
         return True
-    users = [c.name for c in ob.users_collection]
-    return bool(users) and all(name in hidden_collections for name in users)
+    mine = users.get(ob.name, ())
+    return bool(mine) and all(name in hidden_collections for name in mine)
 
 
 def read_camera(scene) -> CameraArrays:
@@ -308,6 +319,7 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None) -> Scene
                and inst.parent.original == inst.object.original}
     names, used = {}, set(scene.objects.keys())
     hidden_collections = _render_hidden_collections(scene)
+    users = _collections_of_objects()
     for inst in depsgraph.object_instances:
         ob = inst.object
         if ob.type not in GEOMETRY_TYPES:
@@ -318,7 +330,7 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None) -> Scene
         # an instance is shown or hidden with its instancer (its source collection is
         # often hidden on purpose)
         owner = inst.parent.original if inst.is_instance and inst.parent is not None else orig
-        if _hidden_for_render(owner, hidden_collections):
+        if _hidden_for_render(owner, hidden_collections, users):
             continue
         explicit = orig.glossy_planes.role != "AUTO"
         role = _role(inst, settings.auto_targets)

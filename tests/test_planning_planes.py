@@ -79,3 +79,38 @@ def test_flat_target_one_plane():
     bv = planning.bounding_volume(flat)
     ps = planning.plane_spacing(cam, np.zeros(3), bv, np.array([0, 0, 1.0]), planning.Settings())
     assert len(ps.offsets) == 2
+
+
+def test_cap_directions_cover_the_cap():
+    axis = np.array([0.3, -0.2, 0.93]) / np.linalg.norm([0.3, -0.2, 0.93])
+    d = planning.planes.cap_directions(axis, math.radians(40), 256)
+    assert np.allclose(d[0], axis) and np.allclose(np.linalg.norm(d, axis=1), 1.0)
+    angle = np.degrees(np.arccos(np.clip(d @ axis, -1, 1)))
+    assert angle.max() <= 40.0 + 1e-9 and angle.max() > 38.0
+    # even over the cap: the half-angle of half the cap's area holds about half the directions
+    half = np.degrees(np.arccos(1 - (1 - math.cos(math.radians(40))) / 2))
+    assert abs(np.mean(angle <= half) - 0.5) < 0.02
+
+
+def test_plane_normal_with_parallel_rays_is_the_rays():
+    r = np.tile([0.0, 0.6, 0.8], (50, 1))
+    pts = box_mesh("t", [0, 0, 0], [1, 2, 0.5]).positions
+    n = planning.plane_normal(r, np.full(50, 1 / 50), pts, np.array([0.0, 0.6, 0.8]))
+    assert np.allclose(n, [0.0, 0.6, 0.8])
+
+
+def test_plane_normal_turns_towards_a_thin_targets_normal():
+    """A plate 2 m × 2 m × 2 cm (normal +x) met by rays 30° from its normal, spread ±10°:
+    planes along R̄ cut the plate into a deep stack; the normal chosen lies nearer the
+    plate's, where the plate spans a fraction of the depth at the same parallax."""
+    rng = np.random.default_rng(0)
+    r_bar = np.array([math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0])
+    jitter = rng.normal(0, math.radians(5), (200, 2))
+    rays = r_bar + jitter[:, :1] * np.array([-r_bar[1], r_bar[0], 0]) + jitter[:, 1:] * np.array([0, 0, 1.0])
+    plate = box_mesh("plate", [0, -1, -1], [0.02, 1, 1]).positions
+    n = planning.plane_normal(rays, np.full(200, 1 / 200), plate, r_bar)
+    angle_to_plate = math.degrees(math.acos(abs(n[0])))
+    assert angle_to_plate < 20.0, (n, angle_to_plate)
+    cost = lambda d: np.ptp(plate @ d) * np.mean(np.tan(np.arccos(np.clip(
+        rays / np.linalg.norm(rays, axis=1, keepdims=True) @ d, -1, 1))))
+    assert cost(n) < 0.5 * cost(r_bar)

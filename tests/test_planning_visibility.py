@@ -47,9 +47,11 @@ def test_lobe_reaches():
 def test_room_shell_is_seen_by_the_floor(lo, hi):
     """The paper's square through c facing the floor misses these (n = 0); the floor's mirror
     rays meet each box, and R̄ rises from the floor."""
-    tp = planning.plan_target(box_mesh("t", lo, hi), [floor_mesh(4.0)], CAM, planning.Settings(), 0.01)
+    target = box_mesh("t", lo, hi)
+    tp = planning.plan_target(target, [floor_mesh(4.0)], CAM, planning.Settings(), 0.01)
     assert not tp.skipped, tp.reason
-    assert tp.direction[2] > 0 and tp.visible_triangles > 0
+    vis = planning.visible_reflector_triangles([floor_mesh(4.0)], CAM, planning.bounding_volume(target))
+    assert vis.mean_direction[2] > 0 and tp.visible_triangles == vis.count > 0
 
 
 def test_target_behind_the_camera_is_seen_in_a_wall():

@@ -40,25 +40,27 @@ def test_box_room_reflects_every_wall(room_reference, one_mesh):
     flip, _ = metrics.flip(img[..., :3], room_reference)
     err, mask = _floor_error(room_reference)
     print("box room", "one mesh" if one_mesh else "objects", "FLIP", flip, "floor error", err)
-    # Measured at 96², 256 spp: FLIP 0.026 (both), floor error 0.0088; the reference's own
-    # noise (a second seed) is FLIP 0.007. Bounds: FLIP 0.04, floor error 0.02.
-    assert flip < 0.04, flip
-    assert err < 0.02, err
+    # Measured at 96², 256 spp: FLIP 0.022 (both), floor error 0.0077; the reference's own
+    # noise (a second seed) is FLIP 0.007. Bounds: FLIP 0.035, floor error 0.015.
+    assert flip < 0.035, flip
+    assert err < 0.015, err
     if one_mesh:
         return
     # negative controls: each wall or the ceiling left out of the reflection (role None: still
     # drawn in the direct view). Where the floor shows it (the pixels that change by more
     # than 0.05), the render without it must be at least twice as far from the reference.
+    # The front wall stands behind the camera, where no floor ray of this view reaches (in
+    # Mitsuba too: without it no pixel changes by 0.05); the planning tests cover a target
+    # behind the camera seen in a wall.
     full, _ = render_masked()
-    for name, *_ in bench_scenes.BOX_ROOM_SHELL:
+    for name, *_ in (wall for wall in bench_scenes.BOX_ROOM_SHELL if wall[0] != "WallFront"):
         ob = bpy.data.objects[name]
         ob.glossy_planes.role = "NONE"
         bpy.context.view_layer.update()
         without, _ = render_masked()
         ob.glossy_planes.role = "TARGET"
         region = mask & (np.abs(without - full).max(axis=2) > 0.05)
-        # the front wall stands behind the camera: the floor shows it along the bottom edge only
-        assert region.sum() >= 8, (name, "its reflection is not on the floor", int(region.sum()))
+        assert region.sum() >= 100, (name, "its reflection is not on the floor", int(region.sum()))
         ours, left_out = masked_error(full, room_reference, region), masked_error(without, room_reference, region)
         print(f"  {name}: {int(region.sum())} pixels, error {ours:.4f}, without it {left_out:.4f}")
         assert left_out > 2.0 * ours, (name, ours, left_out)

@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import List
 
 import numpy as np
+
 from ..scene_arrays import ROLE_TARGET, MeshArrays
 
 
@@ -13,7 +14,7 @@ def _merged_radius(lo_a, hi_a, lo_b, hi_b) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.maximum(hi_a, hi_b) - np.minimum(lo_a, lo_b), axis=-1)
 
 
-GROUPING_UNITS = 1024     # more targets than this are first binned on a grid (the pairwise step is O(n²))
+GROUPING_UNITS = 256      # more targets than this are first binned on a grid (the pairwise step is O(n²))
 
 
 def group_targets(bounds: List[tuple], max_groups: int) -> List[List[int]]:
@@ -45,9 +46,13 @@ def group_targets(bounds: List[tuple], max_groups: int) -> List[List[int]]:
     alive = np.ones(m, bool)
     cost = _merged_radius(lo[:, None], hi[:, None], lo[None], hi[None])
     np.fill_diagonal(cost, np.inf)
+    # Each row's minimum, kept up to date: a merge only grows λ, so only the rows whose
+    # minimum was one of the two merged groups need it again (O(m²) in all, not O(m³)).
+    rarg = np.argmin(cost, axis=1)
+    rmin = cost[np.arange(m), rarg]
     for _ in range(m - max_groups):
-        a, b = np.unravel_index(np.argmin(cost), cost.shape)
-        a, b = min(a, b), max(a, b)
+        a = int(np.argmin(rmin))
+        a, b = min(a, int(rarg[a])), max(a, int(rarg[a]))
         groups[a] += groups[b]
         groups[b] = []
         lo[a], hi[a] = np.minimum(lo[a], lo[b]), np.maximum(hi[a], hi[b])
@@ -57,6 +62,11 @@ def group_targets(bounds: List[tuple], max_groups: int) -> List[List[int]]:
         row[~alive] = np.inf
         row[a] = np.inf
         cost[a, :] = cost[:, a] = row
+        stale = np.flatnonzero(alive & ((rarg == a) | (rarg == b)))
+        stale = np.union1d(stale, [a])
+        rarg[stale] = np.argmin(cost[stale], axis=1)
+        rmin[stale] = cost[stale, rarg[stale]]
+        rmin[b] = np.inf
     return sorted(sorted(int(i) for i in g) for g in groups if g)
 
 

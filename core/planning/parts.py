@@ -66,18 +66,20 @@ def connected_components(corner_ids: np.ndarray) -> np.ndarray:
     return labels.ravel()
 
 
-def _radius_and_centre(tris: np.ndarray):
-    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
-    return 0.5 * float(np.linalg.norm(hi - lo)), 0.5 * (lo + hi)
+def box_excess(lo: np.ndarray, hi: np.ndarray, eye: np.ndarray) -> float:
+    """λ / (PART_RADIUS_FRACTION · distance from the eye to the centre) of a box: above 1,
+    not compact."""
+    lam, c = 0.5 * float(np.linalg.norm(hi - lo)), 0.5 * (lo + hi)
+    return lam / max(PART_RADIUS_FRACTION * float(np.linalg.norm(c - eye)), 1e-12)
 
 
 def excess(tris: np.ndarray, eye: np.ndarray) -> float:
-    """λ / (PART_RADIUS_FRACTION · distance from the eye to the centre): above 1, not compact.
-    0 for no triangles or a non-finite corner (such a mesh is planned whole, and skipped)."""
+    """box_excess of the triangles' box; 0 for no triangles or a non-finite corner (such a
+    mesh is planned whole, and skipped)."""
     if len(tris) == 0 or not np.all(np.isfinite(tris)):
         return 0.0
-    lam, c = _radius_and_centre(tris)
-    return lam / max(PART_RADIUS_FRACTION * float(np.linalg.norm(c - eye)), 1e-12)
+    flat = tris.reshape(-1, 3)
+    return box_excess(flat.min(axis=0), flat.max(axis=0), eye)
 
 
 def split_large_triangles(attrs: List[np.ndarray], max_edge: float) -> List[np.ndarray]:
@@ -107,33 +109,37 @@ def split_large_triangles(attrs: List[np.ndarray], max_edge: float) -> List[np.n
 @dataclass
 class Piece:
     """Part of one target mesh: per-corner arrays (T, 3, k) of its triangles (positions,
-    normals, colours[, UVs]) and the mesh it came from."""
+    normals, colours[, UVs]), or None for the whole mesh as it is (read only when cut)."""
     source: MeshArrays
-    attrs: List[np.ndarray]
+    attrs: Optional[List[np.ndarray]] = None
+
+    def arrays(self) -> List[np.ndarray]:
+        if self.attrs is not None:
+            return self.attrs
+        m = self.source
+        attrs = [m.triangles().astype(np.float64), m.normals.reshape(-1, 3, 3), m.colors.reshape(-1, 3, 3)]
+        return attrs + ([m.uvs.reshape(-1, 3, 2)] if m.uvs is not None else [])
 
     @property
     def tris(self) -> np.ndarray:
-        return self.attrs[0]
+        return self.arrays()[0]
 
     def excess(self, eye) -> float:
+        if self.attrs is None:
+            b = self.source.bounds()
+            ok = b is not None and self.source.triangle_count >= 2 and np.all(np.isfinite(b[0])) \
+                and np.all(np.isfinite(b[1]))
+            return box_excess(b[0], b[1], eye) if ok else 0.0
         return excess(self.tris, eye)
 
     def select(self, index) -> "Piece":
-        return Piece(self.source, [a[index] for a in self.attrs])
-
-
-def _whole(mesh: MeshArrays) -> Piece:
-    attrs = [mesh.triangles().astype(np.float64), mesh.normals.reshape(-1, 3, 3),
-             mesh.colors.reshape(-1, 3, 3)]
-    if mesh.uvs is not None:
-        attrs.append(mesh.uvs.reshape(-1, 3, 2))
-    return Piece(mesh, attrs)
+        return Piece(self.source, [a[index] for a in self.arrays()])
 
 
 def islands(mesh: MeshArrays) -> List[Piece]:
     """The mesh's islands, at most MAX_PARTS_PER_MESH (more are clustered by their boxes)."""
     from .grouping import group_targets
-    whole = _whole(mesh)
+    whole = Piece(mesh)
     labels = connected_components(welded_ids(mesh.positions).reshape(-1, 3))
     order = np.argsort(labels, kind="stable")
     cuts = np.flatnonzero(np.diff(labels[order])) + 1
@@ -152,7 +158,7 @@ def bisect(piece: Piece, eye: np.ndarray) -> Optional[List[Piece]]:
     all centroids coincide (one triangle)."""
     axis_len = np.ptp(piece.tris.reshape(-1, 3), axis=0)
     axis = int(np.argmax(axis_len))
-    fine = Piece(piece.source, split_large_triangles(piece.attrs, 0.25 * float(axis_len[axis])))
+    fine = Piece(piece.source, split_large_triangles(piece.arrays(), 0.25 * float(axis_len[axis])))
     cen = fine.tris.mean(axis=1)[:, axis]
     order = np.argsort(cen, kind="stable")
     half = len(order) // 2
@@ -166,10 +172,8 @@ def cut_targets(meshes: List[MeshArrays], eye: np.ndarray, stacks: int) -> List[
     there are fewer pieces than `stacks`, the least compact piece (if not compact) bisected."""
     pieces: List[Piece] = []
     for m in meshes:
-        if m.triangle_count < 2 or excess(m.triangles(), eye) <= 1.0:
-            pieces.append(_whole(m))
-        else:
-            pieces += islands(m)
+        whole = Piece(m)
+        pieces += [whole] if whole.excess(eye) <= 1.0 else islands(m)
     tried = set()
     while len(pieces) < stacks:
         scores = [(-p.excess(eye), i) for i, p in enumerate(pieces) if id(p) not in tried]
@@ -197,13 +201,13 @@ def as_meshes(pieces: List[Piece]) -> dict:
             continue
         parts = []
         for k, p in enumerate(ps):
-            nrm = p.attrs[1].reshape(-1, 3).astype(np.float64)
+            nrm = p.arrays()[1].reshape(-1, 3).astype(np.float64)
             length = np.linalg.norm(nrm, axis=1, keepdims=True)
             nrm = np.where(length > 0, nrm / np.maximum(length, 1e-12), 0.0)
             parts.append(MeshArrays(
                 f"{name}/part {k + 1}", src.role, p.tris.reshape(-1, 3), nrm.astype(np.float32),
-                p.attrs[2].reshape(-1, 3).astype(np.float32),
-                uvs=p.attrs[3].reshape(-1, 2).astype(np.float32) if src.uvs is not None else None,
+                p.arrays()[2].reshape(-1, 3).astype(np.float32),
+                uvs=p.arrays()[3].reshape(-1, 2).astype(np.float32) if src.uvs is not None else None,
                 texture=src.texture, texture_name=src.texture_name, tint=src.tint, shine=src.shine))
         out[name] = parts
     return out

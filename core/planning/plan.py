@@ -10,13 +10,13 @@ from ..camera import orthonormal_basis
 from ..scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays
 from .grouping import black_occluder, group_targets, merged_mesh
 from .parts import split_parts
-from .planes import plane_spacing
+from .planes import extent_points, mesh_span, plane_normal, plane_spacing
 from .rays import (SAMPLINGS, LobeSamples, RaySet, lobe_sample_count, ray_spacing, sample_rays,
                    settings_half_angle)
 from .refinement import per_vertex_edge_angle, refine_for_per_vertex
 from .settings import Settings
 from .textures import default_psi, fit_texture_budget, occupied_slabs, slab_content_rects, texture_resolutions
-from .visibility import bounding_volume, visible_reflector_triangles
+from .visibility import Visibility, bounding_volume, ray_spread, box_volume, boxes_met, visible_reflector_triangles
 
 
 # ------------------------------------------------------------------------------ the plan
@@ -85,6 +85,22 @@ class Plan:
         return [t for t in self.targets if not t.skipped]
 
 
+def target_visibility(bv, reflectors, cam, settings: Settings, cache: Optional[dict]) -> Visibility:
+    """§4.1 step 2 for a bounding volume: the reflectors' mirror rays, or the narrowest lobe's
+    cone where no ray meets it."""
+    shine = min([float(r.shine) for r in reflectors] or [0.0])
+    return visible_reflector_triangles(reflectors, cam, bv, cache, settings_half_angle(settings, shine))
+
+
+def skip_reason(vis: Visibility) -> str:
+    """Why a target with this visibility is left out; "" if it is not."""
+    if vis.count == 0:
+        return "no mirror ray or lobe of the reflector reaches it (n = 0)"
+    if vis.count < 0:
+        return "its mirror rays arrive from opposite sides and average to no direction"
+    return ""
+
+
 def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: float,
                 members: Optional[List[str]] = None, cache: Optional[dict] = None) -> TargetPlan:
     tp = TargetPlan(target.name, skipped=True, members=list(members or [target.name]))
@@ -96,20 +112,19 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
         tp.reason = "mesh has no finite vertices"
         return tp
     tp.center, tp.radius = bv.center, bv.radius
-    shine = min([float(r.shine) for r in reflectors] or [0.0])
-    vis = visible_reflector_triangles(reflectors, cam, bv, cache, settings_half_angle(settings, shine))
+    vis = target_visibility(bv, reflectors, cam, settings, cache)
     tp.visible_triangles = abs(vis.count)
-    if vis.count == 0:
-        tp.reason = "no mirror ray or lobe of the reflector reaches it (n = 0)"
+    tp.reason = skip_reason(vis)
+    if tp.reason:
         return tp
-    if vis.count < 0:
-        tp.reason = "its mirror rays arrive from opposite sides and average to no direction"
-        return tp
-    tp.o_bar, tp.direction = vis.mean_point, vis.mean_direction
+    tp.o_bar = vis.mean_point
+    tp.direction = plane_normal(vis.rays, vis.weights, extent_points(target), vis.mean_direction)
     tp.axis_u, tp.axis_v = orthonormal_basis(tp.direction)
-    # the rays' spread around R̄: their mirror directions', and the widest lobe's around those
-    tp.ray_spread = vis.spread + settings_half_angle(settings, shine)
-    planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings, tp.ray_spread)
+    # the rays' spread around the normal: their mirror directions', and the widest lobe's
+    shine = min([float(r.shine) for r in reflectors] or [0.0])
+    tp.ray_spread = ray_spread(vis.rays, vis.weights, tp.direction) + settings_half_angle(settings, shine)
+    planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings, tp.ray_spread,
+                           mesh_span(target, bv, tp.direction))
     tp.offsets, tp.planes_capped = planes.offsets, planes.capped
     res, tp.texture_clamped = texture_resolutions(cam, tp.o_bar, bv, tp.direction, planes.offsets,
                                                   psi, settings.max_texture_size)
@@ -147,20 +162,23 @@ def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, 
     # Many targets: the visibility test (§4.1 step 2) runs on candidate groups, a fixed
     # number whatever the object count; the groups the reflectors see are then merged into
     # at most `limit` slab stacks.
-    live = [i for i, m in enumerate(meshes) if m.bounds() is not None
-            and np.all(np.isfinite(m.bounds()[0])) and np.all(np.isfinite(m.bounds()[1]))]
+    every = [m.bounds() for m in meshes]
+    live = [i for i, b in enumerate(every) if b is not None and np.all(np.isfinite(b[0]))
+            and np.all(np.isfinite(b[1]))]
+    live_set = set(live)
     targets = [plan_target(meshes[i], reflectors, cam, settings, psi, cache=cache)
-               for i in range(len(meshes)) if i not in set(live)]
-    bounds = [meshes[i].bounds() for i in live]
+               for i in range(len(meshes)) if i not in live_set]
+    bounds = [every[i] for i in live]
     candidates = group_targets(bounds, CANDIDATES_PER_GROUP * limit)
-    seen = []
-    for k, g in enumerate(candidates):
-        tp = _plan_group([meshes[live[i]] for i in g], f"candidates {k + 1} ({len(g)} objects)",
-                         reflectors, cam, settings, psi, cache)
-        if tp.skipped:
-            targets.append(tp)
-        else:
-            seen.append(g)
+    boxes = [box_volume(np.min([bounds[i][0] for i in g], axis=0), np.max([bounds[i][1] for i in g], axis=0))
+             for g in candidates]
+    shine = min([float(r.shine) for r in reflectors] or [0.0])
+    met = boxes_met(reflectors, cam, boxes, cache, settings_half_angle(settings, shine))
+    seen = [g for g, m in zip(candidates, met) if m]
+    targets += [TargetPlan(f"candidates {k + 1} ({len(g)} objects)", skipped=True,
+                           reason=skip_reason(Visibility(0, None, None)),
+                           members=[meshes[live[i]].name for i in g])
+                for k, (g, m) in enumerate(zip(candidates, met)) if not m]
     lo_hi = [(np.min([bounds[i][0] for i in g], axis=0), np.max([bounds[i][1] for i in g], axis=0))
              for g in seen]
     stacks = group_targets(lo_hi, limit)

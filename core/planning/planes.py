@@ -9,6 +9,63 @@ from ..scene_arrays import CameraArrays
 from .settings import Settings
 from .visibility import BoundingVolume
 
+#: plane_normal's search: this many directions within this angle of the rays' mean R̄.
+NORMAL_CANDIDATES = 256
+NORMAL_SEARCH_ANGLE = math.radians(40.0)
+#: A ray further than this from a candidate normal counts as this far (tan stays finite).
+MAX_PARALLAX_ANGLE = math.radians(80.0)
+
+
+def cap_directions(axis: np.ndarray, half_angle: float, count: int) -> np.ndarray:
+    """(count, 3) unit directions spread evenly over the cap of `half_angle` around `axis`
+    (a Fibonacci spiral), `axis` itself first."""
+    from ..camera import orthonormal_basis
+    t, b = orthonormal_basis(axis)
+    i = np.arange(count - 1) + 0.5
+    cos = 1.0 - (1.0 - math.cos(half_angle)) * i / (count - 1)
+    sin = np.sqrt(np.maximum(1.0 - cos * cos, 0.0))
+    phi = i * math.pi * (3.0 - math.sqrt(5.0))
+    d = cos[:, None] * axis + sin[:, None] * (np.cos(phi)[:, None] * t + np.sin(phi)[:, None] * b)
+    return np.concatenate([axis[None], d])
+
+
+#: plane_normal reads at most this many of a target's corners for its extents.
+EXTENT_POINTS = 4096
+
+
+def mesh_span(mesh, bv: BoundingVolume, direction: np.ndarray):
+    """(first, last) offsets from c along `direction` of the mesh's own corners: the planes
+    need reach no further (B's corners, on a box turned to the planes, lie well beyond)."""
+    p = mesh.positions
+    s = (p[np.all(np.isfinite(p), axis=1)] - bv.center) @ direction
+    return float(s.min()), float(s.max())
+
+
+def extent_points(mesh) -> np.ndarray:
+    """Corners of the mesh that give its extent along any direction: all, or an even
+    subsample of EXTENT_POINTS of them with the box's extreme corners."""
+    p = mesh.positions
+    p = p[np.all(np.isfinite(p), axis=1)]
+    if len(p) <= EXTENT_POINTS:
+        return p
+    step = int(math.ceil(len(p) / EXTENT_POINTS))
+    return np.concatenate([p[::step], p[np.argmin(p, axis=0)], p[np.argmax(p, axis=0)]])
+
+
+def plane_normal(rays: np.ndarray, weights: np.ndarray, points: np.ndarray, r_bar: np.ndarray) -> np.ndarray:
+    """The planes' normal: of the directions near R̄, the one with the least parallax over
+    the target, (its extent along the normal) × (the weighted mean tan of the rays' angles
+    from it). A ray read at a slab's middle is off by d·tan Θ sideways, and the slab
+    thickness d, at a given plane count, follows the extent; R̄ alone ignores the extent, so
+    a thin target seen at an angle (a box turned towards a convex mirror) got deep stacks."""
+    cands = cap_directions(r_bar, NORMAL_SEARCH_ANGLE, NORMAL_CANDIDATES)
+    unit = rays / np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-300)
+    angle = np.arccos(np.clip(unit @ cands.T, -1.0, 1.0))
+    mean_tan = weights @ np.tan(np.minimum(angle, MAX_PARALLAX_ANGLE))
+    s = points @ cands.T
+    cost = (s.max(axis=0) - s.min(axis=0)) * mean_tan
+    return cands[int(np.argmin(cost))]
+
 
 # ------------------------------------------------------------------- §4.1 planes, eq. 1-3
 @dataclass
@@ -48,10 +105,11 @@ def spread_factor(spread: float) -> float:
 
 
 def plane_spacing(cam: CameraArrays, o_bar, bv, direction, settings: Settings,
-                  spread: float = 0.0) -> PlaneSet:
+                  spread: float = 0.0, span=None) -> PlaneSet:
     """Eq. 1-3: d_i = d_pix · y_i / y_pix with y_i = 2 l_i tan(θ/2), l_i = l_eo + l_osi;
-    finer by spread_factor(spread) for rays spreading wider than the reference angle."""
-    s_first, s_last = plane_extent(bv, direction)
+    finer by spread_factor(spread) for rays spreading wider than the reference angle. The
+    planes run over `span` (first, last offset from c), by default B's corners' extent."""
+    s_first, s_last = plane_extent(bv, direction) if span is None else span
     s_d = s_last - s_first
     if s_d <= 1e-9 * bv.radius:
         return PlaneSet(np.array([s_first, s_last]), False)

@@ -1,8 +1,10 @@
 """The user's quality parameters, as the planner reads them (the scene properties and the
-presets fill them; core/presets.py holds the default preset)."""
+presets fill them). A bare Settings() is the default preset, what a new scene renders."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from ..presets import DEFAULT
 
 
 EPS = 1e-12
@@ -10,15 +12,15 @@ EPS = 1e-12
 
 @dataclass
 class Settings:
-    d_pix: float = 4.0            # plane spacing, in image pixels (eq. 1-3)
-    psi: float = 0.0              # angular footprint of one ray, radians; 0 = one pixel
+    d_pix: float = DEFAULT.d_pix  # plane spacing, in image pixels (eq. 1-3)
+    psi: float = 0.0              # angular footprint of one ray, radians; 0 = one pixel (DEFAULT's)
     phi: float = 0.0              # full lobe spread, radians; 0 = from shine and lobe_cutoff
     lobe_cutoff: float = 0.01     # lobe value, relative to its peak, where the lobe ends
-    max_planes: int = 32
-    max_rays: int = 64
+    max_planes: int = DEFAULT.max_planes
+    max_rays: int = DEFAULT.max_rays
+    per_vertex: bool = DEFAULT.per_vertex   # the paper's per-vertex texture coordinates (multi-pass)
     max_texture_size: int = 16384  # the GPU's limit; the glue passes the real one
     texture_budget_mb: float = 512.0  # all sample textures of one render together
-    per_vertex: bool = False      # the paper's per-vertex texture coordinates (multi-pass)
     # Look sample textures up at the level of each ray's footprint. Off by default: with
     # LOBE sampling, rotated per pixel and resolved, it costs 2-3× the reads for a higher
     # FLIP on the bench scenes (README, Speed); the RINGS pattern needs it.

@@ -26,11 +26,9 @@ class BoundingVolume:
                          for z in (self.lo[2], self.hi[2])])
 
 
-def bounding_volume(mesh: MeshArrays) -> Optional[BoundingVolume]:
-    b = mesh.bounds()
-    if b is None:
-        return None
-    lo, hi = b
+def box_volume(lo: np.ndarray, hi: np.ndarray) -> Optional[BoundingVolume]:
+    """B of an axis-aligned box; None if a corner is not finite."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         return None
     c = (lo + hi) / 2.0
@@ -38,6 +36,11 @@ def bounding_volume(mesh: MeshArrays) -> Optional[BoundingVolume]:
     # A point-like target still needs a square of non-zero size.
     lam = max(lam, 1e-9 * max(1.0, float(np.abs(c).max())))
     return BoundingVolume(lo, hi, c, lam)
+
+
+def bounding_volume(mesh: MeshArrays) -> Optional[BoundingVolume]:
+    b = mesh.bounds()
+    return None if b is None else box_volume(*b)
 
 
 # ---------------------------------------------------------- §4.1 visible reflector triangles
@@ -58,8 +61,8 @@ def reflector_corner_rays(reflector: MeshArrays):
 # Where refining stops although triangles are still larger than the size asked for: a floor
 # of two triangles under a small target. 50000 made planning most of a low-floor frame (0.19 s
 # of numpy at 117,000 sample triangles); at 4096 the bench scenes' images are the same within
-# FLIP 2e-5 (measured with 3000, 12000 and 50000) and planning takes 0.02 s. A target no
-# coarse triangle sees whole is counted by the corners (visible_reflector_triangles).
+# FLIP 2e-5 (measured with 3000, 12000 and 50000) and planning takes 0.02 s. Visibility
+# counts corners, so a small target is still met by the coarse samples' rays.
 MAX_SAMPLE_TRIANGLES = 4096
 
 
@@ -103,7 +106,9 @@ class Visibility:
     count: int                       # n: sample triangles with a corner whose ray meets B
     mean_point: Optional[np.ndarray]  # Ō
     mean_direction: Optional[np.ndarray]  # R̄
-    spread: float = 0.0              # radians: 90th percentile of those rays' angles from R̄
+    spread: float = 0.0              # radians: weighted 90th percentile of those rays' angles from R̄
+    rays: Optional[np.ndarray] = None     # (N, 3) the counted corners' mirror rays
+    weights: Optional[np.ndarray] = None  # (N,) their share of the image (sum 1)
 
 
 def mirror(v: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -118,6 +123,17 @@ class MirrorSamples:
     normals: np.ndarray
     rays: np.ndarray
     coarse: bool = False     # MAX_SAMPLE_TRIANGLES stopped the splitting above `size`
+
+    def distinct_corners(self):
+        """(points (N, 3), rays (N, 3)) with each corner once: neighbouring sample triangles
+        share most of theirs (computed once, kept)."""
+        if getattr(self, "_distinct", None) is None:
+            p, r = self.points.reshape(-1, 3), self.rays.reshape(-1, 3)
+            # one float key per corner (a 1-D sort, where rows would need a lexicographic one)
+            key = p @ np.array([1.0, 0.7548776662, 0.5698402910]) + r @ np.array([0.4, 0.3, 0.2])
+            _, first = np.unique(key, return_index=True)
+            self._distinct = (p[first], r[first])
+        return self._distinct
 
 
 def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float) -> Optional[MirrorSamples]:
@@ -173,6 +189,50 @@ def lobe_reaches(points: np.ndarray, rays: np.ndarray, center: np.ndarray, radiu
     return (dist <= radius) | (np.arccos(np.clip(cos, -1.0, 1.0)) <= half_angle + angular)
 
 
+def _samples_for(reflectors, cam, size: float, cache: dict) -> List[MirrorSamples]:
+    out = []
+    for refl in reflectors:
+        key = (refl.name, size)
+        if key not in cache:
+            cache[key] = mirror_samples(refl, cam, size)
+        if cache[key] is not None:
+            out.append(cache[key])
+    return out
+
+
+#: Boxes tested against all sample rays in one array operation (memory: this × corners × 3).
+BOXES_AT_ONCE = 16
+
+
+def boxes_met(reflectors: List[MeshArrays], cam: CameraArrays, boxes: List[BoundingVolume],
+              cache: Optional[dict] = None, lobe_half_angle: float = 0.0) -> np.ndarray:
+    """(G,) whether any of the reflectors' sample corners sends its mirror ray into each box,
+    or its lobe to the box's sphere: visible_reflector_triangles' n > 0, for many boxes in one
+    pass over the samples (the candidate groups of a scene with many objects)."""
+    cache = {} if cache is None else cache
+    met = np.zeros(len(boxes), bool)
+    by_size: dict = {}
+    for g, bv in enumerate(boxes):
+        if bv is not None:
+            by_size.setdefault(sample_size(bv.radius), []).append(g)
+    for size, index in by_size.items():
+        samples = _samples_for(reflectors, cam, size, cache)
+        if not samples:
+            continue
+        p = np.concatenate([smp.distinct_corners()[0] for smp in samples])
+        r = np.concatenate([smp.distinct_corners()[1] for smp in samples])
+        for chunk in range(0, len(index), BOXES_AT_ONCE):
+            g = np.array(index[chunk:chunk + BOXES_AT_ONCE])
+            pad = np.array([1e-6 * boxes[k].radius for k in g])[:, None, None]
+            lo = np.array([boxes[k].lo for k in g])[:, None, :] - pad
+            hi = np.array([boxes[k].hi for k in g])[:, None, :] + pad
+            met[g] = ray_box_hits(p, r, lo, hi).any(axis=1)
+        if lobe_half_angle > 0:
+            for g in (k for k in index if not met[k]):
+                met[g] = lobe_reaches(p, r, boxes[g].center, boxes[g].radius, lobe_half_angle).any()
+    return met
+
+
 def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
                                 bv: BoundingVolume, cache: Optional[dict] = None,
                                 lobe_half_angle: float = 0.0) -> Visibility:
@@ -185,15 +245,7 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
     reaches B's bounding sphere count instead. n = sample triangles with a counted corner;
     Ō and R̄ are the mean of the counted corners and of their mirror rays. `cache` keeps the
     reflectors' MirrorSamples per size across the targets of one plan."""
-    size = sample_size(bv.radius)
-    cache = {} if cache is None else cache
-    samples = []
-    for refl in reflectors:
-        key = (refl.name, size)
-        if key not in cache:
-            cache[key] = mirror_samples(refl, cam, size)
-        if cache[key] is not None:
-            samples.append(cache[key])
+    samples = _samples_for(reflectors, cam, sample_size(bv.radius), {} if cache is None else cache)
     if not samples:
         return Visibility(0, None, None)
     points = [smp.points.reshape(-1, 3) for smp in samples]
@@ -205,13 +257,30 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
     count = sum(int(h.reshape(-1, 3).any(axis=1).sum()) for h in hits)
     if count == 0:
         return Visibility(0, None, None)
-    o_bar = np.concatenate([p[h] for p, h in zip(points, hits)]).mean(axis=0)
+    # Ō and R̄ weighted by the solid angle each sample corner's patch subtends at the eye
+    # (cos / distance²): the pixels a reflection covers, not the reflector's area, which on
+    # a convex mirror is mostly its limb, where a wide patch shows the target in few pixels.
+    pts = np.concatenate([p[h] for p, h in zip(points, hits)])
     all_dirs = np.concatenate([r[h] for r, h in zip(rays, hits)])
-    r_sum = all_dirs.mean(axis=0)
+    nrm = np.concatenate([smp.normals.reshape(-1, 3)[h] for smp, h in zip(samples, hits)])
+    to_eye = cam.eye - pts
+    d2 = np.maximum(np.sum(to_eye * to_eye, axis=1), EPS)
+    w = np.maximum(np.einsum("ij,ij->i", nrm, to_eye), 0.0) / d2 ** 1.5
+    w = w / w.sum() if w.sum() > 0 else np.full(len(pts), 1.0 / len(pts))
+    o_bar = w @ pts
+    r_sum = w @ all_dirs
     rn = np.linalg.norm(r_sum)
     if rn < EPS:
         # Reflections from opposite sides cancel: no single plane direction serves them.
         return Visibility(-count, None, None)
     r_bar = r_sum / rn
-    cos = np.clip(all_dirs @ r_bar / np.maximum(np.linalg.norm(all_dirs, axis=1), EPS), -1.0, 1.0)
-    return Visibility(count, o_bar, r_bar, float(np.percentile(np.arccos(cos), 90)))
+    return Visibility(count, o_bar, r_bar, ray_spread(all_dirs, w, r_bar), all_dirs, w)
+
+
+def ray_spread(rays: np.ndarray, weights: np.ndarray, direction: np.ndarray) -> float:
+    """Radians: the weighted 90th percentile of the rays' angles from `direction`."""
+    cos = np.clip(rays @ direction / np.maximum(np.linalg.norm(rays, axis=1), EPS), -1.0, 1.0)
+    angle = np.arccos(cos)
+    order = np.argsort(angle)
+    at = min(int(np.searchsorted(np.cumsum(weights[order]), 0.9)), len(order) - 1)
+    return float(angle[order][at])
