@@ -3,16 +3,17 @@
 Renderers come in as callables, so this module needs neither bpy nor mitsuba:
     fast(name) -> (image, stats)      one Glossy Planes render at a preset
     mitsuba(spp, seed) -> image       one Mitsuba render
-Timing is warm wall clock: one untimed call first (shader compilation, JIT), then the median
-of `repeats` timed calls.
+Timing (`timed`, shared with tools/bench.py and the ablations) is warm wall clock: one
+untimed call first (shader compilation, JIT), then the median of `repeats` timed calls.
 """
 from __future__ import annotations
 
+import math
 import os
 import re
-import statistics
 import time
-from typing import Callable, Dict, List, Optional, Sequence
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -21,15 +22,33 @@ from .presets import method_for
 from .report import Run, write_report
 
 
-def warm_time(fn: Callable, repeats: int = 3):
-    """(last result, median seconds of `repeats` calls after one warm-up call)."""
-    fn()
-    times, result = [], None
-    for _ in range(max(int(repeats), 1)):
+@dataclass
+class Timing:
+    """One method's timing: warm wall clock, the median of the timed runs."""
+    result: Any                     # what the median run returned
+    seconds: float                  # its time
+    runs: List[float]               # every timed run's seconds
+    warm_up: Optional[float]        # the untimed first call's seconds (None if skipped)
+
+
+def timed(fn: Callable, warm_up: bool = True, slow: float = math.inf, repeats: int = 3) -> Timing:
+    """The one timing protocol of compare, bench and the ablations: one untimed call (unless
+    the caller warmed the method up already: shader compilation, JIT), then `repeats` timed
+    calls, or one where the first takes more than `slow` seconds; the median run counts."""
+    t_warm = None
+    if warm_up:
         t0 = time.perf_counter()
-        result = fn()
+        fn()
+        t_warm = time.perf_counter() - t0
+    times, results = [], []
+    for k in range(max(int(repeats), 1)):
+        if k == 1 and times[0] > slow:
+            break
+        t0 = time.perf_counter()
+        results.append(fn())
         times.append(time.perf_counter() - t0)
-    return result, statistics.median(times)
+    mid = sorted(range(len(times)), key=lambda i: times[i])[len(times) // 2]
+    return Timing(results[mid], times[mid], times, t_warm)
 
 
 def read_columns(reads: Optional[dict]) -> Dict[str, float]:
@@ -101,14 +120,16 @@ def run(directory: str, reference: np.ndarray, fast: Callable, presets: Sequence
 
 
 def _time_preset(name, fast, reference, directory, mask, repeats):
-    (image, stats), seconds = warm_time(lambda: fast(name), repeats)
+    t = timed(lambda: fast(name), repeats=repeats)
+    (image, stats), seconds = t.result, t.seconds
     return score(method_for(name), name, seconds, image, reference, directory, mask,
                  passes_seconds=stats.get("total_seconds"),
                  **read_columns(stats.get("reads_per_pixel"))), image
 
 
 def _time_mitsuba(spp, mitsuba, reference, directory, mask, repeats):
-    image, seconds = warm_time(lambda: mitsuba(spp, 7), 1 if spp > 64 else repeats)
+    t = timed(lambda: mitsuba(spp, 7), repeats=1 if spp > 64 else repeats)
+    image, seconds = t.result, t.seconds
     return score("mitsuba", f"spp={spp}", seconds, image, reference, directory, mask), image
 
 

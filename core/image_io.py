@@ -15,6 +15,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .files import atomic_write
+
 __all__ = [
     "linear_to_srgb",
     "srgb_to_linear",
@@ -121,10 +123,7 @@ def write_pfm(path, rgb) -> str:
     h, w, c = a.shape
     header = ("PF" if c == 3 else "Pf") + f"\n{w} {h}\n-1.0\n"
     data = np.ascontiguousarray(a[::-1])           # bottom-up
-    _ensure_parent(path)
-    with open(os.fspath(path), "wb") as f:
-        f.write(header.encode("ascii"))
-        f.write(data.tobytes())
+    atomic_write(os.fspath(path), header.encode("ascii") + data.tobytes())
     return os.fspath(path)
 
 

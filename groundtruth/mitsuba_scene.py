@@ -44,13 +44,15 @@ from xml.sax.saxutils import escape as _xml_escape
 import numpy as np
 
 try:  # inside the installed extension package
+    from ..core import image_io
     from ..core.envmap import envmap_uv
-    from ..core.files import sha256_of
+    from ..core.files import atomic_write, sha256_of
     from ..core.scene_arrays import (ROLE_REFLECTOR, CameraArrays, MeshArrays, SceneArrays,
                                      WorldArrays)
 except (ImportError, ValueError):  # repository root on sys.path (tests, tools)
+    from core import image_io
     from core.envmap import envmap_uv
-    from core.files import sha256_of
+    from core.files import atomic_write, sha256_of
     from core.scene_arrays import (ROLE_REFLECTOR, CameraArrays, MeshArrays, SceneArrays,
                                    WorldArrays)
 
@@ -148,19 +150,6 @@ def _matrix(m4) -> str:
 
 
 # --------------------------------------------------------------------------- files
-def _atomic_write(path: str, data: bytes) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".gp_tmp_", dir=d)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def _face_normals(pos: np.ndarray) -> np.ndarray:
@@ -220,13 +209,13 @@ def write_ply(path, positions, normals, colors, uvs=None, flip_v: bool = True) -
     faces["n"] = 3
     faces["i"] = np.arange(count, dtype=np.int32).reshape(-1, 3)
     data = ("\n".join(header) + "\n").encode("ascii") + verts.tobytes() + faces.tobytes()
-    _atomic_write(str(path), data)
+    atomic_write(str(path), data)
 
 
 def write_pfm(path, rgb, origin: str = "bottom") -> None:
-    """Little-endian colour PFM. `rgb` is (H, W, 3|4) or (H, W); `origin` says where its
-    row 0 is ("bottom": MeshArrays/WorldArrays; "top": rendered images). PFM stores the
-    bottom row first, and Mitsuba flips it back on load."""
+    """Little-endian colour PFM through core/image_io (the one codec). `rgb` is (H, W, 3|4)
+    or (H, W); `origin` says where its row 0 is ("bottom": MeshArrays/WorldArrays; "top":
+    rendered images). Non-finite values are written as 0 or the half-float maximum."""
     a = np.asarray(rgb, dtype=np.float32)
     if a.ndim == 2:
         a = a[:, :, None]
@@ -234,26 +223,10 @@ def write_pfm(path, rgb, origin: str = "bottom") -> None:
         raise ValueError("write_pfm: expected an (H, W, C) image, got %r" % (a.shape,))
     if a.shape[2] == 1:
         a = np.repeat(a, 3, axis=2)
-    a = a[:, :, :3]
-    if origin == "top":
-        a = a[::-1]
-    elif origin != "bottom":
+    if origin not in ("bottom", "top"):
         raise ValueError("write_pfm: origin must be 'bottom' or 'top'")
-    a = np.nan_to_num(a, nan=0.0, posinf=65504.0, neginf=0.0)
-    h, w = a.shape[:2]
-    data = b"PF\n%d %d\n-1.0\n" % (w, h) + np.ascontiguousarray(a.astype("<f4")).tobytes()
-    _atomic_write(str(path), data)
-
-
-def read_pfm(path) -> np.ndarray:
-    """(H, W, 3) float32 with row 0 = bottom (as stored). For tests and tools."""
-    with open(path, "rb") as f:
-        kind = f.readline().strip()
-        w, h = (int(x) for x in f.readline().split())
-        scale = float(f.readline())
-        ch = 3 if kind == b"PF" else 1
-        a = np.frombuffer(f.read(), dtype="<f4" if scale < 0 else ">f4")
-    return a.reshape(h, w, ch).astype(np.float32)
+    a = np.nan_to_num(a[:, :, :3], nan=0.0, posinf=65504.0, neginf=0.0)
+    image_io.write_pfm(path, a[::-1] if origin == "bottom" else a)
 
 
 def envmap_for_mitsuba(envmap: np.ndarray) -> np.ndarray:
@@ -524,7 +497,7 @@ def _write_manifest(directory: str, written: List[str]) -> List[str]:
             continue
         os.remove(path)
         removed.append(path)
-    _atomic_write(os.path.join(directory, MANIFEST),
+    atomic_write(os.path.join(directory, MANIFEST),
                   json.dumps({"files": dict(sorted(files.items()))}, indent=1).encode("utf-8"))
     return removed
 
@@ -583,14 +556,14 @@ def export_scene(scene: SceneArrays, directory, spp: int = 256) -> Dict:
         written.append(os.path.join(directory, env_rel))
     xml = scene_xml(scene, {"meshes": plys, "textures": texs, "envmap": env_rel}, spp=spp)
     scene_path = os.path.join(directory, "scene.xml")
-    _atomic_write(scene_path, xml.encode("utf-8"))
+    atomic_write(scene_path, xml.encode("utf-8"))
     written.append(scene_path)
     plugin = os.path.join(directory, "phong_plugin.py")
     script = os.path.join(directory, "render_groundtruth.py")
     with open(PLUGIN_SOURCE, "rb") as f:
-        _atomic_write(plugin, f.read())
+        atomic_write(plugin, f.read())
     with open(SCRIPT_SOURCE, "rb") as f:
-        _atomic_write(script, f.read())
+        atomic_write(script, f.read())
     try:
         os.chmod(script, 0o755)
     except OSError:

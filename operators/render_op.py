@@ -55,9 +55,21 @@ class GLOSSY_PLANES_OT_set_role(bpy.types.Operator):
     role: EnumProperty(name="Role", items=ROLE_ITEMS)
 
     def execute(self, context):
-        objs = [o for o in context.selected_objects if scene_reader.can_have_role(o)]
+        if not self.properties.is_property_set("role"):
+            self.report({"ERROR"}, "say which role: set_role(role='REFLECTOR'), 'TARGET', "
+                                   "'AUTO' or 'NONE'")
+            return {"CANCELLED"}
+        selected = list(context.selected_objects)
+        objs = [o for o in selected if scene_reader.can_have_role(o)]
         if not objs:
-            self.report({"ERROR"}, "select one or more geometry objects first")
+            if selected:
+                kinds = sorted({o.type.lower() for o in selected})
+                self.report({"ERROR"}, f"{', '.join(o.name for o in selected[:3])}"
+                                       f"{' …' if len(selected) > 3 else ''}: a {' or '.join(kinds)} "
+                                       "object cannot have a role; only geometry (meshes, curves, "
+                                       "text, surfaces, metaballs) and collection instances can")
+            else:
+                self.report({"ERROR"}, "select one or more geometry objects first")
             return {"CANCELLED"}
         for o in objs:
             o.glossy_planes.role = self.role

@@ -351,8 +351,12 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None) -> Scene
                 continue              # an automatic target with nothing to draw (a metaball's member)
             mesh.name = name if k == 0 else f"{name}/{mesh.texture_name or 'untextured'}"
             meshes.append(mesh)
-    if not any(m.role == ROLE_REFLECTOR for m in meshes):
+    reflectors = [m for m in meshes if m.role == ROLE_REFLECTOR]
+    if not reflectors:
         raise SceneError("no visible reflector: set an object's Glossy Planes role to Reflector")
+    if all(m.triangle_count == 0 for m in reflectors):
+        raise SceneError(f"reflector {', '.join(repr(m.name) for m in reflectors)} has no faces "
+                         "(only vertices or edges): a reflector needs faces to reflect anything")
     if not any(m.role == ROLE_TARGET for m in meshes):
         raise SceneError("no visible target: set an object's Glossy Planes role to Target, or to "
                          "Automatic with the scene's Automatic targets on")

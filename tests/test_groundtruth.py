@@ -558,9 +558,10 @@ def test_pfm_orientation(mi, tmp_path):
     ms.write_pfm(tmp_path / "b.pfm", a)
     b = np.array(mi.Bitmap(str(tmp_path / "b.pfm")))
     assert b[-1, :, 0].min() == 1.0 and b[:-1, :, 0].max() == 0.0   # Mitsuba: row 0 = top
-    np.testing.assert_array_equal(ms.read_pfm(tmp_path / "b.pfm"), a)
+    from core import image_io             # the one PFM codec (row 0 = top in memory)
+    np.testing.assert_array_equal(image_io.read_pfm(tmp_path / "b.pfm"), a[::-1])
     ms.write_pfm(tmp_path / "t.pfm", a, origin="top")
-    np.testing.assert_array_equal(ms.read_pfm(tmp_path / "t.pfm"), a[::-1])
+    np.testing.assert_array_equal(image_io.read_pfm(tmp_path / "t.pfm"), a)
 
 
 # --------------------------------------------------------------------------- scripts, API

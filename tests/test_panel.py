@@ -87,6 +87,33 @@ def test_role_and_shine_operators(demo):
     bpy.context.view_layer.objects.active = bpy.data.objects["Camera"]
     with pytest.raises(RuntimeError, match="no Principled BSDF"):
         bpy.ops.glossy_planes.shine_from_roughness()
+    # a first-time user's slips: no role given, and a camera or lamp selected
+    red.select_set(True)
+    with pytest.raises(RuntimeError, match="say which role"):
+        bpy.ops.glossy_planes.set_role()
+    assert red.glossy_planes.role == "REFLECTOR"          # left as it was
+    red.select_set(False)
+    lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", "POINT"))
+    bpy.context.scene.collection.objects.link(lamp)
+    lamp.select_set(True)
+    with pytest.raises(RuntimeError, match="Lamp: a light object cannot have a role"):
+        bpy.ops.glossy_planes.set_role(role="TARGET")
+    lamp.select_set(False)
+    with pytest.raises(RuntimeError, match="select one or more geometry objects first"):
+        bpy.ops.glossy_planes.set_role(role="TARGET")
+
+
+def test_a_reflector_without_faces_is_named(demo):
+    """A reflector whose mesh has vertices and edges only: the render is refused with its
+    name and the cause, not a 'mirror rays reach nothing' for every target."""
+    import bpy
+    floor = bpy.data.objects["Floor"]
+    me = bpy.data.meshes.new("Edges")
+    me.from_pydata([(0, 0, 0), (1, 0, 0), (1, 1, 0)], [(0, 1), (1, 2)], [])
+    floor.data = me
+    bpy.context.view_layer.update()
+    with pytest.raises(RuntimeError, match="reflector 'Floor' has no faces"):
+        bpy.ops.glossy_planes.render()
 
 
 def test_panel_and_preferences_name_the_mitsuba_variant(demo):

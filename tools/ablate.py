@@ -16,14 +16,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import sys
-import time
 from dataclasses import replace
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
-os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
+sys.path.insert(0, os.path.dirname(HERE))
+from groundtruth.render_groundtruth_template import setup_llvm_path  # noqa: E402
+
+setup_llvm_path()           # the newest LLVM found (find_libllvm), as the add-on does
 
 # A variant is a preset name with optional overrides, "PRESET+field=value+...", e.g.
 # "default+sampling=RINGS" or "default+max_rays=16+rotate_pattern=0"; the fields are
@@ -84,6 +85,7 @@ def main(argv=None):
     import numpy as np
     import bench_scenes
     from glossy_planes.core import comparison
+    from glossy_planes.core.comparison import timed
     from glossy_planes.gpu_passes import renderer
     from glossy_planes.operators import compare_run, pipeline, scene_reader
 
@@ -122,13 +124,8 @@ def main(argv=None):
                 renderer.free_caches(keep_allocations=True)
                 return pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True)
 
-            fn()                                    # warm-up: shader compilation
-            times = []
-            for _ in range(max(args.repeats, 1)):
-                t0 = time.perf_counter()
-                rgba, stats, m = fn()
-                times.append(time.perf_counter() - t0)
-            sec, fastest = statistics.median(times), min(times)
+            t = timed(fn, repeats=args.repeats)      # the warm-up compiles the shaders
+            (rgba, stats, m), sec, fastest = t.result, t.seconds, min(t.runs)
             mask = m if mask is None else mask
             row = {"scene": scene_name, "variant": v, "seconds": sec, "fastest": fastest,
                    "reads": stats.get("reads_per_pixel"),

@@ -6,8 +6,8 @@ another in one run, so that the rows of README's second-round table compare on o
 
 Each commit is checked out into a temporary git worktree and run by this venv's Python with
 that commit's add-on, bench scenes and Mitsuba export (the references are cached in --cache
-by scene hash, so commits whose export agrees share them). Per scene it prints the fastest of
-`repeats` warm runs from scratch (one untimed run first; the sample-texture cache freed
+by scene hash, so commits whose export agrees share them). Per scene it prints the median of
+`repeats` warm runs from scratch (core/comparison.py timed; the sample-texture cache freed
 before each; allocations kept where the commit has the pool), the mean slab reads per
 reflector pixel, FLIP and relMSE against the 1024-spp reference, and the passes.
 """
@@ -21,10 +21,13 @@ import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-# Run inside the worktree: argv = worktree, cache, res, repeats, scenes.
+# Run inside the worktree: argv = worktree, cache, res, repeats, scenes, this checkout (whose
+# core/comparison.py times every commit alike).
 CHILD = r'''
-import os, sys, time
+import os, sys
 root, cache, res, repeats, scenes = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+sys.path.insert(0, sys.argv[6])
+from core.comparison import timed
 sys.path.insert(0, os.path.join(root, "tools"))
 import addon_loader; addon_loader.load()
 import bpy, bench_scenes
@@ -42,16 +45,14 @@ for name in scenes.split(","):
     arrays = scene_reader.read_scene(scene, depsgraph)
     settings, mode, ss = presets.preset("default", pipeline.settings_for(scene),
                                         arrays.camera.fov_y / arrays.camera.height)
-    runs = []
-    for i in range(repeats + 1):
+    def fn():
         try:
             renderer.free_caches(keep_allocations=True)
         except TypeError:                     # a commit before the allocation pool
             renderer.free_caches()
-        t0 = time.perf_counter()
-        rgba, stats = pipeline.render_arrays(arrays, settings, mode, supersample=ss)
-        runs.append((time.perf_counter() - t0, stats))
-    sec, stats = min(runs[1:], key=lambda r: r[0])
+        return pipeline.render_arrays(arrays, settings, mode, supersample=ss)
+    t = timed(fn, repeats=repeats)            # this tree's protocol, whatever the commit's
+    (rgba, stats), sec = t.result, t.seconds
     reads = stats.get("reads_per_pixel") or {}
     passes = " ".join(f"{k} {v:.3f}" for k, v in stats["passes"].items() if isinstance(v, float) and v > 5e-4)
     print(f"RESULT {name} {sec:.3f} s  reads {reads.get('mean', float('nan')):.1f}  "
@@ -79,7 +80,7 @@ def main(argv=None):
             subprocess.run(["git", "worktree", "add", "-q", "--detach", tree, commit], cwd=ROOT, check=True)
             try:
                 out = subprocess.run([sys.executable, "-c", CHILD, tree, cache, str(args.res),
-                                      str(args.repeats), args.scenes],
+                                      str(args.repeats), args.scenes, ROOT],
                                      capture_output=True, text=True)
                 lines = [l[len("RESULT "):] for l in out.stdout.splitlines() if l.startswith("RESULT ")]
                 for line in lines:

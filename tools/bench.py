@@ -1,7 +1,7 @@
 """Glossy Planes benchmark (`make bench`): our presets against Mitsuba, Cycles and EEVEE on
 three scenes built by code, the viewport's frames, and the scaling of the default preset.
 
-    .venv/bin/python tools/bench.py --out bench_out [--quick] [--scenes demo,sphere,floor_low]
+    .venv/bin/python tools/bench.py --out bench_out [--quick] [--scenes demo,sphere,floor_low,room,room_mesh]
                                     [--skip-cycles] [--skip-eevee] [--skip-scaling]
                                     [--skip-viewport] [--viewport-only]
 
@@ -24,7 +24,6 @@ import math
 import os
 import resource
 import shutil
-import statistics
 import subprocess
 import sys
 import time
@@ -84,27 +83,11 @@ def say(text):
 
 
 def timed(fn, warm_up=True, slow=None, repeats=3):
-    """(result of the median run, median seconds, all timed seconds, warm-up seconds).
-    One untimed call (unless warm_up is False: the caller warmed this method up already),
-    then timed calls: one if the first takes more than `slow` seconds, else `repeats`."""
-    slow = SLOW if slow is None else slow
-    t_warm = None
-    if warm_up:
-        t0 = time.perf_counter()
-        fn()
-        t_warm = time.perf_counter() - t0
-    times, results = [], []
-    t0 = time.perf_counter()
-    results.append(fn())
-    times.append(time.perf_counter() - t0)
-    if times[0] <= slow:
-        for _ in range(max(int(repeats), 1) - 1):
-            t0 = time.perf_counter()
-            results.append(fn())
-            times.append(time.perf_counter() - t0)
-    order = sorted(range(len(times)), key=lambda i: times[i])
-    mid = order[len(order) // 2]
-    return results[mid], times[mid], times, t_warm
+    """(result of the median run, median seconds, all timed seconds, warm-up seconds): the
+    add-on's own timing protocol (core/comparison.py timed), one run only past SLOW seconds."""
+    from glossy_planes.core.comparison import timed as timed_runs
+    t = timed_runs(fn, warm_up, SLOW if slow is None else slow, repeats)
+    return t.result, t.seconds, t.runs, t.warm_up
 
 
 def speedup_entry(ours, others, metric):
@@ -1028,11 +1011,12 @@ def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--worker"]:
         return worker_main(argv[1])
+    import bench_scenes  # noqa: F401  (fails early if bpy is missing)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="bench_out")
     ap.add_argument("--quick", action="store_true", help="tiny resolution, fewest settings (~1 min)")
-    ap.add_argument("--scenes", default="demo,sphere,floor_low",
-                    help="comma-separated subset of demo,sphere,floor_low")
+    ap.add_argument("--scenes", default=",".join(bench_scenes.SCENES),
+                    help="comma-separated subset of " + ",".join(bench_scenes.SCENES))
     ap.add_argument("--skip-cycles", action="store_true")
     ap.add_argument("--skip-eevee", action="store_true")
     ap.add_argument("--skip-scaling", action="store_true")
@@ -1047,7 +1031,6 @@ def main(argv=None):
     if args.objects:
         return object_count_bench([int(c) for c in args.objects.split(",")], args.objects_res,
                                   args.objects_spp, os.path.abspath(args.out))
-    import bench_scenes  # noqa: F401  (fails early if bpy is missing)
     for s in args.scenes.split(","):
         if s.strip() and s.strip() not in bench_scenes.SCENES:
             ap.error(f"unknown scene {s!r}; choose from {', '.join(bench_scenes.SCENES)}")

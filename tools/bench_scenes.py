@@ -1,6 +1,6 @@
 """Scenes for tools/bench.py, built by code, and their conversion for Cycles and EEVEE.
 
-    build("demo" | "sphere" | "floor_low", resolution)    → bpy scene
+    build("demo" | "sphere" | "floor_low" | "room" | "room_mesh", resolution) → bpy scene
     build_triangle_scaling(subdivisions, resolution)     → demo scene, red box → ico-sphere
     use_cycles(scene, samples) / use_eevee(scene, raytracing)
 
@@ -15,7 +15,7 @@ import math
 import bpy
 import mathutils
 
-SCENES = ("demo", "sphere", "floor_low")
+SCENES = ("demo", "sphere", "floor_low", "room", "room_mesh")
 
 ROUGHNESS_MAPPING = ("Blender roughness r = sqrt(alpha), alpha = beckmann_alpha_from_shine(shine) "
                      "= sqrt(2 / (4*shine + 2)) (the README's Beckmann match; Blender's alpha = r^2); "
@@ -286,7 +286,9 @@ def build_box_room(resolution=(128, 128), one_mesh=False, shine=200.0):
 
 
 def build(name, resolution=(512, 512)):
-    return {"demo": build_demo, "sphere": build_sphere, "floor_low": build_floor_low}[name](resolution)
+    builders = {"demo": build_demo, "sphere": build_sphere, "floor_low": build_floor_low,
+                "room": build_box_room, "room_mesh": lambda r: build_box_room(r, one_mesh=True)}
+    return builders[name](resolution)
 
 
 def build_triangle_scaling(subdivisions, resolution=(512, 512)):

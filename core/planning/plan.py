@@ -208,6 +208,9 @@ def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
         plan.notes.append("cut into compact parts: " + ", ".join(
             f"{name} ({len(p)})" for name, p in plan.parts.items()))
     for refl in scene.reflectors:
+        if refl.triangle_count == 0:
+            plan.notes.append(f"reflector {refl.name} has no faces: it reflects nothing")
+            continue
         # The other reflectors are black occluders in this one's reflection: the radiance
         # model has one glossy bounce, so a reflector seen in a reflector shows nothing (as
         # Mitsuba's max_depth = 2 renders it), and it hides what lies behind it.
