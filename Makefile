@@ -47,7 +47,7 @@ demo: venv
 	$(VPY) tools/cli.py demo --out demo_out
 
 bench: venv
-	$(VPY) tools/bench.py --out bench_out
+	$(VPY) tools/bench.py --out bench_out --docs docs/benchmarks.md
 
 clean:
 	rm -rf dist build demo_out bench_out

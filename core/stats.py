@@ -51,6 +51,7 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str,
                 "resolutions": [int(r) for r in t.resolutions],
                 "planes_capped": t.planes_capped,
                 "texture_clamped": t.texture_clamped,
+                "given_up": list(t.given_up),       # what the texture budget took
                 "ray_spacing": float(t.spacing) if t.spacing != float("inf") else None,
                 "rays": rays_of.get(t.reflector, rays),
             })
@@ -89,8 +90,9 @@ def summary_lines(stats: dict):
             res = sorted({r for r in t["resolutions"] if r}, reverse=True)
             cap = " (plane cap)" if t["planes_capped"] else ""
             clamp = " (clamped)" if t["texture_clamped"] else ""
+            budget = f" (budget: {', '.join(t['given_up'])})" if t.get("given_up") else ""
             lines.append(f"{t['name']}: {t['planes']} planes{cap}, {t['textures']} textures "
-                         f"{'/'.join(map(str, res))}px{clamp}")
+                         f"{'/'.join(map(str, res))}px{clamp}{budget}")
     for r in stats.get("reflectors", []):
         cap = " (ray cap)" if r["rays_capped"] else ""
         lines.append(f"{r['name']}: {r['rays']} rays{cap}")

@@ -18,7 +18,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .planning import Plan, Settings, TargetPlan, plan_scene
+from .planning import Plan, Settings, TargetPlan, drawn_scene, plan_scene
 from .scene_arrays import MeshArrays, SceneArrays
 
 # How far R̄ may turn before a target's planes are placed anew. Measured on the demo at
@@ -61,9 +61,10 @@ class PlanReuse:
 
 def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[[str], bool],
                       tolerance: float = R_BAR_TOLERANCE) -> PlanReuse:
-    """Replace, in `plan`, each active target's plan by its `previous` one where the target is
-    `unchanged`, the settings and footprint are the same, and R̄ turned by less than
-    `tolerance`. The reflectors' rays stay the new plan's."""
+    """Replace, in `plan`, each active target's plan by its `previous` one where it holds the
+    same meshes (a group's members, a part) and each is `unchanged` (by mesh name), the
+    settings and footprint are the same, and R̄ turned by less than `tolerance`. The
+    reflectors' rays stay the new plan's."""
     reuse = PlanReuse()
     before = {t.name: t for t in previous.targets} if previous is not None else {}
     same_settings = previous is not None and previous.settings == plan.settings and \
@@ -72,7 +73,8 @@ def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[
         if t.skipped:
             continue
         old = before.get(t.name)
-        if not same_settings or old is None or old.skipped or not unchanged(t.name):
+        if not same_settings or old is None or old.skipped or old.members != t.members \
+                or not all(unchanged(m) for m in t.members):
             reuse.replanned.append(t.name)
             continue
         angle = r_bar_angle(t, old)
@@ -94,10 +96,11 @@ class PlanCache:
 
     def plan(self, scene: SceneArrays, settings: Settings, quality: str) -> Tuple[Plan, PlanReuse]:
         plan = plan_scene(scene, settings)
-        prints = {m.name: mesh_fingerprint(m) for m in scene.targets}
+        # by the meshes the slabs are drawn from: a target cut into parts by its parts
+        prints = {m.name: mesh_fingerprint(m) for m in drawn_scene(scene, plan).targets}
         previous, old_prints = self.entries.get(quality, (None, {}))
-        reuse = keep_target_plans(plan, previous, lambda name: old_prints.get(name) == prints[name],
-                                  self.tolerance)
+        reuse = keep_target_plans(plan, previous, lambda name: name in prints and
+                                  old_prints.get(name) == prints[name], self.tolerance)
         self.entries[quality] = (plan, prints)
         return plan, reuse
 

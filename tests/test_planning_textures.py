@@ -40,7 +40,43 @@ def test_empty_slab_detected_from_extent():
     assert occ.tolist() == [True, False, False, False, True]
 
 
-def test_texture_budget_halves_largest():
-    t = planning.TargetPlan("t", skipped=False, resolutions=[2048, 1024, 0])
-    assert planning.fit_texture_budget([t], budget_mb=16.0)
-    assert max(t.resolutions) ** 2 * 2 * 8 / 2 ** 20 <= 16.0 and t.resolutions[2] == 0
+def _stack(name, slabs, res):
+    t = planning.TargetPlan(name, skipped=False, resolutions=[res] * slabs,
+                            offsets=np.linspace(0.0, 1.0, slabs + 1))
+    t.content_rects = np.array([[0.1 * (i % 2), 0.2, 0.5 + 0.1 * (i % 2), 0.6] for i in range(slabs)])
+    return t
+
+
+def test_texture_budget_halves_the_finest_textures_of_a_shallow_stack():
+    t = _stack("t", 2, 2048)
+    t.resolutions = [2048, 1024]
+    given_up = planning.fit_texture_budget([t], budget_mb=16.0)
+    assert planning.sample_texture_megabytes([t]) <= 16.0 and t.slab_count == 2
+    assert t.texture_clamped and given_up == [f"t: textures 2048 → {max(t.resolutions)} px"]
+
+
+def test_texture_budget_merges_the_planes_of_a_deep_stack():
+    """32 slabs of 512² and 2 of 256² (34 layers of 512², 204 MB) in 110 MB: halving the
+    deep stack's planes (108 MB) gives up less than halving the finest textures (51 MB, a
+    quarter of the texels); the shallow stack keeps its textures."""
+    deep, shallow = _stack("deep", 32, 512), _stack("shallow", 2, 256)
+    given_up = planning.fit_texture_budget([deep, shallow], budget_mb=110.0)
+    assert deep.slab_count == 16 and deep.resolutions == [512] * 16
+    assert shallow.resolutions == [256, 256] and not deep.texture_clamped
+    assert given_up == ["deep: planes 32 → 16"]
+    assert planning.sample_texture_megabytes([deep, shallow]) <= 110.0
+
+
+def test_merge_slab_pairs_keeps_contents_and_the_finer_texture():
+    t = _stack("t", 5, 64)
+    t.resolutions = [64, 0, 0, 0, 128]
+    planning.textures.merge_slab_pairs(t)
+    assert np.allclose(t.offsets, [0.0, 0.4, 0.8, 1.0])
+    assert t.resolutions == [64, 0, 128] and t.empty_slabs == 1
+    assert np.allclose(t.content_rects[0], [0.0, 0.2, 0.6, 0.6])     # the union of slabs 0 and 1
+
+
+def test_a_budget_that_cannot_be_met_stops():
+    t = _stack("t", 4, 8)
+    planning.fit_texture_budget([t], budget_mb=1e-9)
+    assert t.slab_count == planning.textures.MIN_BUDGET_PLANES and max(t.resolutions) == 8

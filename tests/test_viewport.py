@@ -247,3 +247,23 @@ def test_display_image_draws_the_frame_upright(demo):
         image.free()
     assert display.live_textures() == 0
     assert np.abs(got - rgba).max() < 1e-5, np.abs(got - rgba).max()
+
+
+def test_a_room_in_parts_keeps_its_parts_plans(addon):
+    """The room joined into one mesh is planned in parts: a second frame from the same view
+    keeps every part's plan and equals the first (the reuse looks up each part by name)."""
+    import bpy
+    import bench_scenes
+    from glossy_planes.operators import viewport
+    scene = bench_scenes.build_box_room((W, H), one_mesh=True)
+    depsgraph, view, proj = _matrices(scene, bpy)
+    session = viewport.ViewportSession()
+    try:
+        first = session.render(depsgraph, view, proj, W, H)
+        second = session.render(depsgraph, view, proj, W, H)
+    finally:
+        session.free()
+    parts = [m for t in first.stats["targets"] if not t["skipped"] for m in t.get("members", [t["name"]])]
+    assert parts and all(p.startswith("Room/part ") for p in parts)
+    assert second.reuse.kept and not second.reuse.replanned
+    assert np.abs(second.rgba - first.rgba).max() < 1e-5

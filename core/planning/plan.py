@@ -42,6 +42,7 @@ class TargetPlan:
     empty_slabs: int = 0
     spacing: float = 0.0                     # δ this target asks of the rays
     ray_spread: float = 0.0                  # radians: how far its rays stray from R̄ (planes)
+    given_up: List[str] = field(default_factory=list)  # what the texture budget took from it
 
     @property
     def slab_count(self) -> int:
@@ -223,8 +224,10 @@ def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
         plan.targets += targets
         if note:
             plan.notes.append(note)
-    if fit_texture_budget(plan.targets, settings.texture_budget_mb):
-        plan.notes.append(f"sample textures halved to fit {settings.texture_budget_mb:g} MB")
+    given_up = fit_texture_budget(plan.targets, settings.texture_budget_mb)
+    if given_up:
+        plan.notes.append(f"to fit the sample textures in {settings.texture_budget_mb:g} MB: "
+                          + "; ".join(given_up))
     if settings.sampling not in SAMPLINGS:
         raise ValueError(f"unknown sampling {settings.sampling!r}; use one of {SAMPLINGS}")
     # The per-vertex mode interpolates one direction per vertex: it keeps the ring pattern.

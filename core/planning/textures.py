@@ -92,14 +92,72 @@ def sample_texture_megabytes(targets: List[TargetPlan]) -> float:
     return layers * side * side * SAMPLE_TEXEL_BYTES / 2 ** 20
 
 
-def fit_texture_budget(targets: List[TargetPlan], budget_mb: float) -> bool:
-    """Halve the largest sample textures until all of them fit the budget. True if it bit."""
-    bit = False
-    while targets and sample_texture_megabytes(targets) > budget_mb:
-        t = max((t for t in targets if not t.skipped), key=lambda t: max(t.resolutions))
-        top = max(t.resolutions)
-        if top <= 8:
+#: Budget fitting merges a stack's slabs down to this many planes at the fewest.
+MIN_BUDGET_PLANES = 4
+
+
+def _megabytes(layers: int, side: int) -> float:
+    return layers * side * side * SAMPLE_TEXEL_BYTES / 2 ** 20
+
+
+def merge_slab_pairs(t: "TargetPlan") -> None:
+    """Halve a stack's planes on purpose: every other inner plane goes, each pair of slabs
+    becomes one (its texture the finer of the two, its content the union)."""
+    n = t.slab_count
+    keep = list(range(0, n, 2)) + [n]
+    res = [max(t.resolutions[i:i + 2]) for i in range(0, n, 2)]
+    rects = t.content_rects
+    merged = np.array([[rects[i:i + 2, 0].min(), rects[i:i + 2, 1].min(),
+                        rects[i:i + 2, 2].max(), rects[i:i + 2, 3].max()] for i in range(0, n, 2)])
+    t.offsets = t.offsets[keep]
+    t.resolutions, t.content_rects = res, merged
+    t.empty_slabs = sum(1 for r in res if r == 0)
+
+
+def fit_texture_budget(targets: List["TargetPlan"], budget_mb: float) -> List[str]:
+    """Make all sample textures fit `budget_mb`, step by step: either the finest textures
+    are halved (every layer of the shared array has the largest slab's size) or the deepest
+    stack loses every other plane; of the two, the one that fits and keeps more memory, and
+    while neither fits, the one that frees more. Returns what was given up, one line per target, and
+    records it on the target (TargetPlan.given_up)."""
+    live = [t for t in targets if not t.skipped]
+    while live and sample_texture_megabytes(live) > budget_mb:
+        layers = sum(1 for t in live for r in t.resolutions if r)
+        side = max(max(t.resolutions) for t in live)
+        below = [r for t in live for r in t.resolutions if 0 < r < side]
+        halve_mb = _megabytes(layers, max([side // 2] + below)) if side > 8 else math.inf
+        deep = max(live, key=lambda t: t.slab_count)
+        merge_mb = math.inf
+        if deep.slab_count > MIN_BUDGET_PLANES:
+            pairs = [deep.resolutions[i:i + 2] for i in range(0, deep.slab_count, 2)]
+            merge_mb = _megabytes(layers - sum(1 for r in deep.resolutions if r)
+                                  + sum(1 for p in pairs if max(p)), side)
+        if math.isinf(halve_mb) and math.isinf(merge_mb):
             break
-        t.resolutions = [r // 2 if r == top else r for r in t.resolutions]
-        t.texture_clamped = bit = True
-    return bit
+        fits = [mb for mb in (halve_mb, merge_mb) if mb <= budget_mb]
+        # the step that fits and keeps the most; while none fits, the one that frees the most
+        merge = (merge_mb == max(fits)) if fits else merge_mb < halve_mb
+        if merge:
+            before = deep.slab_count
+            merge_slab_pairs(deep)
+            deep.given_up.append(f"planes {before} → {deep.slab_count}")
+        else:
+            for t in live:
+                if side in t.resolutions:
+                    t.resolutions = [r // 2 if r == side else r for r in t.resolutions]
+                    t.texture_clamped = True
+                    t.given_up.append(f"textures {side} → {side // 2} px")
+    for t in live:
+        t.given_up = _squeeze(t.given_up)
+    return [f"{t.name}: {', '.join(t.given_up)}" for t in live if t.given_up]
+
+
+def _squeeze(steps: List[str]) -> List[str]:
+    """'planes 32 → 16', 'planes 16 → 8' → 'planes 32 → 8' (and alike for textures): each
+    kind from its first value to its last."""
+    first, last = {}, {}
+    for step in steps:               # "<kind> <from> → <to>[ px]"
+        kind, start, _, rest = step.split(" ", 3)
+        first.setdefault(kind, start)
+        last[kind] = rest
+    return [f"{kind} {first[kind]} → {last[kind]}" for kind in first]
