@@ -84,11 +84,13 @@ def test_room_of_twenty_objects_agrees_with_mitsuba(addon, tmp_path):
     ours_err = masked_error(fast, ref, mask)
     yardstick = masked_error(no_reflection, ref, mask)
     print("room: FLIP", flip, "reflector error", ours_err, "without reflections", yardstick)
-    # Measured (96², default preset, 256 spp): FLIP 0.07, reflector-pixel error 0.016 against
-    # 0.05 without reflections. Most of what remains is Mitsuba's noise on the wall
-    # (shine 60) and the silhouettes. Bounds: FLIP 0.1, error under half the yardstick.
-    assert flip < 0.1, flip
-    assert ours_err < 0.5 * yardstick, (ours_err, yardstick)
+    # Measured (96², default preset, 256 spp): FLIP 0.040, reflector-pixel error 0.0065
+    # against 0.033 without reflections (with the planes along R̄ and the paper's visibility
+    # test: FLIP 0.07, 0.016 against 0.05). What remains is mostly the wall (shine 60): a band
+    # above its seam with the floor, and Mitsuba's noise. Bounds: FLIP 0.055, error under a
+    # third of the yardstick.
+    assert flip < 0.055, flip
+    assert ours_err < yardstick / 3, (ours_err, yardstick)
     # negative control: the two reflectors' tints swapped
     floor, wall = bpy.data.objects["Floor"], bpy.data.objects["Wall"]
     f_bsdf, w_bsdf = (next(n for n in o.data.materials[0].node_tree.nodes if n.type == "BSDF_PRINCIPLED")

@@ -64,3 +64,23 @@ def test_box_room_reflects_every_wall(room_reference, one_mesh):
         ours, left_out = masked_error(full, room_reference, region), masked_error(without, room_reference, region)
         print(f"  {name}: {int(region.sum())} pixels, error {ours:.4f}, without it {left_out:.4f}")
         assert left_out > 2.0 * ours, (name, ours, left_out)
+
+
+def test_array_modifier_columns_are_planned_apart(addon, tmp_path):
+    """Six columns from one Array modifier, 11 m wide: six parts with stacks of their own
+    (a shared stack's slabs hold every column's image, so rays passing between columns read
+    their neighbours'), against Mitsuba."""
+    import bpy
+    from glossy_planes.core import metrics
+    from glossy_planes.operators import compare_run
+    scene = bench_scenes.build_colonnade(SIZE)
+    img, stats = render()
+    parts = sorted(m for t in stats["targets"] if not t["skipped"] for m in t.get("members", [t["name"]])
+                   if m.startswith("Colonnade"))
+    assert parts == [f"Colonnade/part {k}" for k in range(1, 7)], parts
+    compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "gt"))
+    ref = compare_run.preflight()[0].render_reference(str(tmp_path / "gt"), SPP, seed=2)
+    flip, _ = metrics.flip(img[..., :3], ref)
+    print("colonnade FLIP", flip)
+    # Measured at 96², 256 spp: FLIP 0.022; one stack for the whole object: 0.034.
+    assert flip < 0.03, flip

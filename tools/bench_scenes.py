@@ -285,9 +285,25 @@ def build_box_room(resolution=(128, 128), one_mesh=False, shine=200.0):
     return _finish(scene, resolution)
 
 
+def build_colonnade(resolution=(128, 128), shine=300.0):
+    """Six columns 2.2 m apart from one Array modifier (one object 11 m wide) on a glossy
+    floor, a low box behind them: one mesh in many places."""
+    scene = _fresh()
+    _glossy_plane("Floor", 16.0, (0, 2.0, 0), (0.9, 0.9, 0.9), shine)
+    bpy.ops.mesh.primitive_cylinder_add(vertices=24, radius=0.25, depth=3.0, location=(-5.5, 2.0, 1.5))
+    col = _target(bpy.context.active_object, "Colonnade", (0.85, 0.8, 0.7))
+    arr = col.modifiers.new("Array", "ARRAY")
+    arr.count, arr.relative_offset_displace = 6, (4.4, 0.0, 0.0)
+    _box("Back", (0.0, 5.0, 0.5), (10.0, 0.4, 1.0), (0.2, 0.4, 0.85))
+    camera(scene, (0.0, -7.0, 1.8), (0.0, 2.0, 0.8), lens=28.0)
+    _world(scene, (0.25, 0.3, 0.35))
+    return _finish(scene, resolution)
+
+
 def build(name, resolution=(512, 512)):
     builders = {"demo": build_demo, "sphere": build_sphere, "floor_low": build_floor_low,
-                "room": build_box_room, "room_mesh": lambda r: build_box_room(r, one_mesh=True)}
+                "room": build_box_room, "room_mesh": lambda r: build_box_room(r, one_mesh=True),
+                "colonnade": build_colonnade}
     return builders[name](resolution)
 
 
