@@ -661,3 +661,21 @@ def test_export_keeps_edits_and_removes_stale_files(tmp_path):
     (d / "meshes" / "gone.ply").write_text("edited")
     ms.export_scene(one, d)
     assert (d / "meshes" / "gone.ply").read_text() == "edited"
+
+
+@pytest.mark.parametrize("shine", [1.0, 37.5, 300.0, 1e6])
+def test_exported_phong_exponent_and_tint_read_back(mi, tmp_path, shine):
+    """The reflector's shine and tint as the scene file says them, and as Mitsuba loads them
+    (the plugin's own parameters): what the reference renders is the product's lobe."""
+    cam = CameraArrays(eye=np.array([0, 0, 5.0]), rotation=np.eye(3), fov_y=0.5, width=8, height=8)
+    refl = quad((0, 0, 0), (0, 0, 1), 1.0, "Mirror", ROLE_REFLECTOR)
+    refl.shine, refl.tint = shine, np.array([0.9, 0.5, 0.25], np.float32)
+    ms.export_scene(SceneArrays(cam, WorldArrays(), [refl, quad((0, 0, 1), (0, 0, -1), 0.2)]), tmp_path)
+    root = ET.parse(tmp_path / "scene.xml").getroot()
+    bsdf = next(b for b in root.iter("bsdf") if b.get("type") == "glossy_planes_phong")
+    assert float(bsdf.find("float[@name='shine']").get("value")) == pytest.approx(shine, rel=1e-9)
+    tint = bsdf.find("rgb[@name='tint']").get("value")
+    assert [float(v) for v in tint.replace(",", " ").split()] == pytest.approx([0.9, 0.5, 0.25], abs=1e-6)
+    params = mi.traverse(mi.load_file(str(tmp_path / "scene.xml")))
+    key = next(k for k in params.keys() if k.endswith("shine"))
+    assert float(np.array(params[key]).ravel()[0]) == pytest.approx(shine, rel=1e-6)

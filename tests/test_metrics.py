@@ -269,3 +269,21 @@ def test_side_by_side_png(tmp_path):
     assert im.size[0] == 3 * 40 + 4 * 4 and im.size[1] > 30
     with pytest.raises(ValueError):
         image_io.side_by_side_png(tmp_path / "x.png", [a], ["a", "b"])
+
+
+def test_masked_metrics_follow_their_definitions():
+    """Each `_reflector` metric over a mask that holds part of the error equals the metric's
+    own function with that mask (relMSE as mean (t - r)² / (r² + eps) over the mask)."""
+    rng = np.random.default_rng(5)
+    ref = rng.uniform(0.05, 0.9, (24, 24, 3)).astype(np.float32)
+    test = ref.copy()
+    test[10:] += rng.normal(0, 0.1, test[10:].shape).astype(np.float32)
+    mask = np.zeros((24, 24), bool)
+    mask[6:18, 4:20] = True
+    dm = metrics.all_metrics(test, ref, mask=mask)
+    t, r = test.astype(np.float64)[mask], ref.astype(np.float64)[mask]
+    assert dm["relmse_reflector"] == pytest.approx(np.mean((t - r) ** 2 / (r * r + 1e-2)), rel=1e-6)
+    assert dm["relmse_reflector"] == pytest.approx(metrics.relmse(test, ref, mask=mask), rel=1e-9)
+    assert dm["rmse_reflector"] == pytest.approx(np.sqrt(np.mean((t - r) ** 2)), rel=1e-6)
+    assert dm["psnr_reflector"] == pytest.approx(metrics.psnr(test, ref, mask=mask), rel=1e-9)
+    assert dm["relmse_reflector"] != pytest.approx(dm["relmse"], rel=1e-3)   # the mask matters

@@ -114,3 +114,14 @@ def test_plane_normal_turns_towards_a_thin_targets_normal():
     cost = lambda d: np.ptp(plate @ d) * np.mean(np.tan(np.arccos(np.clip(
         rays / np.linalg.norm(rays, axis=1, keepdims=True) @ d, -1, 1))))
     assert cost(n) < 0.5 * cost(r_bar)
+
+
+def test_plan_target_puts_a_walls_planes_along_the_wall():
+    """The back wall of a room (4 m × 2.6 m × 2 cm) seen in the floor from inside: the floor's
+    rays rise at it, but planes along the wall hold it in one or two slabs."""
+    cam = look_at([0.3, -1.8, 1.5], [-0.1, 1.2, 0.5], 128, 128, math.radians(84))
+    wall = box_mesh("back", [-2, 1.99, 0], [2, 2.01, 2.6])
+    tp = planning.plan_target(wall, [floor_mesh(4.0)], cam, planning.Settings(), 0.01)
+    vis = planning.visible_reflector_triangles([floor_mesh(4.0)], cam, planning.bounding_volume(wall))
+    assert vis.mean_direction[2] > 0.2                # R̄ rises from the floor
+    assert abs(tp.direction[1]) > 0.95 and tp.slab_count <= 2, (tp.direction, tp.slab_count)

@@ -5,13 +5,18 @@ caught: the exit status is 1 otherwise.
 
     .venv/bin/python tools/mutate.py [--only NAME ...] [--keep]
 
-A mutation whose text is no longer in its file is an error (exit status 2): the code moved
-and the mutation must follow it.
+Each edit is anchored by name, not by file: "mesh_arrays" is the Python function (or class,
+or module-level name) of that name wherever it lives in the tree, "TRACE/trace_all" the GLSL
+function trace_all inside the shader source TRACE. The text to change must occur once in the
+anchor's region, so code that moves to another file or place keeps its mutations; an anchor
+that is gone or ambiguous, or text no longer in it, is an error (exit status 2).
 """
 from __future__ import annotations
 
 import argparse
+import ast
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -27,7 +32,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 class Mutation:
     name: str
     what: str
-    edits: List[Tuple[str, str, str]]      # (file, text that must occur once, replacement)
+    edits: List[Tuple[str, str, str]]      # (anchor, text that must occur once in it, replacement)
     tests: List[str]                       # pytest arguments
 
 
@@ -35,88 +40,122 @@ ORACLE = "tests/test_cycles_oracle.py"
 
 MUTATIONS = [
     Mutation("flip u", "image textures read at u → 1 - u",
-             [("gpu_passes/shaders.py", "(fract(v_uv) * (size - 2.0) + 1.0) / size",
+             [("APPEARANCE_FRAG/main", "(fract(v_uv) * (size - 2.0) + 1.0) / size",
                "(fract(vec2(1.0 - v_uv.x, v_uv.y)) * (size - 2.0) + 1.0) / size")],
              [ORACLE, "tests/test_agreement.py", "-k", "image or slot or parenting or mirror_card"]),
     Mutation("drop a target", "the last target is left out of every reflection ray",
-             [("gpu_passes/shaders.py", "int n = min(target_count, MAX_TARGETS);\n  for (int j = 0; j < n; j++) {\n    col[j]",
+             [("TRACE/trace_all", "int n = min(target_count, MAX_TARGETS);\n  for (int j = 0; j < n; j++) {\n    col[j]",
                "int n = max(min(target_count, MAX_TARGETS) - 1, 0);\n  for (int j = 0; j < n; j++) {\n    col[j]")],
              [ORACLE, "-k", "depth_order or aspect"]),
     Mutation("reverse target order", "targets composited far to near along each ray",
-             [("gpu_passes/shaders.py",
+             [("TRACE/trace_all",
                "    float best_d = 2e30;\n    for (int j = 0; j < n; j++) {\n      if (dist[j] < best_d) {",
                "    float best_d = -1.0;\n    for (int j = 0; j < n; j++) {\n      if (dist[j] < 2e30 && dist[j] > best_d) {")],
              [ORACLE, "-k", "depth_order"]),
     Mutation("skip the Lambert term", "use_lights leaves the appearance unlit",
-             [("operators/scene_reader.py", "colors = colors * lambert_term(p, n, lights)",
+             [("mesh_arrays", "colors = colors * lambert_term(p, n, lights)",
                "colors = colors")],
              [ORACLE, "tests/test_render.py", "-k", "lambert"]),
     Mutation("rotate the environment", "core/envmap.py back to the map turned 180° about Z",
-             [("core/envmap.py", "u = -np.arctan2(d[..., 1], d[..., 0]) / TWO_PI + 0.5",
+             [("envmap_uv", "u = -np.arctan2(d[..., 1], d[..., 0]) / TWO_PI + 0.5",
                "u = np.arctan2(d[..., 1], -d[..., 0]) / TWO_PI + 0.5"),
-              ("core/envmap.py", "azimuth = -(u - 0.5) * TWO_PI",
+              ("envmap_direction", "azimuth = -(u - 0.5) * TWO_PI",
                "azimuth = np.pi - (u - 0.5) * TWO_PI"),
-              ("core/envmap.py", "float u = -atan(d.y, d.x) / (2.0 * PI) + 0.5;",
+              ("GLSL_ENVMAP_UV/envmap_uv", "float u = -atan(d.y, d.x) / (2.0 * PI) + 0.5;",
                "float u = atan(d.y, -d.x) / (2.0 * PI) + 0.5;")],
              [ORACLE, "-k", "envmap"]),
     Mutation("rotate the environment (Mitsuba only)", "the exported envmap's to_world turned 90°",
-             [("groundtruth/mitsuba_scene.py", "return np.round(m.T, 12) + 0.0",
+             [("envmap_to_world", "return np.round(m.T, 12) + 0.0",
                "return np.round(m.T @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), 12) + 0.0")],
              ["tests/test_groundtruth.py", "tests/test_agreement.py", "-k", "envmap or environment"]),
     Mutation("environment seam clamped", "the map's bilinear filter clamps at u = 0 ≡ 1",
-             [("gpu_passes/shaders.py", "float x = (fract(uv.x) * (w - 2.0) + 1.0) / w;",
+             [("WORLD/world_radiance", "float x = (fract(uv.x) * (w - 2.0) + 1.0) / w;",
                "float x = clamp(fract(uv.x), 0.5 / w, 1.0 - 0.5 / w);")],
              [ORACLE, "-k", "envmap_convention"]),
     Mutation("sRGB not decoded", "8-bit sRGB images read as linear",
-             [("operators/scene_reader.py",
+             [("_image_pixels",
                'if not image.is_float and image.colorspace_settings.name == "sRGB":', "if False:")],
              [ORACLE, "-k", "image_textures"]),
     Mutation("sensor fit ignored", "every camera fits its sensor width horizontally",
-             [("operators/scene_reader.py", "    fit = data.sensor_fit\n", '    fit = "HORIZONTAL"\n')],
+             [("read_camera", "    fit = data.sensor_fit\n", '    fit = "HORIZONTAL"\n')],
              [ORACLE, "-k", "aspect"]),
     Mutation("winding kept under negative scale", "mirrored objects keep their winding",
-             [("operators/scene_reader.py", "        if flip:\n            order = order[:, [0, 2, 1]]",
+             [("mesh_arrays", "        if flip:\n            order = order[:, [0, 2, 1]]",
                "        if False:\n            order = order[:, [0, 2, 1]]")],
              [ORACLE, "tests/test_render.py", "-k", "parenting or negative_scale"]),
     Mutation("collection switches ignored", "collections disabled for renders are rendered",
-             [("operators/scene_reader.py", "    walk(scene.collection, False)\n    return hidden",
+             [("_render_hidden_collections", "    walk(scene.collection, False)\n    return hidden",
                "    return hidden")],
              [ORACLE, "-k", "collections"]),
     Mutation("sun without 1/π", "a sun's strength taken as the radiance it gives",
-             [("operators/scene_reader.py", "m[:3, 2] / np.linalg.norm(m[:3, 2]), rgb / math.pi))",
+             [("_lights", "m[:3, 2] / np.linalg.norm(m[:3, 2]), rgb / math.pi))",
                "m[:3, 2] / np.linalg.norm(m[:3, 2]), rgb))")],
              [ORACLE, "-k", "lambert"]),
     Mutation("stale sample textures", "the reuse key ignores the targets' colours and images",
-             [("gpu_passes/slab_cache.py",
+             [("target_key",
                "for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture):",
                "for a in (mesh.positions,):")],
              ["tests/test_render.py", "-k", "reuse"]),
     Mutation("first image on every slot", "one image for the whole mesh, as before the split",
-             [("operators/scene_reader.py",
+             [("mesh_arrays",
                "keys = [(img.name, tuple(np.round(rgb, 6))) if img is not None and uvs is not None else None\n"
                "                for rgb, img in looks]",
                "first = next(((img.name, tuple(np.round(rgb, 6))) for rgb, img in looks if img is not None), None)\n"
                "        keys = [first if uvs is not None else None for _ in looks]")],
              [ORACLE, "-k", "slot"]),
     Mutation("antialiasing samples misplaced", "the downsample reads texels of the lattice that are not the pixel's",
-             [("gpu_passes/shaders.py", "texelFetch(src, base + ivec2(i - lattice_g * q, -q), 0)",
+             [("DOWNSAMPLE_LATTICE_FRAG/main", "texelFetch(src, base + ivec2(i - lattice_g * q, -q), 0)",
                "texelFetch(src, base + ivec2(i, 0), 0)")],
              ["tests/test_render.py", ORACLE, "-k", "demo or aspect"]),
     Mutation("world early-out ignores targets", "pixels whose lobe clears the horizon skip their rays even with a target in reach",
-             [("gpu_passes/shaders.py", "if (live == 0 && use_envmap == 0 && dot(R, N) > sin(lobe_half)) {",
+             [("FUSED_FRAG/main", "if (live == 0 && use_envmap == 0 && dot(R, N) > sin(lobe_half)) {",
                "if (use_envmap == 0 && dot(R, N) > sin(lobe_half)) {")],
              [ORACLE, "tests/test_render.py", "-k", "depth_order or demo"]),
     Mutation("resolve blurs contacts", "the resolve's kernel ignores the lobe's footprint on the image",
-             [("gpu_passes/shaders.py", "float s = max(RESOLVE_FOOTPRINT * footprint, 1e-3);",
+             [("RESOLVE_FRAG/main", "float s = max(RESOLVE_FOOTPRINT * footprint, 1e-3);",
                "float s = 1e3;")],
              ["tests/test_convergence.py", "-k", "agrees"]),
     Mutation("pooled target not cleared", "the composite draws over what the last render left in its pooled buffer",
-             [("gpu_passes/renderer.py",
+             [("pass_composite",
                "        fb.clear(color=(*frame.world_color[:3], 1.0) if constant_world else (0.0, 0.0, 0.0, 0.0),\n"
                "                 depth=1.0)",
                "        fb.clear(depth=1.0)")],
              ["tests/test_render.py", "tests/test_stability.py", "-k", "reuse or black or world or envmap"]),
+    Mutation("normals by the matrix", "corner normals mapped by the object's matrix, not its inverse transpose",
+             [("mesh_arrays", "nrm = cn[tri_loops].astype(np.float64) @ nmat.T",
+               "nrm = cn[tri_loops].astype(np.float64) @ lin.T")],
+             ["tests/test_scene_reader.py"]),
+    Mutation("masked relMSE unmasked", "relmse_reflector averaged over the whole image",
+             [("all_metrics", '"relmse_reflector": _masked_mean(rel, m),',
+               '"relmse_reflector": float(np.mean(rel)),')],
+             ["tests/test_metrics.py", "-k", "definitions"]),
+    Mutation("Phong exponent off by one", "the exported reflector's shine is shine + 1",
+             [("_shape_xml", "'            <float name=\"shine\" value=\"%s\"/>' % _fmt(shine),",
+               "'            <float name=\"shine\" value=\"%s\"/>' % _fmt(shine + 1.0),")],
+             ["tests/test_groundtruth.py", "-k", "read_back"]),
+    Mutation("mip level too coarse", "each lobe ray read at 8× its footprint's mip level",
+             [("TRACE/ray_direction",
+               "  cone = lobe_footprint * sqrt(2.0 * PI * lobe_u_max / (float(ray_count) * n1 * exp(shine * e)));",
+               "  cone = 8.0 * lobe_footprint * sqrt(2.0 * PI * lobe_u_max / (float(ray_count) * n1 * exp(shine * e)));")],
+             ["tests/test_convergence.py", "-k", "mip"]),
+    Mutation("planes along R̄ only", "the planes' normal is R̄, not the least-parallax normal near it",
+             [("plan_target", "tp.direction = plane_normal(vis.rays, vis.weights, extent_points(target), vis.mean_direction)",
+               "tp.direction = vis.mean_direction")],
+             ["tests/test_planning_planes.py", "-k", "normal or wall"]),
+    Mutation("parts never cut", "a mesh that is not compact is planned whole",
+             [("cut_targets", "pieces += [whole] if whole.excess(eye) <= 1.0 else islands(m)",
+               "pieces += [whole]")],
+             ["tests/test_planning_parts.py", "tests/test_rooms.py"]),
 ]
+
+
+def source_files_in(tree: str) -> List[str]:
+    """Files of a mutant tree (relative paths), as copied from the checkout."""
+    out = []
+    for base, dirs, names in os.walk(tree):
+        dirs[:] = [d for d in dirs if d not in {".git", ".venv", ".cache", "__pycache__"}]
+        out += [os.path.relpath(os.path.join(base, n), tree) for n in names]
+    return out
 
 
 def source_files() -> List[str]:
@@ -141,17 +180,63 @@ def copy_tree(dest: str, files: List[str]):
         shutil.copy2(os.path.join(ROOT, f), target)
 
 
+_GLSL_DEF = r"^[ \t]*(?:void|float|vec[234]|ivec[234]|int|bool|mat[34])\s+{}\s*\("
+
+
+def _python_regions(tree: str, name: str):
+    """(file, first line, last line) of every Python def, class or assignment named `name`."""
+    hits = []
+    for rel in source_files_in(tree):
+        if not rel.endswith(".py"):
+            continue
+        path = os.path.join(tree, rel)
+        try:
+            root = ast.parse(open(path, encoding="utf-8").read())
+        except (SyntaxError, UnicodeDecodeError):
+            continue
+        for node in ast.walk(root):
+            named = getattr(node, "name", None) if isinstance(
+                node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) else None
+            if isinstance(node, ast.Assign):
+                named = next((t.id for t in node.targets if isinstance(t, ast.Name)), None)
+            if named == name:
+                hits.append((rel, node.lineno, node.end_lineno))
+    return hits
+
+
+def locate(tree: str, anchor: str):
+    """(file, start offset, end offset) of an anchor's region in the tree."""
+    first, *inner = anchor.split("/")
+    hits = _python_regions(tree, first)
+    if len(hits) != 1:
+        raise SystemExit(f"anchor {anchor!r}: {len(hits)} definitions of {first!r} in the tree; "
+                         "update tools/mutate.py")
+    rel, a, b = hits[0]
+    text = open(os.path.join(tree, rel), encoding="utf-8").read()
+    starts = [0] + [m.end() for m in re.finditer("\n", text)]
+    lo, hi = starts[a - 1], starts[b] if b < len(starts) else len(text)
+    for name in inner:                 # a GLSL function inside a shader source
+        m = re.compile(_GLSL_DEF.format(re.escape(name)), re.M).search(text, lo, hi)
+        if m is None:
+            raise SystemExit(f"anchor {anchor!r}: no GLSL function {name!r}; update tools/mutate.py")
+        end = re.compile(r"^}", re.M).search(text, m.end(), hi)
+        lo, hi = m.start(), end.end() if end else hi
+    return rel, lo, hi
+
+
 def apply(tree: str, mutation: Mutation):
-    for rel, old, new in mutation.edits:
+    for anchor, old, new in mutation.edits:
+        rel, lo, hi = locate(tree, anchor)
         path = os.path.join(tree, rel)
         with open(path, encoding="utf-8") as f:
             text = f.read()
-        count = text.count(old)
+        count = text.count(old, lo, hi)
         if count != 1:
-            raise SystemExit(f"mutation '{mutation.name}': expected the text once in {rel}, found it "
-                             f"{count} times; update tools/mutate.py\n  {old!r}")
+            raise SystemExit(f"mutation '{mutation.name}': expected the text once in {anchor} "
+                             f"({rel}), found it {count} times; update tools/mutate.py\n  {old!r}")
+        at = text.index(old, lo, hi)
         with open(path, "w", encoding="utf-8") as f:
-            f.write(text.replace(old, new))
+            f.write(text[:at] + new + text[at + len(old):])
 
 
 def run_tests(tree: str, args: List[str]):
