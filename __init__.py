@@ -5,7 +5,7 @@ import bpy
 from . import preferences, properties
 from .gpu_passes import renderer, shaders
 from .operators import compare_op, engine, export_op, render_op
-from .ui import panel
+from .ui import panel, presets_menu
 
 classes = (
     render_op.GLOSSY_PLANES_OT_render,
@@ -22,11 +22,13 @@ def register():
     properties.register()
     _register_classes()
     engine.register()
+    presets_menu.register()
     panel.register()
 
 
 def unregister():
     panel.unregister()
+    presets_menu.unregister()
     engine.unregister()
     _unregister_classes()
     properties.unregister()

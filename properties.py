@@ -40,24 +40,40 @@ class GlossyPlanesObjectSettings(bpy.types.PropertyGroup):
 
 class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
     d_pix: FloatProperty(name="Plane spacing (px)", default=DEFAULT.d_pix, min=1e-3, soft_min=0.5, soft_max=64.0,
-                         description="Distance between sample planes, in image pixels at the plane (eq. 1-3)")
+                         description="Distance between sample planes, in image pixels at the plane (eq. 1-3). "
+                                     "Smaller: thinner slabs, less parallax error in the reflection "
+                                     "(staircases along a reflected surface), more slabs to read and draw")
     psi: FloatProperty(name="Ray footprint", default=0.0, min=0.0, max=math.pi / 4, subtype="ANGLE",
-                       description="Angular footprint of one ray; 0 = the angle of one image pixel")
+                       description="Angular footprint of one ray, sets the sample textures' resolution; 0 = the "
+                                   "angle of one image pixel. Larger: smaller textures and faster "
+                                   "drawing, a blurrier reflection")
     phi: FloatProperty(name="Lobe spread", default=0.0, min=0.0, max=math.pi, subtype="ANGLE",
-                       description="Full angle of the sampled lobe; 0 = from shine and the lobe cutoff")
+                       description="Full angle of the sampled lobe; 0 = from shine and the lobe cutoff. Narrower "
+                                   "than the lobe: fewer targets in reach, but the lobe's tails go missing")
     lobe_cutoff: FloatProperty(name="Lobe cutoff", default=0.01, min=1e-6, max=0.9,
-                               description="Lobe value, relative to its peak, where sampling stops")
-    max_planes: IntProperty(name="Max planes", default=DEFAULT.max_planes, min=1, max=1024)
+                               description="Lobe value, relative to its peak, where sampling stops. Lower: the tails of "
+                                           "a glossy reflection are sampled too (less bias), rays spread "
+                                           "over a wider cone (more noise at the same ray count)")
+    max_planes: IntProperty(name="Max planes", default=DEFAULT.max_planes, min=1, max=1024,
+                            description="Sample planes per target at most: a deep target beyond it "
+                                        "gets thicker slabs (more parallax error) instead of more time")
     max_rays: IntProperty(name="Max rays", default=DEFAULT.max_rays, min=1, max=4096,
-                          description="Sample rays per reflector pixel (the default preset's count)")
-    mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="FUSED")
+                          description="Sample rays per reflector pixel. More: less noise in a glossy "
+                                      "reflection, time in proportion")
+    mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="FUSED",
+                       description="Fused: one pass, fastest; Multi-pass: the paper's structure, "
+                                   "one pass per ray")
     per_vertex: BoolProperty(name="Per-vertex coordinates", default=False,
-                             description="The paper's per-vertex texture coordinates (multi-pass only)")
+                             description="The paper's per-vertex texture coordinates (multi-pass only): the "
+                                         "paper's method as written, slower and less exact than per fragment")
     supersample: IntProperty(name="Antialiasing", default=DEFAULT.supersample, min=1, max=4,
                              description="At least this many squared samples per pixel for the "
-                                         "direct view (silhouettes): 1, 5, 10 or 17, on a rotated "
-                                         "lattice; reflections are computed once per pixel")
-    sampling: EnumProperty(name="Ray sampling", items=SAMPLING_ITEMS, default=Settings.sampling)
+                                         "direct view: 1, 5, 10 or 17, on a rotated lattice. More: "
+                                         "smoother silhouettes (less edge error), time for the direct "
+                                         "view; reflections are computed once per pixel")
+    sampling: EnumProperty(name="Ray sampling", items=SAMPLING_ITEMS, default=Settings.sampling,
+                           description="Lobe: rays from the lobe's pdf, rotated per pixel (noise, "
+                                       "resolved); Rings: the paper's fixed pattern (no noise, rings)")
     use_mipmaps: BoolProperty(name="Mip-mapped lookups", default=Settings.use_mipmaps,
                               description="Read sample textures at the level of each ray's footprint "
                                           "(the ring pattern needs it; lobe sampling does better without)")

@@ -42,9 +42,7 @@ class Lattice:
     def for_supersample(cls, k: int, width: int, height: int) -> "Lattice":
         """The smallest lattice with at least the k × k grid's k² samples (k = 2: 5, k = 3: 10,
         k = 4: 17). Fewer samples with more levels (g = k - 1) is no better where a silhouette
-        is at a generic angle, and at small sizes those are most of the error. Measured at 96²
-        on a cube sunk into a shine-400 floor (tests/test_convergence.py, high preset): FLIP
-        0.0044 with the 4 × 4 grid, 0.0047 with 10 lattice samples, 0.0041 with 17."""
+        is at a generic angle, and at small sizes those are most of the error (docs/tuning.md)."""
         k = max(int(k), 1)
         g = 0
         while 1 + g * g < k * k:

@@ -4,13 +4,8 @@
 supersample k composites the direct view with at least k×k samples per pixel, on the rotated
 lattice of core/antialias.py (reflections stay at one).
 The ray counts are for lobe sampling (the scene's default); the paper's per-vertex mode uses
-the ring pattern, whose 64 rays the default preset had before lobe sampling. The lobe's rays
-form a Fibonacci lattice, at its best where the count is a Fibonacci number: 13 rays gave
-the default preset the FLIP of 16 (demo 0.0051, sphere 0.0020, low floor 0.0102 at 512²,
-tools/ablate.py) for three quarters of the reflection pass; 21 for the high preset was not
-enough for tests/test_convergence.py's contact scenes, 32 is. Every preset antialiases the
-direct view (draft and low with 5 samples per pixel): at one sample its silhouettes were
-most of their error (draft FLIP 0.0127 → 0.0095 on the demo, 0.0049 → 0.0032 on the sphere).
+the ring pattern. The lobe's rays form a Fibonacci lattice, at its best where the count is a
+Fibonacci number. Why each value: docs/tuning.md (PRESETS).
 """
 from __future__ import annotations
 

@@ -21,6 +21,8 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence
 
 import numpy as np
 
+from . import presets as presets_mod
+
 __all__ = [
     "Run",
     "OURS",
@@ -178,6 +180,15 @@ def _md_cell(v) -> str:
     return _fmt(v).replace("|", "\\|")
 
 
+def md_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> List[str]:
+    """The one Markdown table writer (this report, the bench, the object-count bench): a
+    header, its rule, one line per row; strings are cells as given, anything else goes
+    through _md_cell."""
+    cell = lambda v: v if isinstance(v, str) else _md_cell(v)
+    return (["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+            + ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows])
+
+
 # --------------------------------------------------------------------------- speed-up
 
 _HIGHER_IS_BETTER = ("psnr", "ssim")
@@ -321,18 +332,51 @@ def _speedup_table(groups: Dict[str, List[Run]], metric: str) -> List[str]:
         return []
     lines = [f"## Equal-error speed-up ({metric})", "",
              f"Time the other method needs to reach our {metric} (log-log interpolation "
-             f"along its curve) divided by our time; blank = not reached within its "
-             f"measured range.", "",
-             "| setting | seconds | " + metric + " | " + " | ".join(others) + " |",
-             "|---|---|---|" + "---|" * len(others)]
+             f"along its curve) divided by our time: above 1× we reach that error sooner, "
+             f"below 1× the other method does (it is faster at our error). Blank = not "
+             f"reached within its measured range.", "",
+             ]
+    rows = []
     for r in groups[OURS]:
         cells = []
         for m in others:
             s = equal_error_speedup(r, groups[m], metric)
             cells.append("" if s is None else f"{s:.3g}x")
-        lines.append(f"| {_md_cell(r.setting)} | {_fmt(r.seconds)} | {_fmt(r.get(metric))} | "
-                     + " | ".join(cells) + " |")
-    return lines + [""]
+        rows.append([_md_cell(r.setting), _fmt(r.seconds), _fmt(r.get(metric))] + cells)
+    return lines + md_table(["setting", "seconds", metric] + others, rows) + [""]
+
+
+#: Warn where the reference's own noise is more than this share of one of our errors.
+NOISE_WARN_SHARE = 0.25
+
+
+def _noise_warnings(ours: Sequence[Run], noise: Optional[Mapping]) -> List[str]:
+    """A warning for each of our runs whose FLIP the reference's own noise (its FLIP against
+    a second seed) makes up a large share of: that figure measures the reference as much."""
+    if not noise or not _finite(noise.get("flip")):
+        return []
+    out = []
+    for r in ours:
+        f = r.get("flip")
+        if _finite(f) and f > 0 and float(noise["flip"]) > NOISE_WARN_SHARE * float(f):
+            out.append(f"- **Warning:** the reference's own noise (FLIP {_fmt(noise['flip'])} "
+                       f"against a second seed) is {100 * float(noise['flip']) / float(f):.0f} % of "
+                       f"our FLIP at {r.setting} ({_fmt(f)}): render the reference with more "
+                       "samples (reference_spp) before reading that figure.")
+    return out + ([""] if out else [])
+
+
+def _preset_table(settings: Sequence[str]) -> List[str]:
+    """The presets our runs used, with their values in the units the properties take."""
+    used = [n for n in presets_mod.names() if n in set(settings)]
+    if not used:
+        return []
+    rows = [[n, f"{p.d_pix:g}", f"{p.psi_pixels:g}", str(p.max_rays), str(p.max_planes), p.mode,
+             "yes" if p.per_vertex else "no", str(p.supersample)]
+            for n, p in ((n, presets_mod.PRESETS[n]) for n in used)]
+    return ["## Presets", ""] + md_table(
+        ["preset", "plane spacing (px)", "ray footprint (px)", "max rays", "max planes", "mode",
+         "per-vertex", "antialiasing (≥ k² samples)"], rows) + [""]
 
 
 def write_markdown(path, runs: Sequence[Run], meta: Mapping, plot_name: Optional[str] = None,
@@ -358,18 +402,19 @@ def write_markdown(path, runs: Sequence[Run], meta: Mapping, plot_name: Optional
             lines += [f"- **Warning:** {f}" for f in sweep["flags"]] + [""]
         else:
             lines += [f"FLIP and relMSE fall at every step of {' → '.join(sweep['settings'])}.", ""]
+    lines += _noise_warnings(groups.get(OURS, []), (meta or {}).get("reference_noise"))
+    lines += _preset_table([r.setting for r in groups.get(OURS, [])])
     if plot_name:
         lines += [f"![error vs time]({plot_name})", ""]
     if csv_name:
         lines += [f"Raw numbers: [{csv_name}]({csv_name})", ""]
     for method, rs in groups.items():
+        if method == OURS:                      # draft → high, as the sweep runs
+            rank = {name: i for i, name in enumerate(presets_mod.names())}
+            rs = sorted(rs, key=lambda r: (rank.get(r.setting, len(rank)), r.seconds))
         extra = _extra_keys(rs)
         cols = ["setting", "seconds", "flip", "relmse", "rmse", "psnr", "ssim"] + extra
-        lines += [f"## {method}", "",
-                  "| " + " | ".join(cols) + " |",
-                  "|" + "---|" * len(cols)]
-        for r in rs:
-            lines.append("| " + " | ".join(_md_cell(r.get(c)) for c in cols) + " |")
+        lines += [f"## {method}", ""] + md_table(cols, [[_md_cell(r.get(c)) for c in cols] for r in rs])
         lines.append("")
     lines += _speedup_table(groups, "flip")
     with open(path, "w", encoding="utf-8") as f:

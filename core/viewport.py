@@ -21,12 +21,9 @@ import numpy as np
 from .planning import Plan, Settings, TargetPlan, drawn_scene, plan_scene
 from .scene_arrays import MeshArrays, SceneArrays
 
-# How far R̄ may turn before a target's planes are placed anew. Measured on the demo at
-# 256×192, orbiting the camera (tests/test_viewport.py checks the bound): with the kept planes,
-# a default-preset frame differs from a freshly planned one on the reflector's pixels by a mean
-# of 2.1e-4 at 0.9°, 3.7e-4 at 2.9° and 5.1e-4 at 8°; a draft frame by 7e-4, 1.3e-3 and 2.0e-3.
-# The draft-versus-default difference is 2.3e-3 there, and a render without reflections is
-# 0.046 off: at 3° the reuse costs a sixth of what the draft already shows while the view moves.
+# How far R̄ may turn before a target's planes are placed anew: at 3° the kept planes cost a
+# sixth of what the draft already shows while the view moves (tests/test_viewport.py checks
+# the bound; measurements: docs/tuning.md).
 R_BAR_TOLERANCE = math.radians(3.0)
 
 DRAFT, FINAL = "draft", "final"

@@ -25,9 +25,7 @@ RESOLVE_DEPTH = 0.02
 RESOLVE_SIGMA = 0.25
 # ...and whose colour lies within about RESOLVE_RANGE_K / sqrt(rays) of the pixel's own,
 # relative to its brightness: the rotated pattern's noise falls as 1/sqrt(rays), a real edge
-# does not. Measured (tests/test_convergence.py, 96²): 1.4 keeps a cube standing on or sunk
-# into a shine-400 floor under Mitsuba's 64-spp error at the high preset (32 rays, range
-# 0.25), which the resolve without it missed by 60 % (reflection FLIP 0.0105 against 0.0064).
+# does not (measurements: docs/tuning.md).
 RESOLVE_RANGE_K = 1.4
 # Neighbours each side of the pixel: 2 is a 5×5 kernel.
 RESOLVE_RADIUS = 2
@@ -35,16 +33,11 @@ RESOLVE_RADIUS = 2
 # to the nearest thing the pixel's rays hit (the fused pass writes it): a Gaussian in image
 # distance RESOLVE_FOOTPRINT times that blur wide, so the average stays sharp at a contact
 # and spreads in a soft tail; there the colour term above is relaxed by
-# RESOLVE_FOOTPRINT_RANGE. Measured against the colour term alone with a 3 × 3 kernel (512²,
-# default preset): FLIP 0.0058 → 0.0052 on the demo, 0.0112 → 0.0099 on the low floor,
-# 0.00195 → 0.00200 on the sphere, and tests/test_convergence.py's contact scenes still
-# under Mitsuba's 64-spp error (0.5 missed the sunk cube's relMSE there by 1 %, the mean
-# distance instead of the nearest by 3 %).
+# RESOLVE_FOOTPRINT_RANGE (measurements: docs/tuning.md).
 RESOLVE_FOOTPRINT = 0.7
 RESOLVE_FOOTPRINT_RANGE = 2.0
-# Fraction of a ray's cone (spacing δ times distance) that picks its mip level. Measured on the
-# demo scene against the Mitsuba reference (512², 16 and 64 rays): 1.0 and 0.5 blur more
-# than the lobe does; 0.25 lowers both FLIP and relMSE below the unfiltered lookups.
+# Fraction of a ray's cone (spacing δ times distance) that picks its mip level (RINGS
+# sampling; measurements: docs/tuning.md).
 MIP_FOOTPRINT = 0.25
 # The composite's alpha on reflector samples (1 elsewhere, 0 where nothing is drawn): the
 # lattice downsample counts them for the mask, and returns alpha as the drawn fraction.

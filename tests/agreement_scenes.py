@@ -6,7 +6,7 @@ import math
 
 
 def _material(bpy, name, rgb, metallic=0.0, roughness=0.5):
-    from glossy_planes.operators.demo_scene import principled_material
+    from glossy_planes.operators.scene_builders import principled_material
     return principled_material(name, rgb, roughness=roughness, metallic=metallic)
 
 
@@ -26,33 +26,23 @@ def _floor(bpy, size, shine, subdivisions=None, location=(0.0, 0.0, 0.0)):
 
 
 def _box(bpy, name, location, size, rgb, rotation_z=0.0):
-    bpy.ops.mesh.primitive_cube_add(size=1.0, location=location, rotation=(0.0, 0.0, rotation_z))
-    ob = bpy.context.active_object
-    ob.name = name
-    ob.scale = size
-    ob.data.materials.append(_material(bpy, name, rgb))
-    ob.glossy_planes.role = "TARGET"
-    return ob
+    from glossy_planes.operators.scene_builders import target_box
+    return target_box(name, location, size, rgb, rotation_z)
 
 
 def _camera(bpy, scene, location, look_at, lens=35.0):
-    import bench_scenes                  # tools/ is on sys.path (tests/conftest.py)
-    return bench_scenes.camera(scene, location, look_at, lens)
+    from glossy_planes.operators.scene_builders import camera
+    return camera(scene, location, look_at, lens)
 
 
 def _world(bpy, scene, rgb=(0.05, 0.06, 0.08)):
-    scene.world = bpy.data.worlds.new("World")
-    scene.world.use_nodes = True
-    bg = next(n for n in scene.world.node_tree.nodes if n.type == "BACKGROUND")
-    bg.inputs["Color"].default_value = (*rgb, 1.0)
-    bg.inputs["Strength"].default_value = 1.0
+    from glossy_planes.operators.scene_builders import constant_world
+    return constant_world(scene, rgb)
 
 
 def _finish(bpy, scene, size):
-    scene.render.resolution_x = scene.render.resolution_y = int(size)
-    scene.render.resolution_percentage = 100
-    bpy.context.view_layer.update()
-    return scene
+    from glossy_planes.operators.scene_builders import finish
+    return finish(scene, (int(size), int(size)))
 
 
 def contact_scene(bpy, sunk=0.0, shine=80.0, size=96, elevation_deg=30.0, floor_subdivisions=16):

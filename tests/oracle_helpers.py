@@ -112,19 +112,9 @@ def floor_mirror(size=8.0, z=0.0, name="Floor"):
 
 def camera(location, look_at, lens=35.0, size=(64, 48), sensor_fit="AUTO"):
     import bpy
-    import mathutils
+    from glossy_planes.operators.scene_builders import camera as make_camera
     scene = bpy.context.scene
-    data = bpy.data.cameras.new("Cam")
-    data.lens = lens
-    data.sensor_fit = sensor_fit
-    data.clip_start = 0.05
-    data.clip_end = 100.0
-    ob = bpy.data.objects.new("Cam", data)
-    scene.collection.objects.link(ob)
-    ob.location = location
-    direction = mathutils.Vector(look_at) - mathutils.Vector(location)
-    ob.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
-    scene.camera = ob
+    ob = make_camera(scene, location, look_at, lens, name="Cam", sensor_fit=sensor_fit)
     scene.render.resolution_x, scene.render.resolution_y = size
     scene.render.resolution_percentage = 100
     return ob
@@ -138,13 +128,8 @@ def aim(cam, look_at):
 
 def constant_world(rgb=(0.05, 0.1, 0.2)):
     import bpy
-    scene = bpy.context.scene
-    scene.world = bpy.data.worlds.new("World")
-    scene.world.use_nodes = True
-    bg = next(n for n in scene.world.node_tree.nodes if n.type == "BACKGROUND")
-    bg.inputs["Color"].default_value = (*rgb, 1.0)
-    bg.inputs["Strength"].default_value = 1.0
-    return scene.world
+    from glossy_planes.operators.scene_builders import constant_world as make_world
+    return make_world(bpy.context.scene, rgb)
 
 
 def coded_envmap(width=128, height=64, name="Coded"):

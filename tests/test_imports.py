@@ -16,7 +16,7 @@ import package  # noqa: E402
 #: wheels 4.5.17 to 5.3.1: bpy's own modules, numpy, requests, zstandard).
 STOCK_BLENDER = {"bpy", "bpy_extras", "bpy_types", "gpu", "gpu_extras", "mathutils", "bmesh",
                  "bl_math", "blf", "addon_utils", "aud", "idprop", "imbuf", "freestyle",
-                 "numpy", "requests", "zstandard"}
+                 "bl_operators", "numpy", "requests", "zstandard"}
 #: Run only by Mitsuba's side (loaded by the ground-truth script or reference.py after
 #: Mitsuba imported), so they may import it at module level.
 MITSUBA_SIDE = {"groundtruth/phong_plugin.py"}

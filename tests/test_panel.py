@@ -1,7 +1,5 @@
 """The panels draw against a recording layout with a real bpy context, and show what the
 last render did; the role and shine helpers work on real objects."""
-import json
-
 import pytest
 
 from blender_helpers import render
@@ -33,6 +31,9 @@ class RecordingLayout:
     def label(self, text="", **kw):
         self.log.append(("label", text))
 
+    def menu(self, idname, **kw):
+        self.log.append(("menu", idname))
+
     def separator(self, **kw):
         pass
 
@@ -49,10 +50,16 @@ def draw(panel_cls, context):
 def test_sidebar_and_render_panels_draw(demo):
     import bpy
     from glossy_planes.ui import panel
-    bpy.context.view_layer.objects.active = bpy.data.objects["Floor"]
+    floor = bpy.data.objects["Floor"]
+    bpy.context.view_layer.objects.active = floor
+    floor.select_set(True)
     log = draw(panel.VIEW3D_PT_glossy_planes, bpy.context)
+    assert log[0] == ("menu", "GLOSSY_PLANES_MT_quality_presets")      # Quality at the top
     props = {n for kind, n in log if kind == "prop"}
-    assert {"role", "shine", "d_pix", "psi", "phi", "lobe_cutoff", "max_planes", "max_rays", "mode"} <= props
+    assert {"role", "shine", "auto_targets"} <= props
+    advanced = {n for kind, n in draw(panel.VIEW3D_PT_glossy_planes_advanced, bpy.context) if kind == "prop"}
+    assert set(panel.ADVANCED) == advanced and len(advanced) == 12
+    assert panel.VIEW3D_PT_glossy_planes_advanced.bl_options == {"DEFAULT_CLOSED"}
     ops = {n for kind, n in log if kind == "operator"}
     assert {"glossy_planes.render", "glossy_planes.export_mitsuba", "glossy_planes.compare",
             "glossy_planes.set_role", "glossy_planes.shine_from_roughness"} <= ops
@@ -67,7 +74,8 @@ def test_sidebar_and_render_panels_draw(demo):
     assert any(l.startswith("Floor:") and "rays" in l for l in labels)
     assert any(l.startswith("sample_textures:") and l.endswith("ms") for l in labels)
     log = draw(panel.RENDER_PT_glossy_planes, bpy.context)
-    assert ("prop", "d_pix") in log and any(k == "label" for k, _ in log)
+    assert ("menu", "GLOSSY_PLANES_MT_quality_presets") in log and any(k == "label" for k, _ in log)
+    assert ("prop", "d_pix") in draw(panel.RENDER_PT_glossy_planes_advanced, bpy.context)
 
 
 def test_role_and_shine_operators(demo):
@@ -136,3 +144,43 @@ def test_panel_and_preferences_name_the_mitsuba_variant(demo):
     text = [t for k, t in prefs.layout.log if k == "label"]
     assert any(t.startswith("Auto-detected: ") and "LLVM" in t for t in text), text
     assert preferences.llvm_path(bpy.context) == ""     # a checkout has no preferences entry
+
+
+def test_quality_presets_from_the_menu(demo, tmp_path, monkeypatch):
+    """The menu lists the built-in presets; choosing one sets the scene's parameters to the
+    preset's values (ψ in the units the property takes: radians from the preset's pixels);
+    the user's own preset is saved and listed through Blender's preset system."""
+    import bpy
+    from glossy_planes.core import presets
+    from glossy_planes.ui import presets_menu
+    menu_cls = presets_menu.GLOSSY_PLANES_MT_quality_presets
+    layout = RecordingLayout()
+    listed = []
+    stand_in = type("M", (), {"layout": layout, "preset_subdir": menu_cls.preset_subdir,
+                              "preset_operator": menu_cls.preset_operator,
+                              "path_menu": lambda self, paths, op, **kw: listed.append((paths, op))})()
+    menu_cls.draw(stand_in, bpy.context)
+    assert [n for k, n in layout.log if k == "operator"] == ["glossy_planes.apply_preset"] * 4
+    assert listed and listed[0][1] == "script.execute_preset"     # then the user's own presets
+    s = bpy.context.scene.glossy_planes
+    assert bpy.ops.glossy_planes.apply_preset(preset="draft") == {"FINISHED"}
+    p = presets.PRESETS["draft"]
+    assert (s.d_pix, s.max_rays, s.max_planes, s.supersample) == (p.d_pix, p.max_rays, p.max_planes, p.supersample)
+    from glossy_planes.operators.scene_reader import read_camera
+    c = read_camera(bpy.context.scene)
+    assert s.psi == pytest.approx(p.psi_pixels * c.fov_y / c.height, rel=1e-6)
+    assert bpy.ops.glossy_planes.apply_preset(preset="default") == {"FINISHED"}
+    assert s.psi == 0.0 and s.max_rays == presets.DEFAULT.max_rays
+    # a preset of the user's own, in a temporary scripts folder
+    monkeypatch.setattr(bpy.utils, "user_resource", lambda kind, path="", create=False:
+                        str(tmp_path / path) if not create else
+                        (tmp_path / path).mkdir(parents=True, exist_ok=True) or str(tmp_path / path))
+    s.max_rays = 21
+    assert bpy.ops.glossy_planes.quality_preset_add(name="Mine") == {"FINISHED"}
+    saved = list((tmp_path / "presets" / "glossy_planes" / "quality").glob("*.py"))
+    assert [f.name for f in saved] == ["Mine.py"]
+    assert "scene.glossy_planes.max_rays = 21" in saved[0].read_text()
+    s.max_rays = 5
+    assert bpy.ops.script.execute_preset(filepath=str(saved[0]),
+                                         menu_idname="GLOSSY_PLANES_MT_quality_presets") == {"FINISHED"}
+    assert s.max_rays == 21

@@ -36,7 +36,7 @@ def test_tint_applied_once_in_both_modes(demo):
     """The floor's reflection scales with its tint, channel by channel, in both modes: the
     tint is applied exactly once (in the composite)."""
     import bpy
-    from glossy_planes.operators.demo_scene import principled_material
+    from glossy_planes.operators.scene_builders import principled_material
     floor = bpy.data.objects["Floor"]
     settings = demo.glossy_planes
     tints = {"white": (0.9, 0.9, 0.9), "orange": (0.9, 0.3, 0.1)}

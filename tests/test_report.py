@@ -215,3 +215,20 @@ def test_failed_render_and_plot_both_reach_the_json(tmp_path, monkeypatch):
     data = json.loads((tmp_path / "report.json").read_text())
     assert data["meta"]["failed_steps"] == info.value.failures
     assert "plot" in data["meta"]["failed_steps"][1] and "spp=2" in data["meta"]["failed_steps"][0]
+
+
+def test_report_reads_as_a_newcomer_needs(tmp_path):
+    """Our rows in sweep order (draft before low, though low ran faster here), the presets'
+    values as a table, what a speed-up below 1× means, and a warning where the reference's
+    own noise is a large share of our error (40 % on a 128² run with a 256-spp reference)."""
+    runs = [_run("glossy_planes", "low", 0.05, 0.020), _run("glossy_planes", "draft", 0.08, 0.025),
+            _run("glossy_planes", "high", 0.40, 0.005), _run("mitsuba", "spp=1", 0.1, 0.05),
+            _run("mitsuba", "spp=64", 5.0, 0.006)]
+    meta = dict(META, reference_noise={"flip": 0.002, "relmse": 1e-5})
+    md = open(report.write_report(tmp_path, runs, meta)["md"], encoding="utf-8").read()
+    ours = md[md.index("## glossy_planes"):md.index("## mitsuba")]
+    assert ours.index("| draft |") < ours.index("| low |") < ours.index("| high |")
+    assert "## Presets" in md and "| draft | 16 | 4 | 5 | 8 | FUSED | no | 2 |" in md
+    assert "below 1× the other method does" in md
+    warnings = [l for l in md.splitlines() if "reference's own noise" in l]
+    assert len(warnings) == 1 and "at high" in warnings[0] and "40 %" in warnings[0]

@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 
 import bpy
-import mathutils
 
 SCENES = ("demo", "sphere", "floor_low", "room", "room_mesh")
 
@@ -25,8 +24,8 @@ ROUGHNESS_MAPPING = ("Blender roughness r = sqrt(alpha), alpha = beckmann_alpha_
 # ------------------------------------------------------------------ helpers
 
 def _material(name, rgb, roughness=0.5, metallic=0.0):
-    # the demo scene's own helper: the add-on is loaded before any scene is built
-    from glossy_planes.operators.demo_scene import principled_material
+    # the add-on is loaded before any scene is built
+    from glossy_planes.operators.scene_builders import principled_material
     return principled_material(name, rgb, roughness, metallic)
 
 
@@ -38,10 +37,8 @@ def _target(ob, name, rgb):
 
 
 def _box(name, location, size, rgb, rotation_z=0.0):
-    bpy.ops.mesh.primitive_cube_add(size=1.0, location=location, rotation=(0.0, 0.0, rotation_z))
-    ob = bpy.context.active_object
-    ob.scale = size
-    return _target(ob, name, rgb)
+    from glossy_planes.operators.scene_builders import target_box
+    return target_box(name, location, size, rgb, rotation_z)
 
 
 def _cylinder(name, location, radius, depth, rgb):
@@ -51,32 +48,18 @@ def _cylinder(name, location, radius, depth, rgb):
 
 def camera(scene, location, look_at, lens=35.0):
     """A perspective camera at `location` looking at `look_at`, made the scene's camera."""
-    data = bpy.data.cameras.new("Camera")
-    data.lens = lens
-    data.clip_start = 0.05
-    data.clip_end = 100.0
-    cam = bpy.data.objects.new("Camera", data)
-    scene.collection.objects.link(cam)
-    cam.location = location
-    cam.rotation_euler = (mathutils.Vector(look_at) - cam.location).to_track_quat("-Z", "Y").to_euler()
-    scene.camera = cam
-    return cam
+    from glossy_planes.operators.scene_builders import camera as make_camera
+    return make_camera(scene, location, look_at, lens)
 
 
 def _world(scene, rgb=(0.05, 0.06, 0.08)):
-    if scene.world is None:
-        scene.world = bpy.data.worlds.new("World")
-    scene.world.use_nodes = True
-    bg = next(n for n in scene.world.node_tree.nodes if n.type == "BACKGROUND")
-    bg.inputs["Color"].default_value = (*rgb, 1.0)
-    bg.inputs["Strength"].default_value = 1.0
+    from glossy_planes.operators.scene_builders import constant_world
+    constant_world(scene, rgb)
 
 
 def _finish(scene, resolution):
-    scene.render.resolution_x, scene.render.resolution_y = resolution
-    scene.render.resolution_percentage = 100
-    bpy.context.view_layer.update()
-    return scene
+    from glossy_planes.operators.scene_builders import finish
+    return finish(scene, resolution)
 
 
 def _fresh():

@@ -320,12 +320,11 @@ def wheel_table(wheels: Sequence[Wheel] = ()) -> str:
             size.setdefault(w.name, {}).setdefault(plat, 0.0)
             size[w.name][plat] += os.path.getsize(w.path) / 2**20
         versions.setdefault(w.name, set()).add(w.version)
-    rows = ["| wheel | version | for | " + " | ".join(PLATFORM_TAGS) + " |",
-            "|---|---|---|" + "---|" * len(PLATFORM_TAGS)]
-    for name in sorted(size, key=lambda n: -size[n].get("linux-x64", 0.0)):
-        rows.append(f"| {name} | {', '.join(sorted(versions[name]))} | {purpose(name)} | "
-                    + " | ".join(f"{size[name].get(p, 0.0):.1f}" for p in PLATFORM_TAGS) + " |")
-    return "\n".join(rows)
+    from core.report import md_table
+    rows = [[name, ", ".join(sorted(versions[name])), purpose(name)]
+            + [f"{size[name].get(p, 0.0):.1f}" for p in PLATFORM_TAGS]
+            for name in sorted(size, key=lambda n: -size[n].get("linux-x64", 0.0))]
+    return "\n".join(md_table(["wheel", "version", "for", *PLATFORM_TAGS], rows))
 
 
 def main(argv=None):

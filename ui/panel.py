@@ -8,24 +8,25 @@ from ..core.stats import summary_lines
 from ..preferences import draw_mitsuba_status
 
 
-def draw_quality(layout, settings):
+#: The method's parameters, drawn in the collapsed Advanced sub-panels.
+ADVANCED = ("d_pix", "psi", "phi", "lobe_cutoff", "max_planes", "max_rays", "supersample",
+            "sampling", "use_mipmaps", "mode", "per_vertex", "use_lights")
+
+
+def draw_quality_menu(layout):
+    """Quality: the presets menu (built-in and the user's own) with add and remove."""
+    row = layout.row(align=True)
+    row.menu("GLOSSY_PLANES_MT_quality_presets", text="Quality")
+    row.operator("glossy_planes.quality_preset_add", text="", icon="ADD")
+    row.operator("glossy_planes.quality_preset_add", text="", icon="REMOVE").remove_active = True
+
+
+def draw_advanced(layout, settings):
     col = layout.column(align=True)
-    col.prop(settings, "auto_targets")
-    col.prop(settings, "mode")
-    sub = col.row()
-    sub.enabled = settings.mode == "MULTIPASS"
-    sub.prop(settings, "per_vertex")
-    col.separator()
-    col.prop(settings, "d_pix")
-    col.prop(settings, "psi")
-    col.prop(settings, "phi")
-    col.prop(settings, "lobe_cutoff")
-    col.prop(settings, "max_planes")
-    col.prop(settings, "max_rays")
-    col.prop(settings, "supersample")
-    col.prop(settings, "sampling")
-    col.prop(settings, "use_mipmaps")
-    col.prop(settings, "use_lights")
+    for name in ADVANCED:
+        sub = col.row()
+        sub.enabled = name != "per_vertex" or settings.mode == "MULTIPASS"
+        sub.prop(settings, name)
 
 
 def draw_stats(layout, settings):
@@ -42,30 +43,34 @@ def draw_stats(layout, settings):
         col.label(text=line)
 
 
-class VIEW3D_PT_glossy_planes(bpy.types.Panel):
+class GlossyPlanesSidebar:
+    """What the sidebar's panels share (as Cycles' panels share CyclesButtonsPanel)."""
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "Glossy Planes"
+
+
+class VIEW3D_PT_glossy_planes(GlossyPlanesSidebar, bpy.types.Panel):
     bl_label = "Glossy Planes"
 
     def draw(self, context):
         layout = self.layout
         scene = context.scene
-        ob = context.active_object
+        draw_quality_menu(layout)
+        layout.prop(scene.glossy_planes, "auto_targets")
         box = layout.box()
         box.label(text="Selected objects")
         row = box.row(align=True)
         for role, label in (("REFLECTOR", "Reflector"), ("TARGET", "Target"), ("AUTO", "Auto"),
                             ("NONE", "None")):
             row.operator("glossy_planes.set_role", text=label).role = role
-        if ob is not None and hasattr(ob, "glossy_planes"):
-            box.prop(ob.glossy_planes, "role", text=f"{ob.name}")
+        for ob in [o for o in context.selected_objects if hasattr(o, "glossy_planes")][:8]:
+            row = box.row(align=True)
+            row.prop(ob.glossy_planes, "role", text=ob.name)
             if ob.glossy_planes.role == "REFLECTOR":
-                row = box.row(align=True)
                 row.prop(ob.glossy_planes, "shine")
-                row.operator("glossy_planes.shine_from_roughness", text="", icon="MATERIAL")
-        layout.separator()
-        draw_quality(layout, scene.glossy_planes)
+                if ob == context.active_object:
+                    row.operator("glossy_planes.shine_from_roughness", text="", icon="MATERIAL")
         layout.operator("glossy_planes.render", icon="RENDER_STILL")
         row = layout.row(align=True)
         row.operator("glossy_planes.export_mitsuba", icon="EXPORT")
@@ -73,10 +78,16 @@ class VIEW3D_PT_glossy_planes(bpy.types.Panel):
         draw_mitsuba_status(layout.box())
 
 
-class VIEW3D_PT_glossy_planes_stats(bpy.types.Panel):
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Glossy Planes"
+class VIEW3D_PT_glossy_planes_advanced(GlossyPlanesSidebar, bpy.types.Panel):
+    bl_label = "Advanced"
+    bl_parent_id = "VIEW3D_PT_glossy_planes"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        draw_advanced(self.layout, context.scene.glossy_planes)
+
+
+class VIEW3D_PT_glossy_planes_stats(GlossyPlanesSidebar, bpy.types.Panel):
     bl_label = "Last Render"
     bl_parent_id = "VIEW3D_PT_glossy_planes"
 
@@ -84,21 +95,36 @@ class VIEW3D_PT_glossy_planes_stats(bpy.types.Panel):
         draw_stats(self.layout, context.scene.glossy_planes)
 
 
-class RENDER_PT_glossy_planes(bpy.types.Panel):
+class GlossyPlanesRenderProperties:
+    """The render engine's panels in Properties > Render."""
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
     bl_context = "render"
-    bl_label = "Glossy Planes"
     COMPAT_ENGINES = {"GLOSSY_PLANES"}
 
     @classmethod
     def poll(cls, context):
         return context.engine in cls.COMPAT_ENGINES
 
+
+class RENDER_PT_glossy_planes(GlossyPlanesRenderProperties, bpy.types.Panel):
+    bl_label = "Glossy Planes"
+
     def draw(self, context):
-        draw_quality(self.layout, context.scene.glossy_planes)
+        draw_quality_menu(self.layout)
+        self.layout.prop(context.scene.glossy_planes, "auto_targets")
         draw_stats(self.layout.box(), context.scene.glossy_planes)
 
 
-classes = (VIEW3D_PT_glossy_planes, VIEW3D_PT_glossy_planes_stats, RENDER_PT_glossy_planes)
+class RENDER_PT_glossy_planes_advanced(GlossyPlanesRenderProperties, bpy.types.Panel):
+    bl_label = "Advanced"
+    bl_parent_id = "RENDER_PT_glossy_planes"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        draw_advanced(self.layout, context.scene.glossy_planes)
+
+
+classes = (VIEW3D_PT_glossy_planes, VIEW3D_PT_glossy_planes_advanced, VIEW3D_PT_glossy_planes_stats,
+           RENDER_PT_glossy_planes, RENDER_PT_glossy_planes_advanced)
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -12,6 +12,8 @@ from .visibility import BoundingVolume
 #: plane_normal's search: this many directions within this angle of the rays' mean R̄.
 NORMAL_CANDIDATES = 256
 NORMAL_SEARCH_ANGLE = math.radians(40.0)
+#: plane_normal scores the candidates with at most this many of the rays.
+NORMAL_RAYS = 512
 #: A ray further than this from a candidate normal counts as this far (tan stays finite).
 MAX_PARALLAX_ANGLE = math.radians(80.0)
 
@@ -30,7 +32,7 @@ def cap_directions(axis: np.ndarray, half_angle: float, count: int) -> np.ndarra
 
 
 #: plane_normal reads at most this many of a target's corners for its extents.
-EXTENT_POINTS = 4096
+EXTENT_POINTS = 512
 
 
 def mesh_span(mesh, bv: BoundingVolume, direction: np.ndarray):
@@ -59,9 +61,12 @@ def plane_normal(rays: np.ndarray, weights: np.ndarray, points: np.ndarray, r_ba
     thickness d, at a given plane count, follows the extent; R̄ alone ignores the extent, so
     a thin target seen at an angle (a box turned towards a convex mirror) got deep stacks."""
     cands = cap_directions(r_bar, NORMAL_SEARCH_ANGLE, NORMAL_CANDIDATES)
+    if len(rays) > NORMAL_RAYS:        # an even subsample of the rays, their weights renormalised
+        pick = np.linspace(0, len(rays) - 1, NORMAL_RAYS).astype(int)
+        rays, weights = rays[pick], weights[pick] / max(float(weights[pick].sum()), 1e-300)
     unit = rays / np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-300)
-    angle = np.arccos(np.clip(unit @ cands.T, -1.0, 1.0))
-    mean_tan = weights @ np.tan(np.minimum(angle, MAX_PARALLAX_ANGLE))
+    cos = np.maximum(unit @ cands.T, math.cos(MAX_PARALLAX_ANGLE))     # tan of at most 80°
+    mean_tan = weights @ (np.sqrt(np.maximum(1.0 - cos * cos, 0.0)) / cos)
     s = points @ cands.T
     cost = (s.max(axis=0) - s.min(axis=0)) * mean_tan
     return cands[int(np.argmin(cost))]
@@ -90,10 +95,7 @@ def distance_to_plane(o_bar, bv, direction, offset) -> float:
 # error of reading the slab at its middle. d_pix is the spacing for rays within this angle of
 # R̄ (lobe and mirror directions together); a target whose rays spread wider, such as one
 # seen in a convex mirror, gets planes finer by tan(reference) / tan Θ so its error stays the
-# same. Measured at 512² (default preset, d_pix 8): the bench's flat floors' targets spread
-# 12-21° and keep d_pix; the sphere's box spreads 43° and gets half of it, which took its
-# FLIP from 0.0023 back to the 0.0020 of d_pix 4 everywhere, while the floors' slab reads
-# fell by a third to a half at +1-2.5 % FLIP.
+# same (measurements: docs/tuning.md).
 PARALLAX_REFERENCE_ANGLE = math.radians(25.0)
 
 

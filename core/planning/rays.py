@@ -74,9 +74,7 @@ def band_log_weights(alpha, delta, shine):
 
     Weighting each ray by its solid angle times the lobe at its centre instead, renormalised
     over the cone, gave the tail beyond the cutoff (1 % of the lobe at lobe_cutoff 0.01) to
-    the whole cone and over-weighted the centre of each band; measured at the default preset,
-    FLIP 0.0075 → 0.0069 on the demo, 0.0158 → 0.0143 on the low floor, 0.0067 → 0.0063 on a
-    box standing on a shine-80 floor (512² and 384²)."""
+    the whole cone and over-weighted the centre of each band (docs/tuning.md)."""
     alpha = np.asarray(alpha, float)
     rings, index, counts = np.unique(np.round(alpha / delta).astype(int), return_inverse=True,
                                      return_counts=True)

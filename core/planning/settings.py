@@ -21,17 +21,14 @@ class Settings:
     per_vertex: bool = DEFAULT.per_vertex   # the paper's per-vertex texture coordinates (multi-pass)
     max_texture_size: int = 16384  # the GPU's limit; the glue passes the real one
     texture_budget_mb: float = 512.0  # all sample textures of one render together
-    # Look sample textures up at the level of each ray's footprint. Off by default: with
-    # LOBE sampling, rotated per pixel and resolved, it costs 2-3× the reads for a higher
-    # FLIP on the bench scenes (README, Speed); the RINGS pattern needs it.
+    # Look sample textures up at the level of each ray's footprint. Off by default: with LOBE
+    # sampling it costs more reads for no lower error (docs/tuning.md); RINGS needs it.
     use_mipmaps: bool = False
     sampling: str = "LOBE"        # "LOBE": rays drawn from the Phong pdf, equal weights, each read
                                   # at the mip level of its solid angle; "RINGS": the ring pattern
     rotate_pattern: bool = True   # LOBE: rotate and shift the pattern per pixel (noise, not rings)
-    # LOBE with mip-mapped lookups: footprint = this × √Ω_s × distance, Ω_s = 1/(N·pdf). The
-    # lowest FLIP on the demo and the low floor at 16 rays (0.125, of 0.0625-2; 1 is
-    # Křivánek and Colbert's level without their +1 bias): the resolve's 9 neighbours
-    # already spread each pixel's rays.
+    # LOBE with mip-mapped lookups: footprint = this × √Ω_s × distance, Ω_s = 1/(N·pdf); below
+    # Křivánek and Colbert's 1 as the resolve already spreads each pixel's rays (docs/tuning.md).
     lobe_footprint: float = 0.125
     resolve: bool = True          # LOBE, rotated: edge-aware 5×5 average of the reflection
     max_target_groups: int = 8    # slab stacks one reflector pass takes; the glue passes the shader's

@@ -58,11 +58,9 @@ def reflector_corner_rays(reflector: MeshArrays):
     return tris, cn, fn
 
 
-# Where refining stops although triangles are still larger than the size asked for: a floor
-# of two triangles under a small target. 50000 made planning most of a low-floor frame (0.19 s
-# of numpy at 117,000 sample triangles); at 4096 the bench scenes' images are the same within
-# FLIP 2e-5 (measured with 3000, 12000 and 50000) and planning takes 0.02 s. Visibility
-# counts corners, so a small target is still met by the coarse samples' rays.
+# Where refining stops although triangles are still larger than the size asked for (a floor
+# of two triangles under a small target): more samples cost planning time for the same image
+# (measurements: docs/tuning.md).
 MAX_SAMPLE_TRIANGLES = 4096
 
 

@@ -53,13 +53,13 @@ def object_count_bench(counts, res, spp, out):
     exponent = fit_exponent([r["objects"] for r in rows], [r["seconds"] for r in rows])
     with open(os.path.join(out, "objects.json"), "w") as f:
         json.dump({"resolution": res, "reference_spp": spp, "rows": rows, "time_exponent": exponent}, f, indent=1)
-    lines = [f"Floor with N objects, {res}², default settings, Mitsuba reference {spp} spp.", "",
-             "| objects | seconds | plan s | reflection s | FLIP | sample textures MB | layers | stacks | Mitsuba s |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['objects']} | {r['seconds']:.3f} | {r['plan_seconds']:.3f} | "
-                     f"{r['reflection_seconds']:.3f} | {r['flip']:.4f} | {r['sample_texture_mb']:.1f} | "
-                     f"{r['layers']} | {r['stacks']} | {r['mitsuba_seconds']:.2f} |")
+    from glossy_planes.core.report import md_table
+    lines = [f"Floor with N objects, {res}², default settings, Mitsuba reference {spp} spp.", ""]
+    lines += md_table(["objects", "seconds", "plan s", "reflection s", "FLIP", "sample textures MB",
+                       "layers", "stacks", "Mitsuba s"],
+                      [[str(r["objects"]), f"{r['seconds']:.3f}", f"{r['plan_seconds']:.3f}",
+                        f"{r['reflection_seconds']:.3f}", f"{r['flip']:.4f}", f"{r['sample_texture_mb']:.1f}",
+                        str(r["layers"]), str(r["stacks"]), f"{r['mitsuba_seconds']:.2f}"] for r in rows])
     lines += ["", f"Fitted exponent of time against object count: {exponent:.2f}"]
     with open(os.path.join(out, "objects.md"), "w") as f:
         f.write("\n".join(lines) + "\n")

@@ -7,6 +7,12 @@ from . import common
 from .common import speedup_entry
 from .viewport import VIEWPORT_ORBIT_DEG, VIEWPORT_TARGET_STEP
 
+def md_table(header, rows):
+    """core/report.py's table writer (imported late: the add-on is loaded by then)."""
+    from glossy_planes.core.report import md_table as write
+    return write(header, rows)
+
+
 class BenchReport:
     """The parent's writing: per-scene summaries, the scaling plot, bench.md."""
 
@@ -124,30 +130,30 @@ class BenchReport:
                   + (f", its own noise vs another seed: FLIP {sm['reference_noise']['flip']:.4f}, "
                      f"relMSE {sm['reference_noise']['relmse']:.5f}" if sm.get("reference_noise") else "")
                   + f". Report: [{s['report']}]({s['report']}), "
-                  f"![error vs time]({name}/error_vs_time.png)", "",
-                  "| method | setting | seconds | repeats | FLIP | relMSE | FLIP reflector | peak RSS MB | planes | rays "
-                  "| slab reads/px mean | p99 |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  f"![error vs time]({name}/error_vs_time.png)", ""]
+            rows = []
             for r in s["runs"]:
                 rd = r.get("reads_per_pixel") or {}
-                L.append(f"| {r['method']} | {r['setting']} | {r['seconds']:.3f} | {r['repeats']} | "
-                         f"{r['flip']:.4f} | {r['relmse']:.5f} | "
-                         f"{'' if r['flip_reflector'] is None else '%.4f' % r['flip_reflector']} | "
-                         f"{r['peak_rss_mb']:.0f} | {r.get('planes', '')} | "
-                         f"{sum(r['rays'].values()) if isinstance(r.get('rays'), dict) else ''} | "
-                         f"{'%.0f' % rd['mean'] if rd else ''} | {'%.0f' % rd['p99'] if rd else ''} |")
+                rows.append([r["method"], r["setting"], f"{r['seconds']:.3f}", str(r["repeats"]),
+                             f"{r['flip']:.4f}", f"{r['relmse']:.5f}",
+                             "" if r["flip_reflector"] is None else "%.4f" % r["flip_reflector"],
+                             f"{r['peak_rss_mb']:.0f}", str(r.get("planes", "")),
+                             str(sum(r["rays"].values())) if isinstance(r.get("rays"), dict) else "",
+                             "%.0f" % rd["mean"] if rd else "", "%.0f" % rd["p99"] if rd else ""])
+            L += md_table(["method", "setting", "seconds", "repeats", "FLIP", "relMSE", "FLIP reflector",
+                           "peak RSS MB", "planes", "rays", "slab reads/px mean", "p99"], rows)
             L += ["", "Equal-error speed-up of our presets (report.equal_error_speedup: the time "
                   "the other method needs to reach our error, log-log interpolated on its "
-                  "measured curve, over our time; > 1 means we are faster). Where our error is "
-                  "off its measured curve, a bound: '>' it never reaches our error (bound = its "
-                  "slowest run / our time), '<' it beats our error at its fastest run:", "",
-                  "| preset | vs Mitsuba (FLIP) | vs Mitsuba (relMSE) | vs Cycles (FLIP) | vs Cycles (relMSE) |",
-                  "|---|---|---|---|---|"]
+                  "measured curve, over our time; > 1 means we are faster, < 1 that it is). "
+                  "Where our error is off its measured curve, a bound: '>' it never reaches our "
+                  "error (bound = its slowest run / our time), '<' it beats our error at its "
+                  "fastest run:", ""]
             f = lambda v: "" if v is None else v["text"]
-            for p, d in s["equal_error_speedup"].items():
-                mi, cy = d.get("mitsuba", {}), d.get("cycles", {})
-                L.append(f"| {p} | {f(mi.get('flip'))} | {f(mi.get('relmse'))} | "
-                         f"{f(cy.get('flip'))} | {f(cy.get('relmse'))} |")
+            L += md_table(["preset", "vs Mitsuba (FLIP)", "vs Mitsuba (relMSE)", "vs Cycles (FLIP)",
+                           "vs Cycles (relMSE)"],
+                          [[p, f(d.get("mitsuba", {}).get("flip")), f(d.get("mitsuba", {}).get("relmse")),
+                            f(d.get("cycles", {}).get("flip")), f(d.get("cycles", {}).get("relmse"))]
+                           for p, d in s["equal_error_speedup"].items()])
             sw = s.get("sweep") or {}
             if len(sw.get("settings", [])) > 1:
                 L += [""] + ([f"- **Preset sweep warning:** {w}" for w in sw["flags"]] or
@@ -180,39 +186,40 @@ class BenchReport:
                   f"log(x), fitted to the medians and, less sensitive to other load on the CPU, "
                   f"to the fastest run of each point. Resolution: {self.cfg['scaling_res']}² "
                   f"except in the resolution series. Planes: d_pix 0.01 px, max_planes = point "
-                  f"(per target, two targets). Rays: max_rays = point.", "",
-                  "| series | x | exponent (medians) | exponent (fastest runs) |", "|---|---|---|---|"]
+                  f"(per target, two targets). Rays: max_rays = point.", ""]
             e = lambda k: "" if k is None else f"{k:.2f}"
-            for sname, d in doc["scaling"].items():
-                L.append(f"| {sname} | {d['x_label']} | {e(d['exponent'])} | "
-                         f"{e(d.get('exponent_of_min_times'))} |")
-            L += ["", "| series | setting | x | seconds (median) | fastest | repeats | planes | rays "
-                  "| target triangles | slowest pass |", "|---|---|---|---|---|---|---|---|---|---|"]
+            L += md_table(["series", "x", "exponent (medians)", "exponent (fastest runs)"],
+                          [[sname, d["x_label"], e(d["exponent"]), e(d.get("exponent_of_min_times"))]
+                           for sname, d in doc["scaling"].items()])
+            rows = []
             for sname, d in doc["scaling"].items():
                 for p in d["points"]:
                     ps = p.get("passes") or {}
                     sl = max(ps, key=ps.get) if ps else ""
-                    L.append(f"| {sname} | {p['point']} | {p['x']} | {p['seconds']:.3f} | "
-                             f"{min(p['times']):.3f} | {len(p['times'])} | {p['planes']} | "
-                             f"{sum(p['rays'].values())} | {p['target_triangles']} | "
-                             f"{sl} {ps.get(sl, 0):.3f} s |")
+                    rows.append([sname, str(p["point"]), str(p["x"]), f"{p['seconds']:.3f}",
+                                 f"{min(p['times']):.3f}", str(len(p["times"])), str(p["planes"]),
+                                 str(sum(p["rays"].values())), str(p["target_triangles"]),
+                                 f"{sl} {ps.get(sl, 0):.3f} s"])
+            L += [""] + md_table(["series", "setting", "x", "seconds (median)", "fastest", "repeats",
+                                  "planes", "rays", "target triangles", "slowest pass"], rows)
             L += ["", "![scaling](scaling.png)", ""]
         if doc.get("viewport"):
             L += ["## Viewport frames", "",
                   f"`operators/viewport.py` at {self.cfg['res']}², warm: a full frame from scratch, "
                   f"a frame after the view orbits {VIEWPORT_ORBIT_DEG:g}° about the targets' centre "
                   f"(sample textures kept), a frame after one target moves "
-                  f"{VIEWPORT_TARGET_STEP:g} m (scene re-read, its own textures redrawn).", "",
-                  "| scene | quality | case | seconds (median) | fastest | textures drawn | slowest pass |",
-                  "|---|---|---|---|---|---|---|"]
+                  f"{VIEWPORT_TARGET_STEP:g} m (scene re-read, its own textures redrawn).", ""]
+            rows = []
             for sname, runs in doc["viewport"].items():
                 for r in runs:
                     ps = {k: v for k, v in (r.get("passes") or {}).items() if k != "read_scene"}
                     sl = max(ps, key=ps.get) if ps else ""
                     drawn = ", ".join(r["textures_drawn"]) or ("none (reused)" if r["textures_reused"]
                                                                else "none (copied)")
-                    L.append(f"| {sname} | {r['quality']} | {r['case']} | {r['seconds']:.3f} | "
-                             f"{min(r['times']):.3f} | {drawn} | {sl} {ps.get(sl, 0):.3f} s |")
+                    rows.append([sname, r["quality"], r["case"], f"{r['seconds']:.3f}",
+                                 f"{min(r['times']):.3f}", drawn, f"{sl} {ps.get(sl, 0):.3f} s"])
+            L += md_table(["scene", "quality", "case", "seconds (median)", "fastest", "textures drawn",
+                           "slowest pass"], rows)
             L.append("")
         if doc.get("warnings"):
             L += ["## Warnings", ""]
