@@ -56,15 +56,23 @@ def test_texture_budget_halves_the_finest_textures_of_a_shallow_stack():
 
 
 def test_texture_budget_merges_the_planes_of_a_deep_stack():
-    """32 slabs of 512² and 2 of 256² (34 layers of 512², 204 MB) in 110 MB: halving the
-    deep stack's planes (108 MB) gives up less than halving the finest textures (51 MB, a
-    quarter of the texels); the shallow stack keeps its textures."""
+    """32 slabs of 512² and 2 of 256² (34 layers, 204 MB) in 30 MB. Halving alone needs two
+    halvings (12.75 MB: every texel four times as wide); one halving with the deep stack's
+    planes halved (27 MB) costs as much (a merge counts MERGE_COST = 2) and keeps more, so it
+    is taken; the shallow stack keeps its textures."""
     deep, shallow = _stack("deep", 32, 512), _stack("shallow", 2, 256)
-    given_up = planning.fit_texture_budget([deep, shallow], budget_mb=110.0)
-    assert deep.slab_count == 16 and deep.resolutions == [512] * 16
-    assert shallow.resolutions == [256, 256] and not deep.texture_clamped
-    assert given_up == ["deep: planes 32 → 16"]
-    assert planning.sample_texture_megabytes([deep, shallow]) <= 110.0
+    given_up = planning.fit_texture_budget([deep, shallow], budget_mb=30.0)
+    assert deep.slab_count == 16 and deep.resolutions == [256] * 16
+    assert shallow.resolutions == [256, 256] and shallow.given_up == []
+    assert given_up == ["deep: textures 512 → 256 px, planes 32 → 16"]
+    assert 25.0 < planning.sample_texture_megabytes([deep, shallow]) <= 30.0
+
+
+def test_texture_budget_prefers_halving_where_it_costs_less():
+    """The same stacks in 110 MB: one halving (51 MB) costs less than one merge (108 MB)."""
+    deep, shallow = _stack("deep", 32, 512), _stack("shallow", 2, 256)
+    assert planning.fit_texture_budget([deep, shallow], budget_mb=110.0) == ["deep: textures 512 → 256 px"]
+    assert deep.slab_count == 32
 
 
 def test_merge_slab_pairs_keeps_contents_and_the_finer_texture():

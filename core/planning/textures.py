@@ -114,42 +114,84 @@ def merge_slab_pairs(t: "TargetPlan") -> None:
     t.empty_slabs = sum(1 for r in res if r == 0)
 
 
+#: A stack's planes halved counts as this many texture halvings (measured on the box room
+#: at 512², docs/tuning.md: merging the walls' planes cost more FLIP than halving textures).
+MERGE_COST = 2
+#: fit_texture_budget tries at most this many halvings of the finest textures.
+MAX_BUDGET_HALVINGS = 12
+
+
+def _halve_finest(stacks: List[List[int]]) -> int:
+    """Halve every layer of the largest side (lists of slab resolutions, in place); returns
+    that side (0 when nothing is left above 8 texels)."""
+    side = max((max(r) for r in stacks if r), default=0)
+    if side <= 8:
+        return 0
+    for r in stacks:
+        r[:] = [x // 2 if x == side else x for x in r]
+    return side
+
+
+def _merged_pairs(res: List[int]) -> List[int]:
+    return [max(res[i:i + 2]) for i in range(0, len(res), 2)]
+
+
+def _plan_fit(stacks: List[List[int]], budget_mb: float, halvings: int):
+    """(max doublings, memory, order of merged stacks) for `halvings` of the finest
+    textures, then the deepest stack merged until the budget holds; None if it cannot."""
+    trial = [list(r) for r in stacks]
+    for _ in range(halvings):
+        if not _halve_finest(trial):
+            return None
+    merges = [0] * len(trial)
+    order = []
+    mb = lambda: _megabytes(sum(1 for r in trial for x in r if x), max(max(r) for r in trial if r))
+    while mb() > budget_mb:
+        deep = max(range(len(trial)), key=lambda i: len(trial[i]))
+        if len(trial[deep]) <= MIN_BUDGET_PLANES:
+            return None
+        trial[deep] = _merged_pairs(trial[deep])
+        merges[deep] += 1
+        order.append(deep)
+    return max([halvings] + [MERGE_COST * m for m in merges]), mb(), order
+
+
 def fit_texture_budget(targets: List["TargetPlan"], budget_mb: float) -> List[str]:
-    """Make all sample textures fit `budget_mb`, step by step: either the finest textures
-    are halved (every layer of the shared array has the largest slab's size) or the deepest
-    stack loses every other plane; of the two, the one that fits and keeps more memory, and
-    while neither fits, the one that frees more. Returns what was given up, one line per target, and
-    records it on the target (TargetPlan.given_up)."""
+    """Make all sample textures fit `budget_mb`. Two things can give: the finest textures
+    halved (every layer of the shared array has the largest slab's size) or a stack's every
+    other plane dropped (its slabs merged in pairs). Each doubles an error in image pixels,
+    the texel or the slab thickness that parallax reads across, so of every number of
+    halvings, each followed by merging the deepest stack until the budget holds, the plan
+    with the fewest doublings is taken (a merge counting MERGE_COST; then the one keeping
+    more memory).
+    Returns what was given up, one line per target, and records it (TargetPlan.given_up)."""
     live = [t for t in targets if not t.skipped]
-    while live and sample_texture_megabytes(live) > budget_mb:
-        layers = sum(1 for t in live for r in t.resolutions if r)
+    if not live or sample_texture_megabytes(live) <= budget_mb:
+        return []
+    stacks = [list(t.resolutions) for t in live]
+    plans = [(p, k) for k in range(MAX_BUDGET_HALVINGS + 1)
+             for p in [_plan_fit(stacks, budget_mb, k)] if p is not None]
+    if not plans:
+        return []
+    (_, _, order), halvings = min(plans, key=lambda pk: (pk[0][0], -pk[0][1]))
+    for _ in range(halvings):
         side = max(max(t.resolutions) for t in live)
-        below = [r for t in live for r in t.resolutions if 0 < r < side]
-        halve_mb = _megabytes(layers, max([side // 2] + below)) if side > 8 else math.inf
-        deep = max(live, key=lambda t: t.slab_count)
-        merge_mb = math.inf
-        if deep.slab_count > MIN_BUDGET_PLANES:
-            pairs = [deep.resolutions[i:i + 2] for i in range(0, deep.slab_count, 2)]
-            merge_mb = _megabytes(layers - sum(1 for r in deep.resolutions if r)
-                                  + sum(1 for p in pairs if max(p)), side)
-        if math.isinf(halve_mb) and math.isinf(merge_mb):
-            break
-        fits = [mb for mb in (halve_mb, merge_mb) if mb <= budget_mb]
-        # the step that fits and keeps the most; while none fits, the one that frees the most
-        merge = (merge_mb == max(fits)) if fits else merge_mb < halve_mb
-        if merge:
-            before = deep.slab_count
-            merge_slab_pairs(deep)
-            deep.given_up.append(f"planes {before} → {deep.slab_count}")
-        else:
-            for t in live:
-                if side in t.resolutions:
-                    t.resolutions = [r // 2 if r == side else r for r in t.resolutions]
-                    t.texture_clamped = True
-                    t.given_up.append(f"textures {side} → {side // 2} px")
+        for t in live:
+            if side in t.resolutions:
+                t.resolutions = [r // 2 if r == side else r for r in t.resolutions]
+                t.texture_clamped = True
+                t.given_up.append(f"textures {side} → {side // 2} px")
+    for i in order:
+        before = live[i].slab_count
+        merge_slab_pairs(live[i])
+        live[i].given_up.append(f"planes {before} → {live[i].slab_count}")
     for t in live:
         t.given_up = _squeeze(t.given_up)
     return [f"{t.name}: {', '.join(t.given_up)}" for t in live if t.given_up]
+
+
+def _merges(t: "TargetPlan") -> int:
+    return sum(1 for step in t.given_up if step.startswith("planes"))
 
 
 def _squeeze(steps: List[str]) -> List[str]:
