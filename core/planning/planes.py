@@ -13,7 +13,7 @@ from .visibility import BoundingVolume
 NORMAL_CANDIDATES = 256
 NORMAL_SEARCH_ANGLE = math.radians(40.0)
 #: plane_normal scores the candidates with at most this many of the rays.
-NORMAL_RAYS = 512
+NORMAL_RAYS = 2048
 #: A ray further than this from a candidate normal counts as this far (tan stays finite).
 MAX_PARALLAX_ANGLE = math.radians(80.0)
 
@@ -61,8 +61,10 @@ def plane_normal(rays: np.ndarray, weights: np.ndarray, points: np.ndarray, r_ba
     thickness d, at a given plane count, follows the extent; R̄ alone ignores the extent, so
     a thin target seen at an angle (a box turned towards a convex mirror) got deep stacks."""
     cands = cap_directions(r_bar, NORMAL_SEARCH_ANGLE, NORMAL_CANDIDATES)
-    if len(rays) > NORMAL_RAYS:        # an even subsample of the rays, their weights renormalised
-        pick = np.linspace(0, len(rays) - 1, NORMAL_RAYS).astype(int)
+    if len(rays) > NORMAL_RAYS:
+        # an even subsample of the rays sorted by direction, so that it does not depend on the
+        # order of the reflector's triangles; their weights renormalised
+        pick = np.lexsort(rays.T)[np.linspace(0, len(rays) - 1, NORMAL_RAYS).astype(int)]
         rays, weights = rays[pick], weights[pick] / max(float(weights[pick].sum()), 1e-300)
     unit = rays / np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-300)
     cos = np.maximum(unit @ cands.T, math.cos(MAX_PARALLAX_ANGLE))     # tan of at most 80°
