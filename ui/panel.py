@@ -78,13 +78,18 @@ class VIEW3D_PT_glossy_planes(GlossyPlanesSidebar, bpy.types.Panel):
         draw_mitsuba_status(layout.box())
 
 
-class VIEW3D_PT_glossy_planes_advanced(GlossyPlanesSidebar, bpy.types.Panel):
+class AdvancedParameters:
+    """The collapsed sub-panel of the method's parameters, in the sidebar and the render
+    properties alike."""
     bl_label = "Advanced"
-    bl_parent_id = "VIEW3D_PT_glossy_planes"
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
         draw_advanced(self.layout, context.scene.glossy_planes)
+
+
+class VIEW3D_PT_glossy_planes_advanced(AdvancedParameters, GlossyPlanesSidebar, bpy.types.Panel):
+    bl_parent_id = "VIEW3D_PT_glossy_planes"
 
 
 class VIEW3D_PT_glossy_planes_stats(GlossyPlanesSidebar, bpy.types.Panel):
@@ -116,13 +121,8 @@ class RENDER_PT_glossy_planes(GlossyPlanesRenderProperties, bpy.types.Panel):
         draw_stats(self.layout.box(), context.scene.glossy_planes)
 
 
-class RENDER_PT_glossy_planes_advanced(GlossyPlanesRenderProperties, bpy.types.Panel):
-    bl_label = "Advanced"
+class RENDER_PT_glossy_planes_advanced(AdvancedParameters, GlossyPlanesRenderProperties, bpy.types.Panel):
     bl_parent_id = "RENDER_PT_glossy_planes"
-    bl_options = {"DEFAULT_CLOSED"}
-
-    def draw(self, context):
-        draw_advanced(self.layout, context.scene.glossy_planes)
 
 
 classes = (VIEW3D_PT_glossy_planes, VIEW3D_PT_glossy_planes_advanced, VIEW3D_PT_glossy_planes_stats,

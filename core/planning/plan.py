@@ -86,11 +86,15 @@ class Plan:
         return [t for t in self.targets if not t.skipped]
 
 
+def widest_lobe(reflectors, settings: Settings) -> float:
+    """Half-angle of the widest lobe among the reflectors (the lowest shine)."""
+    return settings_half_angle(settings, min([float(r.shine) for r in reflectors] or [0.0]))
+
+
 def target_visibility(bv, reflectors, cam, settings: Settings, cache: Optional[dict]) -> Visibility:
-    """§4.1 step 2 for a bounding volume: the reflectors' mirror rays, or the narrowest lobe's
+    """§4.1 step 2 for a bounding volume: the reflectors' mirror rays, or the widest lobe's
     cone where no ray meets it."""
-    shine = min([float(r.shine) for r in reflectors] or [0.0])
-    return visible_reflector_triangles(reflectors, cam, bv, cache, settings_half_angle(settings, shine))
+    return visible_reflector_triangles(reflectors, cam, bv, cache, widest_lobe(reflectors, settings))
 
 
 def skip_reason(vis: Visibility) -> str:
@@ -122,8 +126,7 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     tp.direction = plane_normal(vis.rays, vis.weights, extent_points(target), vis.mean_direction)
     tp.axis_u, tp.axis_v = orthonormal_basis(tp.direction)
     # the rays' spread around the normal: their mirror directions', and the widest lobe's
-    shine = min([float(r.shine) for r in reflectors] or [0.0])
-    tp.ray_spread = ray_spread(vis.rays, vis.weights, tp.direction) + settings_half_angle(settings, shine)
+    tp.ray_spread = ray_spread(vis.rays, vis.weights, tp.direction) + widest_lobe(reflectors, settings)
     planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings, tp.ray_spread,
                            mesh_span(target, bv, tp.direction))
     tp.offsets, tp.planes_capped = planes.offsets, planes.capped
@@ -173,8 +176,7 @@ def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, 
     candidates = group_targets(bounds, CANDIDATES_PER_GROUP * limit)
     boxes = [box_volume(np.min([bounds[i][0] for i in g], axis=0), np.max([bounds[i][1] for i in g], axis=0))
              for g in candidates]
-    shine = min([float(r.shine) for r in reflectors] or [0.0])
-    met = boxes_met(reflectors, cam, boxes, cache, settings_half_angle(settings, shine))
+    met = boxes_met(reflectors, cam, boxes, cache, widest_lobe(reflectors, settings))
     seen = [g for g, m in zip(candidates, met) if m]
     targets += [TargetPlan(f"candidates {k + 1} ({len(g)} objects)", skipped=True,
                            reason=skip_reason(Visibility(0, None, None)),

@@ -190,10 +190,6 @@ def fit_texture_budget(targets: List["TargetPlan"], budget_mb: float) -> List[st
     return [f"{t.name}: {', '.join(t.given_up)}" for t in live if t.given_up]
 
 
-def _merges(t: "TargetPlan") -> int:
-    return sum(1 for step in t.given_up if step.startswith("planes"))
-
-
 def _squeeze(steps: List[str]) -> List[str]:
     """'planes 32 → 16', 'planes 16 → 8' → 'planes 32 → 8' (and alike for textures): each
     kind from its first value to its last."""
