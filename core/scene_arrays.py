@@ -47,9 +47,12 @@ class MeshArrays:
             return None
         key = id(self.positions)
         if getattr(self, "_bounds_of", None) != key:
-            self._bounds = (self.positions.min(axis=0), self.positions.max(axis=0))
-            self._bounds_of = key
+            self.know_bounds(self.positions.min(axis=0), self.positions.max(axis=0))
         return self._bounds
+
+    def know_bounds(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Set the AABB bounds() returns, computed elsewhere (for many meshes at once)."""
+        self._bounds, self._bounds_of = (lo, hi), id(self.positions)
 
 
 @dataclass

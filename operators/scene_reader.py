@@ -6,12 +6,13 @@ objects), through foreach_get into numpy, triangulated and corner split. Nothing
 from __future__ import annotations
 
 import math
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 import bpy
 import numpy as np
 
 from ..core.image_io import srgb_to_linear
+from ..core.mesh_batch import ObjectMesh, world_meshes
 from ..core.scene_arrays import (ROLE_OTHER, ROLE_REFLECTOR, ROLE_TARGET, CameraArrays, MeshArrays,
                                  SceneArrays, WorldArrays)
 
@@ -109,17 +110,28 @@ def lambert_term(positions, normals, lights) -> np.ndarray:
     return total
 
 
-def mesh_arrays(ob_eval, matrix_world, role: str, lights=None) -> List[MeshArrays]:
-    """The object's triangles in world space, as one MeshArrays per image its material
-    slots use (plus one for the slots without an image); a reflector is always one."""
+def _looks(ob_eval, cache: dict) -> List[Tuple[np.ndarray, str]]:
+    """(rgb, image name) per material slot, each material read once per scene (`cache`:
+    material name → its look, and "images" → {image name: image})."""
+    out = []
+    for mat in [slot.material for slot in ob_eval.material_slots] or [None]:
+        key = mat.name if mat is not None else None
+        if key not in cache:
+            rgb, image = material_appearance(mat)
+            if image is not None:
+                cache.setdefault("images", {})[image.name] = image
+            cache[key] = (rgb, image.name if image is not None else "")
+        out.append(cache[key])
+    return out
+
+
+def object_mesh(ob_eval, matrix_world, role: str, cache: dict) -> ObjectMesh:
+    """The evaluated object's mesh copied out of Blender, object space, one foreach_get per
+    array (core/mesh_batch.py turns many of them into world-space MeshArrays at once)."""
     me = ob_eval.to_mesh()
     try:
         me.calc_loop_triangles()
         nt = len(me.loop_triangles)
-        name = ob_eval.name
-        if nt == 0:
-            z = np.zeros((0, 3))
-            return [MeshArrays(name, role, z, z.astype(np.float32), z.astype(np.float32))]
         tri_verts = np.empty(nt * 3, np.int32)
         me.loop_triangles.foreach_get("vertices", tri_verts)
         tri_loops = np.empty(nt * 3, np.int32)
@@ -128,79 +140,41 @@ def mesh_arrays(ob_eval, matrix_world, role: str, lights=None) -> List[MeshArray
         me.loop_triangles.foreach_get("material_index", mat_index)
         co = np.empty(len(me.vertices) * 3, np.float32)
         me.vertices.foreach_get("co", co)
-        co = co.reshape(-1, 3).astype(np.float64)
         cn = np.empty(len(me.loops) * 3, np.float32)
-        me.corner_normals.foreach_get("vector", cn)
-        cn = cn.reshape(-1, 3)
+        if nt:
+            me.corner_normals.foreach_get("vector", cn)
         uvs = None
-        if me.uv_layers.active is not None:
-            uv_all = np.empty(len(me.loops) * 2, np.float32)
-            me.uv_layers.active.data.foreach_get("uv", uv_all)
-            uvs = uv_all.reshape(-1, 2)[tri_loops]
-        m = _matrix(matrix_world)
-        lin = m[:3, :3]
-        pos = co[tri_verts] @ lin.T + m[:3, 3]
-        try:
-            nmat = np.linalg.inv(lin).T
-        except np.linalg.LinAlgError:
-            nmat = np.zeros((3, 3))
-        nrm = cn[tri_loops].astype(np.float64) @ nmat.T
-        ln = np.linalg.norm(nrm, axis=1, keepdims=True)
-        nrm = np.where(ln > 1e-20, nrm / np.maximum(ln, 1e-300), 0.0)
-        # Mirrored objects: keep front faces front by swapping the winding.
-        flip = np.linalg.det(lin) < 0
-        order = np.arange(nt * 3).reshape(-1, 3)
-        if flip:
-            order = order[:, [0, 2, 1]]
-        order = order.ravel()
-        pos, nrm = pos[order], nrm[order]
-        if uvs is not None:
-            uvs = uvs[order]
-        shine = float(ob_eval.original.glossy_planes.shine)
-        mats = [slot.material for slot in ob_eval.material_slots] or [None]
-        looks = [material_appearance(mt) for mt in mats]
-        slot = np.clip(mat_index, 0, len(looks) - 1)
-        tri_color = np.array([rgb for rgb, _ in looks], np.float32)[slot]
-        if role == ROLE_REFLECTOR:
-            return [MeshArrays(name, role, pos, nrm.astype(np.float32),
-                               np.repeat(tri_color, 3, axis=0), tint=looks[0][0], shine=shine)]
-        # One part per image (and one for the slots without): a material per slot, each
-        # with its own image. The Mitsuba export takes one texture per shape, so splitting
-        # here serves both renderers.
-        keys = [(img.name, tuple(np.round(rgb, 6))) if img is not None and uvs is not None else None
-                for rgb, img in looks]
-        parts = []
-        pixels = {}
-        for key in dict.fromkeys(keys[i] for i in np.unique(slot)):
-            tris = np.flatnonzero(np.array([keys[i] == key for i in slot]))
-            corners = (tris[:, None] * 3 + np.arange(3)).ravel()
-            p, n = pos[corners], nrm[corners]
-            if key is None:
-                texture = None
-                colors = np.repeat(tri_color[tris], 3, axis=0)
-                if lights:
-                    # Mitsuba's area emitter takes one texture: an image and a per-vertex
-                    # Lambert factor cannot be multiplied there, so textured parts keep the
-                    # image alone.
-                    colors = colors * lambert_term(p, n, lights)
-            else:
-                rgb, image = looks[keys.index(key)]
-                if image.name not in pixels:
-                    pixels[image.name] = _image_pixels(image)
-                texture = pixels[image.name]
-                if texture is not None:
-                    # the linked colour's multiplier (an Emission's strength) goes into the
-                    # image, which both renderers read alone
-                    texture = texture.copy()
-                    texture[..., :3] *= rgb
-                colors = np.ones((len(corners), 3), np.float32)
-            parts.append(MeshArrays(name, role, p, n.astype(np.float32), colors.astype(np.float32),
-                                    uvs=uvs[corners] if texture is not None else None, texture=texture,
-                                    texture_name=image.name if texture is not None else "",
-                                    shine=shine))
-        return parts
+        if nt and me.uv_layers.active is not None:
+            uvs = np.empty(len(me.loops) * 2, np.float32)
+            me.uv_layers.active.data.foreach_get("uv", uvs)
+            uvs = uvs.reshape(-1, 2)
     finally:
         ob_eval.to_mesh_clear()
+    return ObjectMesh(ob_eval.name, role, np.array(matrix_world, np.float64), co.reshape(-1, 3),
+                      tri_verts, tri_loops, mat_index, cn.reshape(-1, 3), uvs, _looks(ob_eval, cache),
+                      float(ob_eval.original.glossy_planes.shine))
+
+
+def _textures(objects: List[ObjectMesh], cache: dict) -> dict:
+    """Pixels of every image a used slot of a UV-mapped object shows, each read once."""
+    images = cache.get("images", {})
+    wanted = {o.looks[i][1] for o in objects if o.uvs is not None and any(img for _, img in o.looks)
+              for i in np.unique(np.clip(o.mat_index, 0, len(o.looks) - 1))} - {""}
+    pixels = {name: _image_pixels(images[name]) for name in wanted}
+    return {name: px for name, px in pixels.items() if px is not None}
+
+
+def world_arrays(objects: List[ObjectMesh], cache: dict, lights=None) -> List[List[MeshArrays]]:
+    """Per object its world-space MeshArrays (mesh_batch.world_meshes), lit by `lights`."""
+    shade = (lambda p, n: lambert_term(p, n, lights)) if lights else None
+    return world_meshes(objects, _textures(objects, cache), shade)
+
+
+def mesh_arrays(ob_eval, matrix_world, role: str, lights=None) -> List[MeshArrays]:
+    """The object's triangles in world space, as one MeshArrays per image its material
+    slots use (plus one for the slots without an image); a reflector is always one."""
+    cache: dict = {}
+    return world_arrays([object_mesh(ob_eval, matrix_world, role, cache)], cache, lights)[0]
 
 
 def _render_hidden_collections(scene):
@@ -320,6 +294,7 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None) -> Scene
     names, used = {}, set(scene.objects.keys())
     hidden_collections = _render_hidden_collections(scene)
     users = _collections_of_objects()
+    objects, named, cache = [], [], {}
     for inst in depsgraph.object_instances:
         ob = inst.object
         if ob.type not in GEOMETRY_TYPES:
@@ -346,7 +321,10 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None) -> Scene
                     break
             names[orig.name] = count
         used.add(name)
-        for k, mesh in enumerate(mesh_arrays(ob, inst.matrix_world.copy(), role, lights)):
+        objects.append(object_mesh(ob, inst.matrix_world, role, cache))
+        named.append((name, explicit))
+    for (name, explicit), parts in zip(named, world_arrays(objects, cache, lights)):
+        for k, mesh in enumerate(parts):
             if mesh.triangle_count == 0 and not explicit:
                 continue              # an automatic target with nothing to draw (a metaball's member)
             mesh.name = name if k == 0 else f"{name}/{mesh.texture_name or 'untextured'}"

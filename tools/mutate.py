@@ -5,7 +5,7 @@ caught: the exit status is 1 otherwise.
 
     .venv/bin/python tools/mutate.py [--only NAME ...] [--keep]
 
-Each edit is anchored by name, not by file: "mesh_arrays" is the Python function (or class,
+Each edit is anchored by name, not by file: "world_meshes" is the Python function (or class,
 or module-level name) of that name wherever it lives in the tree, "TRACE/trace_all" the GLSL
 function trace_all inside the shader source TRACE. The text to change must occur once in the
 anchor's region, so code that moves to another file or place keeps its mutations; an anchor
@@ -53,8 +53,8 @@ MUTATIONS = [
                "    float best_d = -1.0;\n    for (int j = 0; j < n; j++) {\n      if (dist[j] < 2e30 && dist[j] > best_d) {")],
              [ORACLE, "-k", "depth_order"]),
     Mutation("skip the Lambert term", "use_lights leaves the appearance unlit",
-             [("mesh_arrays", "colors = colors * lambert_term(p, n, lights)",
-               "colors = colors")],
+             [("world_meshes", "shaded = colors * shade(pos, nrm) if shade is not None else colors",
+               "shaded = colors")],
              [ORACLE, "tests/test_render.py", "-k", "lambert"]),
     Mutation("rotate the environment", "core/envmap.py back to the map turned 180° about Z",
              [("envmap_uv", "u = -np.arctan2(d[..., 1], d[..., 0]) / TWO_PI + 0.5",
@@ -80,8 +80,7 @@ MUTATIONS = [
              [("read_camera", "    fit = data.sensor_fit\n", '    fit = "HORIZONTAL"\n')],
              [ORACLE, "-k", "aspect"]),
     Mutation("winding kept under negative scale", "mirrored objects keep their winding",
-             [("mesh_arrays", "        if flip:\n            order = order[:, [0, 2, 1]]",
-               "        if False:\n            order = order[:, [0, 2, 1]]")],
+             [("world_meshes", "order[flipped] = order[flipped][:, [0, 2, 1]]", "pass")],
              [ORACLE, "tests/test_render.py", "-k", "parenting or negative_scale"]),
     Mutation("collection switches ignored", "collections disabled for renders are rendered",
              [("_render_hidden_collections", "    walk(scene.collection, False)\n    return hidden",
@@ -97,11 +96,11 @@ MUTATIONS = [
                "for a in (mesh.positions,):")],
              ["tests/test_render.py", "-k", "reuse"]),
     Mutation("first image on every slot", "one image for the whole mesh, as before the split",
-             [("mesh_arrays",
-               "keys = [(img.name, tuple(np.round(rgb, 6))) if img is not None and uvs is not None else None\n"
-               "                for rgb, img in looks]",
-               "first = next(((img.name, tuple(np.round(rgb, 6))) for rgb, img in looks if img is not None), None)\n"
-               "        keys = [first if uvs is not None else None for _ in looks]")],
+             [("world_meshes",
+               "keys = [(image, tuple(np.round(rgb, 6))) if image in textures and o.uvs is not None\n"
+               "                else None for rgb, image in o.looks] if textures else None",
+               "first = next(((image, tuple(np.round(rgb, 6))) for rgb, image in o.looks if image in textures), None)\n"
+               "        keys = [first if o.uvs is not None else None for _ in o.looks] if textures else None")],
              [ORACLE, "-k", "slot"]),
     Mutation("antialiasing samples misplaced", "the downsample reads texels of the lattice that are not the pixel's",
              [("DOWNSAMPLE_LATTICE_FRAG/main", "texelFetch(src, base + ivec2(i - lattice_g * q, -q), 0)",
@@ -122,8 +121,8 @@ MUTATIONS = [
                "        fb.clear(depth=1.0)")],
              ["tests/test_render.py", "tests/test_stability.py", "-k", "reuse or black or world or envmap"]),
     Mutation("normals by the matrix", "corner normals mapped by the object's matrix, not its inverse transpose",
-             [("mesh_arrays", "nrm = cn[tri_loops].astype(np.float64) @ nmat.T",
-               "nrm = cn[tri_loops].astype(np.float64) @ lin.T")],
+             [("world_meshes", "world_cn = _apply(_normal_matrices(lin), loop_owner, cn)",
+               "world_cn = _apply(lin, loop_owner, cn)")],
              ["tests/test_scene_reader.py"]),
     Mutation("masked relMSE unmasked", "relmse_reflector averaged over the whole image",
              [("all_metrics", '"relmse_reflector": _masked_mean(rel, m),',
@@ -143,8 +142,8 @@ MUTATIONS = [
                "tp.direction = vis.mean_direction")],
              ["tests/test_planning_planes.py", "-k", "normal or wall"]),
     Mutation("parts never cut", "a mesh that is not compact is planned whole",
-             [("cut_targets", "pieces += [whole] if whole.excess(eye) <= 1.0 else islands(m)",
-               "pieces += [whole]")],
+             [("cut_targets", "pieces += [Piece(m)] if e <= 1.0 else islands(m)",
+               "pieces += [Piece(m)]")],
              ["tests/test_planning_parts.py", "tests/test_rooms.py"]),
 ]
 

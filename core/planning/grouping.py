@@ -70,10 +70,28 @@ def group_targets(bounds: List[tuple], max_groups: int) -> List[List[int]]:
     return sorted(sorted(int(i) for i in g) for g in groups if g)
 
 
-def merged_mesh(name: str, meshes: List[MeshArrays]) -> MeshArrays:
-    """One mesh of several targets' triangles, for planning a group's slab stack (only its
-    geometry is read; the renderer draws each member with its own appearance)."""
-    pos = np.concatenate([m.positions for m in meshes])
+# The 12 triangles of a box, as indices into its corners (bit 0: x, bit 1: y, bit 2: z at hi).
+BOX_TRIANGLES = np.array([[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4],
+                          [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]])
+
+
+def box_triangles(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(12M, 3, 3) the triangles of M boxes [lo, hi] ((M, 3) each)."""
+    bits = (np.arange(8)[:, None] >> np.arange(3)[None, :]) & 1          # (8, 3)
+    corners = np.where(bits[None].astype(bool), hi[:, None, :], lo[:, None, :])   # (M, 8, 3)
+    return corners[:, BOX_TRIANGLES].reshape(-1, 3, 3)
+
+
+def group_proxy(name: str, meshes: List[MeshArrays]) -> MeshArrays:
+    """What a group's slab stack is planned on: its members' bounding boxes as triangles.
+    Planning reads only geometry, and the boxes hold their members, so the planes, the
+    occupied slabs and their content rectangles stay conservative; a thousand small objects
+    then plan as 12 000 triangles instead of their own hundreds of thousands. The renderer
+    draws each member, with its own appearance."""
+    bounds = [m.bounds() for m in meshes if m.triangle_count]
+    lo = np.array([b[0] for b in bounds], np.float64).reshape(-1, 3)
+    hi = np.array([b[1] for b in bounds], np.float64).reshape(-1, 3)
+    pos = box_triangles(lo, hi).reshape(-1, 3)
     zeros = np.zeros(pos.shape, np.float32)
     return MeshArrays(name, meshes[0].role, pos, zeros, zeros)
 

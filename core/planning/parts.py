@@ -82,6 +82,24 @@ def excess(tris: np.ndarray, eye: np.ndarray) -> float:
     return box_excess(flat.min(axis=0), flat.max(axis=0), eye)
 
 
+def whole_excess(meshes: List[MeshArrays], eye: np.ndarray) -> np.ndarray:
+    """(N,) box_excess of each whole mesh, all at once; 0 for a mesh of fewer than two
+    triangles or with a non-finite corner (planned whole, and skipped)."""
+    out = np.zeros(len(meshes))
+    bounds = [m.bounds() if m.triangle_count >= 2 else None for m in meshes]
+    ok = [i for i, b in enumerate(bounds) if b is not None]
+    if ok:
+        lo = np.array([bounds[i][0] for i in ok], np.float64)
+        hi = np.array([bounds[i][1] for i in ok], np.float64)
+        finite = np.all(np.isfinite(lo) & np.isfinite(hi), axis=1)
+        with np.errstate(invalid="ignore", over="ignore"):
+            lam = 0.5 * np.linalg.norm(hi - lo, axis=1)
+            dist = np.linalg.norm(0.5 * (lo + hi) - eye, axis=1)
+            e = lam / np.maximum(PART_RADIUS_FRACTION * dist, 1e-12)
+        out[ok] = np.where(finite, e, 0.0)
+    return out
+
+
 def split_large_triangles(attrs: List[np.ndarray], max_edge: float) -> List[np.ndarray]:
     """Split each triangle whose longest edge exceeds `max_edge` into four (edge midpoints),
     up to MAX_SPLIT_LEVELS times. `attrs` are per-corner arrays (T, 3, k), positions first;
@@ -171,9 +189,8 @@ def cut_targets(meshes: List[MeshArrays], eye: np.ndarray, stacks: int) -> List[
     """Every target as pieces: a compact mesh whole, any other by its islands; then, while
     there are fewer pieces than `stacks`, the least compact piece (if not compact) bisected."""
     pieces: List[Piece] = []
-    for m in meshes:
-        whole = Piece(m)
-        pieces += [whole] if whole.excess(eye) <= 1.0 else islands(m)
+    for m, e in zip(meshes, whole_excess(meshes, eye)):
+        pieces += [Piece(m)] if e <= 1.0 else islands(m)
     tried = set()
     while len(pieces) < stacks:
         scores = [(-p.excess(eye), i) for i, p in enumerate(pieces) if id(p) not in tried]

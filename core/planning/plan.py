@@ -8,7 +8,7 @@ from typing import Dict, List, Optional
 import numpy as np
 from ..camera import orthonormal_basis
 from ..scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays
-from .grouping import black_occluder, group_targets, merged_mesh
+from .grouping import black_occluder, group_proxy, group_targets
 from .parts import split_parts
 from .planes import extent_points, mesh_span, plane_normal, plane_spacing
 from .rays import (SAMPLINGS, LobeSamples, RaySet, lobe_sample_count, ray_spacing, sample_rays,
@@ -152,7 +152,7 @@ CANDIDATES_PER_GROUP = 4
 def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, psi, cache):
     if len(meshes) == 1:
         return plan_target(meshes[0], reflectors, cam, settings, psi, cache=cache)
-    return plan_target(merged_mesh(name, meshes), reflectors, cam, settings, psi,
+    return plan_target(group_proxy(name, meshes), reflectors, cam, settings, psi,
                        [m.name for m in meshes], cache)
 
 

@@ -67,7 +67,10 @@ def plane_normal(rays: np.ndarray, weights: np.ndarray, points: np.ndarray, r_ba
         pick = np.lexsort(rays.T)[np.linspace(0, len(rays) - 1, NORMAL_RAYS).astype(int)]
         rays, weights = rays[pick], weights[pick] / max(float(weights[pick].sum()), 1e-300)
     unit = rays / np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-300)
-    cos = np.maximum(unit @ cands.T, math.cos(MAX_PARALLAX_ANGLE))     # tan of at most 80°
+    # single precision: the costs only rank candidates, and it halves the time of this,
+    # planning's largest array (rays × candidates)
+    cos = np.maximum(unit.astype(np.float32) @ cands.T.astype(np.float32),
+                     np.float32(math.cos(MAX_PARALLAX_ANGLE)))     # tan of at most 80°
     mean_tan = weights @ (np.sqrt(np.maximum(1.0 - cos * cos, 0.0)) / cos)
     s = points @ cands.T
     cost = (s.max(axis=0) - s.min(axis=0)) * mean_tan

@@ -56,12 +56,25 @@ def slab_content_rects(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, 
     v = rel @ axis_v / (2 * bv.radius) + 0.5
     smin, smax = s.min(axis=1), s.max(axis=1)
     pad = 1e-6 * bv.radius
-    rects = np.tile(np.array([1.0, 1.0, 0.0, 0.0]), (len(offsets) - 1, 1))   # empty: min > max
-    umin, umax, vmin, vmax = u.min(axis=1), u.max(axis=1), v.min(axis=1), v.max(axis=1)
-    for i in range(len(offsets) - 1):
-        hit = (smax >= offsets[i] - pad) & (smin <= offsets[i + 1] + pad)
-        if hit.any():
-            rects[i] = (umin[hit].min(), vmin[hit].min(), umax[hit].max(), vmax[hit].max())
+    n = len(offsets) - 1
+    rects = np.tile(np.array([1.0, 1.0, 0.0, 0.0]), (n, 1))   # empty: min > max
+    # each triangle's run of slabs [first, last]: it reaches slab i where it ends after the
+    # slab's near plane and starts before its far one
+    first = np.searchsorted(offsets[1:] + pad, smin, side="left")
+    last = np.minimum(np.searchsorted(offsets[:-1] - pad, smax, side="right") - 1, n - 1)
+    counts = np.maximum(last - first + 1, 0)
+    if counts.sum() == 0:
+        return rects
+    tri = np.repeat(np.arange(len(first)), counts)
+    slab = first[tri] + np.arange(len(tri)) - np.repeat(np.cumsum(counts) - counts, counts)
+    order = np.argsort(slab, kind="stable")
+    slab, tri = slab[order], tri[order]
+    starts = np.flatnonzero(np.r_[True, np.diff(slab) > 0])
+    rows = slab[starts]
+    rects[rows, 0] = np.minimum.reduceat(u.min(axis=1)[tri], starts)
+    rects[rows, 1] = np.minimum.reduceat(v.min(axis=1)[tri], starts)
+    rects[rows, 2] = np.maximum.reduceat(u.max(axis=1)[tri], starts)
+    rects[rows, 3] = np.maximum.reduceat(v.max(axis=1)[tri], starts)
     return np.clip(rects, 0.0, 1.0)
 
 

@@ -123,15 +123,20 @@ class MirrorSamples:
     coarse: bool = False     # MAX_SAMPLE_TRIANGLES stopped the splitting above `size`
 
     def distinct_corners(self):
-        """(points (N, 3), rays (N, 3)) with each corner once: neighbouring sample triangles
-        share most of theirs (computed once, kept)."""
+        """(points (N, 3), rays (N, 3), corner → its row (3T,)) with each corner once:
+        neighbouring sample triangles share most of theirs (computed once, kept)."""
         if getattr(self, "_distinct", None) is None:
             p, r = self.points.reshape(-1, 3), self.rays.reshape(-1, 3)
             # one float key per corner (a 1-D sort, where rows would need a lexicographic one)
             key = p @ np.array([1.0, 0.7548776662, 0.5698402910]) + r @ np.array([0.4, 0.3, 0.2])
-            _, first = np.unique(key, return_index=True)
-            self._distinct = (p[first], r[first])
+            _, first, row = np.unique(key, return_index=True, return_inverse=True)
+            self._distinct = (p[first], r[first], row.ravel())
         return self._distinct
+
+    def corner_hits(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """(3T,) whether each corner's mirror ray meets the box: tested once per distinct corner."""
+        p, r, row = self.distinct_corners()
+        return ray_box_hits(p, r, lo, hi)[row]
 
 
 def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float) -> Optional[MirrorSamples]:
@@ -163,15 +168,15 @@ def sample_size(radius: float) -> float:
 def ray_box_hits(points: np.ndarray, rays: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """(N,) whether the ray x = p + t r, t ≥ 0, meets the box [lo, hi] (slab method). A ray
     that starts inside the box meets it; a component of r that is 0 keeps the ray inside its
-    slab or outside it for good."""
-    zero = rays == 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / np.where(zero, 1.0, rays)
+    slab or outside it for good: 1/0 is ±inf, so that slab's interval is all t or none, and
+    a point on a face (0 · inf, NaN) lies in that slab: NaN is left out of the max and min."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv = 1.0 / rays
         t0, t1 = (lo - points) * inv, (hi - points) * inv
-    inside = (points >= lo) & (points <= hi)
-    t_near = np.where(zero, np.where(inside, -np.inf, np.inf), np.minimum(t0, t1)).max(axis=-1)
-    t_far = np.where(zero, np.where(inside, np.inf, -np.inf), np.maximum(t0, t1)).min(axis=-1)
-    return t_far >= np.maximum(t_near, 0.0)
+        t_near = np.fmax.reduce(np.minimum(t0, t1), axis=-1)
+        t_far = np.fmin.reduce(np.maximum(t0, t1), axis=-1)
+        # a ray outside a slab it runs parallel to enters at +inf: a miss
+        return ~((t_far < np.fmax(t_near, 0.0)) | (t_near == np.inf))
 
 
 def lobe_reaches(points: np.ndarray, rays: np.ndarray, center: np.ndarray, radius: float,
@@ -249,7 +254,7 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
     points = [smp.points.reshape(-1, 3) for smp in samples]
     rays = [smp.rays.reshape(-1, 3) for smp in samples]
     pad = 1e-6 * bv.radius                  # a flat box (a wall) still has an inside
-    hits = [ray_box_hits(p, r, bv.lo - pad, bv.hi + pad) for p, r in zip(points, rays)]
+    hits = [smp.corner_hits(bv.lo - pad, bv.hi + pad) for smp in samples]
     if not any(h.any() for h in hits) and lobe_half_angle > 0:
         hits = [lobe_reaches(p, r, bv.center, bv.radius, lobe_half_angle) for p, r in zip(points, rays)]
     count = sum(int(h.reshape(-1, 3).any(axis=1).sum()) for h in hits)

@@ -1,0 +1,159 @@
+"""Object-space meshes, as Blender stores them, → world-space MeshArrays, for all objects at once.
+
+No bpy here: the scene reader copies each evaluated mesh's arrays out of Blender (one
+`foreach_get` per array) into an ObjectMesh, and `world_meshes` transforms, triangulates and
+corner-splits them together, with one numpy call per step over every object. A thousand
+small objects then cost a thousand copies, not a thousand rounds of small numpy calls.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .scene_arrays import ROLE_REFLECTOR, MeshArrays
+
+# (rgb, image name or "") of one material slot: rgb is the constant colour, or with an image
+# the factor it is multiplied by (scene_reader.material_appearance)
+Look = Tuple[np.ndarray, str]
+
+
+@dataclass
+class ObjectMesh:
+    """One evaluated object's mesh as Blender stores it, in object space."""
+    name: str
+    role: str
+    matrix: np.ndarray                # (4, 4) float64 object-to-world
+    co: np.ndarray                    # (V, 3) float32 vertex positions
+    tri_verts: np.ndarray             # (3T,) int32 vertex of each triangle corner
+    tri_loops: np.ndarray             # (3T,) int32 loop (face corner) of each triangle corner
+    mat_index: np.ndarray             # (T,) int32 material slot of each triangle
+    corner_normals: np.ndarray        # (L, 3) float32 per loop, object space
+    uvs: Optional[np.ndarray]         # (L, 2) float32 per loop, the active UV map; None without one
+    looks: List[Look]                 # per material slot (at least one)
+    shine: float = 100.0
+
+    @property
+    def triangle_count(self) -> int:
+        return len(self.mat_index)
+
+
+def _offsets(counts) -> np.ndarray:
+    return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+
+def _normal_matrices(lin: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) inverse transposes; zero for a singular matrix (its normals are unknown)."""
+    det = np.linalg.det(lin)
+    ok = np.isfinite(det) & (det != 0.0)
+    inv = np.zeros_like(lin)
+    if ok.any():
+        inv[ok] = np.linalg.inv(lin[ok])
+    return np.transpose(inv, (0, 2, 1))
+
+
+def _apply(mats: np.ndarray, owner: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row k of v mapped by mats[owner[k]]."""
+    return np.einsum("nij,nj->ni", mats[owner], v)
+
+
+def world_meshes(objects: Sequence[ObjectMesh], textures: Dict[str, np.ndarray],
+                 shade: Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]] = None
+                 ) -> List[List[MeshArrays]]:
+    """Per object its MeshArrays, world space, corner split: one per image its used slots
+    show (and one for the slots without an image); a reflector is always one. Positions
+    map by the object's matrix, normals by its inverse transpose; a mirrored object (negative
+    determinant) has its winding swapped so front faces stay front. `textures` holds the
+    pixels of each image a slot names (scene_reader._image_pixels); a slot whose image is
+    missing from it, or an object without UVs, shows its constant colour. `shade(positions,
+    normals)` is a per-corner factor for untextured parts (the unshadowed Lambert term)."""
+    out: List[List[MeshArrays]] = [[] for _ in objects]
+    full = [k for k, o in enumerate(objects) if o.triangle_count > 0]
+    for k, o in enumerate(objects):
+        if o.triangle_count == 0:
+            z = np.zeros((0, 3))
+            out[k] = [MeshArrays(o.name, o.role, z, z.astype(np.float32), z.astype(np.float32))]
+    if not full:
+        return out
+    objs = [objects[k] for k in full]
+    n_vert = [len(o.co) for o in objs]
+    n_loop = [len(o.corner_normals) for o in objs]
+    n_tri = [o.triangle_count for o in objs]
+    vert0, loop0, tri0 = _offsets(n_vert), _offsets(n_loop), _offsets(n_tri)
+    ids = np.arange(len(objs))
+    vert_owner, loop_owner = np.repeat(ids, n_vert), np.repeat(ids, n_loop)
+    tri_owner = np.repeat(ids, n_tri)
+    corner_owner = np.repeat(tri_owner, 3)
+
+    m = np.stack([np.asarray(o.matrix, np.float64) for o in objs])
+    lin = m[:, :3, :3]
+    co = np.concatenate([o.co for o in objs]).astype(np.float64)
+    world_co = _apply(lin, vert_owner, co) + m[vert_owner, :3, 3]
+    cn = np.concatenate([o.corner_normals for o in objs]).astype(np.float64)
+    world_cn = _apply(_normal_matrices(lin), loop_owner, cn)
+
+    # Mirrored objects: keep front faces front by swapping the winding.
+    order = np.arange(3 * int(tri0[-1])).reshape(-1, 3)
+    flipped = (np.linalg.det(lin) < 0)[tri_owner]
+    order[flipped] = order[flipped][:, [0, 2, 1]]
+    order = order.ravel()
+    verts = (np.concatenate([o.tri_verts for o in objs]) + vert0[corner_owner])[order]
+    loops = (np.concatenate([o.tri_loops for o in objs]) + loop0[corner_owner])[order]
+    pos = world_co[verts]
+    nrm = world_cn[loops]
+    ln = np.linalg.norm(nrm, axis=1, keepdims=True)
+    nrm = np.where(ln > 1e-20, nrm / np.maximum(ln, 1e-300), 0.0).astype(np.float32)
+
+    n_look = [len(o.looks) for o in objs]
+    look0 = _offsets(n_look)
+    table = np.array([rgb for o in objs for rgb, _ in o.looks], np.float32).reshape(-1, 3)
+    mat_index = np.concatenate([o.mat_index for o in objs])
+    slot = np.clip(mat_index, 0, np.repeat(np.asarray(n_look) - 1, n_tri))
+    colors = np.repeat(table[slot + look0[tri_owner]], 3, axis=0)
+    uv_all = None
+    if any(o.uvs is not None for o in objs):
+        uv_all = np.concatenate([o.uvs if o.uvs is not None else np.zeros((n, 2), np.float32)
+                                 for o, n in zip(objs, n_loop)])[loops]
+    shaded = colors * shade(pos, nrm) if shade is not None else colors
+    starts = 3 * tri0[:-1]
+    lows, highs = np.minimum.reduceat(pos, starts), np.maximum.reduceat(pos, starts)
+
+    for j, (k, o) in enumerate(zip(full, objs)):
+        c0, c1 = 3 * int(tri0[j]), 3 * int(tri0[j + 1])
+        if o.role == ROLE_REFLECTOR:
+            out[k] = [MeshArrays(o.name, o.role, pos[c0:c1], nrm[c0:c1], colors[c0:c1],
+                                 tint=o.looks[0][0], shine=o.shine)]
+            continue
+        # One part per image (and one for the slots without): a material per slot, each
+        # with its own image. The Mitsuba export takes one texture per shape, so splitting
+        # here serves both renderers.
+        keys = [(image, tuple(np.round(rgb, 6))) if image in textures and o.uvs is not None
+                else None for rgb, image in o.looks] if textures else None
+        if keys is None or all(key is None for key in keys):
+            out[k] = [MeshArrays(o.name, o.role, pos[c0:c1], nrm[c0:c1], shaded[c0:c1], shine=o.shine)]
+            out[k][0].know_bounds(lows[j], highs[j])
+            continue
+        own_slot = slot[tri0[j]:tri0[j + 1]]
+        out[k] = [_image_part(o, key, keys, own_slot, c0, pos, nrm, shaded, uv_all, textures)
+                  for key in dict.fromkeys(keys[i] for i in np.unique(own_slot))]
+    return out
+
+
+def _image_part(o: ObjectMesh, key, keys, own_slot, c0, pos, nrm, shaded, uv_all, textures) -> MeshArrays:
+    """The triangles of object `o` whose slots share `key` (an image and its factor, or None)."""
+    tris = np.flatnonzero(np.array([keys[i] == key for i in own_slot]))
+    corners = c0 + (tris[:, None] * 3 + np.arange(3)).ravel()
+    if key is None:
+        # Mitsuba's area emitter takes one texture: an image and a per-vertex Lambert factor
+        # cannot be multiplied there, so textured parts keep the image alone.
+        return MeshArrays(o.name, o.role, pos[corners], nrm[corners], shaded[corners], shine=o.shine)
+    image, _ = key
+    rgb = o.looks[keys.index(key)][0]
+    # the linked colour's multiplier (an Emission's strength) goes into the image, which both
+    # renderers read alone
+    texture = textures[image].copy()
+    texture[..., :3] *= rgb
+    return MeshArrays(o.name, o.role, pos[corners], nrm[corners],
+                      np.ones((len(corners), 3), np.float32), uvs=uv_all[corners], texture=texture,
+                      texture_name=image, shine=o.shine)
