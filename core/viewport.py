@@ -27,6 +27,22 @@ from .scene_arrays import MeshArrays, SceneArrays
 R_BAR_TOLERANCE = math.radians(3.0)
 
 DRAFT, FINAL = "draft", "final"
+# While the view moves, a draft frame renders one pixel per DRAFT_PIXEL_SIZE × DRAFT_PIXEL_SIZE
+# of the view, as Blender's own engines do while navigating (Cycles' Pixel Size), with
+# DRAFT_SUPERSAMPLE² samples each; the display texture scales it up (why 2 and 1:
+# docs/tuning.md).
+DRAFT_PIXEL_SIZE = 2
+DRAFT_SUPERSAMPLE = 1
+# ... and plans on a reflector split into at most this many sample triangles (§4.1; F12 and the
+# final frame take Settings.sample_triangles): a quarter, for half the planning time.
+DRAFT_SAMPLE_TRIANGLES = 1024
+
+
+def frame_size(width: int, height: int, quality: str) -> Tuple[int, int]:
+    """The size a frame of this quality is rendered at, for a view of width × height."""
+    if quality != DRAFT:
+        return max(int(width), 1), max(int(height), 1)
+    return (max(-(-int(width) // DRAFT_PIXEL_SIZE), 1), max(-(-int(height) // DRAFT_PIXEL_SIZE), 1))
 # The view counts as resting this long after its last change; then the scene's own settings
 # replace the draft preset.
 REST_SECONDS = 0.35

@@ -22,14 +22,14 @@ import numpy as np
 
 from ..core import presets
 from ..core.camera import UnsupportedView, camera_from_view
-from ..core.viewport import DRAFT, FINAL, PlanCache, PlanReuse, Refinement
+from ..core.viewport import DRAFT, DRAFT_SAMPLE_TRIANGLES, DRAFT_SUPERSAMPLE, FINAL, PlanCache, PlanReuse, Refinement, frame_size
 from ..gpu_passes.display import DisplayImage
 from . import pipeline, scene_reader
 
 
 @dataclass
 class ViewFrame:
-    rgba: np.ndarray              # (H, W, 4) linear, row 0 = top
+    rgba: np.ndarray              # (h, w, 4) linear, row 0 = top; core.viewport.frame_size of the view
     stats: dict                   # as pipeline.render_arrays gives them, plus the viewport's
     quality: str                  # core.viewport.DRAFT or FINAL
     reuse: PlanReuse              # which targets kept their plans
@@ -46,11 +46,13 @@ class Step:
 
 
 def quality_settings(scene, camera, quality: str):
-    """(Settings, mode, supersample): the draft preset on top of the scene's settings, or
-    the scene's own."""
+    """(Settings, mode, supersample): the draft preset on top of the scene's settings, with
+    the draft's sample triangles and supersampling (the camera is already core.viewport.frame_size's),
+    or the scene's own."""
     base = pipeline.settings_for(scene)
     if quality == DRAFT:
-        return presets.preset("draft", base, camera.fov_y / camera.height)
+        settings, mode, _ = presets.preset("draft", base, camera.fov_y / camera.height)
+        return replace(settings, sample_triangles=DRAFT_SAMPLE_TRIANGLES), mode, DRAFT_SUPERSAMPLE
     return base, scene.glossy_planes.mode, scene.glossy_planes.supersample
 
 
@@ -102,7 +104,7 @@ class ViewportSession:
         t0 = time.perf_counter()
         try:
             camera = camera_from_view(np.array(view, np.float64), np.array(projection, np.float64),
-                                      max(int(width), 1), max(int(height), 1))
+                                      *frame_size(width, height, quality))
         except UnsupportedView as exc:
             raise pipeline.RenderFailed(str(exc)) from exc
         scene = depsgraph.scene

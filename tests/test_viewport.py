@@ -70,7 +70,13 @@ def test_viewport_frame_agrees_with_f12(demo, tmp_path):
     assert d.mean() < 1e-4 and off.mean() < 1e-3 and d.max() < 0.12, (d.mean(), off.mean(), d.max())
     draft = viewport.render_view(*_matrices(demo, bpy), W, H, quality="draft")
     assert draft.quality == "draft" and draft.stats["viewport"]["quality"] == "draft"
-    assert np.abs(draft.rgba[..., :3] - f12).mean() > 10 * d.mean()   # the draft is another preset
+    # one pixel per DRAFT_PIXEL_SIZE² of the view, near the mean of what it covers
+    from glossy_planes.core.viewport import DRAFT_PIXEL_SIZE as k
+    assert draft.rgba.shape == (-(-H // k), -(-W // k), 4)
+    coarse = f12[:H - H % k, :W - W % k].reshape(H // k, k, W // k, k, 3).mean(axis=(1, 3))
+    near = np.abs(draft.rgba[:H // k, :W // k, :3] - coarse)
+    assert near.mean() > 10 * d.mean()                              # the draft is another preset
+    assert near.mean() < 0.05, near.mean()                          # of the same picture
 
 
 def test_region_aspect_and_size(demo):
@@ -79,8 +85,10 @@ def test_region_aspect_and_size(demo):
     from glossy_planes.operators import viewport
     depsgraph, view, _ = _matrices(demo, bpy)
     proj = demo.camera.calc_matrix_camera(depsgraph, x=200, y=90)
-    frame = viewport.render_view(depsgraph, view, proj, 200, 90, quality="draft")
+    frame = viewport.render_view(depsgraph, view, proj, 200, 90, quality="final")
     assert frame.rgba.shape == (90, 200, 4) and np.all(np.isfinite(frame.rgba))
+    draft = viewport.render_view(depsgraph, view, proj, 201, 90, quality="draft")
+    assert draft.rgba.shape == (45, 101, 4) and np.all(np.isfinite(draft.rgba))
     assert all(not t["skipped"] for t in frame.stats["targets"])
 
 
@@ -142,7 +150,7 @@ def test_camera_move_reuses_within_tolerance(demo):
 
 def test_draft_then_final_once_the_view_rests(demo):
     import bpy
-    from glossy_planes.core.viewport import DRAFT, FINAL, REST_SECONDS, Refinement
+    from glossy_planes.core.viewport import DRAFT, FINAL, REST_SECONDS, Refinement, frame_size
     from glossy_planes.operators import viewport
     clock = [100.0]
     session = viewport.ViewportSession(Refinement(clock=lambda: clock[0]))
@@ -161,6 +169,9 @@ def test_draft_then_final_once_the_view_rests(demo):
         assert d.frame.quality == DRAFT
         session.scene_changed()                                       # an edit, same view
         assert session.step(depsgraph, _orbit(demo, 1.0), proj, W, H).frame.quality == DRAFT
+        assert session.display.size == frame_size(W, H, DRAFT) == (W // 2, H // 2)
+        clock[0] += REST_SECONDS + 1e-6
+        assert session.step(depsgraph, _orbit(demo, 1.0), proj, W, H).frame.quality == FINAL
         assert session.display.size == (W, H)
     finally:
         session.free()

@@ -16,7 +16,8 @@ from .rays import (SAMPLINGS, LobeSamples, RaySet, lobe_sample_count, ray_spacin
 from .refinement import per_vertex_edge_angle, refine_for_per_vertex
 from .settings import Settings
 from .textures import default_psi, fit_texture_budget, occupied_slabs, slab_content_rects, texture_resolutions
-from .visibility import Visibility, bounding_volume, ray_spread, box_volume, boxes_met, visible_reflector_triangles
+from .visibility import (SampleCache, Visibility, bounding_volume, box_volume, boxes_met, ray_spread,
+                         visible_reflector_triangles)
 
 
 # ------------------------------------------------------------------------------ the plan
@@ -91,7 +92,7 @@ def widest_lobe(reflectors, settings: Settings) -> float:
     return settings_half_angle(settings, min([float(r.shine) for r in reflectors] or [0.0]))
 
 
-def target_visibility(bv, reflectors, cam, settings: Settings, cache: Optional[dict]) -> Visibility:
+def target_visibility(bv, reflectors, cam, settings: Settings, cache: Optional[SampleCache]) -> Visibility:
     """§4.1 step 2 for a bounding volume: the reflectors' mirror rays, or the widest lobe's
     cone where no ray meets it."""
     return visible_reflector_triangles(reflectors, cam, bv, cache, widest_lobe(reflectors, settings))
@@ -107,7 +108,7 @@ def skip_reason(vis: Visibility) -> str:
 
 
 def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: float,
-                members: Optional[List[str]] = None, cache: Optional[dict] = None) -> TargetPlan:
+                members: Optional[List[str]] = None, cache: Optional[SampleCache] = None) -> TargetPlan:
     tp = TargetPlan(target.name, skipped=True, members=list(members or [target.name]))
     if target.triangle_count == 0:
         tp.reason = "empty mesh"
@@ -157,7 +158,7 @@ def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, 
 
 
 def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, psi: float,
-                 cache: dict, limit: int):
+                 cache: SampleCache, limit: int):
     """The targets' plans for the given reflectors, and a note when they were grouped: each
     target alone while `limit` slab stacks take them all, else grouped (group_targets)."""
     limit = max(int(limit), 1)
@@ -201,7 +202,7 @@ def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
     planes placed for their mean would serve neither), and its own ray set."""
     cam = scene.camera
     psi = settings.psi if settings.psi > 0 else default_psi(cam)
-    cache: dict = {}                     # the reflectors' MirrorSamples, per size
+    cache = SampleCache(settings.sample_triangles)    # the reflectors' MirrorSamples, per size
     plan = Plan([], [], settings, psi, [])
     # one reflector pass takes max_target_groups stacks, the other reflectors' occluders included
     stacks = max(int(settings.max_target_groups) - max(len(scene.reflectors) - 1, 0), 1)

@@ -32,3 +32,6 @@ class Settings:
     lobe_footprint: float = 0.125
     resolve: bool = True          # LOBE, rotated: edge-aware 5×5 average of the reflection
     max_target_groups: int = 8    # slab stacks one reflector pass takes; the glue passes the shader's
+    # §4.1's reflector samples: splitting stops past this many triangles (the viewport's draft
+    # takes fewer, core.viewport.DRAFT_SAMPLE_TRIANGLES)
+    sample_triangles: int = 4096

@@ -9,7 +9,7 @@ from typing import List, Optional
 import numpy as np
 from ..camera import triangles_in_frustum
 from ..scene_arrays import CameraArrays, MeshArrays
-from .settings import EPS
+from .settings import EPS, Settings
 
 
 # ---------------------------------------------------------------- §4.1 bounding volume
@@ -61,7 +61,7 @@ def reflector_corner_rays(reflector: MeshArrays):
 # Where refining stops although triangles are still larger than the size asked for (a floor
 # of two triangles under a small target): more samples cost planning time for the same image
 # (measurements: docs/tuning.md).
-MAX_SAMPLE_TRIANGLES = 4096
+MAX_SAMPLE_TRIANGLES = Settings.sample_triangles
 
 
 def longest_edges(tris: np.ndarray) -> np.ndarray:
@@ -69,7 +69,8 @@ def longest_edges(tris: np.ndarray) -> np.ndarray:
     return np.max(np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2), axis=1)
 
 
-def subdivide_large(tris: np.ndarray, nrms: np.ndarray, size: float, max_level: int = 5):
+def subdivide_large(tris: np.ndarray, nrms: np.ndarray, size: float, max_level: int = 5,
+                    max_triangles: int = MAX_SAMPLE_TRIANGLES):
     """Split triangles longer than `size` into four, up to max_level times, so the per-vertex
     visibility test of §4.1 also works on a reflector made of a few huge triangles."""
     out_t, out_n = [], []
@@ -82,7 +83,7 @@ def subdivide_large(tris: np.ndarray, nrms: np.ndarray, size: float, max_level: 
             nrms = nrms[:0]
             break
         tris, nrms = tris[big], nrms[big]
-        if len(tris) > MAX_SAMPLE_TRIANGLES:        # enough samples for Ō and R̄; stop refining
+        if len(tris) > max_triangles:        # enough samples for Ō and R̄; stop refining
             break
         mt = (tris + np.roll(tris, -1, axis=1)) / 2        # m01, m12, m20
         mn = nrms + np.roll(nrms, -1, axis=1)
@@ -120,7 +121,7 @@ class MirrorSamples:
     points: np.ndarray
     normals: np.ndarray
     rays: np.ndarray
-    coarse: bool = False     # MAX_SAMPLE_TRIANGLES stopped the splitting above `size`
+    coarse: bool = False     # the triangle cap stopped the splitting above `size`
 
     def distinct_corners(self):
         """(points (N, 3), rays (N, 3), corner → its row (3T,)) with each corner once:
@@ -139,7 +140,8 @@ class MirrorSamples:
         return ray_box_hits(p, r, lo, hi)[row]
 
 
-def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float) -> Optional[MirrorSamples]:
+def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float,
+                   max_triangles: int = MAX_SAMPLE_TRIANGLES) -> Optional[MirrorSamples]:
     """§4.1 step 2's per-vertex mirror rays R = reflect(v, n) of the reflector's triangles that
     face the camera and lie in the frustum, split until no edge is longer than `size`."""
     if reflector.triangle_count == 0:
@@ -151,7 +153,7 @@ def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float) -> Opt
     keep &= triangles_in_frustum(np.where(finite[:, None, None], tris, 0.0), cam)
     if not keep.any():
         return None
-    st, sn = subdivide_large(tris[keep], cn[keep], size, max_level=8)
+    st, sn = subdivide_large(tris[keep], cn[keep], size, max_level=8, max_triangles=max_triangles)
     v = st - cam.eye
     v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
     coarse = bool(len(st)) and bool(longest_edges(st).max() > size * (1.0 + 1e-9))
@@ -192,15 +194,23 @@ def lobe_reaches(points: np.ndarray, rays: np.ndarray, center: np.ndarray, radiu
     return (dist <= radius) | (np.arccos(np.clip(cos, -1.0, 1.0)) <= half_angle + angular)
 
 
-def _samples_for(reflectors, cam, size: float, cache: dict) -> List[MirrorSamples]:
-    out = []
-    for refl in reflectors:
-        key = (refl.name, size)
-        if key not in cache:
-            cache[key] = mirror_samples(refl, cam, size)
-        if cache[key] is not None:
-            out.append(cache[key])
-    return out
+class SampleCache:
+    """The reflectors' MirrorSamples of one plan (one camera), per reflector and size, split
+    past at most `max_triangles` (Settings.sample_triangles)."""
+
+    def __init__(self, max_triangles: int = MAX_SAMPLE_TRIANGLES):
+        self.max_triangles = int(max_triangles)
+        self.entries: dict = {}
+
+    def samples(self, reflectors, cam: CameraArrays, size: float) -> List[MirrorSamples]:
+        out = []
+        for refl in reflectors:
+            key = (refl.name, size)
+            if key not in self.entries:
+                self.entries[key] = mirror_samples(refl, cam, size, self.max_triangles)
+            if self.entries[key] is not None:
+                out.append(self.entries[key])
+        return out
 
 
 #: Boxes tested against all sample rays in one array operation (memory: this × corners × 3).
@@ -208,18 +218,18 @@ BOXES_AT_ONCE = 16
 
 
 def boxes_met(reflectors: List[MeshArrays], cam: CameraArrays, boxes: List[BoundingVolume],
-              cache: Optional[dict] = None, lobe_half_angle: float = 0.0) -> np.ndarray:
+              cache: Optional[SampleCache] = None, lobe_half_angle: float = 0.0) -> np.ndarray:
     """(G,) whether any of the reflectors' sample corners sends its mirror ray into each box,
     or its lobe to the box's sphere: visible_reflector_triangles' n > 0, for many boxes in one
     pass over the samples (the candidate groups of a scene with many objects)."""
-    cache = {} if cache is None else cache
+    cache = SampleCache() if cache is None else cache
     met = np.zeros(len(boxes), bool)
     by_size: dict = {}
     for g, bv in enumerate(boxes):
         if bv is not None:
             by_size.setdefault(sample_size(bv.radius), []).append(g)
     for size, index in by_size.items():
-        samples = _samples_for(reflectors, cam, size, cache)
+        samples = cache.samples(reflectors, cam, size)
         if not samples:
             continue
         p = np.concatenate([smp.distinct_corners()[0] for smp in samples])
@@ -237,7 +247,7 @@ def boxes_met(reflectors: List[MeshArrays], cam: CameraArrays, boxes: List[Bound
 
 
 def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
-                                bv: BoundingVolume, cache: Optional[dict] = None,
+                                bv: BoundingVolume, cache: Optional[SampleCache] = None,
                                 lobe_half_angle: float = 0.0) -> Visibility:
     """§4.1 step 2, decided by the rays themselves: a reflector sample corner (front-facing,
     in the frustum) counts when its mirror ray meets the target's bounding box B. The paper's
@@ -248,7 +258,7 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
     reaches B's bounding sphere count instead. n = sample triangles with a counted corner;
     Ō and R̄ are the mean of the counted corners and of their mirror rays. `cache` keeps the
     reflectors' MirrorSamples per size across the targets of one plan."""
-    samples = _samples_for(reflectors, cam, sample_size(bv.radius), {} if cache is None else cache)
+    samples = (SampleCache() if cache is None else cache).samples(reflectors, cam, sample_size(bv.radius))
     if not samples:
         return Visibility(0, None, None)
     points = [smp.points.reshape(-1, 3) for smp in samples]

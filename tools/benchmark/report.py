@@ -204,22 +204,28 @@ class BenchReport:
                                   "planes", "rays", "target triangles", "slowest pass"], rows)
             L += ["", "![scaling](scaling.png)", ""]
         if doc.get("viewport"):
+            from glossy_planes.core.viewport import DRAFT_PIXEL_SIZE
             L += ["## Viewport frames", "",
                   f"`operators/viewport.py` at {self.cfg['res']}², warm: a full frame from scratch, "
                   f"a frame after the view orbits {VIEWPORT_ORBIT_DEG:g}° about the targets' centre "
                   f"(sample textures kept), a frame after one target moves "
-                  f"{VIEWPORT_TARGET_STEP:g} m (scene re-read, its own textures redrawn).", ""]
+                  f"{VIEWPORT_TARGET_STEP:g} m (scene re-read, its own textures redrawn). "
+                  f"A draft renders one pixel per {DRAFT_PIXEL_SIZE}×{DRAFT_PIXEL_SIZE} of the view; "
+                  "draft / final is its time over the final frame's in the same case.", ""]
             rows = []
             for sname, runs in doc["viewport"].items():
+                final = {r["case"]: r["seconds"] for r in runs if r["quality"] == "final"}
                 for r in runs:
                     ps = {k: v for k, v in (r.get("passes") or {}).items() if k != "read_scene"}
                     sl = max(ps, key=ps.get) if ps else ""
                     drawn = ", ".join(r["textures_drawn"]) or ("none (reused)" if r["textures_reused"]
                                                                else "none (copied)")
+                    ratio = (f"{r['seconds'] / final[r['case']]:.2f}"
+                             if r["quality"] == "draft" and final.get(r["case"]) else "")
                     rows.append([sname, r["quality"], r["case"], f"{r['seconds']:.3f}",
-                                 f"{min(r['times']):.3f}", drawn, f"{sl} {ps.get(sl, 0):.3f} s"])
-            L += md_table(["scene", "quality", "case", "seconds (median)", "fastest", "textures drawn",
-                           "slowest pass"], rows)
+                                 f"{min(r['times']):.3f}", ratio, drawn, f"{sl} {ps.get(sl, 0):.3f} s"])
+            L += md_table(["scene", "quality", "case", "seconds (median)", "fastest", "draft / final",
+                           "textures drawn", "slowest pass"], rows)
             L.append("")
         if doc.get("warnings"):
             L += ["## Warnings", ""]
