@@ -64,8 +64,9 @@ class CameraArrays:
     height: int
     clip_start: float = 0.01
     clip_end: float = 1000.0
-    # Entries (0, 2) and (1, 2) of the projection: an off-centre frustum, as a viewport's
-    # panned camera view has. Zero for a scene camera (its lens shift is ignored).
+    # Entries (0, 2) and (1, 2) of the projection: an off-centre frustum, as a camera's lens
+    # shift or a viewport's panned camera view gives. The image centre looks along
+    # (offset_x · tan(fov_x / 2), offset_y · tan(fov_y / 2), -1) in camera space.
     frustum_offset: Tuple[float, float] = (0.0, 0.0)
 
     @property

@@ -277,10 +277,14 @@ def _sensor_xml(camera: CameraArrays, spp_default: int) -> str:
         raise ValueError("camera fov_y must be in (0, pi), got %r" % camera.fov_y)
     near = max(float(camera.clip_start), 1e-6)
     far = max(float(camera.clip_end), near * 1.0001)
+    offset = camera.frustum_offset
     return "\n".join([
         '    <sensor type="perspective" id="camera">',
         '        <string name="fov_axis" value="y"/>',
         '        <float name="fov" value="%s"/>' % _fmt(fov),
+        # Mitsuba's principal point offset is a fraction of the film, its y down the image
+        '        <float name="principal_point_offset_x" value="%s"/>' % _fmt(0.5 * float(offset[0])),
+        '        <float name="principal_point_offset_y" value="%s"/>' % _fmt(-0.5 * float(offset[1])),
         '        <float name="near_clip" value="%s"/>' % _fmt(near),
         '        <float name="far_clip" value="%s"/>' % _fmt(far),
         '        <transform name="to_world">',

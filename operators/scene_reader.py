@@ -232,8 +232,13 @@ def read_camera(scene) -> CameraArrays:
     fov_y = 2 * math.atan(math.tan(half) / aspect) if fit == "HORIZONTAL" else 2 * half
     m = _matrix(cam.matrix_world)
     rot = m[:3, :3] / np.linalg.norm(m[:3, :3], axis=0, keepdims=True)
+    # Lens shift is in units of the fitted side of the frame: the off-centre frustum's
+    # entries (0, 2) and (1, 2) of the projection, as Camera.calc_matrix_camera gives them
+    sx, sy = 2.0 * data.shift_x, 2.0 * data.shift_y
+    offset = (sx, sy * aspect) if fit == "HORIZONTAL" else (sx / aspect, sy)
     return CameraArrays(eye=m[:3, 3].copy(), rotation=rot, fov_y=fov_y, width=w, height=h,
-                        clip_start=data.clip_start, clip_end=data.clip_end)
+                        clip_start=data.clip_start, clip_end=data.clip_end,
+                        frustum_offset=(float(offset[0]), float(offset[1])))
 
 
 def read_world(scene) -> WorldArrays:

@@ -60,9 +60,9 @@ def cubes_scene(size=(64, 48), fit="AUTO"):
     return cam, red, blue
 
 
-# Measured (64×48 and 48×64; AUTO, VERTICAL, HORIZONTAL): mean 0.004-0.008 and share
-# 0.001-0.006 on all pixels, mean 0.006-0.010 and share 0.002-0.008 on the mirror's (its
-# reflections are one lookup per pixel, not antialiased). Bounds 0.015 and 0.015: 1.5 and
+# Measured (64×48 and 48×64; AUTO, VERTICAL, HORIZONTAL; with lens shift): mean 0.004-0.009
+# and share 0.001-0.007 on all pixels, mean 0.006-0.012 and share 0.002-0.010 on the
+# mirror's (its reflections are one lookup per pixel, not antialiased). Bounds 0.015 and 0.015: 1.5 and
 # 1.9 times the worst. The negative controls measure: one-pixel shift mean 0.022-0.034,
 # share 0.039-0.065; reflection missing 0.052 / 0.063; Lambert term skipped 0.08 / 0.15.
 CUBES_MEAN, CUBES_FRAC = 0.015, 0.015
@@ -81,6 +81,23 @@ def test_camera_aspect_and_sensor_fit(empty, size, fit):
     assert_agree_everywhere(ours, ref, CUBES_MEAN, CUBES_FRAC, mask)
     # negative control: the same render one pixel to the side
     assert_caught(np.roll(ours, 1, axis=1), ref, CUBES_MEAN, CUBES_FRAC, what="shifted one pixel")
+
+
+@pytest.mark.parametrize("size,fit", [((64, 48), "AUTO"), ((48, 64), "VERTICAL")])
+def test_camera_lens_shift(empty, size, fit):
+    """Lens shift (in units of the fitted side): the frame moves off the camera's axis, the
+    reflections with it. Negative control: the same camera with its shift ignored."""
+    cam, _, _ = cubes_scene(size, fit)
+    cam.data.shift_x, cam.data.shift_y = 0.12, -0.08
+    empty.context.view_layer.update()
+    ref = oh.cycles()
+    ours, mask = oh.ours()
+    assert mask.mean() > 0.2
+    assert_agree_everywhere(ours, ref, CUBES_MEAN, CUBES_FRAC, mask)
+    cam.data.shift_x, cam.data.shift_y = 0.0, 0.0
+    empty.context.view_layer.update()
+    unshifted, _ = oh.ours()
+    assert_caught(unshifted, ref, CUBES_MEAN, CUBES_FRAC, what="lens shift ignored")
 
 
 @pytest.mark.parametrize("mode", ["FUSED", "MULTIPASS"])

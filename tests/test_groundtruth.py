@@ -253,12 +253,15 @@ def test_white_furnace(mi, tmp_path, shine, tilt):
 
 
 # --------------------------------------------------------------------------- conventions
-def test_camera_convention(mi, tmp_path):
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (0.3, -0.2)])
+def test_camera_convention(mi, tmp_path, offset):
     """Tiny emitting quads (red, green, blue) at known world points land on the pixels a
-    pinhole projection with CameraArrays gives (row 0 = top), for a tilted, rolled camera."""
+    pinhole projection with CameraArrays gives (row 0 = top), for a tilted, rolled camera,
+    and with a lens shift (the off-centre frustum) too."""
     eye = np.array([3.0, -4.0, 2.0])
     rot = look_at(eye, (0.5, 0.2, 0.3), up=(0.2, 0.1, 1.0))
-    cam = CameraArrays(eye=eye, rotation=rot, fov_y=math.radians(40), width=64, height=48)
+    cam = CameraArrays(eye=eye, rotation=rot, fov_y=math.radians(40), width=64, height=48,
+                       frustum_offset=offset)
     pts = [eye - 5 * rot[:, 2] + 1.2 * rot[:, 0] + 0.9 * rot[:, 1],     # upper right
            eye - 6 * rot[:, 2] - 1.9 * rot[:, 0] + 0.3 * rot[:, 1],     # left
            eye - 4 * rot[:, 2] + 0.2 * rot[:, 0] - 1.1 * rot[:, 1]]     # lower
@@ -269,15 +272,17 @@ def test_camera_convention(mi, tmp_path):
         size = 0.3 * np.linalg.norm(p - eye) / 5
         meshes.append(quad(p, eye - p, size, "dot%d" % i, ROLE_TARGET, color=color))
     img = render(SceneArrays(cam, WorldArrays(), meshes), tmp_path / "cam", 16)
-    expected = pinhole(cam, np.array(pts))
     from core import camera as core_camera
-    np.testing.assert_allclose(core_camera.project_to_pixel(np.array(pts), cam), expected,
-                               atol=1e-9)
+    expected = core_camera.project_to_pixel(np.array(pts), cam)
+    # the image centre looks along (offset_x tan(fov_x/2), offset_y tan(fov_y/2), -1): the
+    # points move by the offset times half the frame, in pixels (y down)
+    shift = np.array([-offset[0] * 32, offset[1] * 24])
+    np.testing.assert_allclose(expected, pinhole(cam, np.array(pts)) + shift, atol=1e-9)
     for i in range(3):
         got = centroid(img[..., i])
         assert np.linalg.norm(got - expected[i]) < 0.5, (i, got, expected[i])
     # sanity of the fixture: upper right really is in the upper right (row 0 = top)
-    assert expected[0][0] > 32 and expected[0][1] < 24
+    assert expected[0][0] > 24 and expected[0][1] < 24
     to_world = ms.camera_to_world(cam)
     assert np.isclose(np.linalg.det(to_world[:3, :3]), 1.0)
 

@@ -26,6 +26,7 @@ import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
+from benchmark.common import CONFIGS  # noqa: E402
 from benchmark.objects import object_count_bench  # noqa: E402
 from benchmark.runner import Bench  # noqa: E402
 from benchmark.workers import worker_main  # noqa: E402
@@ -40,6 +41,9 @@ def main(argv=None):
     ap.add_argument("--out", default="bench_out")
     ap.add_argument("--docs", default="", help="also write bench.md here (make bench: docs/benchmarks.md)")
     ap.add_argument("--quick", action="store_true", help="tiny resolution, fewest settings (~1 min)")
+    ap.add_argument("--config", choices=sorted(CONFIGS), default=None,
+                    help="full (make bench), quick (= --quick) or gpu (tools/gpu_bench.sh: 1080p)")
+    ap.add_argument("--res", default="", help="override the config's image size: N or WxH")
     ap.add_argument("--scenes", default=",".join(bench_scenes.SCENES),
                     help="comma-separated subset of " + ",".join(bench_scenes.SCENES))
     ap.add_argument("--skip-cycles", action="store_true")
@@ -53,6 +57,13 @@ def main(argv=None):
     ap.add_argument("--viewport-only", action="store_true",
                     help="only the viewport frames (no references, other renderers or scaling)")
     args = ap.parse_args(argv)
+    args.config = args.config or ("quick" if args.quick else "full")
+    if args.res:
+        try:
+            args.res = [int(v) for v in args.res.lower().split("x")] * (1 if "x" in args.res.lower() else 2)
+            assert len(args.res) == 2 and min(args.res) > 0
+        except (ValueError, AssertionError):
+            ap.error(f"--res {args.res!r}: give N or WxH, e.g. 512 or 1920x1080")
     if args.objects:
         return object_count_bench([int(c) for c in args.objects.split(",")], args.objects_res,
                                   args.objects_spp, os.path.abspath(args.out))

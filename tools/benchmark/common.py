@@ -31,7 +31,25 @@ CONFIGS = {
         scaling={"resolution": [32, 64, 128], "triangles": [3, 6], "planes": [4, 8],
                  "rays": [8, 32]},
         worker_timeout=300, slow=1.0),
+    # tools/gpu_bench.sh on an NVIDIA card: 1080p, our presets against Mitsuba's fastest
+    # variant (cuda_ad_rgb there), no other renderers, scaling or viewport
+    "gpu": dict(
+        res=[1920, 1080], presets=["draft", "low", "default", "high"],
+        mitsuba_spp=[4, 16, 64, 256], reference_spp=1024, noise_reference=False,
+        cycles_spp=[], eevee_samples=1, split_workers=True,
+        scaling_res=512, scaling_repeats=3, scaling={},
+        worker_timeout=400, slow=5.0),
 }
+
+
+def image_size(res):
+    """(width, height) of a config's `res`: one side (a square) or [width, height]."""
+    return (int(res), int(res)) if isinstance(res, (int, float)) else (int(res[0]), int(res[1]))
+
+
+def size_label(res) -> str:
+    w, h = image_size(res)
+    return f"{w}²" if w == h else f"{w}×{h}"
 
 SCALING_X = {
     "resolution": "pixels (W*H)",

@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 import time
 
-from .common import _record, _save, peak_rss_mb, say, timed
+from .common import _record, _save, image_size, peak_rss_mb, say, timed
 
 def _render_engine_image(path):
     """bpy.ops.render.render() was called; write the Render Result to a linear EXR and read
@@ -18,7 +18,7 @@ def _render_engine_image(path):
 def worker_cycles(spec, result):
     import bpy
     import bench_scenes
-    scene = bench_scenes.build(spec["scene"], (spec["res"], spec["res"]))
+    scene = bench_scenes.build(spec["scene"], image_size(spec["res"]))
     rough = bench_scenes.use_cycles(scene, spec["spp"][0])
     result["roughness"] = rough
     result["baseline_rss_mb"] = round(peak_rss_mb(), 1)

@@ -4,13 +4,13 @@ from __future__ import annotations
 import os
 import time
 
-from .common import _record, _save, peak_rss_mb, say, timed
+from .common import _record, _save, image_size, peak_rss_mb, say, timed
 from .cycles import _render_engine_image
 
 def worker_eevee(spec, result):
     import bpy
     import bench_scenes
-    scene = bench_scenes.build(spec["scene"], (spec["res"], spec["res"]))
+    scene = bench_scenes.build(spec["scene"], image_size(spec["res"]))
     result["baseline_rss_mb"] = round(peak_rss_mb(), 1)
 
     def render():

@@ -3,14 +3,14 @@ from __future__ import annotations
 
 import time
 
-from .common import _record, _save, peak_rss_mb, say, timed
+from .common import _record, _save, image_size, peak_rss_mb, say, timed
 
 def worker_mitsuba(spec, result):
     import bpy
     import bench_scenes
     from glossy_planes.core import comparison
     from glossy_planes.operators import compare_run
-    scene = bench_scenes.build(spec["scene"], (spec["res"], spec["res"]))
+    scene = bench_scenes.build(spec["scene"], image_size(spec["res"]))
     ref_mod = compare_run.preflight()[0]
     scene_dir = spec["scene_dir"]
     compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), scene_dir)

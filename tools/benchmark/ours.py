@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 import time
 
-from .common import _ours_summary, _record, _save, peak_rss_mb, say, timed
+from .common import _ours_summary, _record, _save, image_size, peak_rss_mb, say, timed
 
 def worker_ours(spec, result):
     import bpy
@@ -12,7 +12,7 @@ def worker_ours(spec, result):
     from glossy_planes.core import presets
     from glossy_planes.operators import pipeline, scene_reader
     import gpu
-    scene = bench_scenes.build(spec["scene"], (spec["res"], spec["res"]))
+    scene = bench_scenes.build(spec["scene"], image_size(spec["res"]))
     pipeline.ensure_gpu_context(scene)
     result["gpu"] = f"{gpu.platform.vendor_get()} / {gpu.platform.renderer_get()}"
     arrays = scene_reader.read_scene(scene, bpy.context.evaluated_depsgraph_get())

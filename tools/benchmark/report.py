@@ -206,7 +206,7 @@ class BenchReport:
         if doc.get("viewport"):
             from glossy_planes.core.viewport import DRAFT_PIXEL_SIZE
             L += ["## Viewport frames", "",
-                  f"`operators/viewport.py` at {self.cfg['res']}², warm: a full frame from scratch, "
+                  f"`operators/viewport.py` at {common.size_label(self.cfg['res'])}, warm: a full frame from scratch, "
                   f"a frame after the view orbits {VIEWPORT_ORBIT_DEG:g}° about the targets' centre "
                   f"(sample textures kept), a frame after one target moves "
                   f"{VIEWPORT_TARGET_STEP:g} m (scene re-read, its own textures redrawn). "

@@ -23,7 +23,9 @@ dates, are in docs/measurements.md. -->
 class Bench(BenchReport):
     def __init__(self, args):
         self.args = args
-        self.cfg = CONFIGS["quick" if args.quick else "full"]
+        self.cfg = dict(CONFIGS[args.config])
+        if getattr(args, "res", None):
+            self.cfg["res"] = list(args.res)
         common.SLOW = self.cfg["slow"]
         self.out = os.path.abspath(args.out)
         self.raw = os.path.join(self.out, ".raw")
@@ -239,7 +241,7 @@ class Bench(BenchReport):
         scenes = [s.strip() for s in self.args.scenes.split(",") if s.strip()]
         doc = {"scenes": {}, "scaling": {}, "failures": self.failures, "warnings": self.warnings}
         gpu, blender, variant = None, None, None
-        mode = "quick" if self.args.quick else "full"
+        mode = self.args.config
         self.log(f"benchmark ({mode}): scenes {', '.join(scenes)}; output {self.out}")
         for name in scenes if not self.args.viewport_only else []:
             self.log(f"=== scene {name}")
