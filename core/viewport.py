@@ -121,6 +121,48 @@ class PlanCache:
         self.entries.clear()
 
 
+# Datablock types whose updates leave every object's evaluated geometry as it was (a
+# material, a light, the world, the camera, an image, the scene's own settings): an object
+# whose geometry changes is itself reported with is_updated_geometry.
+GEOMETRY_NEUTRAL_TYPES = frozenset({"MATERIAL", "LIGHT", "WORLD", "CAMERA", "IMAGE", "SCENE"})
+
+
+@dataclass
+class Update:
+    """One depsgraph update, as the viewport's read cache needs it."""
+    id_type: str          # ID.id_type: "OBJECT", "MESH", "MATERIAL", …
+    name: str             # the original ID's name
+    geometry: bool        # DepsgraphUpdate.is_updated_geometry
+
+
+class GeometryCache:
+    """The viewport's evaluated meshes (core.mesh_batch.ObjectMesh, object space) by object
+    name, kept across depsgraph updates that leave them as they were: a moved object costs
+    the read of its matrix, not of its mesh. An object reported with a geometry update is
+    read again; an update of any datablock outside GEOMETRY_NEUTRAL_TYPES (a mesh, a node
+    tree, a collection), or an unknown change, drops every entry."""
+
+    def __init__(self):
+        self.entries: Dict[str, object] = {}
+        self.read = 0          # objects read from Blender, and kept ones reused, since counted
+        self.reused = 0
+
+    def apply(self, updates: Optional[List[Update]]) -> None:
+        if updates is None:
+            self.entries.clear()
+            return
+        for u in updates:
+            if u.id_type == "OBJECT":
+                if u.geometry:
+                    self.entries.pop(u.name, None)
+            elif u.id_type not in GEOMETRY_NEUTRAL_TYPES:
+                self.entries.clear()
+                return
+
+    def clear(self):
+        self.entries.clear()
+
+
 @dataclass
 class Refinement:
     """Draft while the view changes, the scene's settings once it rests. `key` is anything

@@ -34,8 +34,10 @@ class GLOSSY_PLANES_RE_engine(bpy.types.RenderEngine):
     def view_update(self, context, depsgraph):
         if self.viewport is None:
             self.viewport = viewport.ViewportSession()
-        if any(True for _ in depsgraph.updates):
-            self.viewport.scene_changed()
+        updates = [viewport.Update(u.id.id_type, u.id.original.name, bool(u.is_updated_geometry))
+                   for u in depsgraph.updates]
+        if updates:
+            self.viewport.scene_changed(updates)
 
     def view_draw(self, context, depsgraph):
         region, rv3d = context.region, context.region_data

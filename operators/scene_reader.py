@@ -6,6 +6,7 @@ objects), through foreach_get into numpy, triangulated and corner split. Nothing
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import List, Optional, Tuple
 
 import bpy
@@ -276,9 +277,26 @@ def _role(inst, auto_targets: bool) -> str:
     return {"REFLECTOR": ROLE_REFLECTOR, "TARGET": ROLE_TARGET}.get(role, ROLE_OTHER)
 
 
-def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None) -> SceneArrays:
+def _object_mesh(ob, inst, role: str, cache: dict, geometry) -> ObjectMesh:
+    """object_mesh, or for an object (not an instance) that `geometry` (a viewport's
+    core.viewport.GeometryCache) holds, its kept mesh with the matrix, role and materials read
+    now."""
+    if geometry is None or inst.is_instance:
+        return object_mesh(ob, inst.matrix_world, role, cache)
+    kept = geometry.entries.get(ob.original.name)
+    if kept is None:
+        kept = geometry.entries[ob.original.name] = object_mesh(ob, inst.matrix_world, role, cache)
+        geometry.read += 1
+        return kept
+    geometry.reused += 1
+    return replace(kept, matrix=np.array(inst.matrix_world, np.float64), role=role,
+                   looks=_looks(ob, cache), shine=float(ob.original.glossy_planes.shine))
+
+
+def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry=None) -> SceneArrays:
     """Everything the renderers need; SceneError with a message on bad input. `camera`
-    replaces the scene camera (a viewport's view, core.camera.camera_from_view).
+    replaces the scene camera (a viewport's view, core.camera.camera_from_view); `geometry`
+    (core.viewport.GeometryCache) keeps objects' meshes between a viewport's reads.
 
     Every geometry the depsgraph yields counts, instances included: collection instances,
     geometry-nodes and particle instances, linked duplicates; curves, text, surfaces and
@@ -326,7 +344,7 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None) -> Scene
                     break
             names[orig.name] = count
         used.add(name)
-        objects.append(object_mesh(ob, inst.matrix_world, role, cache))
+        objects.append(_object_mesh(ob, inst, role, cache, geometry))
         named.append((name, explicit))
     for (name, explicit), parts in zip(named, world_arrays(objects, cache, lights)):
         for k, mesh in enumerate(parts):

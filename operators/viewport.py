@@ -4,7 +4,9 @@ view_update / view_draw (operators/engine.py) are thin glue over a `ViewportSess
 
 What a session keeps between frames, and why:
 - the scene arrays, re-read only after a depsgraph update (a view change alone swaps the
-  camera), so orbiting costs no mesh export;
+  camera), so orbiting costs no mesh export; and each object's mesh (core.viewport.
+  GeometryCache) until an update changes its geometry, so moving an object re-reads its
+  matrix alone;
 - the last plan per quality (core.viewport.PlanCache): a target whose arrays are unchanged
   and whose R̄ turned by less than core.viewport.R_BAR_TOLERANCE keeps its plan, so the
   renderer's sample-texture cache hits for it; a moved or edited target is re-planned and
@@ -16,13 +18,14 @@ from __future__ import annotations
 import time
 import traceback
 from dataclasses import dataclass, replace
-from typing import Optional
+from typing import List, Optional
 
 import numpy as np
 
 from ..core import presets
 from ..core.camera import UnsupportedView, camera_from_view
-from ..core.viewport import DRAFT, DRAFT_SAMPLE_TRIANGLES, DRAFT_SUPERSAMPLE, FINAL, PlanCache, PlanReuse, Refinement, frame_size
+from ..core.viewport import (DRAFT, DRAFT_SAMPLE_TRIANGLES, DRAFT_SUPERSAMPLE, FINAL, GeometryCache,
+                             PlanCache, PlanReuse, Refinement, Update, frame_size)
 from ..gpu_passes.display import DisplayImage
 from . import pipeline, scene_reader
 
@@ -62,6 +65,7 @@ class ViewportSession:
     def __init__(self, refinement: Optional[Refinement] = None):
         self.arrays = None
         self.scene_dirty = True
+        self.geometry = GeometryCache()
         self.plans = PlanCache()
         self.display = DisplayImage()
         self.refinement = refinement or Refinement()
@@ -69,8 +73,10 @@ class ViewportSession:
         self.message: Optional[str] = None
         self.logged: Optional[str] = None
 
-    def scene_changed(self):
-        """The depsgraph reported updates: read the scene again on the next frame."""
+    def scene_changed(self, updates: Optional[List[Update]] = None):
+        """The depsgraph reported updates: read the scene again on the next frame, keeping
+        the meshes the updates leave as they were (all are read again without `updates`)."""
+        self.geometry.apply(updates)
         self.scene_dirty = True
         self.revision += 1
 
@@ -110,7 +116,8 @@ class ViewportSession:
         scene = depsgraph.scene
         if self.scene_dirty or self.arrays is None:
             try:
-                self.arrays = scene_reader.read_scene(scene, depsgraph, camera)
+                self.geometry.read = self.geometry.reused = 0
+                self.arrays = scene_reader.read_scene(scene, depsgraph, camera, self.geometry)
             except scene_reader.SceneError as exc:
                 raise pipeline.RenderFailed(str(exc)) from exc
             self.scene_dirty = False
@@ -127,12 +134,14 @@ class ViewportSession:
         stats["passes"] = {"read_scene": round(t_read, 6), **stats["passes"], "plan": round(t_plan, 6)}
         stats["total_seconds"] = round(time.perf_counter() - t0, 6)
         stats["viewport"] = {"quality": quality, "plans_kept": reuse.kept,
-                             "plans_redone": reuse.replanned}
+                             "plans_redone": reuse.replanned,
+                             "objects_read": self.geometry.read, "objects_kept": self.geometry.reused}
         return ViewFrame(rgba, stats, quality, reuse)
 
     def free(self):
         self.display.free()
         self.plans.clear()
+        self.geometry.clear()
         self.arrays = None
 
 

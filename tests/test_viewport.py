@@ -278,3 +278,46 @@ def test_a_room_in_parts_keeps_its_parts_plans(addon):
     assert parts and all(p.startswith("Room/part ") for p in parts)
     assert second.reuse.kept and not second.reuse.replanned
     assert np.abs(second.rgba - first.rgba).max() < 1e-5
+
+
+def test_depsgraph_updates_keep_unchanged_meshes(demo):
+    """After a depsgraph update the viewport re-reads the meshes whose geometry changed (as
+    the depsgraph reports them) and keeps the others: a moved box costs its matrix, an edited
+    mesh is read again, and each frame equals one read from scratch."""
+    import bpy
+    from glossy_planes.core.viewport import Update
+    from glossy_planes.operators import viewport
+    seen = []
+
+    def collect(scene, depsgraph):
+        seen.extend(Update(u.id.id_type, u.id.original.name, bool(u.is_updated_geometry))
+                    for u in depsgraph.updates)
+    bpy.app.handlers.depsgraph_update_post.append(collect)
+    session = viewport.ViewportSession()
+    try:
+        first = session.render(*_matrices(demo, bpy), W, H)
+        every = first.stats["viewport"]["objects_read"]
+        assert every >= 3 and first.stats["viewport"]["objects_kept"] == 0
+
+        def step():
+            seen.clear()
+            bpy.context.view_layer.update()
+            assert seen, "the depsgraph reported no update"
+            session.scene_changed(list(seen))
+            frame = session.render(*_matrices(demo, bpy), W, H)
+            fresh = viewport.render_view(*_matrices(demo, bpy), W, H)
+            assert np.abs(frame.rgba - fresh.rgba).max() < 1e-5
+            return frame.stats["viewport"]
+        demo.objects["RedBox"].location.x += 0.3              # a transform: nothing re-read
+        moved = step()
+        assert moved["objects_read"] == 0 and moved["objects_kept"] == every
+        red = demo.objects["RedBox"].data                     # an edit: that mesh is read again
+        red.vertices[0].co.z += 0.2
+        red.update()
+        edited = step()
+        assert edited["objects_read"] >= 1 and edited["objects_read"] + edited["objects_kept"] == every
+        session.scene_changed()                               # no updates given: all read again
+        assert session.render(*_matrices(demo, bpy), W, H).stats["viewport"]["objects_read"] == every
+    finally:
+        bpy.app.handlers.depsgraph_update_post.remove(collect)
+        session.free()
