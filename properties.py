@@ -7,7 +7,6 @@ from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, P
 
 from .core.planning import Settings
 from .core.presets import DEFAULT
-from .core.scene_arrays import phong_exponent_from_roughness
 
 # Explicit numbers: files saved before AUTO existed store NONE as 0, which stays NONE (an
 # explicit opt-out), while objects never given a role take the default, AUTO.
@@ -32,10 +31,26 @@ SAMPLING_ITEMS = [
 ]
 
 
+SHINE_SOURCE_ITEMS = [
+    ("MATERIAL", "Roughness", "The lobe follows the Roughness of the material's Principled BSDF, "
+                              "live (as Cycles and EEVEE do); Shine where it has none"),
+    ("MANUAL", "Manual", "The lobe's Phong exponent is Shine, whatever the material says"),
+]
+
+
+def _shine_set_by_hand(self, context):
+    """Editing Shine (in the panel or from a script) makes it the override."""
+    if self.shine_source != "MANUAL":
+        self.shine_source = "MANUAL"
+
+
 class GlossyPlanesObjectSettings(bpy.types.PropertyGroup):
     role: EnumProperty(name="Role", items=ROLE_ITEMS, default="AUTO")
-    shine: FloatProperty(name="Shine", description="Phong exponent of the reflector's lobe",
-                         default=100.0, min=0.0, max=1e7, soft_max=1e4)
+    shine_source: EnumProperty(name="Shine from", items=SHINE_SOURCE_ITEMS, default="MATERIAL",
+                               description="Where a reflector's Phong exponent comes from")
+    shine: FloatProperty(name="Shine", description="Phong exponent of the reflector's lobe; "
+                                                   "setting it makes it override the material's Roughness",
+                         default=100.0, min=0.0, max=1e7, soft_max=1e4, update=_shine_set_by_hand)
 
 
 class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
@@ -91,17 +106,6 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
                         per_vertex=self.per_vertex and self.mode == "MULTIPASS",
                         use_mipmaps=self.use_mipmaps, sampling=self.sampling,
                         max_target_groups=max_target_groups)
-
-
-def shine_from_material(obj) -> float:
-    """The Phong exponent matching the Roughness of the object's Principled BSDF."""
-    mat = obj.active_material
-    if mat is None or not mat.use_nodes or mat.node_tree is None:
-        return None
-    for node in mat.node_tree.nodes:
-        if node.type == "BSDF_PRINCIPLED":
-            return phong_exponent_from_roughness(node.inputs["Roughness"].default_value)
-    return None
 
 
 classes = (GlossyPlanesObjectSettings, GlossyPlanesSceneSettings)

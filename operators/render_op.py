@@ -5,7 +5,8 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 
 from ..core import stats as stats_mod
-from ..properties import ROLE_ITEMS, shine_from_material
+from ..properties import ROLE_ITEMS
+from .scene_reader import shine_from_material
 from . import pipeline, scene_reader
 from .reporting import run_reported
 
@@ -77,7 +78,8 @@ class GLOSSY_PLANES_OT_set_role(bpy.types.Operator):
 
 
 class GLOSSY_PLANES_OT_shine_from_roughness(bpy.types.Operator):
-    """Set the reflector's shine from its material's Principled Roughness"""
+    """Make the reflector's shine follow its material's Principled Roughness again (editing
+    Shine overrides it)"""
     bl_idname = "glossy_planes.shine_from_roughness"
     bl_label = "Shine from Roughness"
     bl_options = {"REGISTER", "UNDO"}
@@ -88,6 +90,7 @@ class GLOSSY_PLANES_OT_shine_from_roughness(bpy.types.Operator):
         if shine is None:
             self.report({"ERROR"}, "the active object has no Principled BSDF to read a roughness from")
             return {"CANCELLED"}
-        ob.glossy_planes.shine = shine
-        self.report({"INFO"}, f"shine = {shine:.1f}")
+        ob.glossy_planes.shine = shine          # what Shine shows, should it be set by hand later
+        ob.glossy_planes.shine_source = "MATERIAL"
+        self.report({"INFO"}, f"shine follows the material's Roughness (now {shine:.1f})")
         return {"FINISHED"}

@@ -15,7 +15,7 @@ import numpy as np
 from ..core.image_io import srgb_to_linear
 from ..core.mesh_batch import ObjectMesh, world_meshes
 from ..core.scene_arrays import (ROLE_OTHER, ROLE_REFLECTOR, ROLE_TARGET, CameraArrays, MeshArrays,
-                                 SceneArrays, WorldArrays)
+                                 SceneArrays, WorldArrays, phong_exponent_from_roughness)
 
 GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT"}
 
@@ -74,6 +74,40 @@ def material_appearance(mat):
                 rgb = np.ones(3) if image is not None else np.array(sock.default_value[:3])
                 return (rgb * strength).astype(np.float32), image
     return np.array(mat.diffuse_color[:3], np.float32), None
+
+
+def material_roughness(mat) -> Optional[float]:
+    """The Roughness of the material's Principled BSDF (its value where a texture drives it),
+    None without one."""
+    if mat is None or not getattr(mat, "use_nodes", True) or mat.node_tree is None:
+        return None
+    for node in mat.node_tree.nodes:
+        if node.type == "BSDF_PRINCIPLED":
+            return float(node.inputs["Roughness"].default_value)
+    return None
+
+
+def shine_from_material(obj) -> Optional[float]:
+    """The Phong exponent matching the Roughness of the Principled BSDF of the object's first
+    material slot (the one whose colour tints the reflection), None without one."""
+    mat = obj.material_slots[0].material if len(obj.material_slots) else None
+    rough = material_roughness(mat)
+    return None if rough is None else phong_exponent_from_roughness(rough)
+
+
+def reflector_shine(obj) -> float:
+    """The shine a render uses: from the material's Roughness unless Shine overrides it."""
+    settings = obj.original.glossy_planes
+    if settings.shine_source == "MATERIAL":
+        shine = shine_from_material(obj)
+        if shine is not None:
+            return shine
+    return float(settings.shine)
+
+
+def _shine(ob, role: str) -> float:
+    """A reflector's shine (reflector_shine); a target's is unused, its property as it is."""
+    return reflector_shine(ob) if role == ROLE_REFLECTOR else float(ob.original.glossy_planes.shine)
 
 
 def _lights(depsgraph):
@@ -153,7 +187,7 @@ def object_mesh(ob_eval, matrix_world, role: str, cache: dict) -> ObjectMesh:
         ob_eval.to_mesh_clear()
     return ObjectMesh(ob_eval.name, role, np.array(matrix_world, np.float64), co.reshape(-1, 3),
                       tri_verts, tri_loops, mat_index, cn.reshape(-1, 3), uvs, _looks(ob_eval, cache),
-                      float(ob_eval.original.glossy_planes.shine))
+                      _shine(ob_eval, role))
 
 
 def _textures(objects: List[ObjectMesh], cache: dict) -> dict:
@@ -290,7 +324,7 @@ def _object_mesh(ob, inst, role: str, cache: dict, geometry) -> ObjectMesh:
         return kept
     geometry.reused += 1
     return replace(kept, matrix=np.array(inst.matrix_world, np.float64), role=role,
-                   looks=_looks(ob, cache), shine=float(ob.original.glossy_planes.shine))
+                   looks=_looks(ob, cache), shine=_shine(ob, role))
 
 
 def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry=None) -> SceneArrays:

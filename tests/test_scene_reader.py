@@ -1,7 +1,9 @@
 """The scene reader's geometry against closed forms: corner normals of a curved reflector
 under a non-uniform scale are the ellipsoid's own normals (the inverse transpose of the
-object's matrix, not the matrix itself)."""
+object's matrix, not the matrix itself); a reflector's shine follows its material's Roughness
+until set by hand."""
 import numpy as np
+import pytest
 
 
 def test_ellipsoid_normals_under_non_uniform_scale(bpy_empty):
@@ -31,3 +33,36 @@ def test_ellipsoid_normals_under_non_uniform_scale(bpy_empty):
     wrong = (q * s) @ rot.T
     wrong /= np.linalg.norm(wrong, axis=1, keepdims=True)
     assert np.degrees(np.arccos(np.clip(np.sum(wrong * want, axis=1).min(), -1, 1))) > 20.0
+
+
+def test_shine_follows_roughness_until_set_by_hand(bpy_empty):
+    """A reflector's shine follows its material's Principled Roughness, live, as Blender's
+    engines follow it; setting Shine makes it the override, and the operator hands the lobe
+    back to the material."""
+    import bpy
+    from glossy_planes.core.scene_arrays import ROLE_REFLECTOR, phong_exponent_from_roughness
+    from glossy_planes.operators import scene_reader
+    from glossy_planes.operators.scene_builders import principled_material
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    ob = bpy.context.active_object
+    ob.data.materials.append(principled_material("Glossy", (0.8, 0.8, 0.8), roughness=0.25, metallic=1.0))
+    ob.glossy_planes.role = "REFLECTOR"
+    bsdf = next(n for n in ob.active_material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+
+    def shine():
+        dg = bpy.context.evaluated_depsgraph_get()
+        return scene_reader.mesh_arrays(ob.evaluated_get(dg), ob.matrix_world.copy(), ROLE_REFLECTOR)[0].shine
+    assert ob.glossy_planes.shine_source == "MATERIAL"
+    assert shine() == pytest.approx(phong_exponent_from_roughness(0.25))
+    bsdf.inputs["Roughness"].default_value = 0.6              # live: no button to press
+    bpy.context.view_layer.update()
+    assert shine() == pytest.approx(phong_exponent_from_roughness(0.6))
+    ob.glossy_planes.shine = 321.0                            # by hand: the override
+    assert ob.glossy_planes.shine_source == "MANUAL" and shine() == pytest.approx(321.0)
+    bpy.context.view_layer.objects.active = ob
+    assert bpy.ops.glossy_planes.shine_from_roughness() == {"FINISHED"}
+    assert ob.glossy_planes.shine_source == "MATERIAL"
+    assert shine() == pytest.approx(phong_exponent_from_roughness(0.6))
+    ob.active_material = None                                 # no material: Shine itself
+    ob.data.materials.clear()
+    assert shine() == pytest.approx(ob.glossy_planes.shine)

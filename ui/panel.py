@@ -13,6 +13,20 @@ ADVANCED = ("d_pix", "psi", "phi", "lobe_cutoff", "max_planes", "max_rays", "sup
             "sampling", "use_mipmaps", "mode", "per_vertex", "use_lights")
 
 
+def draw_shine(row, ob, active: bool):
+    """A reflector's shine and where it comes from: its material's Roughness (live, the
+    value shown) or Shine, set by hand (editing it makes it the override)."""
+    from ..operators.scene_reader import shine_from_material
+    follows = shine_from_material(ob) if ob.glossy_planes.shine_source == "MATERIAL" else None
+    if follows is not None:
+        row.label(text=f"Shine {follows:.4g} from Roughness")
+        row.prop(ob.glossy_planes, "shine_source", text="")
+        return
+    row.prop(ob.glossy_planes, "shine")
+    if active:
+        row.operator("glossy_planes.shine_from_roughness", text="", icon="MATERIAL")
+
+
 def draw_quality_menu(layout):
     """Quality: the presets menu (built-in and the user's own) with add and remove."""
     row = layout.row(align=True)
@@ -68,9 +82,7 @@ class VIEW3D_PT_glossy_planes(GlossyPlanesSidebar, bpy.types.Panel):
             row = box.row(align=True)
             row.prop(ob.glossy_planes, "role", text=ob.name)
             if ob.glossy_planes.role == "REFLECTOR":
-                row.prop(ob.glossy_planes, "shine")
-                if ob == context.active_object:
-                    row.operator("glossy_planes.shine_from_roughness", text="", icon="MATERIAL")
+                draw_shine(row, ob, ob == context.active_object)
         layout.operator("glossy_planes.render", icon="RENDER_STILL")
         row = layout.row(align=True)
         row.operator("glossy_planes.export_mitsuba", icon="EXPORT")
