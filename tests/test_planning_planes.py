@@ -125,3 +125,21 @@ def test_plan_target_puts_a_walls_planes_along_the_wall():
     vis = planning.visible_reflector_triangles([floor_mesh(4.0)], cam, planning.bounding_volume(wall))
     assert vis.mean_direction[2] > 0.2                # R̄ rises from the floor
     assert abs(tp.direction[1]) > 0.95 and tp.slab_count <= 2, (tp.direction, tp.slab_count)
+
+
+def test_a_side_walls_planes_along_the_wall_beyond_the_search_cap():
+    """A side wall standing on the floor's edge, reached by the floor's rays at a slant: R̄
+    lies more than NORMAL_SEARCH_ANGLE from the wall's normal, so no direction of the cap is
+    the wall's, and planes near R̄ cut the flat wall into a deep stack. Its own normal is a
+    candidate as the target is flat; a box a third as thick as it is wide is not flat."""
+    cam = look_at([0.3, -1.8, 1.5], [-0.1, 1.2, 0.5], 128, 128, math.radians(84))
+    floor = floor_mesh(4.0)
+    wall = box_mesh("left", [-2.01, -2, 0], [-1.99, 2, 2.6])
+    vis = planning.visible_reflector_triangles([floor], cam, planning.bounding_volume(wall))
+    assert math.degrees(math.acos(abs(vis.mean_direction[0]))) > math.degrees(planning.NORMAL_SEARCH_ANGLE)
+    tp = planning.plan_target(wall, [floor], cam, planning.Settings(), 0.01)
+    assert abs(tp.direction[0]) > 0.999 and tp.slab_count <= 2, (tp.direction, tp.slab_count)
+    pts = planning.extent_points(wall)
+    assert planning.flat_normal(pts, vis.mean_direction) @ np.array([-1.0, 0, 0]) > 0.999
+    block = box_mesh("block", [0, 0, 0], [0.3, 1, 1]).positions
+    assert planning.flat_normal(block, np.array([1.0, 0, 0])) is None

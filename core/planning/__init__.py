@@ -16,9 +16,9 @@ from .visibility import (MAX_SAMPLE_TRIANGLES, BoundingVolume, MirrorSamples, Vi
                          bounding_volume, longest_edges, mirror, mirror_samples,
                          reflector_corner_rays, sample_size, subdivide_large,
                          visible_reflector_triangles)
-from .planes import (PARALLAX_REFERENCE_ANGLE, PlaneSet, distance_to_plane, extent_points, mesh_span,  # noqa: F401
-                     plane_extent, plane_normal,
-                     plane_spacing, spread_factor)
+from .planes import (FLAT_RATIO, NORMAL_SEARCH_ANGLE, PARALLAX_REFERENCE_ANGLE, PlaneSet,  # noqa: F401
+                     distance_to_plane, extent_points, flat_normal, mesh_span, plane_extent,
+                     plane_normal, plane_spacing, spread_factor)
 from .textures import (SAMPLE_TEXEL_BYTES, default_psi, fit_texture_budget, next_pow2,  # noqa: F401
                        occupied_slabs, sample_texture_megabytes, slab_content_rects,
                        texel_footprint, texture_resolutions)

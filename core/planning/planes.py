@@ -54,13 +54,38 @@ def extent_points(mesh) -> np.ndarray:
     return np.concatenate([p[::step], p[np.argmin(p, axis=0)], p[np.argmax(p, axis=0)]])
 
 
+#: A target is flat (a wall, a panel) when its extent along its thinnest axis is at most this
+#: share of its extent along the widest (docs/tuning.md).
+FLAT_RATIO = 0.05
+
+
+def flat_normal(points: np.ndarray, towards: np.ndarray):
+    """A flat target's own normal, on the side of `towards`: the points' thinnest axis (their
+    covariance's smallest eigenvector) where their extent along it is at most FLAT_RATIO of
+    their extent along the widest; None for a target that is not flat."""
+    if len(points) < 3:
+        return None
+    centred = points - points.mean(axis=0)
+    _, vecs = np.linalg.eigh(centred.T @ centred)
+    extent = np.ptp(centred @ vecs, axis=0)
+    if not extent[2] > 0 or extent[0] > FLAT_RATIO * extent[2]:
+        return None
+    axis = vecs[:, 0]
+    return axis if float(axis @ towards) >= 0 else -axis
+
+
 def plane_normal(rays: np.ndarray, weights: np.ndarray, points: np.ndarray, r_bar: np.ndarray) -> np.ndarray:
-    """The planes' normal: of the directions near R̄, the one with the least parallax over
-    the target, (its extent along the normal) × (the weighted mean tan of the rays' angles
-    from it). A ray read at a slab's middle is off by d·tan Θ sideways, and the slab
-    thickness d, at a given plane count, follows the extent; R̄ alone ignores the extent, so
-    a thin target seen at an angle (a box turned towards a convex mirror) got deep stacks."""
+    """The planes' normal: of the directions near R̄, and a flat target's own normal, the one
+    with the least parallax over the target, (its extent along the normal) × (the weighted
+    mean tan of the rays' angles from it). A ray read at a slab's middle is off by d·tan Θ
+    sideways, and the slab thickness d, at a given plane count, follows the extent; R̄ alone
+    ignores the extent, so a thin target seen at an angle (a box turned towards a convex
+    mirror) got deep stacks. A flat target's normal may lie beyond the search's cap: a wall
+    that the floor's rays reach at a slant is one slab along its own normal."""
     cands = cap_directions(r_bar, NORMAL_SEARCH_ANGLE, NORMAL_CANDIDATES)
+    flat = flat_normal(points, r_bar)
+    if flat is not None:
+        cands = np.concatenate([cands, flat[None]])
     if len(rays) > NORMAL_RAYS:
         # an even subsample of the rays sorted by direction, so that it does not depend on the
         # order of the reflector's triangles; their weights renormalised
