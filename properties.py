@@ -95,8 +95,16 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
     auto_targets: BoolProperty(name="Automatic targets", default=True,
                                description="Every visible mesh that is not a reflector and whose role "
                                            "is Automatic is a target (role None opts out)")
-    use_lights: BoolProperty(name="Lambert from lights", default=False,
-                             description="Multiply appearance by a per-vertex Lambert term of the scene's lights")
+    lighting: EnumProperty(
+        name="Lighting",
+        items=[("AUTO", "Automatic", "Lit by the scene's lights where it has one, unlit otherwise"),
+               ("LIT", "Lights", "Surfaces show their Base Color lit by the scene's lights and world"),
+               ("UNLIT", "Unlit", "The paper's set-up: every target shows its Base Color as it is")],
+        default="AUTO",
+        description="How targets and other meshes are shaded (the README's radiance model)")
+    use_shadows: BoolProperty(name="Shadows", default=True,
+                              description="Lights cast shadows (shadow maps; the ground truth traces "
+                                          "shadow rays)")
     last_stats_json: StringProperty(name="Last render statistics", default="")
 
     def to_settings(self, max_texture_size=16384, max_target_groups=8) -> Settings:

@@ -8,7 +8,7 @@ small objects then cost a thousand copies, not a thousand rounds of small numpy 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -33,6 +33,7 @@ class ObjectMesh:
     uvs: Optional[np.ndarray]         # (L, 2) float32 per loop, the active UV map; None without one
     looks: List[Look]                 # per material slot (at least one)
     shine: float = 100.0
+    emits: bool = False               # every slot's material is an Emission shader
 
     @property
     def triangle_count(self) -> int:
@@ -58,16 +59,14 @@ def _apply(mats: np.ndarray, owner: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.einsum("nij,nj->ni", mats[owner], v)
 
 
-def world_meshes(objects: Sequence[ObjectMesh], textures: Dict[str, np.ndarray],
-                 shade: Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]] = None
+def world_meshes(objects: Sequence[ObjectMesh], textures: Dict[str, np.ndarray]
                  ) -> List[List[MeshArrays]]:
     """Per object its MeshArrays, world space, corner split: one per image its used slots
     show (and one for the slots without an image); a reflector is always one. Positions
     map by the object's matrix, normals by its inverse transpose; a mirrored object (negative
     determinant) has its winding swapped so front faces stay front. `textures` holds the
     pixels of each image a slot names (scene_reader._image_pixels); a slot whose image is
-    missing from it, or an object without UVs, shows its constant colour. `shade(positions,
-    normals)` is a per-corner factor for untextured parts (the unshadowed Lambert term)."""
+    missing from it, or an object without UVs, shows its constant colour."""
     out: List[List[MeshArrays]] = [[] for _ in objects]
     full = [k for k, o in enumerate(objects) if o.triangle_count > 0]
     for k, o in enumerate(objects):
@@ -115,7 +114,6 @@ def world_meshes(objects: Sequence[ObjectMesh], textures: Dict[str, np.ndarray],
     if any(o.uvs is not None for o in objs):
         uv_all = np.concatenate([o.uvs if o.uvs is not None else np.zeros((n, 2), np.float32)
                                  for o, n in zip(objs, n_loop)])[loops]
-    shaded = colors * shade(pos, nrm) if shade is not None else colors
     starts = 3 * tri0[:-1]
     lows, highs = np.minimum.reduceat(pos, starts), np.maximum.reduceat(pos, starts)
 
@@ -131,23 +129,24 @@ def world_meshes(objects: Sequence[ObjectMesh], textures: Dict[str, np.ndarray],
         keys = [(image, tuple(np.round(rgb, 6))) if image in textures and o.uvs is not None
                 else None for rgb, image in o.looks] if textures else None
         if keys is None or all(key is None for key in keys):
-            out[k] = [MeshArrays(o.name, o.role, pos[c0:c1], nrm[c0:c1], shaded[c0:c1], shine=o.shine)]
+            out[k] = [MeshArrays(o.name, o.role, pos[c0:c1], nrm[c0:c1], colors[c0:c1], shine=o.shine)]
             out[k][0].know_bounds(lows[j], highs[j])
             continue
         own_slot = slot[tri0[j]:tri0[j + 1]]
-        out[k] = [_image_part(o, key, keys, own_slot, c0, pos, nrm, shaded, uv_all, textures)
+        out[k] = [_image_part(o, key, keys, own_slot, c0, pos, nrm, colors, uv_all, textures)
                   for key in dict.fromkeys(keys[i] for i in np.unique(own_slot))]
+    for k in full:
+        for mesh in out[k]:
+            mesh.emits = objects[k].emits and mesh.role != ROLE_REFLECTOR
     return out
 
 
-def _image_part(o: ObjectMesh, key, keys, own_slot, c0, pos, nrm, shaded, uv_all, textures) -> MeshArrays:
+def _image_part(o: ObjectMesh, key, keys, own_slot, c0, pos, nrm, colors, uv_all, textures) -> MeshArrays:
     """The triangles of object `o` whose slots share `key` (an image and its factor, or None)."""
     tris = np.flatnonzero(np.array([keys[i] == key for i in own_slot]))
     corners = c0 + (tris[:, None] * 3 + np.arange(3)).ravel()
     if key is None:
-        # Mitsuba's area emitter takes one texture: an image and a per-vertex Lambert factor
-        # cannot be multiplied there, so textured parts keep the image alone.
-        return MeshArrays(o.name, o.role, pos[corners], nrm[corners], shaded[corners], shine=o.shine)
+        return MeshArrays(o.name, o.role, pos[corners], nrm[corners], colors[corners], shine=o.shine)
     image, _ = key
     rgb = o.looks[keys.index(key)][0]
     # the linked colour's multiplier (an Emission's strength) goes into the image, which both

@@ -13,6 +13,7 @@ from typing import List, Optional, Tuple
 import numpy as np
 
 from .envmap import envmap_uv
+from .lights import Lighting
 
 ROLE_REFLECTOR = "REFLECTOR"
 ROLE_TARGET = "TARGET"
@@ -31,6 +32,7 @@ class MeshArrays:
     texture_name: str = ""                   # file-safe name of the image, for exports
     tint: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))  # reflector tint
     shine: float = 100.0                     # reflector Phong exponent
+    emits: bool = False                      # an Emission material: unlit in a lit scene
 
     @property
     def triangle_count(self) -> int:
@@ -98,6 +100,9 @@ class SceneArrays:
     camera: CameraArrays
     world: WorldArrays
     meshes: List[MeshArrays]
+    # The lit model (core/lights.py): colours are albedos, shaded by these lights; None for
+    # the unlit model, where every colour is the radiance a mesh shows.
+    lighting: Optional[Lighting] = None
 
     def by_role(self, role: str) -> List[MeshArrays]:
         return [m for m in self.meshes if m.role == role]

@@ -102,6 +102,12 @@ def summary_lines(stats: dict):
                      f"p99 {reads['p99']:.0f}")
     if stats.get("antialias_samples"):
         lines.append(f"antialiasing: {stats['antialias_samples']} samples per pixel")
+    light = stats.get("lighting")
+    if light:
+        names = ", ".join(light["lights"]) or "none"
+        lines.append(f"lights: {names}{'' if light['shadows'] else ' (no shadows)'}")
+        if light["left_out"]:
+            lines.append(f"lights left out (area lights are not supported): {', '.join(light['left_out'])}")
     if stats.get("sample_textures_reused"):
         lines.append("sample textures: reused from the last render")
     for name, sec in stats.get("passes", {}).items():

@@ -59,7 +59,19 @@ LAYERS = DataTable("LAYER", ("RANGE", "RECT"), (
 # one row per sample ray of the ring pattern
 RAYS = DataTable("RAY", ("DIR",), ("(offset direction in the lobe frame, k_i)",))
 
-TABLES = (TARGETS, LAYERS, RAYS)
+# one row per light (core/lights.py), positions relative to the origin; a light's shadow map
+# is row ROW of the shadow atlas, its tiles one per face: 1 for a sun, 6 (a cube) otherwise
+SHADOW_FACES = 6
+LIGHTS = DataTable("LIGHT", ("HEAD", "COLOR", "POSITION", "DIRECTION")
+                   + tuple(f"FACE{f}_{c}" for f in range(SHADOW_FACES) for c in range(4)), (
+    "(kind, casts a shadow 0/1, cos of a spot's half angle, spot smoothness)",
+    "(colour, a shadow-map texel's world size: at unit distance for point and spot lights)",
+    "(position - origin, shadow atlas row)",
+    "(unit direction: towards the sun, or the way a spot shines; face count)",
+) + tuple(f"column {c} of face {f}'s light view-projection" for f in range(SHADOW_FACES)
+          for c in range(4)))
+
+TABLES = (TARGETS, LAYERS, RAYS, LIGHTS)
 
 
 def defines() -> Dict[str, str]:

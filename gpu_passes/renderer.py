@@ -36,7 +36,7 @@ from ..core import antialias, camera as cam_math
 from ..core.stats import ReadCount
 from ..core.planning import Plan
 from ..core.scene_arrays import ROLE_REFLECTOR, SceneArrays
-from . import compat, layout, pool, shaders, slab_cache
+from . import compat, layout, pool, shaders, shadows, slab_cache
 
 MODES = ("FUSED", "MULTIPASS")
 
@@ -194,6 +194,9 @@ class GpuScene:
         app = shaders.get("appearance").gpu
         refl = shaders.get("fused").gpu
         self.appearance, self.reflectors, self.images = {}, {}, {}
+        lit = scene.lighting is not None
+        self.lit = set()            # meshes the lights shade (not emitters)
+        self.shadows: Optional[shadows.ShadowSet] = None    # set by _frame
         for mesh in scene.meshes:
             if mesh.triangle_count == 0:
                 continue
@@ -205,7 +208,9 @@ class GpuScene:
             uv = mesh.uvs if mesh.uvs is not None else np.zeros((len(pos), 2), np.float32)
             self.appearance[mesh.name] = scope.keep(batch_for_shader(app, "TRIS", {
                 "pos": pos, "col": np.nan_to_num(mesh.colors.astype(np.float32)),
-                "uv": uv.astype(np.float32)}))
+                "uv": uv.astype(np.float32), "nrm": np.nan_to_num(mesh.normals.astype(np.float32))}))
+            if lit and not mesh.emits:
+                self.lit.add(mesh.name)
             if mesh.texture is not None:
                 self.images[mesh.name] = scope.keep(wrapped_texture(mesh.texture))
         self.white = scope.keep(_image_texture(np.ones((1, 1, 4), np.float32)))
@@ -223,7 +228,8 @@ class GpuScene:
         image = self.images.get(name)
         sh = shaders.get("appearance").bind()
         sh.set(view_proj=view_proj, use_image=int(image is not None),
-               image=image if image is not None else self.white)
+               image=image if image is not None else self.white, lit=int(name in self.lit),
+               lights_c=self.shadows.block, shadow_atlas=self.shadows.atlas)
         sh.draw(batch)
 
 
@@ -370,11 +376,16 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
                                        else np.zeros((1, 1, 3), np.float32)))
     t0 = time.perf_counter()
     gscene = GpuScene(scene, scope, origin)
+    t_upload = time.perf_counter() - t0
+    gscene.shadows = shadows.build(scope, scene, origin, list(gscene.appearance.values())
+                                   + list(gscene.reflectors.values()), _float_buffer)
     frame = Frame(scene, plan, mode, width, height, max(int(supersample), 1), origin,
                   _matrix(vp), _matrix(np.linalg.inv(vp)), scope, gscene,
                   (*[float(c) * world.strength for c in world.color], float(world.strength)),
                   int(world.envmap is not None), envmap, progress, view_proj_np=vp)
-    frame.timings["upload"] = time.perf_counter() - t0
+    frame.timings["upload"] = t_upload
+    if gscene.shadows.lit:
+        frame.timings["shadows"] = time.perf_counter() - t0 - t_upload
     return frame
 
 

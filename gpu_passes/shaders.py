@@ -13,6 +13,7 @@ from typing import Dict, Tuple
 
 import gpu
 
+from ..core import lights
 from ..core.envmap import GLSL_ENVMAP_UV
 from . import layout
 
@@ -42,6 +43,14 @@ MIP_FOOTPRINT = 0.25
 # The composite's alpha on reflector samples (1 elsewhere, 0 where nothing is drawn): the
 # lattice downsample counts them for the mask, and returns alpha as the drawn fraction.
 REFLECTOR_ALPHA = 2.0
+# Shadow maps: a tile's side in texels, and the offsets of a shadow lookup in texels of the
+# map at the shading point (along the normal, and towards the light, plus SHADOW_SLOPE_BIAS
+# texels per unit of the tangent of the light's angle: the 4 × 4 filter spans two texels
+# each side, over which a slanted surface's depth changes): docs/tuning.md.
+SHADOW_MAP_SIZE = 1024
+SHADOW_NORMAL_OFFSET = 1.5
+SHADOW_BIAS = 1.0
+SHADOW_SLOPE_BIAS = 2.0
 
 FRAME = """
 const float PI = 3.14159265358979;
@@ -559,7 +568,118 @@ void main()
 {
   v_color = col;
   v_uv = uv;
+  v_pos = pos;
+  v_nrm = nrm;
   gl_Position = view_proj * vec4(pos, 1.0);
+}
+"""
+
+# Direct light of the lit radiance model (core/lights.py), with shadows from the shadow atlas
+# (gpu_passes/shadows.py): each light's map holds the light-space distance of the nearest
+# surface, compared at the shading point moved SHADOW_NORMAL_OFFSET texels along its normal
+# and SHADOW_BIAS texels towards the light; a 4 x 4 tent of comparisons filters the edge.
+LIGHTING = """
+float light_distance(int i, int kind, vec3 q)
+{
+  return kind == 0 ? -dot(q, LIGHT(i, LIGHT_DIRECTION).xyz) : length(q - LIGHT(i, LIGHT_POSITION).xyz);
+}
+
+float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
+{
+  if (LIGHT(i, LIGHT_HEAD).y == 0.0) {
+    return 1.0;
+  }
+  float texel = LIGHT(i, LIGHT_COLOR).w * (kind == 0 ? 1.0 : dist);
+  vec3 q = p + n * (SHADOW_NORMAL_OFFSET * texel);
+  int face = 0;
+  if (kind != 0) {
+    vec3 v = q - LIGHT(i, LIGHT_POSITION).xyz;
+    vec3 a = abs(v);
+    if (a.x >= a.y && a.x >= a.z) {
+      face = v.x > 0.0 ? 0 : 1;
+    }
+    else if (a.y >= a.z) {
+      face = v.y > 0.0 ? 2 : 3;
+    }
+    else {
+      face = v.z > 0.0 ? 4 : 5;
+    }
+  }
+  int base = LIGHT_FACE0_0 + 4 * face;
+  mat4 m = mat4(LIGHT(i, base), LIGHT(i, base + 1), LIGHT(i, base + 2), LIGHT(i, base + 3));
+  vec4 c = m * vec4(q, 1.0);
+  vec2 uv = c.xy / c.w * 0.5 + 0.5;
+  if (any(lessThan(uv, vec2(0.0))) || any(greaterThan(uv, vec2(1.0)))) {
+    return 1.0;
+  }
+  int size = int(shadow_tile);
+  /* the surface's depth changes by tan(angle to the light) per texel across the filter */
+  float tan_l = sqrt(max(1.0 - cos_l * cos_l, 0.0)) / max(cos_l, 1e-3);
+  float ref = light_distance(i, kind, q) - (SHADOW_BIAS + SHADOW_SLOPE_BIAS * min(tan_l, 8.0)) * texel;
+  vec2 t = uv * float(size) - 0.5;
+  vec2 f = fract(t);
+  ivec2 b = ivec2(floor(t));
+  ivec2 tile = ivec2(face, int(LIGHT(i, LIGHT_POSITION).w)) * size;
+  vec4 wx = vec4(1.0 - f.x, 1.0, 1.0, f.x);
+  vec4 wy = vec4(1.0 - f.y, 1.0, 1.0, f.y);
+  float lit = 0.0;
+  for (int y = 0; y < 4; y++) {
+    for (int x = 0; x < 4; x++) {
+      ivec2 ij = clamp(b + ivec2(x - 1, y - 1), ivec2(0), ivec2(size - 1));
+      float stored = texelFetch(shadow_atlas, tile + ij, 0).r;
+      lit += (ref <= stored ? 1.0 : 0.0) * wx[x] * wy[y];
+    }
+  }
+  return lit / 9.0;
+}
+
+vec3 direct_light(vec3 p, vec3 n)
+{
+  vec3 total = ambient;
+  for (int i = 0; i < light_count; i++) {
+    vec4 head = LIGHT(i, LIGHT_HEAD);
+    int kind = int(head.x);
+    float dist = 1.0;
+    float g;
+    float cos_l;
+    if (kind == 0) {
+      cos_l = dot(n, LIGHT(i, LIGHT_DIRECTION).xyz);
+      g = max(cos_l, 0.0);
+    }
+    else {
+      vec3 d = LIGHT(i, LIGHT_POSITION).xyz - p;
+      dist = length(d);
+      vec3 l = d / max(dist, 1e-20);
+      cos_l = dot(n, l);
+      g = max(cos_l, 0.0) / max(dist * dist, 1e-12);
+      if (kind == 2) {
+        float cos_a = -dot(l, LIGHT(i, LIGHT_DIRECTION).xyz);
+        g *= cos_a > head.z ? smoothstep(0.0, 1.0, (cos_a - head.z) * head.w) : 0.0;
+      }
+    }
+    if (g > 0.0) {
+      g *= visibility(i, kind, p, n, dist, cos_l);
+    }
+    total += LIGHT(i, LIGHT_COLOR).rgb * g;
+  }
+  return total;
+}
+"""
+
+SHADOW_VERT = """
+void main()
+{
+  v_pos = pos;
+  gl_Position = view_proj * vec4(pos, 1.0);
+}
+"""
+
+SHADOW_FRAG = """
+void main()
+{
+  /* light_ref: (direction towards the sun, 0) or (light position, 1) */
+  float d = light_ref.w == 0.0 ? -dot(v_pos, light_ref.xyz) : length(v_pos - light_ref.xyz);
+  fragColor = vec4(d, 0.0, 0.0, 1.0);
 }
 """
 
@@ -573,6 +693,10 @@ void main()
      * (renderer.wrapped_texture), and the lookup stays inside it. */
     vec2 size = vec2(textureSize(image, 0));
     c *= textureLod(image, (fract(v_uv) * (size - 2.0) + 1.0) / size, 0.0).rgb;
+  }
+  if (lit != 0) {
+    float ln = length(v_nrm);
+    c *= direct_light(v_pos, ln > 0.0 ? v_nrm / ln : vec3(0.0));
   }
   fragColor = vec4(c, 1.0);
 }
@@ -715,6 +839,19 @@ struct CompositeConstants {
 COMPOSITE_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
     ("view_proj", "(composite_c.view_proj)"), ("screen_proj", "(composite_c.screen_proj)"),
     ("eye", "(composite_c.eye.xyz)")))
+# The lit model's lights (layout.LIGHTS rows, core/lights.py) and the shadow atlas's tile size.
+LIGHTS_BLOCK = ("LightConstants", "lights_c")
+LIGHTS_BLOCK_TYPEDEF = f"""
+struct LightConstants {{
+  vec4 head;        /* light count, ambient rgb */
+  vec4 atlas;       /* shadow tile size in texels, 0, 0, 0 */
+  vec4 light_data[{lights.MAX_LIGHTS * layout.LIGHTS.width}];  /* layout.LIGHTS rows */
+}};
+"""
+LIGHTS_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
+    ("light_count", "int(lights_c.head.x)"), ("ambient", "(lights_c.head.yzw)"),
+    ("shadow_tile", "(lights_c.atlas.x)"),
+    ("LIGHT(i, texel)", f"(lights_c.light_data[(i) * {layout.LIGHTS.width} + (texel)])")))
 TRACE_UNIFORMS = (("FLOAT", "ray_spacing"), ("FLOAT", "lobe_half"), ("FLOAT", "lobe_u_max"),
                   ("INT", "ray_count"), ("INT", "ray_index"), ("FLOAT", "shine"),
                   ("INT", "rotate_pattern"), ("FLOAT", "lobe_footprint"))
@@ -757,9 +894,14 @@ _QUAD_VERT = "void main()\n{\n  gl_Position = vec4(pos, 0.0, 1.0);\n}\n"
 
 SPECS: Dict[str, ShaderSpec] = {
     "appearance": ShaderSpec(
-        (("VEC3", "pos"), ("VEC3", "col"), ("VEC2", "uv")),
-        (("MAT4", "view_proj"), ("INT", "use_image")), (("FLOAT_2D", "image"),),
-        APPEARANCE_VERT, APPEARANCE_FRAG, (("VEC3", "v_color"), ("VEC2", "v_uv"))),
+        (("VEC3", "pos"), ("VEC3", "col"), ("VEC2", "uv"), ("VEC3", "nrm")),
+        (("MAT4", "view_proj"), ("INT", "use_image"), ("INT", "lit")),
+        (("FLOAT_2D", "image"), ("FLOAT_2D", "shadow_atlas")),
+        APPEARANCE_VERT, LIGHTS_BLOCK_ALIASES + LIGHTING + APPEARANCE_FRAG,
+        (("VEC3", "v_color"), ("VEC2", "v_uv"), ("VEC3", "v_pos"), ("VEC3", "v_nrm")),
+        blocks=(LIGHTS_BLOCK,), typedefs=LIGHTS_BLOCK_TYPEDEF),
+    "shadow": ShaderSpec((("VEC3", "pos"),), (("MAT4", "view_proj"), ("VEC4", "light_ref")), (),
+                         SHADOW_VERT, SHADOW_FRAG, (("VEC3", "v_pos"),)),
     "downsample": ShaderSpec(
         QUAD_IN, (("FLOAT", "src_size"), ("VEC4", "region"), ("INT", "layer")),
         (("FLOAT_2D_ARRAY", "src"),), _QUAD_VERT, DOWNSAMPLE_FRAG),
@@ -809,6 +951,9 @@ for _name in ("fused", "reflect", "blend"):
                                                       + ((("USE_LOBE", ""),) if _lobe else ()))
 
 _COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT)),
+                   ("SHADOW_NORMAL_OFFSET", repr(SHADOW_NORMAL_OFFSET)),
+                   ("SHADOW_BIAS", repr(SHADOW_BIAS)),
+                   ("SHADOW_SLOPE_BIAS", repr(SHADOW_SLOPE_BIAS)),
                    ("REFLECTOR_ALPHA", repr(REFLECTOR_ALPHA)),
                    ("RESOLVE_RADIUS", str(RESOLVE_RADIUS)),
                    ("RESOLVE_FOOTPRINT", repr(RESOLVE_FOOTPRINT)),

@@ -12,6 +12,7 @@ frame, whose planes differ, and each must find its own set. Freed in renderer.fr
 from __future__ import annotations
 
 import hashlib
+import json
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Tuple
@@ -27,12 +28,26 @@ from . import shaders
 ENTRIES = 2
 
 
-def target_key(scene: SceneArrays, t: TargetPlan) -> str:
+def lighting_key(scene: SceneArrays) -> bytes:
+    """What the lit model adds to every target's sample textures: the lights, and the
+    geometry of every mesh (any of them may cast a shadow on the target). Empty when unlit."""
+    if scene.lighting is None:
+        return b""
+    h = hashlib.blake2b(digest_size=16)
+    h.update(json.dumps(scene.lighting.as_dict(), sort_keys=True).encode())
+    for mesh in scene.meshes:
+        h.update(np.ascontiguousarray(mesh.positions).tobytes())
+        h.update(mesh.name.encode() + b"\0" + bytes([mesh.emits]))
+    return h.digest()
+
+
+def target_key(scene: SceneArrays, t: TargetPlan, lit: bytes = b"") -> str:
     """Everything one target's sample textures depend on: the geometry and appearance of
     each of its members (a group's slab stack holds several meshes), its planes and their
-    resolutions, and the reflector it was planned for."""
+    resolutions, the reflector it was planned for, and `lit` (lighting_key)."""
     by_name = {m.name: m for m in scene.meshes}
     h = hashlib.blake2b(digest_size=16)
+    h.update(lit)
     for name in t.members:
         mesh = by_name[name]
         for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture):
@@ -46,7 +61,8 @@ def target_key(scene: SceneArrays, t: TargetPlan) -> str:
 
 
 def target_keys(scene: SceneArrays, plan: Plan) -> List[str]:
-    return [target_key(scene, t) for t in plan.active_targets]
+    lit = lighting_key(scene)
+    return [target_key(scene, t, lit) for t in plan.active_targets]
 
 
 def set_key(keys: List[str], use_mipmaps: bool) -> str:

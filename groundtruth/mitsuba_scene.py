@@ -33,6 +33,7 @@ Conventions
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -60,6 +61,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 PLUGIN_SOURCE = os.path.join(HERE, "phong_plugin.py")
 SCRIPT_SOURCE = os.path.join(HERE, "render_groundtruth_template.py")
 PLUGIN_NAME = "glossy_planes_phong"
+INTEGRATOR_NAME = "glossy_planes_direct"
 MAX_DEPTH = 2
 
 def _mitsuba_envmap_local(u, v_blender):
@@ -313,7 +315,33 @@ def _uses_texture(mesh: MeshArrays) -> bool:
             and np.asarray(mesh.texture).ndim in (2, 3) and np.asarray(mesh.texture).size > 0)
 
 
-def _shape_xml(mesh: MeshArrays, sid: str, ply: str, tex: Optional[str]) -> str:
+def _appearance_xml(name: str, mesh: MeshArrays, tex: Optional[str]) -> List[str]:
+    """The appearance as texture `name`: the image (linear, no sRGB decoding, Blender's
+    REPEAT; per-corner colours are not multiplied in, Mitsuba has no product texture), a
+    constant rgb, or the per-corner `vertex_color`."""
+    colors = np.asarray(mesh.colors, dtype=np.float64).reshape(-1, 3)
+    if tex is not None:
+        return ['            <texture name="%s" type="bitmap">' % name,
+                '                <string name="filename" value="%s"/>' % xml_escape(tex),
+                '                <boolean name="raw" value="true"/>',
+                '                <string name="filter_type" value="bilinear"/>',
+                '                <string name="wrap_mode" value="repeat"/>',
+                '            </texture>']
+    if _is_constant(colors):
+        c = colors[0] if len(colors) else np.ones(3)
+        return ['            <rgb name="%s" value="%s"/>' % (name, _vec(np.maximum(c, 0)))]
+    return ['            <texture name="%s" type="mesh_attribute">' % name,
+            '                <string name="name" value="vertex_color"/>',
+            '            </texture>']
+
+
+def _emits(mesh: MeshArrays, lit: bool) -> bool:
+    """The mesh is an area emitter: every non-reflector in the unlit model, an Emission
+    material in the lit one (where the rest are diffuse)."""
+    return mesh.role != ROLE_REFLECTOR and (not lit or mesh.emits)
+
+
+def _shape_xml(mesh: MeshArrays, sid: str, ply: str, tex: Optional[str], lit: bool = False) -> str:
     lines = ['    <shape type="ply" id="%s">' % xml_escape(sid),
              '        <string name="filename" value="%s"/>' % xml_escape(ply)]
     if mesh.role == ROLE_REFLECTOR:
@@ -323,6 +351,10 @@ def _shape_xml(mesh: MeshArrays, sid: str, ply: str, tex: Optional[str]) -> str:
                   '            <float name="shine" value="%s"/>' % _fmt(shine),
                   '            <rgb name="tint" value="%s"/>' % _vec(np.asarray(mesh.tint)[:3]),
                   '        </bsdf>']
+    elif not _emits(mesh, lit):
+        # The lit model: the appearance is the albedo, shaded by the integrator's lights.
+        lines += ['        <bsdf type="diffuse">'] + _appearance_xml("reflectance", mesh, tex) + [
+                  '        </bsdf>']
     else:
         # Targets and other objects emit their appearance and reflect nothing.
         # Mitsuba's area emitters are one-sided: they emit to the side of their normals.
@@ -331,22 +363,7 @@ def _shape_xml(mesh: MeshArrays, sid: str, ply: str, tex: Optional[str]) -> str:
                   '        </bsdf>',
                   '        <emitter type="area">']
         colors = np.asarray(mesh.colors, dtype=np.float64).reshape(-1, 3)
-        if tex is not None:
-            # The image is the appearance (linear, no sRGB decoding, Blender's REPEAT).
-            # Per-corner colours are not multiplied in (Mitsuba has no product texture).
-            lines += ['            <texture name="radiance" type="bitmap">',
-                      '                <string name="filename" value="%s"/>' % xml_escape(tex),
-                      '                <boolean name="raw" value="true"/>',
-                      '                <string name="filter_type" value="bilinear"/>',
-                      '                <string name="wrap_mode" value="repeat"/>',
-                      '            </texture>']
-        elif _is_constant(colors):
-            c = colors[0] if len(colors) else np.ones(3)
-            lines += ['            <rgb name="radiance" value="%s"/>' % _vec(np.maximum(c, 0))]
-        else:
-            lines += ['            <texture name="radiance" type="mesh_attribute">',
-                      '                <string name="name" value="vertex_color"/>',
-                      '            </texture>']
+        lines += _appearance_xml("radiance", mesh, tex)
         if tex is not None or not _is_constant(colors):
             # Mitsuba samples spatially varying area emitters through their UVs, which is
             # wrong for mesh_attribute: reach them by BSDF sampling only (unbiased).
@@ -383,6 +400,20 @@ def _world_xml(world: WorldArrays, envmap: Optional[str]) -> str:
                       '    </emitter>'])
 
 
+def _integrator_xml(scene: SceneArrays) -> str:
+    """The unlit model: a path tracer with one bounce (its emitters are the meshes); the lit
+    one: phong_plugin.py's glossy_planes_direct, which computes exactly its transport."""
+    if scene.lighting is None:
+        return "\n".join(['    <integrator type="path">',
+                          '        <integer name="max_depth" value="%d"/>' % MAX_DEPTH,
+                          '        <boolean name="hide_emitters" value="false"/>',
+                          '    </integrator>'])
+    return "\n".join(['    <integrator type="%s">' % INTEGRATOR_NAME,
+                      '        <string name="lighting" value="%s"/>'
+                      % xml_escape(json.dumps(scene.lighting.as_dict())),
+                      '    </integrator>'])
+
+
 def scene_xml(scene: SceneArrays, files: Dict, spp: int = 256) -> str:
     """The Mitsuba 3 XML for `scene`.
 
@@ -395,15 +426,13 @@ def scene_xml(scene: SceneArrays, files: Dict, spp: int = 256) -> str:
     if len(plys) != len(meshes) or len(texs) != len(meshes):
         raise ValueError("scene_xml: files['meshes'/'textures'] must have one entry per mesh")
     ids = _ids([m.name for m in meshes])
+    lit = scene.lighting is not None
     out = ['<?xml version="1.0" encoding="utf-8"?>',
            '<!-- Glossy Planes ground truth (the Glossy Planes README, "Radiance model"). Render it with',
            '     render_groundtruth.py next to this file (it registers phong_plugin.py). -->',
            '<scene version="3.0.0">',
            '    <default name="spp" value="%d"/>' % max(int(spp), 1),
-           '    <integrator type="path">',
-           '        <integer name="max_depth" value="%d"/>' % MAX_DEPTH,
-           '        <boolean name="hide_emitters" value="false"/>',
-           '    </integrator>',
+           _integrator_xml(scene),
            _sensor_xml(scene.camera, spp),
            _world_xml(scene.world, files.get("envmap"))]
     sampled = not _world_is_black(scene.world)
@@ -411,8 +440,8 @@ def scene_xml(scene: SceneArrays, files: Dict, spp: int = 256) -> str:
     for mesh, sid, ply, tex in zip(meshes, ids, plys, texs):
         if ply is None:
             continue
-        out.append(_shape_xml(mesh, sid, ply, tex))
-        if mesh.role != ROLE_REFLECTOR:
+        out.append(_shape_xml(mesh, sid, ply, tex, lit))
+        if _emits(mesh, lit):
             colors = np.asarray(mesh.colors, dtype=np.float64).reshape(-1, 3)
             if tex is None and _is_constant(colors):
                 sampled = True

@@ -1,4 +1,5 @@
-"""Glossy Planes: the normalised Phong lobe around the mirror direction as a Mitsuba 3 BSDF.
+"""Glossy Planes: the normalised Phong lobe around the mirror direction as a Mitsuba 3 BSDF,
+and the lit radiance model's integrator (glossy_planes_direct, below).
 
     f * cos(theta_o) = tint * (shine + 1) / (2 pi) * max(p . wo, 0) ^ shine   (cos(theta_o) > 0)
                      = 0                                                     (otherwise)
@@ -165,6 +166,98 @@ def _make_class():
     return GlossyPlanesPhong
 
 
+INTEGRATOR_NAME = "glossy_planes_direct"
+
+
+def _smoothstep(x):
+    x = dr.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _make_integrator():
+    class GlossyPlanesDirect(mi.SamplingIntegrator):
+        """The lit radiance model's light transport and no more (the Glossy Planes README,
+        Radiance model): camera -> surface; at a glossy reflector one bounce, sampled from its
+        lobe, to the surface it reaches; at every diffuse surface reached, its albedo times
+        the ambient radiance plus each light's colour x falloff x visibility (a shadow ray).
+        Emitters (Emission materials, the world) are seen where a ray meets them. No light
+        is reflected twice, and a reflector takes no direct light.
+
+        <integrator type="glossy_planes_direct">
+            <string name="lighting" value="{JSON of core.lights.Lighting.as_dict()}"/>
+        </integrator>"""
+
+        def __init__(self, props):
+            mi.SamplingIntegrator.__init__(self, props)
+            import json
+            data = json.loads(props.get("lighting", "") or "{}")
+            self.lights = list(data.get("lights", []))
+            self.ambient = [float(c) for c in data.get("ambient", (0.0, 0.0, 0.0))]
+            self.shadows = bool(data.get("shadows", True))
+
+        def _direct(self, scene, si, active):
+            """albedo * (ambient + sum of colour * falloff * visibility), core/lights.py."""
+            albedo = si.bsdf().eval_diffuse_reflectance(si, active)
+            n = si.sh_frame.n
+            total = mi.Color3f(*self.ambient)
+            for light in self.lights:
+                kind = int(light["kind"])
+                if kind == 0:
+                    d = mi.Vector3f(*light["direction"])
+                    g = dr.maximum(dr.dot(n, d), 0.0)
+                    shadow_ray = si.spawn_ray(d)
+                else:
+                    lp = mi.Point3f(*light["position"])
+                    v = lp - si.p
+                    r2 = dr.maximum(dr.squared_norm(v), 1e-12)
+                    r = dr.sqrt(r2)
+                    l = v / r
+                    g = dr.maximum(dr.dot(n, l), 0.0) / r2
+                    if kind == 2:
+                        cos_a = -dr.dot(l, mi.Vector3f(*light["direction"]))
+                        x = (cos_a - light["spot_cos"]) * light["spot_smooth"]
+                        g = g * dr.select(cos_a > light["spot_cos"], _smoothstep(x), 0.0)
+                    shadow_ray = si.spawn_ray_to(lp)
+                if self.shadows and light.get("shadow", True):
+                    blocked = scene.ray_test(shadow_ray, active & (g > 0.0))
+                    g = dr.select(blocked, 0.0, g)
+                total = total + mi.Color3f(*light["color"]) * g
+            return dr.select(active, albedo * total, 0.0)
+
+        def _shade(self, scene, ray, si, active):
+            """What a ray that met `si` sees there, but for a glossy bounce: the emitter it
+            met (the world where it met nothing), and at a diffuse surface its direct light.
+            Returns (radiance, the surface is glossy)."""
+            valid = active & si.is_valid()
+            L = si.emitter(scene, active).eval(si, active)
+            flags = si.bsdf(ray).flags()
+            glossy = valid & mi.has_flag(flags, mi.BSDFFlags.Glossy)
+            diffuse = valid & ~glossy & mi.has_flag(flags, mi.BSDFFlags.Diffuse)
+            return dr.select(active, L, 0.0) + self._direct(scene, si, diffuse), glossy
+
+        def sample(self, scene, sampler, ray, medium=None, active=True):
+            ray = mi.Ray3f(ray)
+            si = scene.ray_intersect(ray, active)
+            L, glossy = self._shade(scene, ray, si, active)
+            bsdf = si.bsdf(ray)
+            bs, weight = bsdf.sample(mi.BSDFContext(), si, sampler.next_1d(glossy),
+                                     sampler.next_2d(glossy), glossy)
+            bounce = glossy & (dr.max(weight) > 0.0)
+            ray2 = si.spawn_ray(si.to_world(bs.wo))
+            si2 = scene.ray_intersect(ray2, bounce)
+            L2, _ = self._shade(scene, ray2, si2, bounce)
+            L = L + dr.select(bounce, weight * L2, 0.0)
+            return L, dr.full(mi.Bool, True, dr.width(L)) & active, []
+
+        def aov_names(self):
+            return []
+
+        def to_string(self):
+            return "GlossyPlanesDirect[%d lights]" % len(self.lights)
+
+    return GlossyPlanesDirect
+
+
 def register():
     """Register the plugin as "glossy_planes_phong" for the current Mitsuba variant.
 
@@ -183,6 +276,8 @@ def register():
         return done[variant]
     cls = _make_class()
     mi.register_bsdf(PLUGIN_NAME, lambda props: cls(props))
+    integrator = _make_integrator()
+    mi.register_integrator(INTEGRATOR_NAME, lambda props: integrator(props))
     done[variant] = cls
     return cls
 

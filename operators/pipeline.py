@@ -84,6 +84,7 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
     stats["antialias_samples"] = antialias.Lattice.for_supersample(k, 1, 1).samples
     stats["sample_textures_reused"] = out.textures_reused
     stats["sample_textures_drawn"] = list(out.targets_drawn)
+    stats["lighting"] = arrays.lighting.stats() if arrays.lighting is not None else None
     return (rgba, stats, mask) if want_mask else (rgba, stats)
 
 

@@ -13,6 +13,8 @@ import bpy
 import numpy as np
 
 from ..core.image_io import srgb_to_linear
+from ..core import lights
+from ..core.lights import Light, Lighting
 from ..core.mesh_batch import ObjectMesh, world_meshes
 from ..core.scene_arrays import (ROLE_OTHER, ROLE_REFLECTOR, ROLE_TARGET, CameraArrays, MeshArrays,
                                  SceneArrays, WorldArrays, phong_exponent_from_roughness)
@@ -76,6 +78,25 @@ def material_appearance(mat):
     return np.array(mat.diffuse_color[:3], np.float32), None
 
 
+def material_emits(mat) -> bool:
+    """The material is an Emission shader (no Principled BSDF): in a lit scene it emits its
+    colour unlit."""
+    if mat is None or mat.node_tree is None or not getattr(mat, "use_nodes", True):
+        return False
+    types = {node.type for node in mat.node_tree.nodes}
+    return "EMISSION" in types and "BSDF_PRINCIPLED" not in types
+
+
+def _emits(ob_eval, cache: dict) -> bool:
+    """Every material slot of the object emits (a mixed object is lit: one model per mesh)."""
+    mats = [slot.material for slot in ob_eval.material_slots]
+    for mat in mats:
+        key = ("emits", mat.name if mat is not None else None)
+        if key not in cache:
+            cache[key] = material_emits(mat)
+    return bool(mats) and all(cache[("emits", m.name if m is not None else None)] for m in mats)
+
+
 def material_roughness(mat) -> Optional[float]:
     """The Roughness of the material's Principled BSDF (its value where a texture drives it),
     None without one."""
@@ -110,39 +131,55 @@ def _shine(ob, role: str) -> float:
     return reflector_shine(ob) if role == ROLE_REFLECTOR else float(ob.original.glossy_planes.shine)
 
 
-def _lights(depsgraph):
-    """(kind, position, direction towards the light for suns, rgb power) of each light."""
-    out = []
+def read_lights(depsgraph) -> Tuple[List[Light], List[str]]:
+    """(the scene's lights as core.lights.Light, the names of lights the lit model leaves
+    out: area lights, and any beyond core.lights.MAX_LIGHTS)."""
+    out, skipped = [], []
     for inst in depsgraph.object_instances:
         ob = inst.object
         if ob.type != "LIGHT":
             continue
         m = _matrix(inst.matrix_world)
         data = ob.data
-        rgb = np.array(data.color[:3]) * data.energy
+        name = ob.original.name
+        rgb = np.array(data.color[:3], np.float64)
+        shadow = bool(getattr(data, "use_shadow", True))
         if data.type == "SUN":
-            # strength is irradiance (W/m²); a white Lambertian surface shows E / π
-            out.append(("SUN", None, m[:3, 2] / np.linalg.norm(m[:3, 2]), rgb / math.pi))
+            light = lights.sun_light(name, rgb, float(data.energy), m[:3, 2])      # towards the sun: +Z
+        elif data.type in {"POINT", "SPOT"}:
+            spot = data.type == "SPOT"
+            light = lights.point_light(name, rgb, float(data.energy), m[:3, 3], -m[:3, 2],
+                                 float(data.spot_size) if spot else None,
+                                 float(data.spot_blend) if spot else 0.0)
         else:
-            out.append(("POINT", m[:3, 3], None, rgb / (4 * math.pi * math.pi)))
-    return out
+            skipped.append(name)
+            continue
+        if not (np.all(np.isfinite(light.color)) and np.all(np.isfinite(light.position))
+                and np.all(np.isfinite(light.direction))):
+            skipped.append(name)
+            continue
+        out.append(replace(light, shadow=shadow))
+    if len(out) > lights.MAX_LIGHTS:
+        skipped += [light.name for light in out[lights.MAX_LIGHTS:]]
+        out = out[:lights.MAX_LIGHTS]
+    return out, skipped
 
 
-def lambert_term(positions, normals, lights) -> np.ndarray:
-    """Per corner Σ light · max(n·l, 0), no shadows: the radiance a white Lambertian surface
-    shows, in Blender's radiometric convention (checked against Cycles in
-    tests/test_cycles_oracle.py). Point lights: W / (4π²r²); suns: strength / π."""
-    total = np.zeros((len(positions), 3), np.float32)
-    for kind, pos, direction, rgb in lights:
-        if kind == "SUN":
-            cos = np.clip(normals @ direction, 0.0, None)
-            total += cos[:, None] * rgb[None, :]
-        else:
-            d = pos - positions
-            r2 = np.maximum(np.sum(d * d, axis=1), 1e-12)
-            cos = np.clip(np.sum(normals * d, axis=1) / np.sqrt(r2), 0.0, None)
-            total += (cos / r2)[:, None] * rgb[None, :]
-    return total
+def read_lighting(scene, depsgraph, world: WorldArrays) -> Optional[Lighting]:
+    """The lit model's lights and ambient, or None for the unlit model: Lighting 'LIT', or
+    'AUTO' in a scene with at least one light the model takes."""
+    settings = scene.glossy_planes
+    if settings.lighting == "UNLIT":
+        return None
+    found, left_out = read_lights(depsgraph)
+    if settings.lighting == "AUTO" and not found:
+        return None
+    if world.envmap is not None:
+        ambient = lights.envmap_mean(world.envmap) * world.strength
+    else:
+        ambient = np.asarray(world.color, np.float64) * world.strength
+    return Lighting(tuple(found), np.nan_to_num(ambient), bool(settings.use_shadows),
+                    tuple(left_out))
 
 
 def _looks(ob_eval, cache: dict) -> List[Tuple[np.ndarray, str]]:
@@ -187,7 +224,7 @@ def object_mesh(ob_eval, matrix_world, role: str, cache: dict) -> ObjectMesh:
         ob_eval.to_mesh_clear()
     return ObjectMesh(ob_eval.name, role, np.array(matrix_world, np.float64), co.reshape(-1, 3),
                       tri_verts, tri_loops, mat_index, cn.reshape(-1, 3), uvs, _looks(ob_eval, cache),
-                      _shine(ob_eval, role))
+                      _shine(ob_eval, role), _emits(ob_eval, cache))
 
 
 def _textures(objects: List[ObjectMesh], cache: dict) -> dict:
@@ -199,17 +236,16 @@ def _textures(objects: List[ObjectMesh], cache: dict) -> dict:
     return {name: px for name, px in pixels.items() if px is not None}
 
 
-def world_arrays(objects: List[ObjectMesh], cache: dict, lights=None) -> List[List[MeshArrays]]:
-    """Per object its world-space MeshArrays (mesh_batch.world_meshes), lit by `lights`."""
-    shade = (lambda p, n: lambert_term(p, n, lights)) if lights else None
-    return world_meshes(objects, _textures(objects, cache), shade)
+def world_arrays(objects: List[ObjectMesh], cache: dict) -> List[List[MeshArrays]]:
+    """Per object its world-space MeshArrays (mesh_batch.world_meshes)."""
+    return world_meshes(objects, _textures(objects, cache))
 
 
-def mesh_arrays(ob_eval, matrix_world, role: str, lights=None) -> List[MeshArrays]:
+def mesh_arrays(ob_eval, matrix_world, role: str) -> List[MeshArrays]:
     """The object's triangles in world space, as one MeshArrays per image its material
     slots use (plus one for the slots without an image); a reflector is always one."""
     cache: dict = {}
-    return world_arrays([object_mesh(ob_eval, matrix_world, role, cache)], cache, lights)[0]
+    return world_arrays([object_mesh(ob_eval, matrix_world, role, cache)], cache)[0]
 
 
 def _render_hidden_collections(scene):
@@ -324,7 +360,7 @@ def _object_mesh(ob, inst, role: str, cache: dict, geometry) -> ObjectMesh:
         return kept
     geometry.reused += 1
     return replace(kept, matrix=np.array(inst.matrix_world, np.float64), role=role,
-                   looks=_looks(ob, cache), shine=_shine(ob, role))
+                   looks=_looks(ob, cache), shine=_shine(ob, role), emits=_emits(ob, cache))
 
 
 def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry=None) -> SceneArrays:
@@ -338,7 +374,6 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry
     itself and the mesh it evaluates to as an instance of itself: only the mesh is read."""
     camera = camera if camera is not None else read_camera(scene)
     settings = scene.glossy_planes
-    lights = _lights(depsgraph) if settings.use_lights else None
     meshes: List[MeshArrays] = []
     for ob in scene.objects:
         role = ob.glossy_planes.role
@@ -380,7 +415,7 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry
         used.add(name)
         objects.append(_object_mesh(ob, inst, role, cache, geometry))
         named.append((name, explicit))
-    for (name, explicit), parts in zip(named, world_arrays(objects, cache, lights)):
+    for (name, explicit), parts in zip(named, world_arrays(objects, cache)):
         for k, mesh in enumerate(parts):
             if mesh.triangle_count == 0 and not explicit:
                 continue              # an automatic target with nothing to draw (a metaball's member)
@@ -395,4 +430,5 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry
     if not any(m.role == ROLE_TARGET for m in meshes):
         raise SceneError("no visible target: set an object's Glossy Planes role to Target, or to "
                          "Automatic with the scene's Automatic targets on")
-    return SceneArrays(camera, read_world(scene), meshes)
+    world = read_world(scene)
+    return SceneArrays(camera, world, meshes, read_lighting(scene, depsgraph, world))

@@ -188,3 +188,30 @@ def test_environment_map_agrees_with_mitsuba(addon, tmp_path):
     # edges, antialiased in Mitsuba). A half-texel shift of the map would cost ~0.02.
     assert diff.mean() < 0.005, diff.mean()
     assert np.percentile(diff, 95) < 0.005, np.percentile(diff, 95)
+
+
+# Measured at 128², default preset, 256-spp reference: 0.0140, shadows off 0.0558.
+LIT_FLIP = 0.025
+
+
+def test_lit_scene_matches_its_ground_truth(addon, tmp_path):
+    """A lit scene (tools/bench_scenes.py `lit`: a low sun whose shadows fall between the
+    targets, a spot light, a dim world) against the export rendered with the lit
+    integrator, glossy_planes_direct. Negative control: shadows off in our render."""
+    import bpy
+    import bench_scenes                       # tools/ is on sys.path (tests/conftest.py)
+    from glossy_planes.core import metrics
+    from glossy_planes.operators import compare_run
+    reference = compare_run.preflight()[0]
+    bench_scenes.build("lit", (128, 128))
+    compare_run.export(bpy.context.scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "lit"))
+    ref = reference.render_reference(str(tmp_path / "lit"), 256, seed=3)
+    fast, stats = render()
+    assert sorted(stats["lighting"]["lights"]) == ["Spot", "Sun"]
+    flip, _ = metrics.flip(fast[..., :3], ref)
+    bpy.context.scene.glossy_planes.use_shadows = False
+    flat, _ = render()
+    flat_flip, _ = metrics.flip(flat[..., :3], ref)
+    print(f"lit FLIP {flip:.4f}, shadows off {flat_flip:.4f}")
+    assert flip < LIT_FLIP, flip
+    assert flat_flip > LIT_FLIP, flat_flip

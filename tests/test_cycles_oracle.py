@@ -413,7 +413,7 @@ def test_envmap_rotation_is_caught(empty, texels):
     assert not a.within(ENV_MEAN, ENV_FRAC), a
 
 
-# ---------------------------------------------------------------------------- Lambert term
+# ---------------------------------------------------------------------------- lights and shadows
 def _diffuse_material(name, rgb):
     """A Diffuse BSDF for Cycles; our reader takes the material's viewport colour, set to
     the same value."""
@@ -432,42 +432,76 @@ def _diffuse_material(name, rgb):
     return mat
 
 
-@pytest.mark.parametrize("light", ["SUN", "POINT"])
-def test_lambert_term_matches_cycles(empty, light):
-    """use_lights: a diffuse box lit by one light, seen directly and in the mirror. A box is
-    convex and flat-shaded, so Cycles' shadows and per-pixel shading are our per-corner
-    Lambert term exactly for a sun, and nearly for a point light."""
+# The lit scenes' bounds, on every pixel at the level of a shadow's contrast. Measured (96 × 72,
+# 64 Cycles samples): sun mean 0.0039, share over 0.05 0.027; point 0.0023 / 0.013; spot
+# 0.0014 / 0.006. Shadows off: 0.0104 / 0.042, 0.0073 / 0.037, 0.0052 / 0.026; the light
+# moved 0.041 / 0.24, 0.011 / 0.061, 0.0079 / 0.055; unlit 0.06-0.16 / 0.24-0.26.
+LIT_LEVEL, LIT_MEAN, LIT_FRAC = 0.05, 0.0045, 0.035
+
+
+def _lit_scene(light):
+    """Over a mirror floor, a diffuse box in front of a diffuse wall, lit by one light from
+    the front so that the box's shadow falls on the wall and on itself, both seen directly
+    and in the mirror. Returns the light object."""
     import bpy
     oh.floor_mirror()
-    box = oh.box("Box", (0.0, 0.5, 0.8), (1.0, 1.0, 1.0), (1.0, 1.0, 1.0))
+    box = oh.box("Box", (0.0, 0.9, 0.6), (0.8, 0.8, 1.2), (1.0, 1.0, 1.0))
     box.data.materials.clear()
     box.data.materials.append(_diffuse_material("Diffuse", (0.8, 0.6, 0.3)))
+    wall = oh.box("Wall", (0.0, 1.6, 1.0), (3.0, 0.2, 2.0), (1.0, 1.0, 1.0))
+    wall.data.materials.clear()
+    wall.data.materials.append(_diffuse_material("WallDiffuse", (0.7, 0.7, 0.75)))
     oh.constant_world((0.0, 0.0, 0.0))
     lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", light))
     bpy.context.scene.collection.objects.link(lamp)
     lamp.visible_glossy = False              # no highlight of the lamp itself in the mirror
     if light == "SUN":
-        lamp.data.energy = 2.0
+        lamp.data.energy = 4.0
         lamp.data.angle = 0.0
-        lamp.rotation_euler = (0.6, 0.4, 0.0)
+        lamp.rotation_euler = (1.1, 0.0, 0.9)     # low, from the right: shadows the wall
     else:
-        lamp.data.energy = 200.0
+        lamp.data.energy = 300.0
         lamp.data.shadow_soft_size = 0.0
-        lamp.location = (-1.5, -1.5, 2.5)
-    oh.camera((1.5, -4.0, 2.6), (0.0, 0.5, 0.5))
-    scene = bpy.context.scene
-    scene.glossy_planes.use_lights = True
+        lamp.location = (-1.2, -2.0, 2.5)
+        if light == "SPOT":
+            lamp.data.spot_size = 0.9
+            lamp.data.spot_blend = 0.3
+            lamp.rotation_euler = (0.75, 0.0, -0.45)     # the cone's edge crosses the wall
+    oh.camera((1.5, -4.0, 2.6), (0.0, 0.5, 0.6), size=(96, 72))
     bpy.context.view_layer.update()
+    return lamp
+
+
+@pytest.mark.parametrize("light", ["SUN", "POINT", "SPOT"])
+def test_lights_and_shadows_match_cycles(empty, light):
+    """The lit model (on by default in a scene with a light): a diffuse box and wall lit by a
+    sun, a point or a spot light, with the box's shadow on the wall, seen directly and in
+    the mirror. Negative controls: shadows off, and the light turned or moved, must fail."""
+    import bpy
+    lamp = _lit_scene(light)
+    scene = bpy.context.scene
+    assert scene.glossy_planes.lighting == "AUTO"
     ref = oh.cycles()
     ours, mask = oh.ours()
-    # Measured: sun mean 0.0014, share 0.000; point light (per-corner against per-pixel
-    # shading, the faces' ratio 0.94-1.16) mean 0.0025, share 0.000. Bounds: the cubes'.
-    # Before this test the sun was π times too bright (mean 0.072, share 0.12), and the
-    # Lambert term skipped measures 0.08 / 0.15.
-    assert_agree_everywhere(ours, ref, CUBES_MEAN, CUBES_FRAC, mask)
-    scene.glossy_planes.use_lights = False   # negative control: no Lambert term
-    flat, _ = oh.ours()
-    assert_caught(flat, ref, CUBES_MEAN, CUBES_FRAC, what="Lambert term skipped")
+    a = Agreement(ours, ref, level=LIT_LEVEL)
+    print(f"agree lit: {a}")
+    assert a.within(LIT_MEAN, LIT_FRAC), a
+    assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, mask, what="mirror pixels")
+    scene.glossy_planes.use_shadows = False   # negative control: no shadows
+    controls = {"shadows off": oh.ours()[0]}
+    scene.glossy_planes.use_shadows = True
+    if light == "SUN":
+        lamp.rotation_euler.z += 0.25            # negative control: the sun turned
+    else:
+        lamp.location.x += 0.5                   # negative control: the light moved
+    bpy.context.view_layer.update()
+    controls["light moved"] = oh.ours()[0]
+    scene.glossy_planes.lighting = "UNLIT"    # negative control: the paper's unlit model
+    controls["unlit"] = oh.ours()[0]
+    for what, img in controls.items():
+        caught = Agreement(img, ref, level=LIT_LEVEL)
+        print(f"caught {what}: {caught}")
+        assert not caught.within(LIT_MEAN, LIT_FRAC), (what, caught)
 
 
 # ------------------------------------------------------- instances and evaluated geometry

@@ -17,6 +17,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from core.envmap import envmap_direction  # noqa: E402
+from core.lights import Lighting  # noqa: E402
 from core.scene_arrays import (ROLE_OTHER, ROLE_REFLECTOR, ROLE_TARGET,  # noqa: E402
                                CameraArrays, MeshArrays, SceneArrays, WorldArrays,
                                envmap_lookup_direction)
@@ -684,3 +685,61 @@ def test_exported_phong_exponent_and_tint_read_back(mi, tmp_path, shine):
     params = mi.traverse(mi.load_file(str(tmp_path / "scene.xml")))
     key = next(k for k in params.keys() if k.endswith("shine"))
     assert float(np.array(params[key]).ravel()[0]) == pytest.approx(shine, rel=1e-6)
+
+
+# --------------------------------------------------------------------------- lit model
+def _lit_quads(shadows=True):
+    """A diffuse ground with a blocker above it, lit by a point light and a sun that both
+    cast the blocker's shadow on the ground; the world black (Mitsuba's `direct` would
+    shadow an ambient world, the lit model does not)."""
+    from core import lights
+    ground = quad((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 4.0, "Ground", color=(0.8, 0.7, 0.6))
+    blocker = quad((0.3, 0.2, 1.0), (0.0, 0.0, 1.0), 1.0, "Blocker", color=(0.3, 0.5, 0.9))
+    cam = CameraArrays(eye=np.array([0.0, -5.0, 4.0]), rotation=look_at((0.0, -5.0, 4.0), (0.0, 0.0, 0.0)),
+                       fov_y=0.8, width=64, height=48)
+    lamp = lights.point_light("Lamp", (1.0, 0.9, 0.8), 400.0, (1.0, -1.0, 3.0))
+    sun = lights.sun_light("Sun", (0.6, 0.7, 1.0), 2.0, (-0.3, 0.2, 1.0))
+    return SceneArrays(cam, WorldArrays(), [ground, blocker],
+                       Lighting((lamp, sun), np.zeros(3), shadows)), lamp, sun
+
+
+def _with_direct_integrator(directory, lamp, sun):
+    """scene.xml with Mitsuba's own `direct` integrator and the same lights as emitters:
+    a point light of intensity pi * colour, a directional one of irradiance pi * colour
+    (core/lights.py's colours are radiances of a white surface)."""
+    xml = open(os.path.join(directory, "scene.xml")).read()
+    start = xml.index("<integrator")
+    end = xml.index("</integrator>") + len("</integrator>")
+    emitters = (
+        '<emitter type="point"><point name="position" value="%s"/><rgb name="intensity" value="%s"/></emitter>'
+        % (", ".join(map(str, lamp.position)), ", ".join(str(math.pi * c) for c in lamp.color))
+        + '<emitter type="directional"><vector name="direction" value="%s"/><rgb name="irradiance" value="%s"/></emitter>'
+        % (", ".join(str(-c) for c in sun.direction), ", ".join(str(math.pi * c) for c in sun.color)))
+    xml = xml[:start] + '<integrator type="direct"/>' + emitters + xml[end:]
+    path = os.path.join(directory, "scene_direct.xml")
+    with open(path, "w") as f:
+        f.write(xml)
+    return path
+
+
+def test_lit_integrator_matches_mitsuba_direct(mi, tmp_path):
+    """glossy_planes_direct against Mitsuba's `direct` where they coincide (no reflector, a
+    black world): a point light and a sun with shadows, Lambertian ground and blocker. With
+    shadows off ours must differ (the negative control)."""
+    scene, lamp, sun = _lit_quads()
+    ours = render(scene, str(tmp_path / "lit"), 64, seed=1)
+    theirs = np.array(mi.render(mi.load_file(_with_direct_integrator(str(tmp_path / "lit"), lamp, sun)),
+                                spp=64, seed=1))[..., :3]
+    assert ours.max() > 0.1 and np.all(np.isfinite(ours))
+
+    def blocks(img):            # 8 × 8 means: `direct` picks one light per sample (noise)
+        return img.reshape(6, 8, 8, 8, 3).mean(axis=(1, 3))
+
+    rel = np.abs(blocks(ours) - blocks(theirs)).mean() / theirs.mean()
+    # Measured 0.0063 (shadows off 0.074); per pixel 0.039, the noise of `direct`'s light
+    # selection.
+    assert rel < 0.015, rel
+    flat = render(_lit_quads(shadows=False)[0], str(tmp_path / "flat"), 64, seed=1)
+    caught = np.abs(blocks(flat) - blocks(theirs)).mean() / theirs.mean()
+    print(f"lit integrator against direct: {rel:.4f}, shadows off {caught:.4f}")
+    assert caught > 0.03, caught

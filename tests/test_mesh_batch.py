@@ -67,20 +67,22 @@ def test_batch_matches_each_object_alone():
         assert np.allclose(lo, tris.reshape(-1, 3).min(0)) and np.allclose(hi, tris.reshape(-1, 3).max(0))
 
 
-def test_slots_images_reflector_and_shading():
+def test_slots_images_reflector_and_emission():
     red, img = (np.array([1.0, 0, 0], np.float32), ""), (np.array([2.0, 2.0, 2.0], np.float32), "Img")
     tex = np.full((2, 2, 4), 0.5, np.float32)
     target = _tetra("T", ROLE_TARGET, np.eye(4), looks=[red, img], mat_index=[0, 1, 1, 5], uvs=True)
+    target.emits = True
     refl = _tetra("R", ROLE_REFLECTOR, np.eye(4), looks=[red, img], mat_index=[1, 1, 1, 1], uvs=True)
-    (t_parts, r_parts) = world_meshes([target, refl], {"Img": tex},
-                                      shade=lambda p, n: np.full((len(p), 3), 0.5, np.float32))
+    refl.emits = True
+    (t_parts, r_parts) = world_meshes([target, refl], {"Img": tex})
     # slot 5 does not exist: clamped to the last slot, as Blender draws it
     plain, textured = t_parts
-    assert plain.texture is None and plain.triangle_count == 1 and np.allclose(plain.colors, [0.5, 0, 0])
+    assert plain.texture is None and plain.triangle_count == 1 and np.allclose(plain.colors, [1.0, 0, 0])
+    assert plain.emits and textured.emits and not r_parts[0].emits   # a reflector never emits
     assert textured.triangle_count == 3 and textured.texture_name == "Img"
     assert np.allclose(textured.texture[..., :3], 1.0) and np.allclose(textured.colors, 1.0)
     assert np.allclose(textured.uvs, target.uvs[target.tri_loops[3:]])
-    (r,) = r_parts                                    # a reflector is one mesh, unshaded, tinted
+    (r,) = r_parts                                    # a reflector is one mesh, tinted
     assert r.triangle_count == 4 and np.allclose(r.tint, red[0]) and np.allclose(r.colors, 2.0)
     # an image missing from the textures (no pixels) leaves the slot its constant colour
     (t_only,), = [world_meshes([_tetra("T", ROLE_TARGET, np.eye(4), looks=[img], uvs=True)], {})[0]]

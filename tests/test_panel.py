@@ -58,7 +58,8 @@ def test_sidebar_and_render_panels_draw(demo):
     props = {n for kind, n in log if kind == "prop"}
     assert {"role", "shine", "auto_targets"} <= props
     advanced = {n for kind, n in draw(panel.VIEW3D_PT_glossy_planes_advanced, bpy.context) if kind == "prop"}
-    assert set(panel.ADVANCED) == advanced and len(advanced) == 12
+    assert set(panel.ADVANCED) == advanced and len(advanced) == 11
+    assert {"lighting", "use_shadows"} <= props
     assert panel.VIEW3D_PT_glossy_planes_advanced.bl_options == {"DEFAULT_CLOSED"}
     ops = {n for kind, n in log if kind == "operator"}
     assert {"glossy_planes.render", "glossy_planes.export_mitsuba", "glossy_planes.compare",

@@ -237,15 +237,42 @@ def test_image_texture_appearance(demo):
     assert px[1] > 0.6 and px[2] < 0.1, px
 
 
-def test_lambert_term_from_lights(demo):
+def test_a_light_makes_the_scene_lit(demo):
+    """Automatic lighting: a scene without lights is unlit; adding a sun lights it (the
+    boxes' faces differ from the unlit appearance), moving the sun changes the image through
+    the kept sample textures, and Unlit gives back the unlit image exactly."""
     import bpy
     flat, _ = render()
     sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
     bpy.context.scene.collection.objects.link(sun)
     sun.data.energy = 1.0
     sun.rotation_euler = (0.6, 0.4, 0.0)
-    demo.glossy_planes.use_lights = True
-    lit, _ = render()
-    # the boxes' faces now differ from each other and from the unlit appearance
+    lit, stats = render()
     assert np.abs(lit - flat).max() > 0.1
     assert np.all(np.isfinite(lit))
+    assert stats["lighting"]["lights"] == ["Sun"]
+    sun.rotation_euler = (0.9, -0.4, 0.0)
+    bpy.context.view_layer.update()
+    turned, stats = render()
+    assert np.abs(turned - lit).max() > 0.05
+    assert not stats["sample_textures_reused"]     # the reflections are lit anew too
+    demo.glossy_planes.lighting = "UNLIT"
+    again, stats = render()
+    assert np.array_equal(again, flat)
+    assert stats["lighting"] is None
+
+
+def test_area_lights_are_named_as_left_out(demo):
+    """The lit model takes suns, points and spots: an area light is left out, by name, in the
+    stats and their summary; a scene whose only light is an area light renders unlit."""
+    import bpy
+    from glossy_planes.core.stats import summary_lines
+    area = bpy.data.objects.new("Panel", bpy.data.lights.new("Panel", "AREA"))
+    bpy.context.scene.collection.objects.link(area)
+    _, stats = render()
+    assert stats["lighting"] is None
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    bpy.context.scene.collection.objects.link(sun)
+    _, stats = render()
+    assert stats["lighting"]["lights"] == ["Sun"] and stats["lighting"]["left_out"] == ["Panel"]
+    assert any("left out" in line and "Panel" in line for line in summary_lines(stats))

@@ -14,7 +14,7 @@ import math
 
 import bpy
 
-SCENES = ("demo", "sphere", "floor_low", "room", "room_mesh")
+SCENES = ("demo", "sphere", "floor_low", "room", "room_mesh", "lit")
 
 ROUGHNESS_MAPPING = ("Blender roughness r = sqrt(alpha), alpha = beckmann_alpha_from_shine(shine) "
                      "= sqrt(2 / (4*shine + 2)) (the README's Beckmann match; Blender's alpha = r^2); "
@@ -62,6 +62,18 @@ def _finish(scene, resolution):
     return finish(scene, resolution)
 
 
+def _grid_floor(subdivisions, size, location, shine, rgb=(0.9, 0.9, 0.9), metallic=1.0):
+    """A square grid, the reflector "Floor", with a Principled material."""
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=subdivisions, y_subdivisions=subdivisions,
+                                    size=size, location=location)
+    floor = bpy.context.active_object
+    floor.name = "Floor"
+    floor.data.materials.append(_material("Floor", rgb, roughness=0.2, metallic=metallic))
+    floor.glossy_planes.role = "REFLECTOR"
+    floor.glossy_planes.shine = shine
+    return floor
+
+
 def _fresh():
     bpy.ops.wm.read_homefile(use_empty=True)
     return bpy.context.scene
@@ -96,18 +108,45 @@ def build_floor_low(resolution, shine=400.0):
     """A glossy floor seen at a low angle (camera 0.45 m high, looking 4° down) with four
     targets at 2.5 to 9 m."""
     scene = _fresh()
-    bpy.ops.mesh.primitive_grid_add(x_subdivisions=48, y_subdivisions=48, size=24.0, location=(0, 7.0, 0))
-    floor = bpy.context.active_object
-    floor.name = "Floor"
-    floor.data.materials.append(_material("Floor", (0.9, 0.9, 0.9), roughness=0.2, metallic=1.0))
-    floor.glossy_planes.role = "REFLECTOR"
-    floor.glossy_planes.shine = shine
+    _grid_floor(48, 24.0, (0, 7.0, 0), shine)
     _box("RedBox", (-0.9, 2.5, 0.35), (0.6, 0.6, 0.7), (0.85, 0.1, 0.08), rotation_z=0.3)
     _cylinder("GreenPillar", (0.7, 4.2, 0.8), 0.35, 1.6, (0.1, 0.75, 0.2))
     _box("BlueBox", (-0.3, 6.5, 1.0), (1.2, 0.8, 2.0), (0.1, 0.25, 0.9), rotation_z=-0.4)
     _box("YellowBox", (1.8, 9.0, 0.6), (1.0, 1.0, 1.2), (0.9, 0.8, 0.1), rotation_z=0.2)
     camera(scene, (0.0, -1.5, 0.45), (0.0, 6.0, -0.08), lens=35.0)
     _world(scene)
+    return _finish(scene, resolution)
+
+
+def _light(scene, name, kind, energy, location=(0.0, 0.0, 0.0), rotation=(0.0, 0.0, 0.0)):
+    lamp = bpy.data.objects.new(name, bpy.data.lights.new(name, kind))
+    scene.collection.objects.link(lamp)
+    lamp.data.energy = energy
+    lamp.location, lamp.rotation_euler = location, rotation
+    if kind == "SUN":
+        lamp.data.angle = 0.0
+    else:
+        lamp.data.shadow_soft_size = 0.0       # the lit model's lights are points
+    return lamp
+
+
+def build_lit(resolution, shine=300.0):
+    """Lit like a user's scene: a metal floor with a box, a pillar and a sphere, a low sun
+    whose shadows fall from each target onto the next, and a spot light on the pillar; the
+    world a dim sky (the ambient)."""
+    scene = _fresh()
+    _grid_floor(16, 10.0, (0, 1.5, 0), shine)
+    _box("RedBox", (-0.9, 0.6, 0.4), (0.8, 0.8, 0.8), (0.8, 0.15, 0.1), rotation_z=0.4)
+    _cylinder("GreenPillar", (0.1, 1.4, 0.7), 0.3, 1.4, (0.2, 0.7, 0.25))
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=48, ring_count=24, radius=0.45, location=(1.1, 2.1, 0.45))
+    bpy.ops.object.shade_smooth()
+    _target(bpy.context.active_object, "WhiteBall", (0.8, 0.8, 0.8))
+    _light(scene, "Sun", "SUN", 3.0, rotation=(1.15, 0.0, -1.0))
+    _light(scene, "Spot", "SPOT", 400.0, (2.2, -1.2, 2.6), (0.9, 0.0, 0.95))
+    bpy.data.lights["Spot"].spot_size = 0.8
+    bpy.data.lights["Spot"].spot_blend = 0.3
+    camera(scene, (0.6, -3.6, 1.5), (0.1, 1.2, 0.35), lens=35.0)
+    _world(scene, (0.08, 0.1, 0.14))
     return _finish(scene, resolution)
 
 
@@ -286,7 +325,7 @@ def build_colonnade(resolution=(128, 128), shine=300.0):
 def build(name, resolution=(512, 512)):
     builders = {"demo": build_demo, "sphere": build_sphere, "floor_low": build_floor_low,
                 "room": build_box_room, "room_mesh": lambda r: build_box_room(r, one_mesh=True),
-                "colonnade": build_colonnade}
+                "colonnade": build_colonnade, "lit": build_lit}
     return builders[name](resolution)
 
 

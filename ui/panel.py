@@ -10,7 +10,7 @@ from ..preferences import draw_mitsuba_status
 
 #: The method's parameters, drawn in the collapsed Advanced sub-panels.
 ADVANCED = ("d_pix", "psi", "phi", "lobe_cutoff", "max_planes", "max_rays", "supersample",
-            "sampling", "use_mipmaps", "mode", "per_vertex", "use_lights")
+            "sampling", "use_mipmaps", "mode", "per_vertex")
 
 
 def draw_shine(row, ob, active: bool):
@@ -25,6 +25,15 @@ def draw_shine(row, ob, active: bool):
     row.prop(ob.glossy_planes, "shine")
     if active:
         row.operator("glossy_planes.shine_from_roughness", text="", icon="MATERIAL")
+
+
+def draw_lighting(layout, scene):
+    """The radiance model: lit by the scene's lights (with shadows) or unlit."""
+    row = layout.row(align=True)
+    row.prop(scene.glossy_planes, "lighting", text="")
+    sub = row.row(align=True)
+    sub.active = scene.glossy_planes.lighting != "UNLIT"
+    sub.prop(scene.glossy_planes, "use_shadows", toggle=True)
 
 
 def draw_quality_menu(layout):
@@ -72,6 +81,7 @@ class VIEW3D_PT_glossy_planes(GlossyPlanesSidebar, bpy.types.Panel):
         scene = context.scene
         draw_quality_menu(layout)
         layout.prop(scene.glossy_planes, "auto_targets")
+        draw_lighting(layout, scene)
         box = layout.box()
         box.label(text="Selected objects")
         row = box.row(align=True)
@@ -130,6 +140,7 @@ class RENDER_PT_glossy_planes(GlossyPlanesRenderProperties, bpy.types.Panel):
     def draw(self, context):
         draw_quality_menu(self.layout)
         self.layout.prop(context.scene.glossy_planes, "auto_targets")
+        draw_lighting(self.layout, context.scene)
         draw_stats(self.layout.box(), context.scene.glossy_planes)
 
 

@@ -1,0 +1,127 @@
+"""Direct light of the lit radiance model, as plain arrays (no bpy).
+
+In a lit scene a target's appearance is its albedo (Base Color), and the radiance it shows is
+
+    L = albedo * (ambient + sum_i color_i * falloff_i(x, n) * visibility_i(x))
+
+with, for a white Lambertian surface in Blender's radiometric convention (checked against
+Cycles in tests/test_cycles_oracle.py):
+- SUN:   color = rgb * strength / pi,     falloff = max(n . d, 0)        (d towards the sun)
+- POINT: color = rgb * power / (4 pi^2),  falloff = max(n . l, 0) / r^2  (l towards the light)
+- SPOT:  a point light times Blender's cone: smoothstep((cos a - cos_half) * spot_smooth),
+         a the angle between the spot's axis and the direction to the point.
+`visibility` is 1 where nothing lies between x and the light (a shadow map in the fast
+renderer, a shadow ray in the ground truth), and `ambient` is the world's radiance, constant
+(an environment map by its mean, over the sphere), unoccluded. An Emission material emits its
+colour unlit. The GPU passes (gpu_passes/shadows.py) and the Mitsuba integrator
+(groundtruth/phong_plugin.py) both take a Lighting, so they compute the same numbers.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Tuple
+
+import numpy as np
+
+KIND_SUN, KIND_POINT, KIND_SPOT = 0, 1, 2
+KINDS = {"SUN": KIND_SUN, "POINT": KIND_POINT, "SPOT": KIND_SPOT}
+# Lights one render shades with (the shaders' uniform block holds this many).
+MAX_LIGHTS = 8
+
+
+@dataclass(frozen=True)
+class Light:
+    name: str
+    kind: int                        # KIND_SUN, KIND_POINT or KIND_SPOT
+    color: np.ndarray                # (3,) the factor of the falloff (module docstring)
+    position: np.ndarray             # (3,) float64 world position (point, spot)
+    direction: np.ndarray            # (3,) unit: towards the sun; the way a spot shines
+    spot_cos: float = -1.0           # cos of a spot's half angle
+    spot_smooth: float = math.inf    # 1 / ((1 - spot_cos) * blend); inf for a hard edge
+    shadow: bool = True              # the light casts shadows (Blender's light "Shadow")
+
+    def as_dict(self) -> dict:
+        """JSON-ready, for the Mitsuba integrator."""
+        return {"name": self.name, "kind": self.kind, "color": [float(c) for c in self.color],
+                "position": [float(c) for c in self.position],
+                "direction": [float(c) for c in self.direction],
+                "spot_cos": float(self.spot_cos),
+                "spot_smooth": float(min(self.spot_smooth, 1e30)), "shadow": bool(self.shadow)}
+
+
+@dataclass(frozen=True)
+class Lighting:
+    lights: Tuple[Light, ...] = ()
+    ambient: np.ndarray = field(default_factory=lambda: np.zeros(3))   # (3,) world radiance
+    shadows: bool = True
+    left_out: Tuple[str, ...] = ()   # the scene's lights the model does not take (area lights)
+
+    def as_dict(self) -> dict:
+        return {"lights": [light.as_dict() for light in self.lights],
+                "ambient": [float(c) for c in self.ambient], "shadows": bool(self.shadows)}
+
+    def stats(self) -> dict:
+        """What the render's statistics say about its light."""
+        return {"lights": [light.name for light in self.lights], "shadows": bool(self.shadows),
+                "ambient": [round(float(c), 6) for c in self.ambient],
+                "left_out": list(self.left_out)}
+
+
+def sun_light(name: str, rgb, strength: float, direction) -> Light:
+    d = np.asarray(direction, np.float64)
+    return Light(name, KIND_SUN, np.asarray(rgb, np.float64) * strength / math.pi, np.zeros(3),
+                 d / np.linalg.norm(d))
+
+
+def point_light(name: str, rgb, power: float, position, direction=(0.0, 0.0, -1.0),
+          spot_size: float = None, spot_blend: float = 0.0) -> Light:
+    """A point light, or with `spot_size` (the full cone angle, radians) a spot."""
+    d = np.asarray(direction, np.float64)
+    color = np.asarray(rgb, np.float64) * power / (4.0 * math.pi * math.pi)
+    pos = np.asarray(position, np.float64)
+    if spot_size is None:
+        return Light(name, KIND_POINT, color, pos, d / np.linalg.norm(d))
+    cos_half = math.cos(min(max(spot_size, 0.0), math.pi) / 2.0)
+    spread = (1.0 - cos_half) * max(spot_blend, 0.0)
+    return Light(name, KIND_SPOT, color, pos, d / np.linalg.norm(d), cos_half,
+                 1.0 / spread if spread > 0 else math.inf)
+
+
+def smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def falloff(light: Light, positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(N,) the light's falloff at each point (module docstring), without visibility."""
+    if light.kind == KIND_SUN:
+        return np.clip(normals @ light.direction, 0.0, None)
+    d = light.position - positions
+    r2 = np.maximum(np.sum(d * d, axis=1), 1e-12)
+    r = np.sqrt(r2)
+    g = np.clip(np.sum(normals * d, axis=1) / r, 0.0, None) / r2
+    if light.kind == KIND_SPOT:
+        cos_a = -(d @ light.direction) / r
+        with np.errstate(invalid="ignore", over="ignore"):
+            x = (cos_a - light.spot_cos) * light.spot_smooth
+        g = g * np.where(cos_a > light.spot_cos, smoothstep(np.nan_to_num(x, nan=1.0, posinf=1.0)), 0.0)
+    return g
+
+
+def irradiance(lighting: Lighting, positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(N, 3) ambient + sum of color * falloff, unshadowed: what a white surface shows."""
+    total = np.tile(np.asarray(lighting.ambient, np.float64), (len(positions), 1))
+    for light in lighting.lights:
+        total += falloff(light, positions, normals)[:, None] * light.color[None, :]
+    return total
+
+
+def envmap_mean(envmap: np.ndarray) -> np.ndarray:
+    """(3,) the mean radiance of an equirectangular map over the sphere (rows weighted by
+    the cosine of their latitude)."""
+    env = np.nan_to_num(np.asarray(envmap, np.float64))[..., :3]
+    h = env.shape[0]
+    lat = (np.arange(h) + 0.5) / h * math.pi - math.pi / 2
+    w = np.cos(lat)
+    return np.einsum("hwc,h->c", env, w) / (w.sum() * env.shape[1])
