@@ -34,6 +34,8 @@ class ObjectMesh:
     looks: List[Look]                 # per material slot (at least one)
     shine: float = 100.0
     emits: bool = False               # every slot's material is an Emission shader
+    metallic: float = 1.0             # a reflector's Principled Metallic (first slot)
+    f0: float = 0.04                  # ... and its dielectric Fresnel at normal incidence
 
     @property
     def triangle_count(self) -> int:
@@ -121,7 +123,7 @@ def world_meshes(objects: Sequence[ObjectMesh], textures: Dict[str, np.ndarray]
         c0, c1 = 3 * int(tri0[j]), 3 * int(tri0[j + 1])
         if o.role == ROLE_REFLECTOR:
             out[k] = [MeshArrays(o.name, o.role, pos[c0:c1], nrm[c0:c1], colors[c0:c1],
-                                 tint=o.looks[0][0], shine=o.shine)]
+                                 tint=o.looks[0][0], shine=o.shine, metallic=o.metallic, f0=o.f0)]
             continue
         # One part per image (and one for the slots without): a material per slot, each
         # with its own image. The Mitsuba export takes one texture per shape, so splitting

@@ -33,6 +33,10 @@ class MeshArrays:
     tint: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))  # reflector tint
     shine: float = 100.0                     # reflector Phong exponent
     emits: bool = False                      # an Emission material: unlit in a lit scene
+    # A reflector's Principled BSDF, used by the lit model (the unlit one is metallic 1):
+    # Metallic, and the dielectric part's Fresnel reflectance at normal incidence.
+    metallic: float = 1.0
+    f0: float = 0.04
 
     @property
     def triangle_count(self) -> int:

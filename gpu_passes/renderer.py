@@ -269,6 +269,14 @@ class SlabSet:
         return self.layer_size * (2 if self.levels > 1 else 1)
 
 
+def _principled(mesh, lit: bool) -> Tuple[float, float, float, float]:
+    """The composite's (metallic, f0, lit, 0) for a reflector: its Principled values in the
+    lit model, a pure glossy lobe (metallic 1) in the unlit one."""
+    if not lit:
+        return (1.0, 0.0, 0.0, 0.0)
+    return (float(mesh.metallic), float(mesh.f0), 1.0, 0.0)
+
+
 @dataclass
 class ReflectorInput:
     name: str
@@ -281,6 +289,7 @@ class ReflectorInput:
     lobe: bool                    # rays drawn from the lobe's pdf on the GPU
     half_angle: float             # the cone every ray stays in
     u_max: float                  # LOBE: the lobe's share inside that cone
+    principled: Tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)   # see _principled
     target_count: int = 0         # its own slab stacks (their rows lead its frame block)
     frame_ubo: object = None      # shaders.FRAME_BLOCK for this reflector (Frame.frame_block)
     order: List[Tuple[int, int]] = field(default_factory=list)  # its (layer, target), back to front
@@ -562,7 +571,8 @@ def pass_reflection(frame: Frame):
             scope.keep(_data_texture(rows)), rp.ray_count, float(rp.rays.spacing),
             float(meshes[rp.name].shine), rp.lobe is not None,
             float(rp.lobe.half_angle if rp.lobe else rp.rays.half_angle),
-            float(rp.lobe.u_max if rp.lobe else 1.0)))
+            float(rp.lobe.u_max if rp.lobe else 1.0),
+            principled=_principled(meshes[rp.name], frame.scene.lighting is not None)))
         own = [j for j, t in enumerate(frame.plan.active_targets) if t.reflector in ("", rp.name)]
         r = frame.reflectors[-1]
         r.target_count = len(own)
@@ -763,7 +773,8 @@ def pass_composite(frame: Frame):
         sh = shaders.get("accumulate").bind()
         sh.set(composite_c=frame.scope.keep(gpu.types.GPUUniformBuf(_float_buffer(block))))
         for r in frame.reflectors:
-            sh.set(tint=r.tint, accum_tex=frame.reflection[r.name])
+            sh.set(tint=r.tint, accum_tex=frame.reflection[r.name], principled=r.principled,
+                   lights_c=frame.gscene.shadows.block, shadow_atlas=frame.gscene.shadows.atlas)
             sh.draw(r.batch)
         # A reflector without a reflection (no plan for it) still counts in the mask.
         drawn = {r.name for r in frame.reflectors}

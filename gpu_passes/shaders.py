@@ -488,7 +488,16 @@ void main()
    * coverage (alpha 1 on reflector pixels, 0 elsewhere) so no dark fringe bleeds in from
    * outside. */
   vec4 c = textureLod(accum_tex, screen.xy / screen.w * 0.5 + 0.5, 0.0);
-  fragColor = vec4(tint.rgb * c.rgb / max(c.a, 1e-4), REFLECTOR_ALPHA);
+  /* A Principled reflector (lit model, principled = (metallic, f0, lit, 0)): the lobe weighted
+   * by metallic x Base Color + (1 - metallic) x Schlick's Fresnel, plus the dielectric's
+   * diffuse part lit by the scene's lights; metallic 1 is the unlit model's tint. */
+  float m = principled.x;
+  float F = principled.y + (1.0 - principled.y) * pow(1.0 - clamp(dot(N, -V), 0.0, 1.0), 5.0);
+  vec3 col = (m * tint.rgb + (1.0 - m) * vec3(F)) * c.rgb / max(c.a, 1e-4);
+  if (principled.z != 0.0 && m < 1.0) {
+    col += (1.0 - m) * (1.0 - F) * tint.rgb * direct_light(wpos, N);
+  }
+  fragColor = vec4(col, REFLECTOR_ALPHA);
 }
 """
 
@@ -916,10 +925,12 @@ SPECS: Dict[str, ShaderSpec] = {
         (("FLOAT_2D", "envmap"),), BACKGROUND_VERT, FRAME + WORLD + BACKGROUND_FRAG,
         (("VEC2", "ndc"),)),
     "accumulate": ShaderSpec(
-        REFLECTOR_IN, (("VEC4", "tint"),), (("FLOAT_2D", "accum_tex"),),
-        COMPOSITE_BLOCK_ALIASES + ACCUM_VERT, COMPOSITE_BLOCK_ALIASES + ACCUM_FRAG,
-        REFLECTOR_IFACE + (("VEC4", "screen"),), blocks=(COMPOSITE_BLOCK,),
-        typedefs=COMPOSITE_BLOCK_TYPEDEF),
+        REFLECTOR_IN, (("VEC4", "tint"), ("VEC4", "principled")),
+        (("FLOAT_2D", "accum_tex"), ("FLOAT_2D", "shadow_atlas")),
+        COMPOSITE_BLOCK_ALIASES + ACCUM_VERT,
+        COMPOSITE_BLOCK_ALIASES + LIGHTS_BLOCK_ALIASES + LIGHTING + ACCUM_FRAG,
+        REFLECTOR_IFACE + (("VEC4", "screen"),), blocks=(COMPOSITE_BLOCK, LIGHTS_BLOCK),
+        typedefs=COMPOSITE_BLOCK_TYPEDEF + LIGHTS_BLOCK_TYPEDEF),
     "per_vertex": ShaderSpec(
         REFLECTOR_IN, (("INT", "ray_index"), ("INT", "layer_index"), ("INT", "target_index")),
         TRACE_SAMPLERS[:2], FRAME_BLOCK_ALIASES + FRAME + PER_VERTEX_VERT,

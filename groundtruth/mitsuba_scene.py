@@ -349,8 +349,12 @@ def _shape_xml(mesh: MeshArrays, sid: str, ply: str, tex: Optional[str], lit: bo
         shine = 1e7 if not math.isfinite(shine) else min(max(shine, 0.0), 1e7)
         lines += ['        <bsdf type="%s">' % PLUGIN_NAME,
                   '            <float name="shine" value="%s"/>' % _fmt(shine),
-                  '            <rgb name="tint" value="%s"/>' % _vec(np.asarray(mesh.tint)[:3]),
-                  '        </bsdf>']
+                  '            <rgb name="tint" value="%s"/>' % _vec(np.asarray(mesh.tint)[:3])]
+        if lit and mesh.metallic < 1.0:
+            # the lit model's Principled reflector (phong_plugin.py)
+            lines += ['            <float name="metallic" value="%s"/>' % _fmt(mesh.metallic),
+                      '            <float name="f0" value="%s"/>' % _fmt(mesh.f0)]
+        lines += ['        </bsdf>']
     elif not _emits(mesh, lit):
         # The lit model: the appearance is the albedo, shaded by the integrator's lights.
         lines += ['        <bsdf type="diffuse">'] + _appearance_xml("reflectance", mesh, tex) + [

@@ -10,6 +10,12 @@ between wo and p), so the sample weight is exactly `tint` above the horizon; sam
 fall below the horizon get weight 0 and keep their lobe pdf. eval/pdf are 0 below it.
 Front side only (wi below the surface gives 0), glossy reflection.
 
+The lit model's Principled reflector (`metallic` < 1, `f0` its dielectric Fresnel at normal
+incidence): the lobe is weighted by metallic * tint + (1 - metallic) * F(cos theta_i) with
+Schlick's F = f0 + (1 - f0)(1 - cos theta_i)^5, and a second component, Lambertian with
+albedo (1 - metallic)(1 - F) * tint, is evaluated (component 1) but never sampled: the
+glossy_planes_direct integrator reaches it by light sampling. Metallic 1 is the lobe alone.
+
 Numerics: cos(alpha) ^ shine is exp(shine * log(cos alpha)) with log(cos alpha) =
 log1p(-h), h = 1 - cos(alpha) = |p - wo|^2 / 2 computed from the difference vector, so the
 lobe stays finite and smooth from shine = 0 to shine = 1e7 in single precision.
@@ -82,9 +88,25 @@ def _make_class():
             tint = _color(props.get("tint", None), (1.0, 1.0, 1.0))
             self.shine = mi.Float(shine)
             self.tint = mi.Color3f(tint[0], tint[1], tint[2])
+            # The lit model's Principled reflector (module docstring); metallic 1: the lobe alone.
+            metallic = float(props.get("metallic", 1.0))
+            self.metallic = min(max(metallic, 0.0), 1.0) if math.isfinite(metallic) else 1.0
+            self.f0 = min(max(float(props.get("f0", 0.04)), 0.0), 1.0)
             flags = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
             self.m_components = [flags]
             self.m_flags = flags
+            if self.metallic < 1.0:
+                diffuse = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
+                self.m_components.append(diffuse)
+                self.m_flags = flags | diffuse
+
+        def _fresnel(self, si):
+            """(lobe weight, diffuse albedo) at the view direction si.wi: metallic x tint +
+            (1 - metallic) x Schlick's F, and (1 - metallic) x (1 - F) x tint."""
+            c = dr.clip(si.wi.z, 0.0, 1.0)
+            F = self.f0 + (1.0 - self.f0) * dr.power(1.0 - c, 5.0)
+            m = self.metallic
+            return self.tint * m + (1.0 - m) * F, self.tint * ((1.0 - m) * (1.0 - F))
 
         # -- lobe -----------------------------------------------------------------------
         def _lobe(self, si, wo):
@@ -107,10 +129,15 @@ def _make_class():
             return ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 0)
 
         def eval(self, ctx, si, wo, active=True):
-            if not self._enabled(ctx):
-                return dr.zeros(mi.Color3f)
-            pdf, valid = self._lobe(si, wo)
-            return dr.select(active & valid, self.tint * pdf, 0.0)
+            value = dr.zeros(mi.Color3f)
+            weight, albedo = self._fresnel(si)
+            if self._enabled(ctx):
+                pdf, valid = self._lobe(si, wo)
+                value = dr.select(active & valid, weight * pdf, 0.0)
+            if self.metallic < 1.0 and ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1):
+                front = active & (si.wi.z > 0) & (wo.z > 0)
+                value = value + dr.select(front, albedo * dr.inv_pi * wo.z, 0.0)
+            return value
 
         def pdf(self, ctx, si, wo, active=True):
             if not self._enabled(ctx):
@@ -123,7 +150,8 @@ def _make_class():
                 return dr.zeros(mi.Color3f), dr.zeros(mi.Float)
             pdf, valid = self._lobe(si, wo)
             ok = active & valid
-            return dr.select(ok, self.tint * pdf, 0.0), dr.select(ok, pdf, 0.0)
+            weight, _ = self._fresnel(si)
+            return dr.select(ok, weight * pdf, 0.0), dr.select(ok, pdf, 0.0)
 
         def sample(self, ctx, si, sample1, sample2, active=True):
             bs = dr.zeros(mi.BSDFSample3f)
@@ -149,7 +177,7 @@ def _make_class():
             bs.eta = 1.0
             bs.sampled_type = mi.UInt32(+mi.BSDFFlags.GlossyReflection)
             bs.sampled_component = mi.UInt32(0)
-            weight = dr.select(above, self.tint, 0.0)
+            weight = dr.select(above, self._fresnel(si)[0], 0.0)
             return bs, weight
 
         def traverse(self, callback):
@@ -181,7 +209,8 @@ def _make_integrator():
         lobe, to the surface it reaches; at every diffuse surface reached, its albedo times
         the ambient radiance plus each light's colour x falloff x visibility (a shadow ray).
         Emitters (Emission materials, the world) are seen where a ray meets them. No light
-        is reflected twice, and a reflector takes no direct light.
+        is reflected twice; a reflector's diffuse part (metallic < 1) takes direct light
+        where the camera sees it, its lobe none (no highlights of the lights).
 
         <integrator type="glossy_planes_direct">
             <string name="lighting" value="{JSON of core.lights.Lighting.as_dict()}"/>
@@ -195,9 +224,8 @@ def _make_integrator():
             self.ambient = [float(c) for c in data.get("ambient", (0.0, 0.0, 0.0))]
             self.shadows = bool(data.get("shadows", True))
 
-        def _direct(self, scene, si, active):
+        def _direct(self, scene, si, albedo, active):
             """albedo * (ambient + sum of colour * falloff * visibility), core/lights.py."""
-            albedo = si.bsdf().eval_diffuse_reflectance(si, active)
             n = si.sh_frame.n
             total = mi.Color3f(*self.ambient)
             for light in self.lights:
@@ -224,28 +252,34 @@ def _make_integrator():
                 total = total + mi.Color3f(*light["color"]) * g
             return dr.select(active, albedo * total, 0.0)
 
-        def _shade(self, scene, ray, si, active):
+        def _shade(self, scene, ray, si, active, first):
             """What a ray that met `si` sees there, but for a glossy bounce: the emitter it
-            met (the world where it met nothing), and at a diffuse surface its direct light.
-            Returns (radiance, the surface is glossy)."""
+            met (the world where it met nothing), and at a diffuse surface its direct light;
+            a reflector's diffuse part only where the camera sees it (`first`: one bounce,
+            a reflector seen in another is black). Returns (radiance, the surface is glossy)."""
             valid = active & si.is_valid()
             L = si.emitter(scene, active).eval(si, active)
-            flags = si.bsdf(ray).flags()
+            bsdf = si.bsdf(ray)
+            flags = bsdf.flags()
             glossy = valid & mi.has_flag(flags, mi.BSDFFlags.Glossy)
-            diffuse = valid & ~glossy & mi.has_flag(flags, mi.BSDFFlags.Diffuse)
-            return dr.select(active, L, 0.0) + self._direct(scene, si, diffuse), glossy
+            diffuse = valid & mi.has_flag(flags, mi.BSDFFlags.Diffuse) & (~glossy if not first else True)
+            ctx = mi.BSDFContext()
+            ctx.component = 1               # a reflector's diffuse part: pi x f at the normal
+            albedo = dr.select(glossy, dr.pi * bsdf.eval(ctx, si, mi.Vector3f(0.0, 0.0, 1.0), diffuse & glossy),
+                               bsdf.eval_diffuse_reflectance(si, diffuse & ~glossy))
+            return dr.select(active, L, 0.0) + self._direct(scene, si, albedo, diffuse), glossy
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             ray = mi.Ray3f(ray)
             si = scene.ray_intersect(ray, active)
-            L, glossy = self._shade(scene, ray, si, active)
+            L, glossy = self._shade(scene, ray, si, active, True)
             bsdf = si.bsdf(ray)
             bs, weight = bsdf.sample(mi.BSDFContext(), si, sampler.next_1d(glossy),
                                      sampler.next_2d(glossy), glossy)
             bounce = glossy & (dr.max(weight) > 0.0)
             ray2 = si.spawn_ray(si.to_world(bs.wo))
             si2 = scene.ray_intersect(ray2, bounce)
-            L2, _ = self._shade(scene, ray2, si2, bounce)
+            L2, _ = self._shade(scene, ray2, si2, bounce, False)
             L = L + dr.select(bounce, weight * L2, 0.0)
             return L, dr.full(mi.Bool, True, dr.width(L)) & active, []
 

@@ -116,6 +116,29 @@ def shine_from_material(obj) -> Optional[float]:
     return None if rough is None else phong_exponent_from_roughness(rough)
 
 
+def fresnel_f0(ior: float, specular_level: float = 0.5) -> float:
+    """The dielectric Fresnel reflectance at normal incidence of a Principled BSDF:
+    ((ior - 1) / (ior + 1))² scaled by 2 × Specular IOR Level (1 at its default 0.5)."""
+    ior = max(float(ior), 1.0) if math.isfinite(ior) else 1.5
+    return float(min(max(((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * float(specular_level), 0.0), 1.0))
+
+
+def reflector_principled(obj) -> Tuple[float, float]:
+    """(Metallic, dielectric F0) of the first slot's Principled BSDF; (1, 0.04) without one:
+    a pure glossy reflector, the unlit model's."""
+    mat = obj.material_slots[0].material if len(obj.material_slots) else None
+    if mat is None or not getattr(mat, "use_nodes", True) or mat.node_tree is None:
+        return 1.0, 0.04
+    for node in mat.node_tree.nodes:
+        if node.type == "BSDF_PRINCIPLED":
+            level = node.inputs.get("Specular IOR Level")
+            metallic = float(node.inputs["Metallic"].default_value)
+            return (min(max(metallic, 0.0), 1.0) if math.isfinite(metallic) else 1.0,
+                    fresnel_f0(node.inputs["IOR"].default_value,
+                               level.default_value if level is not None else 0.5))
+    return 1.0, 0.04
+
+
 def reflector_shine(obj) -> float:
     """The shine a render uses: from the material's Roughness unless Shine overrides it."""
     settings = obj.original.glossy_planes
@@ -129,6 +152,12 @@ def reflector_shine(obj) -> float:
 def _shine(ob, role: str) -> float:
     """A reflector's shine (reflector_shine); a target's is unused, its property as it is."""
     return reflector_shine(ob) if role == ROLE_REFLECTOR else float(ob.original.glossy_planes.shine)
+
+
+def _surface(ob, role: str, cache: dict) -> dict:
+    """ObjectMesh's material fields: shine, emits, and a reflector's Principled values."""
+    metallic, f0 = reflector_principled(ob) if role == ROLE_REFLECTOR else (1.0, 0.04)
+    return dict(shine=_shine(ob, role), emits=_emits(ob, cache), metallic=metallic, f0=f0)
 
 
 def read_lights(depsgraph) -> Tuple[List[Light], List[str]]:
@@ -224,7 +253,7 @@ def object_mesh(ob_eval, matrix_world, role: str, cache: dict) -> ObjectMesh:
         ob_eval.to_mesh_clear()
     return ObjectMesh(ob_eval.name, role, np.array(matrix_world, np.float64), co.reshape(-1, 3),
                       tri_verts, tri_loops, mat_index, cn.reshape(-1, 3), uvs, _looks(ob_eval, cache),
-                      _shine(ob_eval, role), _emits(ob_eval, cache))
+                      **_surface(ob_eval, role, cache))
 
 
 def _textures(objects: List[ObjectMesh], cache: dict) -> dict:
@@ -360,7 +389,7 @@ def _object_mesh(ob, inst, role: str, cache: dict, geometry) -> ObjectMesh:
         return kept
     geometry.reused += 1
     return replace(kept, matrix=np.array(inst.matrix_world, np.float64), role=role,
-                   looks=_looks(ob, cache), shine=_shine(ob, role), emits=_emits(ob, cache))
+                   looks=_looks(ob, cache), **_surface(ob, role, cache))
 
 
 def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry=None) -> SceneArrays:

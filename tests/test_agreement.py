@@ -190,20 +190,24 @@ def test_environment_map_agrees_with_mitsuba(addon, tmp_path):
     assert np.percentile(diff, 95) < 0.005, np.percentile(diff, 95)
 
 
-# Measured at 128², default preset, 256-spp reference: 0.0140, shadows off 0.0558.
+# Measured at 128², default preset, 256-spp reference: metal floor 0.0140 (shadows off
+# 0.0558), dielectric floor 0.0061 (shadows off 0.050, its diffuse part left out 0.35).
 LIT_FLIP = 0.025
 
 
-def test_lit_scene_matches_its_ground_truth(addon, tmp_path):
+@pytest.mark.parametrize("name", ["lit", "lit_floor"])
+def test_lit_scene_matches_its_ground_truth(addon, tmp_path, name):
     """A lit scene (tools/bench_scenes.py `lit`: a low sun whose shadows fall between the
-    targets, a spot light, a dim world) against the export rendered with the lit
-    integrator, glossy_planes_direct. Negative control: shadows off in our render."""
+    targets, a spot light, a dim world), on a metal floor and on a grey dielectric one
+    (diffuse, lit and shadowed, and a Fresnel-weighted lobe), against the export rendered
+    with the lit integrator, glossy_planes_direct. Negative controls: shadows off in our
+    render; on the dielectric floor also its diffuse part left out (the floor made metal)."""
     import bpy
     import bench_scenes                       # tools/ is on sys.path (tests/conftest.py)
     from glossy_planes.core import metrics
     from glossy_planes.operators import compare_run
     reference = compare_run.preflight()[0]
-    bench_scenes.build("lit", (128, 128))
+    bench_scenes.build(name, (128, 128))
     compare_run.export(bpy.context.scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "lit"))
     ref = reference.render_reference(str(tmp_path / "lit"), 256, seed=3)
     fast, stats = render()
@@ -212,6 +216,14 @@ def test_lit_scene_matches_its_ground_truth(addon, tmp_path):
     bpy.context.scene.glossy_planes.use_shadows = False
     flat, _ = render()
     flat_flip, _ = metrics.flip(flat[..., :3], ref)
-    print(f"lit FLIP {flip:.4f}, shadows off {flat_flip:.4f}")
+    print(f"{name} FLIP {flip:.4f}, shadows off {flat_flip:.4f}")
     assert flip < LIT_FLIP, flip
     assert flat_flip > LIT_FLIP, flat_flip
+    if name == "lit_floor":
+        bpy.context.scene.glossy_planes.use_shadows = True
+        bsdf = bpy.data.materials["Floor"].node_tree.nodes["Principled BSDF"]
+        bsdf.inputs["Metallic"].default_value = 1.0
+        metal, _ = render()
+        metal_flip, _ = metrics.flip(metal[..., :3], ref)
+        print(f"diffuse part left out: {metal_flip:.4f}")
+        assert metal_flip > LIT_FLIP, metal_flip

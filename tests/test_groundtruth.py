@@ -183,6 +183,31 @@ def test_pdf_eval_consistent_and_normalised(mi, shine):
     np.testing.assert_allclose(ev, val, rtol=1e-6, atol=1e-7)
 
 
+def test_principled_reflector_fresnel_and_diffuse_part(mi):
+    """metallic 0, f0 0.04: the lobe's sample weight is Schlick's F at the view angle (f0
+    head-on, towards 1 at grazing), the diffuse component (1) evaluates (1 - F) tint / pi
+    cos, and metallic 1 is the lobe alone, tinted, with no diffuse component."""
+    tint = (0.5, 0.6, 0.7)
+    b = mi.load_dict({"type": "glossy_planes_phong", "shine": 100.0, "metallic": 0.0, "f0": 0.04,
+                      "tint": {"type": "rgb", "value": list(tint)}})
+    ctx = mi.BSDFContext()
+    diffuse = mi.BSDFContext()
+    diffuse.component = 1
+    for wi, F in (((0.0, 0.0, 1.0), 0.04), ((0.8, 0.0, 0.6), 0.04 + 0.96 * 0.4 ** 5)):
+        si, _ = _si(mi, wi, 1)
+        _, w = b.sample(ctx, si, mi.Float(0.5), mi.Point2f(0.0, 0.0))
+        assert np.allclose(np.array(w).ravel(), F, rtol=1e-4), (wi, np.array(w).ravel(), F)
+        f = np.array(b.eval(diffuse, si, mi.Vector3f(0.0, 0.6, 0.8))).ravel()
+        assert np.allclose(f, (1 - F) * np.array(tint) / math.pi * 0.8, rtol=1e-4), f
+    assert mi.has_flag(b.flags(), mi.BSDFFlags.DiffuseReflection)
+    metal = _bsdf(mi, 100.0, tint)
+    assert not mi.has_flag(metal.flags(), mi.BSDFFlags.DiffuseReflection)
+    si, _ = _si(mi, (0.8, 0.0, 0.6), 1)
+    _, w = metal.sample(ctx, si, mi.Float(0.5), mi.Point2f(0.0, 0.0))
+    assert np.allclose(np.array(w).ravel(), tint, rtol=1e-5)
+    assert np.allclose(np.array(metal.eval(diffuse, si, mi.Vector3f(0.0, 0.6, 0.8))), 0.0)
+
+
 def test_zero_below_horizon_and_back_side(mi):
     bsdf = _bsdf(mi, 10.0)
     ctx = mi.BSDFContext()

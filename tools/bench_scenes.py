@@ -14,7 +14,10 @@ import math
 
 import bpy
 
-SCENES = ("demo", "sphere", "floor_low", "room", "room_mesh", "lit")
+SCENES = ("demo", "sphere", "floor_low", "room", "room_mesh", "lit", "lit_floor")
+# Scenes with lights (the lit model): Cycles and EEVEE, whose targets the bench turns into
+# Emission, are not compared on them.
+LIT_SCENES = ("lit", "lit_floor")
 
 ROUGHNESS_MAPPING = ("Blender roughness r = sqrt(alpha), alpha = beckmann_alpha_from_shine(shine) "
                      "= sqrt(2 / (4*shine + 2)) (the README's Beckmann match; Blender's alpha = r^2); "
@@ -130,12 +133,15 @@ def _light(scene, name, kind, energy, location=(0.0, 0.0, 0.0), rotation=(0.0, 0
     return lamp
 
 
-def build_lit(resolution, shine=300.0):
+def build_lit(resolution, shine=300.0, metallic=1.0):
     """Lit like a user's scene: a metal floor with a box, a pillar and a sphere, a low sun
     whose shadows fall from each target onto the next, and a spot light on the pillar; the
-    world a dim sky (the ambient)."""
+    world a dim sky (the ambient). With `metallic` 0 the floor is a grey dielectric: its
+    diffuse part shows the light and the targets' shadows, its Fresnel-weighted lobe the
+    reflections."""
     scene = _fresh()
-    _grid_floor(16, 10.0, (0, 1.5, 0), shine)
+    _grid_floor(16, 10.0, (0, 1.5, 0), shine, (0.9, 0.9, 0.9) if metallic >= 1.0 else (0.45, 0.45, 0.5),
+                metallic)
     _box("RedBox", (-0.9, 0.6, 0.4), (0.8, 0.8, 0.8), (0.8, 0.15, 0.1), rotation_z=0.4)
     _cylinder("GreenPillar", (0.1, 1.4, 0.7), 0.3, 1.4, (0.2, 0.7, 0.25))
     bpy.ops.mesh.primitive_uv_sphere_add(segments=48, ring_count=24, radius=0.45, location=(1.1, 2.1, 0.45))
@@ -325,7 +331,8 @@ def build_colonnade(resolution=(128, 128), shine=300.0):
 def build(name, resolution=(512, 512)):
     builders = {"demo": build_demo, "sphere": build_sphere, "floor_low": build_floor_low,
                 "room": build_box_room, "room_mesh": lambda r: build_box_room(r, one_mesh=True),
-                "colonnade": build_colonnade, "lit": build_lit}
+                "colonnade": build_colonnade, "lit": build_lit,
+                "lit_floor": lambda r: build_lit(r, metallic=0.0)}
     return builders[name](resolution)
 
 

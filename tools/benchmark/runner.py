@@ -122,10 +122,13 @@ class Bench(BenchReport):
             ref = self.run_worker(f"{name} mitsuba", dict(mits, reference=True,
                                                           sweep=cfg["mitsuba_spp"]))
             results.append(ref)
-        if not self.args.skip_cycles:
+        # Cycles and EEVEE see targets converted to Emission: the unlit model only
+        from bench_scenes import LIT_SCENES
+        lit = name in LIT_SCENES
+        if not self.args.skip_cycles and not lit:
             results.append(self.run_worker(f"{name} cycles", dict(common, kind="cycles",
                                                                   spp=cfg["cycles_spp"])))
-        if not self.args.skip_eevee:
+        if not self.args.skip_eevee and not lit:
             modes = [[True], [False]] if cfg["split_workers"] else [[True, False]]
             for m in modes:
                 results.append(self.run_worker(
