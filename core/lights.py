@@ -10,6 +10,10 @@ Cycles in tests/test_cycles_oracle.py):
 - POINT: color = rgb * power / (4 pi^2),  falloff = max(n . l, 0) / r^2  (l towards the light)
 - SPOT:  a point light times Blender's cone: smoothstep((cos a - cos_half) * spot_smooth),
          a the angle between the spot's axis and the direction to the point.
+A reflector the camera sees shows each light in its lobe, a highlight: pi * color * (f cos)
+towards the light, times the same visibility and, for point and spot lights, 1 / r^2 and the
+cone (f cos is the reflector's lobe: (shine + 1) / (2 pi) * max(p . l, 0)^shine weighted by
+its Fresnel, groundtruth/phong_plugin.py). A light whose Glossy ray visibility is off has none.
 `visibility` is 1 where nothing lies between x and the light (a shadow map in the fast
 renderer, a shadow ray in the ground truth), and `ambient` is the world's radiance, constant
 (an environment map by its mean, over the sphere), unoccluded. An Emission material emits its
@@ -40,6 +44,7 @@ class Light:
     spot_cos: float = -1.0           # cos of a spot's half angle
     spot_smooth: float = math.inf    # 1 / ((1 - spot_cos) * blend); inf for a hard edge
     shadow: bool = True              # the light casts shadows (Blender's light "Shadow")
+    highlight: bool = True           # reflectors show it in their lobe (its Glossy visibility)
 
     def as_dict(self) -> dict:
         """JSON-ready, for the Mitsuba integrator."""
@@ -47,7 +52,8 @@ class Light:
                 "position": [float(c) for c in self.position],
                 "direction": [float(c) for c in self.direction],
                 "spot_cos": float(self.spot_cos),
-                "spot_smooth": float(min(self.spot_smooth, 1e30)), "shadow": bool(self.shadow)}
+                "spot_smooth": float(min(self.spot_smooth, 1e30)), "shadow": bool(self.shadow),
+                "highlight": bool(self.highlight)}
 
 
 @dataclass(frozen=True)

@@ -270,11 +270,12 @@ class SlabSet:
 
 
 def _principled(mesh, lit: bool) -> Tuple[float, float, float, float]:
-    """The composite's (metallic, f0, lit, 0) for a reflector: its Principled values in the
-    lit model, a pure glossy lobe (metallic 1) in the unlit one."""
+    """The composite's (metallic, f0, lit, shine) for a reflector: its Principled values in
+    the lit model, a pure glossy lobe (metallic 1) in the unlit one."""
     if not lit:
         return (1.0, 0.0, 0.0, 0.0)
-    return (float(mesh.metallic), float(mesh.f0), 1.0, 0.0)
+    shine = float(mesh.shine) if np.isfinite(mesh.shine) else 1e7
+    return (float(mesh.metallic), float(mesh.f0), 1.0, min(max(shine, 0.0), 1e7))
 
 
 @dataclass

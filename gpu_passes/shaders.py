@@ -488,14 +488,19 @@ void main()
    * coverage (alpha 1 on reflector pixels, 0 elsewhere) so no dark fringe bleeds in from
    * outside. */
   vec4 c = textureLod(accum_tex, screen.xy / screen.w * 0.5 + 0.5, 0.0);
-  /* A Principled reflector (lit model, principled = (metallic, f0, lit, 0)): the lobe weighted
+  /* A Principled reflector (lit model, principled = (metallic, f0, lit, shine)): the lobe weighted
    * by metallic x Base Color + (1 - metallic) x Schlick's Fresnel, plus the dielectric's
-   * diffuse part lit by the scene's lights; metallic 1 is the unlit model's tint. */
+   * diffuse part lit by the scene's lights, and the lights' highlights in the lobe; metallic
+   * 1 is the unlit model's tint. */
   float m = principled.x;
   float F = principled.y + (1.0 - principled.y) * pow(1.0 - clamp(dot(N, -V), 0.0, 1.0), 5.0);
-  vec3 col = (m * tint.rgb + (1.0 - m) * vec3(F)) * c.rgb / max(c.a, 1e-4);
-  if (principled.z != 0.0 && m < 1.0) {
-    col += (1.0 - m) * (1.0 - F) * tint.rgb * direct_light(wpos, N);
+  vec3 lobe = m * tint.rgb + (1.0 - m) * vec3(F);
+  vec3 col = lobe * c.rgb / max(c.a, 1e-4);
+  if (principled.z != 0.0) {
+    col += lobe * highlights(wpos, N, reflect(V, N), principled.w);
+    if (m < 1.0) {
+      col += (1.0 - m) * (1.0 - F) * tint.rgb * direct_light(wpos, N);
+    }
   }
   fragColor = vec4(col, REFLECTOR_ALPHA);
 }
@@ -642,30 +647,66 @@ float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
   return lit / 9.0;
 }
 
+/* (falloff without n.l, direction to the light, distance) of light i at p: 1 for a sun,
+ * 1 / r^2 and a spot's cone for the others. */
+float light_scale(int i, int kind, vec3 p, out vec3 l, out float dist)
+{
+  if (kind == 0) {
+    l = LIGHT(i, LIGHT_DIRECTION).xyz;
+    dist = 1.0;
+    return 1.0;
+  }
+  vec3 d = LIGHT(i, LIGHT_POSITION).xyz - p;
+  dist = length(d);
+  l = d / max(dist, 1e-20);
+  float s = 1.0 / max(dist * dist, 1e-12);
+  if (kind == 2) {
+    vec4 head = LIGHT(i, LIGHT_HEAD);
+    float cos_a = -dot(l, LIGHT(i, LIGHT_DIRECTION).xyz);
+    s *= cos_a > head.z ? smoothstep(0.0, 1.0, (cos_a - head.z) * head.w) : 0.0;
+  }
+  return s;
+}
+
+/* Each light in a reflector's lobe (core/lights.py): pi x colour x the lobe's
+ * (shine + 1) / (2 pi) max(r . l, 0)^shine x falloff x visibility; r the mirror direction. */
+vec3 highlights(vec3 p, vec3 n, vec3 r, float shine)
+{
+  vec3 total = vec3(0.0);
+  for (int i = 0; i < light_count; i++) {
+    if (LIGHT(i, LIGHT_HIGHLIGHT).x == 0.0) {
+      continue;
+    }
+    int kind = int(LIGHT(i, LIGHT_HEAD).x);
+    vec3 l;
+    float dist;
+    float s = light_scale(i, kind, p, l, dist);
+    float cos_l = dot(n, l);
+    float h = 0.5 * dot(r - l, r - l);       /* 1 - cos of the angle to the mirror direction */
+    if (cos_l <= 0.0 || h >= 1.0 || s <= 0.0) {
+      continue;
+    }
+    /* cos^shine as exp(shine log(1 - h)), log1p's series where h is tiny (shine up to 1e7) */
+    float log_c = h < 1e-3 ? -h - 0.5 * h * h : log(1.0 - h);
+    float g = 0.5 * (shine + 1.0) * exp(shine * log_c) * s;
+    if (g > 0.0) {
+      g *= visibility(i, kind, p, n, dist, cos_l);
+    }
+    total += LIGHT(i, LIGHT_COLOR).rgb * g;
+  }
+  return total;
+}
+
 vec3 direct_light(vec3 p, vec3 n)
 {
   vec3 total = ambient;
   for (int i = 0; i < light_count; i++) {
-    vec4 head = LIGHT(i, LIGHT_HEAD);
-    int kind = int(head.x);
-    float dist = 1.0;
-    float g;
-    float cos_l;
-    if (kind == 0) {
-      cos_l = dot(n, LIGHT(i, LIGHT_DIRECTION).xyz);
-      g = max(cos_l, 0.0);
-    }
-    else {
-      vec3 d = LIGHT(i, LIGHT_POSITION).xyz - p;
-      dist = length(d);
-      vec3 l = d / max(dist, 1e-20);
-      cos_l = dot(n, l);
-      g = max(cos_l, 0.0) / max(dist * dist, 1e-12);
-      if (kind == 2) {
-        float cos_a = -dot(l, LIGHT(i, LIGHT_DIRECTION).xyz);
-        g *= cos_a > head.z ? smoothstep(0.0, 1.0, (cos_a - head.z) * head.w) : 0.0;
-      }
-    }
+    int kind = int(LIGHT(i, LIGHT_HEAD).x);
+    vec3 l;
+    float dist;
+    float s = light_scale(i, kind, p, l, dist);
+    float cos_l = dot(n, l);
+    float g = max(cos_l, 0.0) * s;
     if (g > 0.0) {
       g *= visibility(i, kind, p, n, dist, cos_l);
     }

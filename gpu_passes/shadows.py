@@ -108,6 +108,7 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, lo: np.ndarray, hi: np.nd
         L.set(rows, i, "COLOR", (*light.color, texel))
         L.set(rows, i, "POSITION", (*pos, i))
         L.set(rows, i, "DIRECTION", (*light.direction, len(mats)))
+        L.set(rows, i, "HIGHLIGHT", (float(light.highlight),))
         for f, m in enumerate(mats):
             for c in range(4):
                 L.set(rows, i, f"FACE{f}_{c}", m[:, c])

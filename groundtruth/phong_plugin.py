@@ -209,8 +209,8 @@ def _make_integrator():
         lobe, to the surface it reaches; at every diffuse surface reached, its albedo times
         the ambient radiance plus each light's colour x falloff x visibility (a shadow ray).
         Emitters (Emission materials, the world) are seen where a ray meets them. No light
-        is reflected twice; a reflector's diffuse part (metallic < 1) takes direct light
-        where the camera sees it, its lobe none (no highlights of the lights).
+        is reflected twice; where the camera sees a reflector, its diffuse part (metallic
+        < 1) takes direct light and its lobe each light's highlight.
 
         <integrator type="glossy_planes_direct">
             <string name="lighting" value="{JSON of core.lights.Lighting.as_dict()}"/>
@@ -224,50 +224,64 @@ def _make_integrator():
             self.ambient = [float(c) for c in data.get("ambient", (0.0, 0.0, 0.0))]
             self.shadows = bool(data.get("shadows", True))
 
-        def _direct(self, scene, si, albedo, active):
-            """albedo * (ambient + sum of colour * falloff * visibility), core/lights.py."""
+        def _direct(self, scene, si, albedo, diffuse, bsdf, lobe):
+            """The direct light at `si` (core/lights.py): albedo * (ambient + sum of colour x
+            falloff x visibility) where `diffuse`, plus where `lobe` (a reflector the camera
+            sees) each light's highlight in its lobe, pi x colour x (f cos) x visibility, over
+            r^2 for point and spot lights."""
             n = si.sh_frame.n
+            active = diffuse | lobe
             total = mi.Color3f(*self.ambient)
+            shine = mi.Color3f(0.0)
+            glossy_ctx = mi.BSDFContext()
+            glossy_ctx.component = 0
             for light in self.lights:
                 kind = int(light["kind"])
                 if kind == 0:
-                    d = mi.Vector3f(*light["direction"])
-                    g = dr.maximum(dr.dot(n, d), 0.0)
-                    shadow_ray = si.spawn_ray(d)
+                    l = mi.Vector3f(*light["direction"])
+                    scale = mi.Float(1.0)
+                    shadow_ray = si.spawn_ray(l)
                 else:
                     lp = mi.Point3f(*light["position"])
                     v = lp - si.p
                     r2 = dr.maximum(dr.squared_norm(v), 1e-12)
-                    r = dr.sqrt(r2)
-                    l = v / r
-                    g = dr.maximum(dr.dot(n, l), 0.0) / r2
+                    l = v / dr.sqrt(r2)
+                    scale = 1.0 / r2
                     if kind == 2:
                         cos_a = -dr.dot(l, mi.Vector3f(*light["direction"]))
                         x = (cos_a - light["spot_cos"]) * light["spot_smooth"]
-                        g = g * dr.select(cos_a > light["spot_cos"], _smoothstep(x), 0.0)
+                        scale = scale * dr.select(cos_a > light["spot_cos"], _smoothstep(x), 0.0)
                     shadow_ray = si.spawn_ray_to(lp)
+                g = dr.maximum(dr.dot(n, l), 0.0) * scale
                 if self.shadows and light.get("shadow", True):
                     blocked = scene.ray_test(shadow_ray, active & (g > 0.0))
                     g = dr.select(blocked, 0.0, g)
-                total = total + mi.Color3f(*light["color"]) * g
-            return dr.select(active, albedo * total, 0.0)
+                    scale = dr.select(blocked, 0.0, scale)
+                color = mi.Color3f(*light["color"])
+                total = total + color * g
+                if light.get("highlight", True):
+                    f = bsdf.eval(glossy_ctx, si, si.to_local(l), lobe & (scale > 0.0))
+                    shine = shine + dr.pi * color * f * scale
+            return dr.select(diffuse, albedo * total, 0.0) + dr.select(lobe, shine, 0.0)
 
         def _shade(self, scene, ray, si, active, first):
             """What a ray that met `si` sees there, but for a glossy bounce: the emitter it
             met (the world where it met nothing), and at a diffuse surface its direct light;
-            a reflector's diffuse part only where the camera sees it (`first`: one bounce,
-            a reflector seen in another is black). Returns (radiance, the surface is glossy)."""
+            a reflector's diffuse part and the lights' highlights only where the camera sees
+            it (`first`: one bounce, a reflector seen in another is black). Returns
+            (radiance, the surface is glossy)."""
             valid = active & si.is_valid()
             L = si.emitter(scene, active).eval(si, active)
             bsdf = si.bsdf(ray)
             flags = bsdf.flags()
             glossy = valid & mi.has_flag(flags, mi.BSDFFlags.Glossy)
             diffuse = valid & mi.has_flag(flags, mi.BSDFFlags.Diffuse) & (~glossy if not first else True)
+            lobe = glossy & first
             ctx = mi.BSDFContext()
             ctx.component = 1               # a reflector's diffuse part: pi x f at the normal
             albedo = dr.select(glossy, dr.pi * bsdf.eval(ctx, si, mi.Vector3f(0.0, 0.0, 1.0), diffuse & glossy),
                                bsdf.eval_diffuse_reflectance(si, diffuse & ~glossy))
-            return dr.select(active, L, 0.0) + self._direct(scene, si, albedo, diffuse), glossy
+            return dr.select(active, L, 0.0) + self._direct(scene, si, albedo, diffuse, bsdf, lobe), glossy
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             ray = mi.Ray3f(ray)

@@ -187,7 +187,7 @@ def read_lights(depsgraph) -> Tuple[List[Light], List[str]]:
                 and np.all(np.isfinite(light.direction))):
             skipped.append(name)
             continue
-        out.append(replace(light, shadow=shadow))
+        out.append(replace(light, shadow=shadow, highlight=bool(getattr(ob, "visible_glossy", True))))
     if len(out) > lights.MAX_LIGHTS:
         skipped += [light.name for light in out[lights.MAX_LIGHTS:]]
         out = out[:lights.MAX_LIGHTS]

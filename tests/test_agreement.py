@@ -190,9 +190,10 @@ def test_environment_map_agrees_with_mitsuba(addon, tmp_path):
     assert np.percentile(diff, 95) < 0.005, np.percentile(diff, 95)
 
 
-# Measured at 128², default preset, 256-spp reference: metal floor 0.0140 (shadows off
-# 0.0558), dielectric floor 0.0061 (shadows off 0.050, its diffuse part left out 0.35).
-LIT_FLIP = 0.025
+# Measured at 128², default preset, 256-spp reference: metal floor 0.0129 (shadows off
+# 0.050, the bulb's highlight left out 0.047), dielectric floor 0.0065 (shadows off 0.067,
+# no highlight 0.023, its diffuse part left out 0.35).
+LIT_FLIP = {"lit": 0.02, "lit_floor": 0.012}
 
 
 @pytest.mark.parametrize("name", ["lit", "lit_floor"])
@@ -201,7 +202,8 @@ def test_lit_scene_matches_its_ground_truth(addon, tmp_path, name):
     targets, a spot light, a dim world), on a metal floor and on a grey dielectric one
     (diffuse, lit and shadowed, and a Fresnel-weighted lobe), against the export rendered
     with the lit integrator, glossy_planes_direct. Negative controls: shadows off in our
-    render; on the dielectric floor also its diffuse part left out (the floor made metal)."""
+    render, the bulb's highlight left out; on the dielectric floor also its diffuse part left
+    out (the floor made metal)."""
     import bpy
     import bench_scenes                       # tools/ is on sys.path (tests/conftest.py)
     from glossy_planes.core import metrics
@@ -211,14 +213,23 @@ def test_lit_scene_matches_its_ground_truth(addon, tmp_path, name):
     compare_run.export(bpy.context.scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "lit"))
     ref = reference.render_reference(str(tmp_path / "lit"), 256, seed=3)
     fast, stats = render()
-    assert sorted(stats["lighting"]["lights"]) == ["Spot", "Sun"]
+    assert sorted(stats["lighting"]["lights"]) == ["Bulb", "Spot", "Sun"]
     flip, _ = metrics.flip(fast[..., :3], ref)
     bpy.context.scene.glossy_planes.use_shadows = False
     flat, _ = render()
     flat_flip, _ = metrics.flip(flat[..., :3], ref)
     print(f"{name} FLIP {flip:.4f}, shadows off {flat_flip:.4f}")
-    assert flip < LIT_FLIP, flip
-    assert flat_flip > LIT_FLIP, flat_flip
+    assert flip < LIT_FLIP[name], flip
+    assert flat_flip > LIT_FLIP[name], flat_flip
+    bpy.context.scene.glossy_planes.use_shadows = True
+    bpy.data.objects["Bulb"].visible_glossy = False     # negative control: no highlight
+    bpy.context.view_layer.update()
+    dull, _ = render()
+    dull_flip, _ = metrics.flip(dull[..., :3], ref)
+    print(f"no highlight: {dull_flip:.4f}")
+    assert dull_flip > LIT_FLIP[name], dull_flip
+    bpy.data.objects["Bulb"].visible_glossy = True
+    bpy.context.view_layer.update()
     if name == "lit_floor":
         bpy.context.scene.glossy_planes.use_shadows = True
         bsdf = bpy.data.materials["Floor"].node_tree.nodes["Principled BSDF"]
@@ -226,4 +237,4 @@ def test_lit_scene_matches_its_ground_truth(addon, tmp_path, name):
         metal, _ = render()
         metal_flip, _ = metrics.flip(metal[..., :3], ref)
         print(f"diffuse part left out: {metal_flip:.4f}")
-        assert metal_flip > LIT_FLIP, metal_flip
+        assert metal_flip > LIT_FLIP[name], metal_flip

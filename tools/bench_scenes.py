@@ -135,8 +135,9 @@ def _light(scene, name, kind, energy, location=(0.0, 0.0, 0.0), rotation=(0.0, 0
 
 def build_lit(resolution, shine=300.0, metallic=1.0):
     """Lit like a user's scene: a metal floor with a box, a pillar and a sphere, a low sun
-    whose shadows fall from each target onto the next, and a spot light on the pillar; the
-    world a dim sky (the ambient). With `metallic` 0 the floor is a grey dielectric: its
+    whose shadows fall from each target onto the next, a spot light on the pillar, and a bulb
+    behind them whose highlight the floor shows (cut by the pillar's shadow); the world a dim
+    sky (the ambient). With `metallic` 0 the floor is a grey dielectric: its
     diffuse part shows the light and the targets' shadows, its Fresnel-weighted lobe the
     reflections."""
     scene = _fresh()
@@ -151,6 +152,7 @@ def build_lit(resolution, shine=300.0, metallic=1.0):
     _light(scene, "Spot", "SPOT", 400.0, (2.2, -1.2, 2.6), (0.9, 0.0, 0.95))
     bpy.data.lights["Spot"].spot_size = 0.8
     bpy.data.lights["Spot"].spot_blend = 0.3
+    _light(scene, "Bulb", "POINT", 100.0, (0.6, 3.5, 1.6))
     camera(scene, (0.6, -3.6, 1.5), (0.1, 1.2, 0.35), lens=35.0)
     _world(scene, (0.08, 0.1, 0.14))
     return _finish(scene, resolution)
