@@ -64,7 +64,8 @@ class Lighting:
     left_out: Tuple[str, ...] = ()   # the scene's lights the model does not take (area lights)
 
     def as_dict(self) -> dict:
-        return {"lights": [light.as_dict() for light in self.lights],
+        """JSON-ready, for the Mitsuba integrator: the first MAX_LIGHTS lights, as the GPU."""
+        return {"lights": [light.as_dict() for light in self.lights[:MAX_LIGHTS]],
                 "ambient": [float(c) for c in self.ambient], "shadows": bool(self.shadows)}
 
     def stats(self) -> dict:

@@ -107,7 +107,7 @@ def summary_lines(stats: dict):
         names = ", ".join(light["lights"]) or "none"
         lines.append(f"lights: {names}{'' if light['shadows'] else ' (no shadows)'}")
         if light["left_out"]:
-            lines.append(f"lights left out (area lights are not supported): {', '.join(light['left_out'])}")
+            lines.append(f"lights left out (area lights, over 8, or not finite): {', '.join(light['left_out'])}")
     if stats.get("sample_textures_reused"):
         lines.append("sample textures: reused from the last render")
     for name, sec in stats.get("passes", {}).items():

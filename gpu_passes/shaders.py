@@ -45,8 +45,8 @@ MIP_FOOTPRINT = 0.25
 REFLECTOR_ALPHA = 2.0
 # Shadow maps: a tile's side in texels, and the offsets of a shadow lookup in texels of the
 # map at the shading point (along the normal, and towards the light, plus SHADOW_SLOPE_BIAS
-# texels per unit of the tangent of the light's angle: the 4 × 4 filter spans two texels
-# each side, over which a slanted surface's depth changes): docs/tuning.md.
+# texels per unit of the tangent of the light's angle, across which a slanted surface's depth
+# changes): docs/tuning.md.
 SHADOW_MAP_SIZE = 1024
 SHADOW_NORMAL_OFFSET = 1.5
 SHADOW_BIAS = 1.0
@@ -479,6 +479,9 @@ void main()
 {
   vec3 N = normalize(wnrm);
   vec3 V = normalize(wpos - eye);
+  if (any(isnan(N))) {
+    N = -V;            /* an unknown normal: facing the eye (its reflection is computed so) */
+  }
   if (!gl_FrontFacing || dot(N, -V) <= 0.0) {
     fragColor = vec4(0.0, 0.0, 0.0, REFLECTOR_ALPHA);
     return;
@@ -497,10 +500,9 @@ void main()
   vec3 lobe = m * tint.rgb + (1.0 - m) * vec3(F);
   vec3 col = lobe * c.rgb / max(c.a, 1e-4);
   if (principled.z != 0.0) {
-    col += lobe * highlights(wpos, N, reflect(V, N), principled.w);
-    if (m < 1.0) {
-      col += (1.0 - m) * (1.0 - F) * tint.rgb * direct_light(wpos, N);
-    }
+    vec3 diffuse, spec;
+    reflector_light(wpos, N, reflect(V, N), principled.w, m < 1.0, diffuse, spec);
+    col += lobe * spec + (1.0 - m) * (1.0 - F) * tint.rgb * diffuse;
   }
   fragColor = vec4(col, REFLECTOR_ALPHA);
 }
@@ -591,7 +593,8 @@ void main()
 # Direct light of the lit radiance model (core/lights.py), with shadows from the shadow atlas
 # (gpu_passes/shadows.py): each light's map holds the light-space distance of the nearest
 # surface, compared at the shading point moved SHADOW_NORMAL_OFFSET texels along its normal
-# and SHADOW_BIAS texels towards the light; a 4 x 4 tent of comparisons filters the edge.
+# and SHADOW_BIAS (+ the slope term) texels towards the light; one bilinear comparison of the
+# 2 x 2 texels around it filters the edge (docs/tuning.md).
 LIGHTING = """
 float light_distance(int i, int kind, vec3 q)
 {
@@ -634,17 +637,13 @@ float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
   vec2 f = fract(t);
   ivec2 b = ivec2(floor(t));
   ivec2 tile = ivec2(face, int(LIGHT(i, LIGHT_POSITION).w)) * size;
-  vec4 wx = vec4(1.0 - f.x, 1.0, 1.0, f.x);
-  vec4 wy = vec4(1.0 - f.y, 1.0, 1.0, f.y);
-  float lit = 0.0;
-  for (int y = 0; y < 4; y++) {
-    for (int x = 0; x < 4; x++) {
-      ivec2 ij = clamp(b + ivec2(x - 1, y - 1), ivec2(0), ivec2(size - 1));
-      float stored = texelFetch(shadow_atlas, tile + ij, 0).r;
-      lit += (ref <= stored ? 1.0 : 0.0) * wx[x] * wy[y];
-    }
+  /* one bilinear comparison: the 2 x 2 texels around the point, weighted by its position */
+  vec4 lit;
+  for (int k = 0; k < 4; k++) {
+    ivec2 ij = clamp(b + ivec2(k & 1, k >> 1), ivec2(0), ivec2(size - 1));
+    lit[k] = ref <= texelFetch(shadow_atlas, tile + ij, 0).r ? 1.0 : 0.0;
   }
-  return lit / 9.0;
+  return mix(mix(lit.x, lit.y, f.x), mix(lit.z, lit.w, f.x), f.y);
 }
 
 /* (falloff without n.l, direction to the light, distance) of light i at p: 1 for a sun,
@@ -668,33 +667,39 @@ float light_scale(int i, int kind, vec3 p, out vec3 l, out float dist)
   return s;
 }
 
-/* Each light in a reflector's lobe (core/lights.py): pi x colour x the lobe's
- * (shine + 1) / (2 pi) max(r . l, 0)^shine x falloff x visibility; r the mirror direction. */
-vec3 highlights(vec3 p, vec3 n, vec3 r, float shine)
+/* A reflector's direct light, each light's visibility looked up once for both parts:
+ * `diffuse` = ambient + sum of colour x n.l x falloff x visibility (core/lights.py), and
+ * `spec` = each light in its lobe, pi x colour x (shine + 1) / (2 pi) max(r . l, 0)^shine x
+ * falloff x visibility, r the mirror direction (lights whose highlight is off give none). */
+void reflector_light(vec3 p, vec3 n, vec3 r, float shine, bool want_diffuse, out vec3 diffuse,
+                     out vec3 spec)
 {
-  vec3 total = vec3(0.0);
+  diffuse = ambient;
+  spec = vec3(0.0);
   for (int i = 0; i < light_count; i++) {
-    if (LIGHT(i, LIGHT_HIGHLIGHT).x == 0.0) {
-      continue;
-    }
     int kind = int(LIGHT(i, LIGHT_HEAD).x);
     vec3 l;
     float dist;
     float s = light_scale(i, kind, p, l, dist);
     float cos_l = dot(n, l);
-    float h = 0.5 * dot(r - l, r - l);       /* 1 - cos of the angle to the mirror direction */
-    if (cos_l <= 0.0 || h >= 1.0 || s <= 0.0) {
+    if (cos_l <= 0.0 || s <= 0.0) {
       continue;
     }
-    /* cos^shine as exp(shine log(1 - h)), log1p's series where h is tiny (shine up to 1e7) */
-    float log_c = h < 1e-3 ? -h - 0.5 * h * h : log(1.0 - h);
-    float g = 0.5 * (shine + 1.0) * exp(shine * log_c) * s;
-    if (g > 0.0) {
-      g *= visibility(i, kind, p, n, dist, cos_l);
+    float gd = want_diffuse ? cos_l * s : 0.0;
+    float gs = 0.0;
+    float h = 0.5 * dot(r - l, r - l);       /* 1 - cos of the angle to the mirror direction */
+    if (LIGHT(i, LIGHT_HIGHLIGHT).x != 0.0 && h < 1.0) {
+      /* cos^shine as exp(shine log(1 - h)), log1p's series where h is tiny (shine to 1e7) */
+      float log_c = h < 1e-3 ? -h - 0.5 * h * h : log(1.0 - h);
+      gs = 0.5 * (shine + 1.0) * exp(shine * log_c) * s;
     }
-    total += LIGHT(i, LIGHT_COLOR).rgb * g;
+    if (gd <= 0.0 && gs <= 0.0) {
+      continue;
+    }
+    float v = visibility(i, kind, p, n, dist, cos_l);
+    diffuse += LIGHT(i, LIGHT_COLOR).rgb * (gd * v);
+    spec += LIGHT(i, LIGHT_COLOR).rgb * (gs * v);
   }
-  return total;
 }
 
 vec3 direct_light(vec3 p, vec3 n)

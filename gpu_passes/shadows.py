@@ -78,7 +78,9 @@ def cube_matrices(position: np.ndarray, lo: np.ndarray, hi: np.ndarray):
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                         for z in (lo[2], hi[2])])
     far = max(float(np.max(np.linalg.norm(corners - position, axis=1))) * 1.01, 1e-3)
-    near = max(far * 1e-5, 1e-6)
+    # standard depth: its resolution at distance d is about 6e-8 d² / near, 1e-3 keeps it to
+    # a millimetre per metre of `far`; casters nearer the light than that are not seen
+    near = max(far * 1e-3, 1e-6)
     proj = np.zeros((4, 4))
     proj[0, 0] = proj[1, 1] = 1.0                  # tan(45°) = 1
     proj[2, 2] = -(far + near) / (far - near)

@@ -50,7 +50,8 @@ def target_key(scene: SceneArrays, t: TargetPlan, lit: bytes = b"") -> str:
     h.update(lit)
     for name in t.members:
         mesh = by_name[name]
-        for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture):
+        # lit, the normals shade the slabs too (smooth or flat shading)
+        for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture) + ((mesh.normals,) if lit else ()):
             if a is not None:
                 h.update(np.ascontiguousarray(a).tobytes())
         h.update(name.encode() + b"\0")

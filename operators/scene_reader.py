@@ -160,13 +160,17 @@ def _surface(ob, role: str, cache: dict) -> dict:
     return dict(shine=_shine(ob, role), emits=_emits(ob, cache), metallic=metallic, f0=f0)
 
 
-def read_lights(depsgraph) -> Tuple[List[Light], List[str]]:
+def read_lights(depsgraph, hidden=lambda ob: False) -> Tuple[List[Light], List[str]]:
     """(the scene's lights as core.lights.Light, the names of lights the lit model leaves
-    out: area lights, and any beyond core.lights.MAX_LIGHTS)."""
+    out: area lights, non-finite ones, and any beyond core.lights.MAX_LIGHTS). `hidden(owner)`
+    says an object is not rendered (its camera icon or its collections), as for meshes."""
     out, skipped = [], []
     for inst in depsgraph.object_instances:
         ob = inst.object
         if ob.type != "LIGHT":
+            continue
+        owner = inst.parent.original if inst.is_instance and inst.parent is not None else ob.original
+        if hidden(owner):
             continue
         m = _matrix(inst.matrix_world)
         data = ob.data
@@ -194,13 +198,13 @@ def read_lights(depsgraph) -> Tuple[List[Light], List[str]]:
     return out, skipped
 
 
-def read_lighting(scene, depsgraph, world: WorldArrays) -> Optional[Lighting]:
+def read_lighting(scene, depsgraph, world: WorldArrays, hidden=lambda ob: False) -> Optional[Lighting]:
     """The lit model's lights and ambient, or None for the unlit model: Lighting 'LIT', or
-    'AUTO' in a scene with at least one light the model takes."""
+    'AUTO' in a scene with at least one light the model takes (read_lights, `hidden`)."""
     settings = scene.glossy_planes
     if settings.lighting == "UNLIT":
         return None
-    found, left_out = read_lights(depsgraph)
+    found, left_out = read_lights(depsgraph, hidden)
     if settings.lighting == "AUTO" and not found:
         return None
     if world.envmap is not None:
@@ -460,4 +464,6 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry
         raise SceneError("no visible target: set an object's Glossy Planes role to Target, or to "
                          "Automatic with the scene's Automatic targets on")
     world = read_world(scene)
-    return SceneArrays(camera, world, meshes, read_lighting(scene, depsgraph, world))
+    lighting = read_lighting(scene, depsgraph, world,
+                             lambda ob: _hidden_for_render(ob, hidden_collections, users))
+    return SceneArrays(camera, world, meshes, lighting)

@@ -64,7 +64,7 @@ def cubes_scene(size=(64, 48), fit="AUTO"):
 # and share 0.001-0.007 on all pixels, mean 0.006-0.012 and share 0.002-0.010 on the
 # mirror's (its reflections are one lookup per pixel, not antialiased). Bounds 0.015 and 0.015: 1.5 and
 # 1.9 times the worst. The negative controls measure: one-pixel shift mean 0.022-0.034,
-# share 0.039-0.065; reflection missing 0.052 / 0.063; Lambert term skipped 0.08 / 0.15.
+# share 0.039-0.065; reflection missing 0.052 / 0.063.
 CUBES_MEAN, CUBES_FRAC = 0.015, 0.015
 
 
@@ -432,11 +432,13 @@ def _diffuse_material(name, rgb):
     return mat
 
 
-# The lit scenes' bounds, on every pixel at the level of a shadow's contrast. Measured (96 × 72,
-# 64 Cycles samples): sun mean 0.0039, share over 0.05 0.027; point 0.0023 / 0.013; spot
-# 0.0014 / 0.006. Shadows off: 0.0104 / 0.042, 0.0073 / 0.037, 0.0052 / 0.026; the light
-# moved 0.041 / 0.24, 0.011 / 0.061, 0.0079 / 0.055; unlit 0.06-0.16 / 0.24-0.26.
-LIT_LEVEL, LIT_MEAN, LIT_FRAC = 0.05, 0.0045, 0.035
+# The lit scenes' bounds (mean, share of pixels over LIT_LEVEL), on every pixel at the level of
+# a shadow's contrast, per light. Measured (96 × 72, 64 Cycles samples): sun mean 0.0038,
+# share 0.027; point 0.0023 / 0.013; spot 0.0014 / 0.006. Shadows off: 0.0157 / 0.051,
+# 0.0112 / 0.054, 0.0083 / 0.042; the light moved 0.059 / 0.33, 0.015 / 0.086, 0.012 / 0.083;
+# unlit 0.09-0.24 / 0.38.
+LIT_LEVEL = 0.05
+LIT_BOUNDS = {"SUN": (0.006, 0.035), "POINT": (0.004, 0.025), "SPOT": (0.003, 0.016)}
 
 
 def _lit_scene(light):
@@ -485,7 +487,7 @@ def test_lights_and_shadows_match_cycles(empty, light):
     ours, mask = oh.ours()
     a = Agreement(ours, ref, level=LIT_LEVEL)
     print(f"agree lit: {a}")
-    assert a.within(LIT_MEAN, LIT_FRAC), a
+    assert a.within(*LIT_BOUNDS[light]), a
     assert_agree(ours, ref, CUBES_MEAN, CUBES_FRAC, mask, what="mirror pixels")
     scene.glossy_planes.use_shadows = False   # negative control: no shadows
     controls = {"shadows off": oh.ours()[0]}
@@ -501,7 +503,7 @@ def test_lights_and_shadows_match_cycles(empty, light):
     for what, img in controls.items():
         caught = Agreement(img, ref, level=LIT_LEVEL)
         print(f"caught {what}: {caught}")
-        assert not caught.within(LIT_MEAN, LIT_FRAC), (what, caught)
+        assert not caught.within(*LIT_BOUNDS[light]), (what, caught)
 
 
 # ------------------------------------------------------- instances and evaluated geometry

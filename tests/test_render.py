@@ -256,6 +256,15 @@ def test_a_light_makes_the_scene_lit(demo):
     turned, stats = render()
     assert np.abs(turned - lit).max() > 0.05
     assert not stats["sample_textures_reused"]     # the reflections are lit anew too
+    _, stats = render()
+    assert stats["sample_textures_reused"]         # nothing changed: kept
+    red = bpy.data.objects["RedBox"]
+    bpy.context.view_layer.objects.active = red
+    red.select_set(True)
+    bpy.ops.object.shade_smooth()                  # the same positions, other normals
+    bpy.context.view_layer.update()
+    _, stats = render()
+    assert not stats["sample_textures_reused"]
     demo.glossy_planes.lighting = "UNLIT"
     again, stats = render()
     assert np.array_equal(again, flat)
@@ -264,7 +273,8 @@ def test_a_light_makes_the_scene_lit(demo):
 
 def test_area_lights_are_named_as_left_out(demo):
     """The lit model takes suns, points and spots: an area light is left out, by name, in the
-    stats and their summary; a scene whose only light is an area light renders unlit."""
+    stats and their summary; a scene whose only light is an area light renders unlit; a
+    light hidden for renders does not light the scene."""
     import bpy
     from glossy_planes.core.stats import summary_lines
     area = bpy.data.objects.new("Panel", bpy.data.lights.new("Panel", "AREA"))
@@ -276,3 +286,6 @@ def test_area_lights_are_named_as_left_out(demo):
     _, stats = render()
     assert stats["lighting"]["lights"] == ["Sun"] and stats["lighting"]["left_out"] == ["Panel"]
     assert any("left out" in line and "Panel" in line for line in summary_lines(stats))
+    sun.hide_render = True
+    _, stats = render()
+    assert stats["lighting"] is None
