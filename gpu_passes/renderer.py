@@ -191,7 +191,7 @@ class GpuScene:
     """Vertex batches of every mesh, positions relative to `origin` (float64 → float32)."""
 
     def __init__(self, scene: SceneArrays, scope: _Scope, origin: np.ndarray):
-        app = shaders.get("appearance").gpu
+        app = shaders.get("appearance_lit").gpu      # every attribute; the unlit one uses fewer
         refl = shaders.get("fused").gpu
         self.appearance, self.reflectors, self.images = {}, {}, {}
         lit = scene.lighting is not None
@@ -226,7 +226,7 @@ class GpuScene:
                 sh.draw(self.reflectors[name])
             return
         image = self.images.get(name)
-        sh = shaders.get("appearance").bind()
+        sh = shaders.get("appearance_lit" if name in self.lit else "appearance").bind()
         sh.set(view_proj=view_proj, use_image=int(image is not None),
                image=image if image is not None else self.white, lit=int(name in self.lit),
                lights_c=self.shadows.block, shadow_atlas=self.shadows.atlas)
@@ -771,7 +771,7 @@ def pass_composite(frame: Frame):
         block[:16] = vp.astype(np.float32).T.ravel()    # GLSL: column-major
         block[16:32] = np.asarray(frame.view_proj_np, np.float32).T.ravel()
         block[32:35] = frame.eye
-        sh = shaders.get("accumulate").bind()
+        sh = shaders.get("accumulate_lit" if frame.scene.lighting is not None else "accumulate").bind()
         sh.set(composite_c=frame.scope.keep(gpu.types.GPUUniformBuf(_float_buffer(block))))
         for r in frame.reflectors:
             sh.set(tint=r.tint, accum_tex=frame.reflection[r.name], principled=r.principled,

@@ -499,11 +499,13 @@ void main()
   float F = principled.y + (1.0 - principled.y) * pow(1.0 - clamp(dot(N, -V), 0.0, 1.0), 5.0);
   vec3 lobe = m * tint.rgb + (1.0 - m) * vec3(F);
   vec3 col = lobe * c.rgb / max(c.a, 1e-4);
+#ifdef USE_LIGHTS
   if (principled.z != 0.0) {
     vec3 diffuse, spec;
     reflector_light(wpos, N, reflect(V, N), principled.w, m < 1.0, diffuse, spec);
     col += lobe * spec + (1.0 - m) * (1.0 - F) * tint.rgb * diffuse;
   }
+#endif
   fragColor = vec4(col, REFLECTOR_ALPHA);
 }
 """
@@ -749,10 +751,12 @@ void main()
     vec2 size = vec2(textureSize(image, 0));
     c *= textureLod(image, (fract(v_uv) * (size - 2.0) + 1.0) / size, 0.0).rgb;
   }
+#ifdef USE_LIGHTS
   if (lit != 0) {
     float ln = length(v_nrm);
     c *= direct_light(v_pos, ln > 0.0 ? v_nrm / ln : vec3(0.0));
   }
+#endif
   fragColor = vec4(c, 1.0);
 }
 """
@@ -996,6 +1000,10 @@ SPECS: Dict[str, ShaderSpec] = {
     "reflect": _trace_spec(REFLECT_FRAG),
     "blend": _trace_spec(BLEND_FRAG, (("FLOAT_2D", "reflect_tex"),)),
 }
+# The lit model's variants (USE_LIGHTS): an unlit scene's shaders carry no light loop, which
+# llvmpipe pays for even where it is never entered (the composite took twice as long).
+for _name in ("appearance", "accumulate"):
+    SPECS[_name + "_lit"] = replace(SPECS[_name], defines=SPECS[_name].defines + (("USE_LIGHTS", ""),))
 # Variants of their own, so that a shader pays only for what it uses: mip-mapped lookups
 # (a second read and the level maths) and lobe sampling (directions generated per pixel);
 # `blend` reads no slab, so it has no mip variant.
