@@ -110,6 +110,17 @@ for shine in (30.0, 3000.0):
     buried = next(t for t in stats["targets"] if t["name"] == "Buried")
     checks[f"buried_skipped_{int(shine)}"] = bool(buried["skipped"] and "planes" not in buried)
 checks["sharper"] = widths[3000.0] < widths[30.0]
+# A sun: the lit model's shaders, shadow maps and Principled floor on this release.
+sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+scene.collection.objects.link(sun)
+sun.data.energy = 2.0
+sun.rotation_euler = (0.9, 0.3, 0.4)
+bpy.ops.glossy_planes.render()
+lit = pixels()
+lit_stats = json.loads(scene.glossy_planes.last_stats_json)
+checks["lit_finite"] = bool(np.all(np.isfinite(lit))) and "nonfinite_pixels_zeroed" not in lit_stats["passes"]
+checks["lit_by_the_sun"] = bool((lit_stats.get("lighting") or {}).get("lights") == ["Sun"]
+                                and float(np.abs(lit - rgba).max()) > 0.05)
 result["checks"] = checks
 result["edge_widths"] = widths
 

@@ -97,7 +97,7 @@ def test_installed_zip_runs_every_operator(bpy_version, linux_zip, checkout_rend
     assert (tmp_path / "mitsuba" / "scene.xml").exists()
     failed = [k for k, ok in res["checks"].items() if not ok]
     assert not failed, (failed, res["edge_widths"])
-    assert len(res["checks"]) == 9
+    assert len(res["checks"]) == 11        # with the lit render's two
     # The comparison with the Mitsuba and FLIP wheels that the zip brought.
     assert res["compare"] == ["FINISHED"], res["compare"]
     report = json.loads((tmp_path / "compare" / "report.json").read_text())
