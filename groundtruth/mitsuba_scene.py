@@ -1,4 +1,4 @@
-"""Export a SceneArrays as a Mitsuba 3 scene: the ground truth of the radiance model (README, Radiance model).
+"""Export a SceneArrays as a Mitsuba 3 scene: the ground truth of the radiance model (docs/design.md, Radiance model).
 
 DIR/scene.xml             Mitsuba 3 scene (version 3.0.0), `path` integrator, max_depth = 2
 DIR/meshes/*.ply          one binary PLY per mesh, corner split, normals, uv, vertex_color
@@ -432,7 +432,7 @@ def scene_xml(scene: SceneArrays, files: Dict, spp: int = 256) -> str:
     ids = _ids([m.name for m in meshes])
     lit = scene.lighting is not None
     out = ['<?xml version="1.0" encoding="utf-8"?>',
-           '<!-- Glossy Planes ground truth (the Glossy Planes README, "Radiance model"). Render it with',
+           '<!-- Glossy Planes ground truth (docs/design.md of Glossy Planes, "Radiance model"). Render it with',
            '     render_groundtruth.py next to this file (it registers phong_plugin.py). -->',
            '<scene version="3.0.0">',
            '    <default name="spp" value="%d"/>' % max(int(spp), 1),

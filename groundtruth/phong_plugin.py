@@ -204,7 +204,7 @@ def _smoothstep(x):
 
 def _make_integrator():
     class GlossyPlanesDirect(mi.SamplingIntegrator):
-        """The lit radiance model's light transport and no more (the Glossy Planes README,
+        """The lit radiance model's light transport and no more (Glossy Planes' docs/design.md,
         Radiance model): camera -> surface; at a glossy reflector one bounce, sampled from its
         lobe, to the surface it reaches; at every diffuse surface reached, its albedo times
         the ambient radiance plus each light's colour x falloff x visibility (a shadow ray).

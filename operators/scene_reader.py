@@ -55,7 +55,7 @@ def _linked_image(socket):
 
 
 def material_appearance(mat):
-    """(rgb, image or None) of the radiance model (README, Radiance model) for one material: rgb is the
+    """(rgb, image or None) of the radiance model (docs/design.md, Radiance model) for one material: rgb is the
     constant colour, or with an image the factor it is multiplied by (an Emission's strength;
     a linked socket's own default colour is unused, as in Blender)."""
     if mat is None:

@@ -4,7 +4,7 @@ Cycles is the oracle: neither side of this project wrote it, and it reads the .b
 so a misreading shared by our renderer and the Mitsuba export (transforms, materials, sRGB,
 visibility, the environment's orientation) shows up here and nowhere else.
 
-The scenes are built so that Cycles renders the radiance model (README, Radiance model) exactly:
+The scenes are built so that Cycles renders the radiance model (docs/design.md, Radiance model) exactly:
 - targets and other meshes are pure Emission shaders (no BSDF: they reflect nothing), which
   our reader takes as their appearance;
 - the reflector is a white metallic Principled BSDF at roughness 0, a perfect mirror in
