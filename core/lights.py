@@ -95,35 +95,6 @@ def point_light(name: str, rgb, power: float, position, direction=(0.0, 0.0, -1.
                  1.0 / spread if spread > 0 else math.inf)
 
 
-def smoothstep(x):
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
-def falloff(light: Light, positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """(N,) the light's falloff at each point (module docstring), without visibility."""
-    if light.kind == KIND_SUN:
-        return np.clip(normals @ light.direction, 0.0, None)
-    d = light.position - positions
-    r2 = np.maximum(np.sum(d * d, axis=1), 1e-12)
-    r = np.sqrt(r2)
-    g = np.clip(np.sum(normals * d, axis=1) / r, 0.0, None) / r2
-    if light.kind == KIND_SPOT:
-        cos_a = -(d @ light.direction) / r
-        with np.errstate(invalid="ignore", over="ignore"):
-            x = (cos_a - light.spot_cos) * light.spot_smooth
-        g = g * np.where(cos_a > light.spot_cos, smoothstep(np.nan_to_num(x, nan=1.0, posinf=1.0)), 0.0)
-    return g
-
-
-def irradiance(lighting: Lighting, positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """(N, 3) ambient + sum of color * falloff, unshadowed: what a white surface shows."""
-    total = np.tile(np.asarray(lighting.ambient, np.float64), (len(positions), 1))
-    for light in lighting.lights:
-        total += falloff(light, positions, normals)[:, None] * light.color[None, :]
-    return total
-
-
 def envmap_mean(envmap: np.ndarray) -> np.ndarray:
     """(3,) the mean radiance of an equirectangular map over the sphere (rows weighted by
     the cosine of their latitude)."""

@@ -502,7 +502,7 @@ void main()
 #ifdef USE_LIGHTS
   if (principled.z != 0.0) {
     vec3 diffuse, spec;
-    reflector_light(wpos, N, reflect(V, N), principled.w, m < 1.0, diffuse, spec);
+    surface_light(wpos, N, reflect(V, N), principled.w, m < 1.0, true, diffuse, spec);
     col += lobe * spec + (1.0 - m) * (1.0 - F) * tint.rgb * diffuse;
   }
 #endif
@@ -669,12 +669,13 @@ float light_scale(int i, int kind, vec3 p, out vec3 l, out float dist)
   return s;
 }
 
-/* A reflector's direct light, each light's visibility looked up once for both parts:
+/* A surface's direct light, each light's visibility looked up once for both parts:
  * `diffuse` = ambient + sum of colour x n.l x falloff x visibility (core/lights.py), and
- * `spec` = each light in its lobe, pi x colour x (shine + 1) / (2 pi) max(r . l, 0)^shine x
- * falloff x visibility, r the mirror direction (lights whose highlight is off give none). */
-void reflector_light(vec3 p, vec3 n, vec3 r, float shine, bool want_diffuse, out vec3 diffuse,
-                     out vec3 spec)
+ * `spec` (a reflector's, with want_spec) = each light in its lobe, pi x colour x
+ * (shine + 1) / (2 pi) max(r . l, 0)^shine x falloff x visibility, r the mirror direction
+ * (lights whose highlight is off give none). */
+void surface_light(vec3 p, vec3 n, vec3 r, float shine, bool want_diffuse, bool want_spec,
+                   out vec3 diffuse, out vec3 spec)
 {
   diffuse = ambient;
   spec = vec3(0.0);
@@ -690,7 +691,7 @@ void reflector_light(vec3 p, vec3 n, vec3 r, float shine, bool want_diffuse, out
     float gd = want_diffuse ? cos_l * s : 0.0;
     float gs = 0.0;
     float h = 0.5 * dot(r - l, r - l);       /* 1 - cos of the angle to the mirror direction */
-    if (LIGHT(i, LIGHT_HIGHLIGHT).x != 0.0 && h < 1.0) {
+    if (want_spec && LIGHT(i, LIGHT_HIGHLIGHT).x != 0.0 && h < 1.0) {
       /* cos^shine as exp(shine log(1 - h)), log1p's series where h is tiny (shine to 1e7) */
       float log_c = h < 1e-3 ? -h - 0.5 * h * h : log(1.0 - h);
       gs = 0.5 * (shine + 1.0) * exp(shine * log_c) * s;
@@ -704,22 +705,12 @@ void reflector_light(vec3 p, vec3 n, vec3 r, float shine, bool want_diffuse, out
   }
 }
 
+/* A target's: ambient + sum of colour x n.l x falloff x visibility. */
 vec3 direct_light(vec3 p, vec3 n)
 {
-  vec3 total = ambient;
-  for (int i = 0; i < light_count; i++) {
-    int kind = int(LIGHT(i, LIGHT_HEAD).x);
-    vec3 l;
-    float dist;
-    float s = light_scale(i, kind, p, l, dist);
-    float cos_l = dot(n, l);
-    float g = max(cos_l, 0.0) * s;
-    if (g > 0.0) {
-      g *= visibility(i, kind, p, n, dist, cos_l);
-    }
-    total += LIGHT(i, LIGHT_COLOR).rgb * g;
-  }
-  return total;
+  vec3 diffuse, spec;
+  surface_light(p, n, n, 0.0, true, false, diffuse, spec);
+  return diffuse;
 }
 """
 
