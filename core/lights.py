@@ -103,3 +103,50 @@ def envmap_mean(envmap: np.ndarray) -> np.ndarray:
     lat = (np.arange(h) + 0.5) / h * math.pi - math.pi / 2
     w = np.cos(lat)
     return np.einsum("hwc,h->c", env, w) / (w.sum() * env.shape[1])
+
+
+# A mesh is a plane, for shadow casting, where its corners lie within this fraction of its
+# size from the plane through them.
+PLANAR_TOLERANCE = 1e-5
+
+
+def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+def plane_of(positions: np.ndarray):
+    """(point, unit normal) of the plane holding every position, or None where they do not
+    lie in one (within PLANAR_TOLERANCE of their extent)."""
+    p = np.asarray(positions, np.float64)
+    if len(p) < 3:
+        return None
+    c = p.mean(axis=0)
+    w, v = np.linalg.eigh((p - c).T @ (p - c))
+    n = v[:, 0]
+    size = float(np.ptp(p, axis=0).max())
+    if not size > 0 or np.abs((p - c) @ n).max() > PLANAR_TOLERANCE * size:
+        return None
+    return c, n
+
+
+def sun_casters(to_sun: np.ndarray, boxes, planes) -> list:
+    """Indices of the meshes that can shade another part of the scene from a sun lying
+    along `to_sun`. An orthographic shadow falls only within its caster's own footprint,
+    so the sun's shadow map needs to cover only these. A plane (planes[i] = (point, normal),
+    or None for other meshes) casts only onto what lies on its far side from the sun, and
+    never onto itself: a floor with the whole scene above it is left out, which would
+    otherwise spread the map's texels over all its area. boxes[i] = (lo, hi)."""
+    d = np.asarray(to_sun, np.float64)
+    keep = []
+    for i, plane in enumerate(planes):
+        if plane is None:
+            keep.append(i)
+            continue
+        point, n = plane
+        n = n if float(n @ d) >= 0.0 else -n            # the plane's sunlit side
+        size = max(float(np.max(boxes[i][1] - boxes[i][0])), 1e-9)
+        behind = any(float(np.min((box_corners(*boxes[j]) - point) @ n)) < -PLANAR_TOLERANCE * size
+                     for j in range(len(boxes)) if j != i)
+        if behind:
+            keep.append(i)
+    return keep

@@ -48,7 +48,7 @@ REFLECTOR_ALPHA = 2.0
 # texels per unit of the tangent of the light's angle, across which a slanted surface's depth
 # changes): docs/tuning.md.
 SHADOW_MAP_SIZE = 1024
-SHADOW_NORMAL_OFFSET = 1.5
+SHADOW_NORMAL_OFFSET = 0.5
 SHADOW_BIAS = 1.0
 SHADOW_SLOPE_BIAS = 2.0
 
@@ -611,7 +611,7 @@ float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
   float texel = LIGHT(i, LIGHT_COLOR).w * (kind == 0 ? 1.0 : dist);
   vec3 q = p + n * (SHADOW_NORMAL_OFFSET * texel);
   int face = 0;
-  if (kind != 0) {
+  if (LIGHT(i, LIGHT_DIRECTION).w > 1.5) {      /* a cube: the face the point lies in */
     vec3 v = q - LIGHT(i, LIGHT_POSITION).xyz;
     vec3 a = abs(v);
     if (a.x >= a.y && a.x >= a.z) {

@@ -2,7 +2,9 @@
 
 Every light that casts a shadow gets one row of the shadow atlas (an R32F texture, tiles of
 shaders.SHADOW_MAP_SIZE²): a sun one tile, an orthographic view along its direction fitted
-to the scene's bounds; a point or spot light six, the faces of a cube around it. Each texel
+to the meshes that can cast a shadow (core/lights.sun_casters); a spot one, a perspective
+view of its cone (up to SPOT_VIEW_MAX_HALF_ANGLE); a point light, or a wider spot, six, the
+faces of a cube around it. Each texel
 holds the light-space distance of the nearest surface (along the sun's direction, or from the
 light), which shaders.LIGHTING compares with the shading point's. Every mesh casts, the
 reflectors included. An unlit scene gets an empty block and a 1 × 1 atlas, so the appearance
@@ -10,6 +12,7 @@ shader binds the same resources either way.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -47,13 +50,11 @@ def _view(rot: np.ndarray, eye: np.ndarray) -> np.ndarray:
     return v
 
 
-def sun_matrix(direction: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+def sun_matrix(direction: np.ndarray, corners: np.ndarray):
     """(view-projection, texel size) of an orthographic view along -direction (the way the
-    light travels) holding the box [lo, hi], origin-relative coordinates."""
+    light travels) holding the points `corners` (origin-relative: the casters' box corners)."""
     rot = _look_at(-direction)
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                        for z in (lo[2], hi[2])])
-    local = corners @ rot.T
+    local = np.asarray(corners, np.float64) @ rot.T
     a, b = local.min(axis=0), local.max(axis=0)
     pad = 1e-3 * max(float(np.max(b - a)), 1e-6)
     a, b = a - pad, b + pad
@@ -69,14 +70,20 @@ def sun_matrix(direction: np.ndarray, lo: np.ndarray, hi: np.ndarray):
     return proj @ _view(rot, np.zeros(3)), side / shaders.SHADOW_MAP_SIZE
 
 
+def sun_corners(direction: np.ndarray, boxes, planes) -> np.ndarray:
+    """(8K, 3) the box corners of the meshes a sun's map must hold (core/lights.sun_casters);
+    all of them where none casts."""
+    keep = light_model.sun_casters(direction, boxes, planes) or range(len(boxes))
+    return np.concatenate([light_model.box_corners(*boxes[i]) for i in keep])
+
+
 CUBE_AXES = np.array([(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)], float)
 
 
 def cube_matrices(position: np.ndarray, lo: np.ndarray, hi: np.ndarray):
     """(6 view-projections, texel size at unit distance) of 90° views along ±x, ±y, ±z (the
     order the shader picks a face in) from `position`, reaching the box [lo, hi]."""
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                        for z in (lo[2], hi[2])])
+    corners = light_model.box_corners(lo, hi)
     far = max(float(np.max(np.linalg.norm(corners - position, axis=1))) * 1.01, 1e-3)
     # standard depth: its resolution at distance d is about 6e-8 d² / near, 1e-3 keeps it to
     # a millimetre per metre of `far`; casters nearer the light than that are not seen
@@ -90,9 +97,45 @@ def cube_matrices(position: np.ndarray, lo: np.ndarray, hi: np.ndarray):
     return mats, 2.0 / shaders.SHADOW_MAP_SIZE
 
 
-def block_rows(scene: SceneArrays, origin: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+# A spot whose cone is at most this wide (half angle, radians) gets one perspective view
+# along its axis instead of a cube: a sixth of the draws, and its texels over the cone only.
+SPOT_VIEW_MAX_HALF_ANGLE = math.radians(75.0)
+
+
+def spot_matrix(position: np.ndarray, direction: np.ndarray, cos_half: float, lo, hi):
+    """(view-projection, texel size at unit distance) of one square view along a spot's
+    axis whose inscribed cone holds the spot's, reaching the box [lo, hi]."""
+    far = max(float(np.max(np.linalg.norm(light_model.box_corners(lo, hi) - position, axis=1))) * 1.01, 1e-3)
+    near = max(far * 1e-3, 1e-6)
+    # one texel more than the cone each side: the bilinear lookup reads its neighbour
+    t = math.tan(math.acos(min(max(cos_half, -1.0), 1.0))) * (1.0 + 2.0 / shaders.SHADOW_MAP_SIZE)
+    proj = np.zeros((4, 4))
+    proj[0, 0] = proj[1, 1] = 1.0 / t
+    proj[2, 2] = -(far + near) / (far - near)
+    proj[2, 3] = -2.0 * far * near / (far - near)
+    proj[3, 2] = -1.0
+    return proj @ _view(_look_at(np.asarray(direction, np.float64)), position), 2.0 * t / shaders.SHADOW_MAP_SIZE
+
+
+def _light_views(light, pos, boxes, planes, lo, hi):
+    """(face matrices, texel size) of one light: a sun's view fitted to its casters, a
+    narrow spot's one view, a cube for the rest."""
+    if light.kind == light_model.KIND_SUN:
+        m, texel = sun_matrix(light.direction, sun_corners(light.direction, boxes, planes))
+        return [m], texel
+    if light.kind == light_model.KIND_SPOT and math.acos(min(max(light.spot_cos, -1.0), 1.0)) <= SPOT_VIEW_MAX_HALF_ANGLE:
+        m, texel = spot_matrix(pos, light.direction, light.spot_cos, lo, hi)
+        return [m], texel
+    return cube_matrices(pos, lo, hi)
+
+
+def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
     """(the uniform block's floats, each shadowed light's face matrices) for the scene's
-    lights, origin-relative; [lo, hi] bounds every mesh."""
+    lights, origin-relative: boxes[i] = (lo, hi) of each mesh, planes[i] = (point, normal)
+    of those that are planes (None otherwise; all None where `planes` is not given)."""
+    planes = planes if planes is not None else [None] * len(boxes)
+    lo = np.min([b[0] for b in boxes], axis=0)
+    hi = np.max([b[1] for b in boxes], axis=0)
     lighting = scene.lighting
     lights = list(lighting.lights)[:light_model.MAX_LIGHTS] if lighting is not None else []
     rows = layout.LIGHTS.rows(light_model.MAX_LIGHTS)
@@ -101,11 +144,7 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, lo: np.ndarray, hi: np.nd
     for i, light in enumerate(lights):
         shadow = bool(lighting.shadows and light.shadow)
         pos = np.asarray(light.position, np.float64) - origin
-        if light.kind == light_model.KIND_SUN:
-            m, texel = sun_matrix(light.direction, lo, hi)
-            mats = [m]
-        else:
-            mats, texel = cube_matrices(pos, lo, hi)
+        mats, texel = _light_views(light, pos, boxes, planes, lo, hi)
         L.set(rows, i, "HEAD", (light.kind, float(shadow), light.spot_cos, min(light.spot_smooth, 1e30)))
         L.set(rows, i, "COLOR", (*light.color, texel))
         L.set(rows, i, "POSITION", (*pos, i))
@@ -130,10 +169,12 @@ def build(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_bu
         block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(
             np.zeros(8 + layout.LIGHTS.width * 4 * light_model.MAX_LIGHTS, np.float32))))
         return ShadowSet(block, frame_scope.texture(1, 1, "R32F"), False)
-    bounds = [m.bounds() for m in scene.meshes if m.triangle_count]
-    lo = np.min([b[0] for b in bounds], axis=0) - origin
-    hi = np.max([b[1] for b in bounds], axis=0) - origin
-    data, faces = block_rows(scene, origin, lo, hi)
+    meshes = [m for m in scene.meshes if m.triangle_count]
+    boxes = [(m.bounds()[0] - origin, m.bounds()[1] - origin) for m in meshes]
+    planes = None
+    if scene.lighting.shadows and any(l.kind == light_model.KIND_SUN and l.shadow for l in scene.lighting.lights):
+        planes = [_shifted(light_model.plane_of(m.positions), origin) for m in meshes]
+    data, faces = block_rows(scene, origin, boxes, planes)
     block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(data)))
     size = shaders.SHADOW_MAP_SIZE
     if not any(faces):
@@ -164,6 +205,10 @@ def build(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_bu
         gpu.state.depth_test_set("NONE")
         gpu.state.depth_mask_set(False)
     return ShadowSet(block, atlas, True)
+
+
+def _shifted(plane, origin):
+    return None if plane is None else (plane[0] - origin, plane[1])
 
 
 def _as_matrix(m: np.ndarray):

@@ -190,10 +190,9 @@ def test_environment_map_agrees_with_mitsuba(addon, tmp_path):
     assert np.percentile(diff, 95) < 0.005, np.percentile(diff, 95)
 
 
-# Measured at 128², default preset, 256-spp reference: metal floor 0.0129 (shadows off
-# 0.050, the bulb's highlight left out 0.047), dielectric floor 0.0065 (shadows off 0.067,
-# no highlight 0.023, its diffuse part left out 0.35).
-LIT_FLIP = {"lit": 0.02, "lit_floor": 0.012}
+# Measured at 128², default preset, 256-spp reference: metal floor 0.0106 (shadows off
+# 0.050), dielectric floor 0.0041 (shadows off 0.067, its diffuse part left out 0.35).
+LIT_FLIP = {"lit": 0.015, "lit_floor": 0.008}
 
 
 @pytest.mark.parametrize("name", ["lit", "lit_floor"])

@@ -186,6 +186,13 @@ MUTATIONS = [
              [("cut_targets", "pieces += [Piece(m)] if e <= 1.0 else islands(m)",
                "pieces += [Piece(m)]")],
              ["tests/test_planning_parts.py", "tests/test_rooms.py"]),
+    Mutation("sun map over every mesh", "a plane with the scene on its sunlit side still widens the sun's map",
+             [("sun_casters", "        if behind:\n", "        if True:\n")],
+             ["tests/test_lights.py"]),
+    Mutation("spot view narrower than its cone", "the spot's one view spans 0.9 of its half angle",
+             [("spot_matrix", "math.tan(math.acos(min(max(cos_half, -1.0), 1.0)))",
+               "math.tan(0.9 * math.acos(min(max(cos_half, -1.0), 1.0)))")],
+             ["tests/test_lights.py", ORACLE, "-k", "spot or SPOT"]),
 ]
 
 

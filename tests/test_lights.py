@@ -1,0 +1,104 @@
+"""Which meshes a sun's shadow map must hold (core/lights.py), and the shadow views' matrices
+(gpu_passes/shadows.py) against their definitions."""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from core import lights  # noqa: E402
+
+TO_SUN = np.array([-0.6, -0.3, 0.74]) / np.linalg.norm([-0.6, -0.3, 0.74])
+
+
+def _quad(z=0.0, size=10.0, tilt=0.0):
+    """A floor of two triangles at height z (tilted about x by `tilt` radians)."""
+    h = size / 2
+    p = np.array([(-h, -h, 0), (h, -h, 0), (h, h, 0), (-h, -h, 0), (h, h, 0), (-h, h, 0)], float)
+    c, s = math.cos(tilt), math.sin(tilt)
+    p = p @ np.array([[1, 0, 0], [0, c, s], [0, -s, c]])
+    return p + (0, 0, z)
+
+
+def _box(lo, hi):
+    return np.array(lo, float), np.array(hi, float)
+
+
+def _bounds(p):
+    return p.min(axis=0), p.max(axis=0)
+
+
+def test_plane_of_finds_planes_and_only_planes():
+    point, n = lights.plane_of(_quad(z=2.0, tilt=0.3))
+    assert abs(abs(n @ np.array([0, -math.sin(0.3), math.cos(0.3)])) - 1) < 1e-9
+    assert abs((np.array([0, 0, 2.0]) - point) @ n) < 1e-9
+    bent = _quad()
+    bent[2, 2] = 0.01                     # one corner 1 mm off a 10 m plane: not a plane
+    assert lights.plane_of(bent) is None
+    assert lights.plane_of(bent[:2]) is None
+
+
+def test_a_floor_under_everything_casts_nothing():
+    """A floor with the whole scene on its sunlit side is left out; a box is kept."""
+    floor = _quad()
+    boxes = [_bounds(floor), _box((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))]
+    planes = [lights.plane_of(floor), None]
+    assert lights.sun_casters(TO_SUN, boxes, planes) == [1]
+    # the sun below the floor: the floor shades the box
+    assert lights.sun_casters(-TO_SUN, boxes, planes) == [0, 1]
+
+
+def test_a_plane_with_something_behind_it_casts():
+    """A shelf above a box shades it: kept; a wall whose far side holds nothing is not."""
+    shelf = _quad(z=2.0, size=2.0)
+    wall = _quad(size=4.0, tilt=math.pi / 2) + (0, 3.0, 2.0)       # the plane y = 3
+    boxes = [_bounds(shelf), _bounds(wall), _box((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))]
+    planes = [lights.plane_of(shelf), lights.plane_of(wall), None]
+    assert lights.sun_casters(TO_SUN, boxes, planes) == [0, 2]
+    # a box behind the wall (seen from the sun, which lies towards -y): the wall is kept
+    boxes.append(_box((0.0, 3.5, 0.0), (1.0, 4.5, 1.0)))
+    planes.append(None)
+    assert lights.sun_casters(TO_SUN, boxes, planes) == [0, 1, 2, 3]
+
+
+def test_sun_map_holds_the_casters_only(addon):
+    """The sun's view fitted to its casters: the box's corners project inside the map, its
+    texel is the box's extent over the tile (not the 10 m floor's), and a floor that is
+    a caster (the sun below it) widens the map again."""
+    from glossy_planes.gpu_passes import shadows, shaders
+    floor = _quad()
+    boxes = [_bounds(floor), _box((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))]
+    planes = [lights.plane_of(floor), None]
+    m, texel = shadows.sun_matrix(TO_SUN, shadows.sun_corners(TO_SUN, boxes, planes))
+    corners = lights.box_corners(*boxes[1])
+    c = np.c_[corners, np.ones(8)] @ m.T
+    assert np.all(np.abs(c[:, :3] / c[:, 3:]) <= 1.0 + 1e-9)
+    assert texel < 2.0 / shaders.SHADOW_MAP_SIZE
+    _, wide = shadows.sun_matrix(-TO_SUN, shadows.sun_corners(-TO_SUN, boxes, planes))
+    assert wide > 5 * texel
+
+
+@pytest.mark.parametrize("half_angle", [0.2, 0.6, 1.2])
+def test_spot_view_holds_its_cone(addon, half_angle):
+    """Points on the spot's cone, at any distance up to the scene's reach, project inside
+    the view, within a texel of its border at the widest; its texel at unit distance is
+    the cone's width over the tile."""
+    from glossy_planes.gpu_passes import shadows, shaders
+    pos, axis = np.array([1.0, -2.0, 3.0]), np.array([0.3, 0.5, -0.8]) / np.linalg.norm([0.3, 0.5, -0.8])
+    lo, hi = np.array([-5.0, -5.0, 0.0]), np.array([5.0, 5.0, 2.0])
+    m, texel = shadows.spot_matrix(pos, axis, math.cos(half_angle), lo, hi)
+    u = np.cross(axis, [0, 0, 1.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(axis, u)
+    widest = 0.0
+    for phi in np.linspace(0, 2 * math.pi, 24, endpoint=False):
+        d = math.cos(half_angle) * axis + math.sin(half_angle) * (math.cos(phi) * u + math.sin(phi) * w)
+        for dist in (0.1, 1.0, 5.0):
+            c = m @ np.r_[pos + dist * d, 1.0]
+            ndc = c[:3] / c[3]
+            assert np.all(np.abs(ndc) <= 1.0), (phi, dist, ndc)
+            widest = max(widest, float(np.max(np.abs(ndc[:2]))))
+    assert widest > 1.0 - 4.0 / shaders.SHADOW_MAP_SIZE
+    assert texel == pytest.approx(2 * math.tan(half_angle) / shaders.SHADOW_MAP_SIZE, rel=0.01)
