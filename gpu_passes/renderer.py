@@ -348,6 +348,7 @@ class Frame:
     mask: Optional[np.ndarray] = None
     reflector_coverage: Optional[np.ndarray] = None   # (H, W) share of reflector samples
     hits: object = None           # fused: per pixel (reads, shaded, steps, nearest hit distance)
+    reflector_light: object = None    # lit scenes: the reflectors' own light per pixel (RGBA32F)
     reads: Optional[ReadCount] = None     # slab reads per shaded reflector pixel
     timings: Dict[str, float] = field(default_factory=dict)
 
@@ -410,7 +411,7 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
     try:
         frame = _frame(scene, plan, mode, supersample, scope, progress)
         passes = [pass_sample_textures, pass_mip_pyramid, pass_reflection, pass_resolve,
-                  pass_composite]
+                  pass_reflector_light, pass_composite]
         if want_mask:
             passes.append(pass_mask)
         for p in passes:
@@ -608,11 +609,11 @@ def _fused(frame: Frame) -> Dict[str, object]:
 
 
 @contextlib.contextmanager
-def _reflector_target(frame: Frame, attachments: int):
-    """A bound W × H target of `attachments` RGBA32F colour textures, cleared, whose depth
-    buffer holds the occluders' depth: a reflector drawn into it (depth test on) shades
-    only the pixels where it is visible. Yields (framebuffer, textures)."""
-    w, h, scope = frame.width, frame.height, frame.scope
+def _reflector_target(frame: Frame, attachments: int, rate: int = 1):
+    """A bound (rate W) × (rate H) target of `attachments` RGBA32F colour textures, cleared,
+    whose depth buffer holds the occluders' depth: a reflector drawn into it (depth test on)
+    shades only the pixels where it is visible. Yields (framebuffer, textures)."""
+    w, h, scope = frame.width * rate, frame.height * rate, frame.scope
     colors = tuple(scope.texture(w, h, "RGBA32F") for _ in range(attachments))
     depth = scope.texture(w, h, "DEPTH_COMPONENT32F")
     fb = scope.keep(gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=colors))
@@ -728,6 +729,41 @@ def pass_resolve(frame: Frame):
         frame.reflection[name] = resolved[id(src)]
 
 
+# ------------------------------------------------------------------ pass: reflector light
+# Samples per pixel side of the reflectors' own light: 2 (four per pixel) keeps shadow edges
+# on a diffuse floor within 6 % of shading every antialiasing sample (docs/tuning.md).
+REFLECTOR_LIGHT_RATE = 2
+
+
+def pass_reflector_light(frame: Frame):
+    """A lit scene's reflectors' own light (their highlights and diffuse part, shaders.
+    REFLECTOR_LIGHT_FRAG) at REFLECTOR_LIGHT_RATE² samples per output pixel, fewer than the
+    composite's antialiasing samples, which read it bilinearly: it is smooth across a pixel
+    but for shadow edges. Shading it at every sample took most of a lit frame's composite on llvmpipe,
+    which runs the shadow lookups whatever branch a light takes (docs/measurements.md)."""
+    if frame.scene.lighting is None or not frame.reflectors:
+        return
+    block = _composite_block(frame.view_proj_np, frame)
+    with _reflector_target(frame, 1, REFLECTOR_LIGHT_RATE) as (_, (light,)):
+        sh = shaders.get("reflector_light").bind()
+        sh.set(composite_c=block, lights_c=frame.gscene.shadows.block,
+               shadow_atlas=frame.gscene.shadows.atlas)
+        for r in frame.reflectors:
+            sh.set(tint=r.tint, principled=r.principled)
+            sh.draw(r.batch)
+    gpu.state.depth_test_set("NONE")
+    frame.reflector_light = light
+
+
+def _composite_block(vp: np.ndarray, frame: Frame):
+    """shaders.COMPOSITE_BLOCK (std140) for drawing through `vp`."""
+    block = np.zeros(36, np.float32)
+    block[:16] = vp.astype(np.float32).T.ravel()    # GLSL: column-major
+    block[16:32] = np.asarray(frame.view_proj_np, np.float32).T.ravel()
+    block[32:35] = frame.eye
+    return frame.scope.keep(gpu.types.GPUUniformBuf(_float_buffer(block)))
+
+
 # ------------------------------------------------------------------ pass: composite
 def pass_composite(frame: Frame):
     """Background, targets and other meshes, then the reflectors: each reads its reflection
@@ -767,15 +803,12 @@ def pass_composite(frame: Frame):
         gpu.state.depth_mask_set(True)
         for name in frame.gscene.appearance:
             frame.gscene.draw_appearance(name, view_proj)
-        block = np.zeros(36, np.float32)               # shaders.COMPOSITE_BLOCK, std140
-        block[:16] = vp.astype(np.float32).T.ravel()    # GLSL: column-major
-        block[16:32] = np.asarray(frame.view_proj_np, np.float32).T.ravel()
-        block[32:35] = frame.eye
-        sh = shaders.get("accumulate_lit" if frame.scene.lighting is not None else "accumulate").bind()
-        sh.set(composite_c=frame.scope.keep(gpu.types.GPUUniformBuf(_float_buffer(block))))
+        light = frame.reflector_light
+        sh = shaders.get("accumulate" if light is None else "accumulate_lit").bind()
+        sh.set(composite_c=_composite_block(vp, frame))
         for r in frame.reflectors:
             sh.set(tint=r.tint, accum_tex=frame.reflection[r.name], principled=r.principled,
-                   lights_c=frame.gscene.shadows.block, shadow_atlas=frame.gscene.shadows.atlas)
+                   light_tex=light if light is not None else frame.reflection[r.name])
             sh.draw(r.batch)
         # A reflector without a reflection (no plan for it) still counts in the mask.
         drawn = {r.name for r in frame.reflectors}

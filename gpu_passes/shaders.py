@@ -474,39 +474,68 @@ void main()
 }
 """
 
-ACCUM_FRAG = """
-void main()
+# A reflector's surface at a composite sample or a pixel: its normal N and view direction V
+# (false where its back faces the eye), and its Principled lobe (principled = (metallic, f0,
+# lit, shine)): weighted by metallic x Base Color + (1 - metallic) x Schlick's Fresnel F;
+# metallic 1 is the unlit model's tint.
+REFLECTOR_SURFACE = """
+bool reflector_facing(out vec3 N, out vec3 V)
 {
-  vec3 N = normalize(wnrm);
-  vec3 V = normalize(wpos - eye);
+  N = normalize(wnrm);
+  V = normalize(wpos - eye);
   if (any(isnan(N))) {
     N = -V;            /* an unknown normal: facing the eye (its reflection is computed so) */
   }
-  if (!gl_FrontFacing || dot(N, -V) <= 0.0) {
+  return gl_FrontFacing && dot(N, -V) > 0.0;
+}
+
+vec3 reflector_lobe(vec3 N, vec3 V, out float F)
+{
+  float m = principled.x;
+  F = principled.y + (1.0 - principled.y) * pow(1.0 - clamp(dot(N, -V), 0.0, 1.0), 5.0);
+  return m * tint.rgb + (1.0 - m) * vec3(F);
+}
+"""
+ACCUM_FRAG = """
+void main()
+{
+  vec3 N, V;
+  if (!reflector_facing(N, V)) {
     fragColor = vec4(0.0, 0.0, 0.0, REFLECTOR_ALPHA);
     return;
   }
-  /* The reflection was computed once per output pixel, the composite samples several points
-   * of a pixel: read it bilinearly at the sample's own position and renormalise by its
-   * coverage (alpha 1 on reflector pixels, 0 elsewhere) so no dark fringe bleeds in from
-   * outside. */
-  vec4 c = textureLod(accum_tex, screen.xy / screen.w * 0.5 + 0.5, 0.0);
-  /* A Principled reflector (lit model, principled = (metallic, f0, lit, shine)): the lobe weighted
-   * by metallic x Base Color + (1 - metallic) x Schlick's Fresnel, plus the dielectric's
-   * diffuse part lit by the scene's lights, and the lights' highlights in the lobe; metallic
-   * 1 is the unlit model's tint. */
-  float m = principled.x;
-  float F = principled.y + (1.0 - principled.y) * pow(1.0 - clamp(dot(N, -V), 0.0, 1.0), 5.0);
-  vec3 lobe = m * tint.rgb + (1.0 - m) * vec3(F);
-  vec3 col = lobe * c.rgb / max(c.a, 1e-4);
+  /* The reflection (and a lit reflector's own light) was computed once per output pixel, the
+   * composite samples several points of a pixel: read it bilinearly at the sample's own
+   * position and renormalise by its coverage (alpha 1 on reflector pixels, 0 elsewhere) so
+   * no dark fringe bleeds in from outside. */
+  vec2 at = screen.xy / screen.w * 0.5 + 0.5;
+  vec4 c = textureLod(accum_tex, at, 0.0);
+  float F;
+  vec3 col = reflector_lobe(N, V, F) * c.rgb / max(c.a, 1e-4);
 #ifdef USE_LIGHTS
-  if (principled.z != 0.0) {
-    vec3 diffuse, spec;
-    surface_light(wpos, N, reflect(V, N), principled.w, m < 1.0, true, diffuse, spec);
-    col += lobe * spec + (1.0 - m) * (1.0 - F) * tint.rgb * diffuse;
-  }
+  vec4 l = textureLod(light_tex, at, 0.0);
+  col += l.rgb / max(l.a, 1e-4);
 #endif
   fragColor = vec4(col, REFLECTOR_ALPHA);
+}
+"""
+# A lit reflector's own light, once per pixel (renderer.pass_reflector_light): the lights'
+# highlights in its lobe and its dielectric diffuse part (1 - metallic)(1 - F) Base Color
+# lit by the scene's lights; alpha 1 marks its pixels for the composite's lookup.
+REFLECTOR_LIGHT_FRAG = """
+void main()
+{
+  vec3 N, V;
+  if (!reflector_facing(N, V) || principled.z == 0.0) {
+    fragColor = vec4(0.0, 0.0, 0.0, 1.0);
+    return;
+  }
+  float F;
+  vec3 lobe = reflector_lobe(N, V, F);
+  float m = principled.x;
+  vec3 diffuse, spec;
+  surface_light(wpos, N, reflect(V, N), principled.w, m < 1.0, true, diffuse, spec);
+  fragColor = vec4(lobe * spec + (1.0 - m) * (1.0 - F) * tint.rgb * diffuse, 1.0);
 }
 """
 
@@ -967,9 +996,15 @@ SPECS: Dict[str, ShaderSpec] = {
         (("VEC2", "ndc"),)),
     "accumulate": ShaderSpec(
         REFLECTOR_IN, (("VEC4", "tint"), ("VEC4", "principled")),
-        (("FLOAT_2D", "accum_tex"), ("FLOAT_2D", "shadow_atlas")),
+        (("FLOAT_2D", "accum_tex"), ("FLOAT_2D", "light_tex")),
         COMPOSITE_BLOCK_ALIASES + ACCUM_VERT,
-        COMPOSITE_BLOCK_ALIASES + LIGHTS_BLOCK_ALIASES + LIGHTING + ACCUM_FRAG,
+        COMPOSITE_BLOCK_ALIASES + REFLECTOR_SURFACE + ACCUM_FRAG,
+        REFLECTOR_IFACE + (("VEC4", "screen"),), blocks=(COMPOSITE_BLOCK,),
+        typedefs=COMPOSITE_BLOCK_TYPEDEF),
+    "reflector_light": ShaderSpec(
+        REFLECTOR_IN, (("VEC4", "tint"), ("VEC4", "principled")), (("FLOAT_2D", "shadow_atlas"),),
+        COMPOSITE_BLOCK_ALIASES + ACCUM_VERT,
+        COMPOSITE_BLOCK_ALIASES + LIGHTS_BLOCK_ALIASES + LIGHTING + REFLECTOR_SURFACE + REFLECTOR_LIGHT_FRAG,
         REFLECTOR_IFACE + (("VEC4", "screen"),), blocks=(COMPOSITE_BLOCK, LIGHTS_BLOCK),
         typedefs=COMPOSITE_BLOCK_TYPEDEF + LIGHTS_BLOCK_TYPEDEF),
     "per_vertex": ShaderSpec(
