@@ -187,6 +187,13 @@ def _give_back_slabs(entry: slab_cache.CachedSlabs):
         _pool.give(key, tex)
 
 
+def _finite32(a: np.ndarray) -> np.ndarray:
+    """float32, NaN as 0 and infinities as the largest floats (np.nan_to_num), checked first:
+    nan_to_num itself costs a thousand small meshes a fifth of a second."""
+    a = np.asarray(a, np.float32)
+    return a if np.isfinite(a).all() else np.nan_to_num(a, nan=0.0)
+
+
 class GpuScene:
     """Vertex batches of every mesh, positions relative to `origin` (float64 → float32)."""
 
@@ -200,37 +207,49 @@ class GpuScene:
         for mesh in scene.meshes:
             if mesh.triangle_count == 0:
                 continue
-            pos = np.nan_to_num((mesh.positions - origin).astype(np.float32), nan=0.0)
+            pos = _finite32(mesh.positions - origin)
             if mesh.role == ROLE_REFLECTOR:
                 self.reflectors[mesh.name] = scope.keep(batch_for_shader(
-                    refl, "TRIS", {"pos": pos, "nrm": np.nan_to_num(mesh.normals.astype(np.float32))}))
+                    refl, "TRIS", {"pos": pos, "nrm": _finite32(mesh.normals)}))
                 continue
             uv = mesh.uvs if mesh.uvs is not None else np.zeros((len(pos), 2), np.float32)
             self.appearance[mesh.name] = scope.keep(batch_for_shader(app, "TRIS", {
-                "pos": pos, "col": np.nan_to_num(mesh.colors.astype(np.float32)),
-                "uv": uv.astype(np.float32), "nrm": np.nan_to_num(mesh.normals.astype(np.float32))}))
+                "pos": pos, "col": _finite32(mesh.colors), "uv": uv.astype(np.float32),
+                "nrm": _finite32(mesh.normals)}))
             if lit and not mesh.emits:
                 self.lit.add(mesh.name)
             if mesh.texture is not None:
                 self.images[mesh.name] = scope.keep(wrapped_texture(mesh.texture))
         self.white = scope.keep(_image_texture(np.ones((1, 1, 4), np.float32)))
 
-    def draw_appearance(self, name, view_proj):
-        """A mesh's appearance; a reflector (another reflector's occluder in the radiance
-        model's single bounce, planning.black_occluder) is drawn black."""
-        batch = self.appearance.get(name)
-        if batch is None:
-            if name in self.reflectors:
-                sh = shaders.get("flat").bind()
-                sh.set(view_proj=view_proj, color=(0.0, 0.0, 0.0, 1.0))
-                sh.draw(self.reflectors[name])
-            return
-        image = self.images.get(name)
-        sh = shaders.get("appearance_lit" if name in self.lit else "appearance").bind()
-        sh.set(view_proj=view_proj, use_image=int(image is not None),
-               image=image if image is not None else self.white, lit=int(name in self.lit),
-               lights_c=self.shadows.block, shadow_atlas=self.shadows.atlas)
-        sh.draw(batch)
+    def draw_appearances(self, names, view_proj):
+        """Each named mesh's appearance through `view_proj`; a reflector (another reflector's
+        occluder in the radiance model's single bounce, planning.black_occluder) is drawn
+        black. A shader is bound and given the shared uniforms once per run of meshes that
+        use it, and a mesh's own only where they change: a scene of a thousand targets draws
+        them for every slab."""
+        current, look = None, None
+        for name in names:
+            batch = self.appearance.get(name)
+            if batch is None:
+                if name in self.reflectors:
+                    sh = shaders.get("flat").bind()
+                    sh.set(view_proj=view_proj, color=(0.0, 0.0, 0.0, 1.0))
+                    sh.draw(self.reflectors[name])
+                    current = None
+                continue
+            image = self.images.get(name)
+            lit = name in self.lit
+            variant = "appearance_lit" if lit else "appearance"
+            if variant != current:
+                sh = shaders.get(variant).bind()
+                sh.set(view_proj=view_proj, lights_c=self.shadows.block, shadow_atlas=self.shadows.atlas)
+                current, look = variant, None
+            if look != (id(image), lit):
+                sh.set(use_image=int(image is not None), image=image if image is not None else self.white,
+                       lit=int(lit))
+                look = (id(image), lit)
+            sh.draw(batch)
 
 
 def _slab_matrix(center, u, v, r, near, far, radius, origin) -> np.ndarray:
@@ -491,8 +510,8 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
                         gpu.state.viewport_set(0, 0, res, res)
                         gpu.state.depth_test_set("LESS_EQUAL")
                         gpu.state.depth_mask_set(True)
-                        for name in t.members:          # a group's slab holds all its members
-                            frame.gscene.draw_appearance(name, _matrix(m))
+                        # a group's slab holds all its members
+                        frame.gscene.draw_appearances(t.members, _matrix(m))
             layers[keys[j]].append(layer)
             L.set(layer_rows, layer, "RANGE", (near, far, res))
             # one texel wider than the triangles: bilinear reads reach that far
@@ -801,8 +820,7 @@ def pass_composite(frame: Frame):
             sh.draw(frame.scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": ndc.astype(np.float32)})))
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
-        for name in frame.gscene.appearance:
-            frame.gscene.draw_appearance(name, view_proj)
+        frame.gscene.draw_appearances(frame.gscene.appearance, view_proj)
         light = frame.reflector_light
         sh = shaders.get("accumulate" if light is None else "accumulate_lit").bind()
         sh.set(composite_c=_composite_block(vp, frame))

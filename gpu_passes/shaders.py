@@ -9,7 +9,7 @@ it is declared, only unused). The data-texture texel indices come from layout.py
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Dict, Tuple
+from typing import Callable, Dict, Tuple
 
 import gpu
 
@@ -1058,32 +1058,37 @@ class Shader:
     def __init__(self, name: str, spec: ShaderSpec, gpu_shader, keep):
         self.name, self.spec, self.gpu = name, spec, gpu_shader
         self._keep = keep                 # interface infos must outlive the shader
-        self._live: Dict[str, bool] = {}
+        self._setters: Dict[str, Callable] = {}
 
-    def _used(self, name: str) -> bool:
-        if name not in self._live:
-            try:
-                self._live[name] = self.gpu.uniform_from_name(name) != -1
-            except ValueError:
-                self._live[name] = False
-        return self._live[name]
+    def _setter(self, name: str) -> Callable:
+        """How `name` is set (found once per name: a scene of many meshes sets thousands)."""
+        try:
+            kind = self.spec.kind(name)
+        except KeyError:
+            raise KeyError(f"shader {self.name!r} declares no uniform or sampler {name!r}") from None
+        if kind == "sampler":
+            return self.gpu.uniform_sampler
+        if kind == "block":
+            return self.gpu.uniform_block
+        try:                            # declared, but the GLSL compiler may drop it
+            used = self.gpu.uniform_from_name(name) != -1
+        except ValueError:
+            used = False
+        if not used:
+            return lambda _name, _value: None
+        return self.gpu.uniform_int if kind == "int" else self.gpu.uniform_float
 
     def bind(self):
         self.gpu.bind()
         return self
 
     def set(self, **values):
+        setters = self._setters
         for name, value in values.items():
-            try:
-                kind = self.spec.kind(name)
-            except KeyError:
-                raise KeyError(f"shader {self.name!r} declares no uniform or sampler {name!r}") from None
-            if kind == "sampler":
-                self.gpu.uniform_sampler(name, value)
-            elif kind == "block":
-                self.gpu.uniform_block(name, value)
-            elif self._used(name):      # declared, but the GLSL compiler may drop it
-                (self.gpu.uniform_int if kind == "int" else self.gpu.uniform_float)(name, value)
+            setter = setters.get(name)
+            if setter is None:
+                setter = setters[name] = self._setter(name)
+            setter(name, value)
         return self
 
     def draw(self, batch):
