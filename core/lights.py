@@ -10,6 +10,11 @@ Cycles in tests/test_cycles_oracle.py):
 - POINT: color = rgb * power / (4 pi^2),  falloff = max(n . l, 0) / r^2  (l towards the light)
 - SPOT:  a point light times Blender's cone: smoothstep((cos a - cos_half) * spot_smooth),
          a the angle between the spot's axis and the direction to the point.
+- AREA:  a one-sided Lambertian emitter (rectangle or ellipse) of power P: the integral over
+         its surface y of rgb * P / (pi^2 A) * max(n . l, 0) max(-d . l, 0) / r^2 dA(y)
+         (d the way it shines), so color = rgb * P / pi^2 and the falloff is that integral's
+         mean. The ground truth integrates it (a random point per sample); the GPU sums it
+         at AREA_SAMPLES_PER_SIDE² strata (area_samples), each a light with a shadow map.
 A reflector the camera sees shows each light in its lobe, a highlight: pi * color * (f cos)
 towards the light, times the same visibility and, for point and spot lights, 1 / r^2 and the
 cone (f cos is the reflector's lobe: (shine + 1) / (2 pi) * max(p . l, 0)^shine weighted by
@@ -28,10 +33,12 @@ from typing import Tuple
 
 import numpy as np
 
-KIND_SUN, KIND_POINT, KIND_SPOT = 0, 1, 2
-KINDS = {"SUN": KIND_SUN, "POINT": KIND_POINT, "SPOT": KIND_SPOT}
-# Lights one render shades with (the shaders' uniform block holds this many).
+KIND_SUN, KIND_POINT, KIND_SPOT, KIND_AREA = 0, 1, 2, 3
+KINDS = {"SUN": KIND_SUN, "POINT": KIND_POINT, "SPOT": KIND_SPOT, "AREA": KIND_AREA}
+# Lights one render shades with (the shaders' uniform block holds this many); an area light
+# takes AREA_SAMPLES_PER_SIDE² of them.
 MAX_LIGHTS = 8
+AREA_SAMPLES_PER_SIDE = 2
 
 
 @dataclass(frozen=True)
@@ -45,6 +52,16 @@ class Light:
     spot_smooth: float = math.inf    # 1 / ((1 - spot_cos) * blend); inf for a hard edge
     shadow: bool = True              # the light casts shadows (Blender's light "Shadow")
     highlight: bool = True           # reflectors show it in their lobe (its Glossy visibility)
+    # AREA: half its sides as vectors from its centre (`position`); an ellipse or a disk
+    # inscribed in that rectangle where `disk`. Zero for a point (an area light's sample).
+    half_u: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    half_v: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    disk: bool = False
+
+    @property
+    def slots(self) -> int:
+        """Lights of the shaders' block it takes (area_samples)."""
+        return AREA_SAMPLES_PER_SIDE ** 2 if self.kind == KIND_AREA and np.any(self.half_u) else 1
 
     def as_dict(self) -> dict:
         """JSON-ready, for the Mitsuba integrator."""
@@ -53,7 +70,8 @@ class Light:
                 "direction": [float(c) for c in self.direction],
                 "spot_cos": float(self.spot_cos),
                 "spot_smooth": float(min(self.spot_smooth, 1e30)), "shadow": bool(self.shadow),
-                "highlight": bool(self.highlight)}
+                "highlight": bool(self.highlight), "half_u": [float(c) for c in self.half_u],
+                "half_v": [float(c) for c in self.half_v], "disk": bool(self.disk)}
 
 
 @dataclass(frozen=True)
@@ -64,8 +82,8 @@ class Lighting:
     left_out: Tuple[str, ...] = ()   # the scene's lights the model does not take (area lights)
 
     def as_dict(self) -> dict:
-        """JSON-ready, for the Mitsuba integrator: the first MAX_LIGHTS lights, as the GPU."""
-        return {"lights": [light.as_dict() for light in self.lights[:MAX_LIGHTS]],
+        """JSON-ready, for the Mitsuba integrator: the lights the GPU takes (fitting)."""
+        return {"lights": [light.as_dict() for light in fitting(self.lights)],
                 "ambient": [float(c) for c in self.ambient], "shadows": bool(self.shadows)}
 
     def stats(self) -> dict:
@@ -93,6 +111,59 @@ def point_light(name: str, rgb, power: float, position, direction=(0.0, 0.0, -1.
     spread = (1.0 - cos_half) * max(spot_blend, 0.0)
     return Light(name, KIND_SPOT, color, pos, d / np.linalg.norm(d), cos_half,
                  1.0 / spread if spread > 0 else math.inf)
+
+
+def area_light(name: str, rgb, power: float, position, direction, half_u, half_v,
+               disk: bool = False) -> Light:
+    """A one-sided area light of `power` W centred at `position`, shining along `direction`
+    (its -Z), its sides 2 half_u and 2 half_v (module docstring)."""
+    d = np.asarray(direction, np.float64)
+    return Light(name, KIND_AREA, np.asarray(rgb, np.float64) * power / (math.pi * math.pi),
+                 np.asarray(position, np.float64), d / np.linalg.norm(d),
+                 half_u=np.asarray(half_u, np.float64), half_v=np.asarray(half_v, np.float64),
+                 disk=bool(disk))
+
+
+def _concentric(a: np.ndarray, b: np.ndarray):
+    """Shirley and Chiu's map of the square [-1, 1]² onto the unit disk, equal-area: a square's
+    strata stay strata of equal area."""
+    r = np.where(np.abs(a) > np.abs(b), a, b)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi = np.where(np.abs(a) > np.abs(b), math.pi / 4 * b / a, math.pi / 2 - math.pi / 4 * a / b)
+    phi = np.nan_to_num(phi)
+    return r * np.cos(phi), r * np.sin(phi)
+
+
+def area_samples(light: Light) -> Tuple[Light, ...]:
+    """The GPU's stand-in for an area light: one light at the centre of each of its
+    AREA_SAMPLES_PER_SIDE² equal-area strata, each with its share of the colour (the falloff
+    keeps the emitter's cosine). Any other light is itself."""
+    if light.slots == 1:
+        return (light,)
+    k = AREA_SAMPLES_PER_SIDE
+    c = (np.arange(k) + 0.5) / k * 2.0 - 1.0
+    a, b = [x.ravel() for x in np.meshgrid(c, c, indexing="ij")]
+    if light.disk:
+        a, b = _concentric(a, b)
+    return tuple(Light(f"{light.name}#{i}", KIND_AREA, light.color / (k * k),
+                       light.position + a[i] * light.half_u + b[i] * light.half_v, light.direction,
+                       shadow=light.shadow, highlight=light.highlight) for i in range(k * k))
+
+
+def fitting(lights) -> Tuple[Light, ...]:
+    """The lights, in order, that fit the shaders' MAX_LIGHTS slots (an area light takes
+    several); the rest are left out."""
+    out, used = [], 0
+    for light in lights:
+        if used + light.slots <= MAX_LIGHTS:
+            out.append(light)
+            used += light.slots
+    return tuple(out)
+
+
+def gpu_lights(lights) -> Tuple[Light, ...]:
+    """What the shaders' block holds: the fitting lights, area lights as their samples."""
+    return tuple(s for light in fitting(lights) for s in area_samples(light))
 
 
 def envmap_mean(envmap: np.ndarray) -> np.ndarray:

@@ -107,6 +107,9 @@ class SceneArrays:
     # The lit model (core/lights.py): colours are albedos, shaded by these lights; None for
     # the unlit model, where every colour is the radiance a mesh shows.
     lighting: Optional[Lighting] = None
+    # Lights an unlit render leaves out although the scene has them (Lighting Automatic with
+    # only lights the lit model does not take, such as area lights): named in the stats.
+    unlit_lights: Tuple[str, ...] = ()
 
     def by_role(self, role: str) -> List[MeshArrays]:
         return [m for m in self.meshes if m.role == role]

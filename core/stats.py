@@ -7,6 +7,7 @@ from typing import Dict, Optional
 
 import numpy as np
 
+from .lights import AREA_SAMPLES_PER_SIDE, MAX_LIGHTS
 from .planning import Plan, sample_texture_megabytes
 
 
@@ -107,7 +108,10 @@ def summary_lines(stats: dict):
         names = ", ".join(light["lights"]) or "none"
         lines.append(f"lights: {names}{'' if light['shadows'] else ' (no shadows)'}")
         if light["left_out"]:
-            lines.append(f"lights left out (area lights, over 8, or not finite): {', '.join(light['left_out'])}")
+            lines.append(f"lights left out (over the shaders' {MAX_LIGHTS} slots, an area light taking "
+                         f"{AREA_SAMPLES_PER_SIDE ** 2}, or not finite): {', '.join(light['left_out'])}")
+    if stats.get("unlit_lights"):
+        lines.append(f"unlit: no light the lit model takes; left out: {', '.join(stats['unlit_lights'])}")
     if stats.get("sample_textures_reused"):
         lines.append("sample textures: reused from the last render")
     for name, sec in stats.get("passes", {}).items():

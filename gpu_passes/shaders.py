@@ -678,7 +678,7 @@ float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
 }
 
 /* (falloff without n.l, direction to the light, distance) of light i at p: 1 for a sun,
- * 1 / r^2 and a spot's cone for the others. */
+ * 1 / r^2 for the others, times a spot's cone or an area sample's emitter cosine. */
 float light_scale(int i, int kind, vec3 p, out vec3 l, out float dist)
 {
   if (kind == 0) {
@@ -690,10 +690,13 @@ float light_scale(int i, int kind, vec3 p, out vec3 l, out float dist)
   dist = length(d);
   l = d / max(dist, 1e-20);
   float s = 1.0 / max(dist * dist, 1e-12);
+  float cos_a = -dot(l, LIGHT(i, LIGHT_DIRECTION).xyz);
   if (kind == 2) {
     vec4 head = LIGHT(i, LIGHT_HEAD);
-    float cos_a = -dot(l, LIGHT(i, LIGHT_DIRECTION).xyz);
     s *= cos_a > head.z ? smoothstep(0.0, 1.0, (cos_a - head.z) * head.w) : 0.0;
+  }
+  else if (kind == 3) {
+    s *= max(cos_a, 0.0);      /* an area light's sample: the emitter's cosine */
   }
   return s;
 }

@@ -137,7 +137,7 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
     lo = np.min([b[0] for b in boxes], axis=0)
     hi = np.max([b[1] for b in boxes], axis=0)
     lighting = scene.lighting
-    lights = list(lighting.lights)[:light_model.MAX_LIGHTS] if lighting is not None else []
+    lights = light_model.gpu_lights(lighting.lights) if lighting is not None else ()
     rows = layout.LIGHTS.rows(light_model.MAX_LIGHTS)
     faces = []
     L = layout.LIGHTS
@@ -172,7 +172,7 @@ def build(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_bu
     meshes = [m for m in scene.meshes if m.triangle_count]
     boxes = [(m.bounds()[0] - origin, m.bounds()[1] - origin) for m in meshes]
     planes = None
-    if scene.lighting.shadows and any(l.kind == light_model.KIND_SUN and l.shadow for l in scene.lighting.lights):
+    if scene.lighting.shadows and any(lt.kind == light_model.KIND_SUN and lt.shadow for lt in scene.lighting.lights):
         planes = [_shifted(light_model.plane_of(m.positions), origin) for m in meshes]
     data, faces = block_rows(scene, origin, boxes, planes)
     block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(data)))
@@ -190,7 +190,7 @@ def build(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_bu
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
         sh.bind()
-        light_list = scene.lighting.lights
+        light_list = light_model.gpu_lights(scene.lighting.lights)
         for i, mats in enumerate(faces):
             light = light_list[i]
             if light.kind == light_model.KIND_SUN:

@@ -224,11 +224,12 @@ def _make_integrator():
             self.ambient = [float(c) for c in data.get("ambient", (0.0, 0.0, 0.0))]
             self.shadows = bool(data.get("shadows", True))
 
-        def _direct(self, scene, si, albedo, diffuse, bsdf, lobe):
+        def _direct(self, scene, si, albedo, diffuse, bsdf, lobe, sampler):
             """The direct light at `si` (core/lights.py): albedo * (ambient + sum of colour x
             falloff x visibility) where `diffuse`, plus where `lobe` (a reflector the camera
             sees) each light's highlight in its lobe, pi x colour x (f cos) x visibility, over
-            r^2 for point and spot lights."""
+            r^2 for point, spot and area lights; an area light at one uniformly sampled point
+            of its surface (the estimate of its integral)."""
             n = si.sh_frame.n
             active = diffuse | lobe
             total = mi.Color3f(*self.ambient)
@@ -243,14 +244,23 @@ def _make_integrator():
                     shadow_ray = si.spawn_ray(l)
                 else:
                     lp = mi.Point3f(*light["position"])
+                    if kind == 3:
+                        xi = sampler.next_2d(active)
+                        if light.get("disk", False):
+                            xy = mi.warp.square_to_uniform_disk_concentric(xi)
+                        else:
+                            xy = 2.0 * xi - 1.0
+                        lp = lp + xy.x * mi.Vector3f(*light["half_u"]) + xy.y * mi.Vector3f(*light["half_v"])
                     v = lp - si.p
                     r2 = dr.maximum(dr.squared_norm(v), 1e-12)
                     l = v / dr.sqrt(r2)
                     scale = 1.0 / r2
+                    cos_a = -dr.dot(l, mi.Vector3f(*light["direction"]))
                     if kind == 2:
-                        cos_a = -dr.dot(l, mi.Vector3f(*light["direction"]))
                         x = (cos_a - light["spot_cos"]) * light["spot_smooth"]
                         scale = scale * dr.select(cos_a > light["spot_cos"], _smoothstep(x), 0.0)
+                    elif kind == 3:
+                        scale = scale * dr.maximum(cos_a, 0.0)
                     shadow_ray = si.spawn_ray_to(lp)
                 g = dr.maximum(dr.dot(n, l), 0.0) * scale
                 if self.shadows and light.get("shadow", True):
@@ -264,7 +274,7 @@ def _make_integrator():
                     shine = shine + dr.pi * color * f * scale
             return dr.select(diffuse, albedo * total, 0.0) + dr.select(lobe, shine, 0.0)
 
-        def _shade(self, scene, ray, si, active, first):
+        def _shade(self, scene, ray, si, active, first, sampler):
             """What a ray that met `si` sees there, but for a glossy bounce: the emitter it
             met (the world where it met nothing), and at a diffuse surface its direct light;
             a reflector's diffuse part and the lights' highlights only where the camera sees
@@ -281,19 +291,19 @@ def _make_integrator():
             ctx.component = 1               # a reflector's diffuse part: pi x f at the normal
             albedo = dr.select(glossy, dr.pi * bsdf.eval(ctx, si, mi.Vector3f(0.0, 0.0, 1.0), diffuse & glossy),
                                bsdf.eval_diffuse_reflectance(si, diffuse & ~glossy))
-            return dr.select(active, L, 0.0) + self._direct(scene, si, albedo, diffuse, bsdf, lobe), glossy
+            return dr.select(active, L, 0.0) + self._direct(scene, si, albedo, diffuse, bsdf, lobe, sampler), glossy
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             ray = mi.Ray3f(ray)
             si = scene.ray_intersect(ray, active)
-            L, glossy = self._shade(scene, ray, si, active, True)
+            L, glossy = self._shade(scene, ray, si, active, True, sampler)
             bsdf = si.bsdf(ray)
             bs, weight = bsdf.sample(mi.BSDFContext(), si, sampler.next_1d(glossy),
                                      sampler.next_2d(glossy), glossy)
             bounce = glossy & (dr.max(weight) > 0.0)
             ray2 = si.spawn_ray(si.to_world(bs.wo))
             si2 = scene.ray_intersect(ray2, bounce)
-            L2, _ = self._shade(scene, ray2, si2, bounce, False)
+            L2, _ = self._shade(scene, ray2, si2, bounce, False, sampler)
             L = L + dr.select(bounce, weight * L2, 0.0)
             return L, dr.full(mi.Bool, True, dr.width(L)) & active, []
 

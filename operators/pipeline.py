@@ -85,6 +85,7 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
     stats["sample_textures_reused"] = out.textures_reused
     stats["sample_textures_drawn"] = list(out.targets_drawn)
     stats["lighting"] = arrays.lighting.stats() if arrays.lighting is not None else None
+    stats["unlit_lights"] = list(arrays.unlit_lights)
     return (rgba, stats, mask) if want_mask else (rgba, stats)
 
 

@@ -43,6 +43,8 @@ class GLOSSY_PLANES_OT_render(bpy.types.Operator):
         msg = f"Glossy Planes: rendered in {stats['total_seconds'] * 1000:.0f} ms"
         if skipped:
             msg += "; skipped " + ", ".join(f"{name} ({reason})" for name, reason in skipped)
+        if stats.get("unlit_lights"):
+            msg += "; unlit, lights left out: " + ", ".join(stats["unlit_lights"])
         self.report({"INFO"}, msg)
         return {"FINISHED"}
 

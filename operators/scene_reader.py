@@ -162,7 +162,7 @@ def _surface(ob, role: str, cache: dict) -> dict:
 
 def read_lights(depsgraph, hidden=lambda ob: False) -> Tuple[List[Light], List[str]]:
     """(the scene's lights as core.lights.Light, the names of lights the lit model leaves
-    out: area lights, non-finite ones, and any beyond core.lights.MAX_LIGHTS). `hidden(owner)`
+    out: non-finite ones, and any beyond core.lights.MAX_LIGHTS' slots). `hidden(owner)`
     says an object is not rendered (its camera icon or its collections), as for meshes."""
     out, skipped = [], []
     for inst in depsgraph.object_instances:
@@ -184,35 +184,49 @@ def read_lights(depsgraph, hidden=lambda ob: False) -> Tuple[List[Light], List[s
             light = lights.point_light(name, rgb, float(data.energy), m[:3, 3], -m[:3, 2],
                                  float(data.spot_size) if spot else None,
                                  float(data.spot_blend) if spot else 0.0)
+        elif data.type == "AREA":
+            light = _area_light(name, rgb, data, m)
         else:
             skipped.append(name)
             continue
-        if not (np.all(np.isfinite(light.color)) and np.all(np.isfinite(light.position))
-                and np.all(np.isfinite(light.direction))):
+        if not all(np.all(np.isfinite(v)) for v in (light.color, light.position, light.direction,
+                                                     light.half_u, light.half_v)):
             skipped.append(name)
             continue
         out.append(replace(light, shadow=shadow, highlight=bool(getattr(ob, "visible_glossy", True))))
-    if len(out) > lights.MAX_LIGHTS:
-        skipped += [light.name for light in out[lights.MAX_LIGHTS:]]
-        out = out[:lights.MAX_LIGHTS]
-    return out, skipped
+    fit = lights.fitting(out)
+    kept = {id(light) for light in fit}
+    skipped += [light.name for light in out if id(light) not in kept]
+    return list(fit), skipped
 
 
-def read_lighting(scene, depsgraph, world: WorldArrays, hidden=lambda ob: False) -> Optional[Lighting]:
-    """The lit model's lights and ambient, or None for the unlit model: Lighting 'LIT', or
-    'AUTO' in a scene with at least one light the model takes (read_lights, `hidden`)."""
+def _area_light(name, rgb, data, m) -> Light:
+    """An area light: a square or disk of side `size`, a rectangle or ellipse of size ×
+    size_y, scaled with its object; it shines along its -Z (its Spread is not read: 180°)."""
+    size_x = float(data.size)
+    size_y = float(data.size_y) if data.shape in {"RECTANGLE", "ELLIPSE"} else size_x
+    return lights.area_light(name, rgb, float(data.energy), m[:3, 3], -m[:3, 2],
+                             m[:3, 0] * (size_x / 2.0), m[:3, 1] * (size_y / 2.0),
+                             disk=data.shape in {"DISK", "ELLIPSE"})
+
+
+def read_lighting(scene, depsgraph, world: WorldArrays,
+                  hidden=lambda ob: False) -> Tuple[Optional[Lighting], Tuple[str, ...]]:
+    """(the lit model's lights and ambient, or None for the unlit model: Lighting 'LIT', or
+    'AUTO' in a scene with at least one light the model takes (read_lights, `hidden`);
+    the lights an unlit 'AUTO' render leaves out although the scene has them)."""
     settings = scene.glossy_planes
     if settings.lighting == "UNLIT":
-        return None
+        return None, ()
     found, left_out = read_lights(depsgraph, hidden)
     if settings.lighting == "AUTO" and not found:
-        return None
+        return None, tuple(left_out)
     if world.envmap is not None:
         ambient = lights.envmap_mean(world.envmap) * world.strength
     else:
         ambient = np.asarray(world.color, np.float64) * world.strength
     return Lighting(tuple(found), np.nan_to_num(ambient), bool(settings.use_shadows),
-                    tuple(left_out))
+                    tuple(left_out)), ()
 
 
 def _looks(ob_eval, cache: dict) -> List[Tuple[np.ndarray, str]]:
@@ -464,6 +478,6 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry
         raise SceneError("no visible target: set an object's Glossy Planes role to Target, or to "
                          "Automatic with the scene's Automatic targets on")
     world = read_world(scene)
-    lighting = read_lighting(scene, depsgraph, world,
-                             lambda ob: _hidden_for_render(ob, hidden_collections, users))
-    return SceneArrays(camera, world, meshes, lighting)
+    lighting, unlit_lights = read_lighting(scene, depsgraph, world,
+                                           lambda ob: _hidden_for_render(ob, hidden_collections, users))
+    return SceneArrays(camera, world, meshes, lighting, unlit_lights)

@@ -237,3 +237,37 @@ def test_lit_scene_matches_its_ground_truth(addon, tmp_path, name):
         metal_flip, _ = metrics.flip(metal[..., :3], ref)
         print(f"diffuse part left out: {metal_flip:.4f}")
         assert metal_flip > LIT_FLIP[name], metal_flip
+
+
+# Measured at 128², default preset, 256-spp reference: 0.0064 (shadows off 0.052, the panel
+# turned 0.156).
+AREA_FLIP = 0.010
+
+
+def test_area_light_matches_its_ground_truth(addon, tmp_path):
+    """The dielectric lit scene with an area light where the spot was (tools/bench_scenes.py
+    `lit_area`): our AREA_SAMPLES_PER_SIDE² shadowed samples against the ground truth's
+    integral over the panel (a random point of it per sample). Negative controls: shadows
+    off, and the panel turned to face away from the targets' side."""
+    import bpy
+    import bench_scenes
+    from glossy_planes.core import metrics
+    from glossy_planes.operators import compare_run
+    reference = compare_run.preflight()[0]
+    bench_scenes.build("lit_area", (128, 128))
+    compare_run.export(bpy.context.scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "area"))
+    ref = reference.render_reference(str(tmp_path / "area"), 256, seed=3)
+    fast, stats = render()
+    assert "Panel" in stats["lighting"]["lights"] and not stats["lighting"]["left_out"]
+    flip, _ = metrics.flip(fast[..., :3], ref)
+    bpy.context.scene.glossy_planes.use_shadows = False
+    flat, _ = render()
+    flat_flip, _ = metrics.flip(flat[..., :3], ref)
+    bpy.context.scene.glossy_planes.use_shadows = True
+    bpy.data.objects["Panel"].rotation_euler.x += 0.6
+    bpy.context.view_layer.update()
+    turned, _ = render()
+    turned_flip, _ = metrics.flip(turned[..., :3], ref)
+    print(f"area light FLIP {flip:.4f}, shadows off {flat_flip:.4f}, turned {turned_flip:.4f}")
+    assert flip < AREA_FLIP, flip
+    assert flat_flip > AREA_FLIP and turned_flip > AREA_FLIP, (flat_flip, turned_flip)

@@ -438,7 +438,9 @@ def _diffuse_material(name, rgb):
 # 0.0112 / 0.054, 0.0083 / 0.042; the light moved 0.059 / 0.33, 0.015 / 0.086, 0.012 / 0.083;
 # unlit 0.09-0.24 / 0.38.
 LIT_LEVEL = 0.05
-LIT_BOUNDS = {"SUN": (0.006, 0.035), "POINT": (0.004, 0.025), "SPOT": (0.003, 0.016)}
+# AREA measured at mean 0.0025, frac 0.0098 (its 2 × 2 samples' penumbra in steps; one sample
+# at its centre instead: 0.0039, 0.018; shadows off 0.011; the light moved 0.015).
+LIT_BOUNDS = {"SUN": (0.006, 0.035), "POINT": (0.004, 0.025), "SPOT": (0.003, 0.016), "AREA": (0.0033, 0.015)}
 
 
 def _lit_scene(light):
@@ -461,6 +463,14 @@ def _lit_scene(light):
         lamp.data.energy = 4.0
         lamp.data.angle = 0.0
         lamp.rotation_euler = (1.1, 0.0, 0.9)     # low, from the right: shadows the wall
+    elif light == "AREA":
+        import mathutils
+        lamp.data.energy = 75.0          # as bright on its axis as the 300 W point light
+        lamp.data.shape = "RECTANGLE"
+        lamp.data.size, lamp.data.size_y = 1.0, 0.6      # a soft shadow on the wall
+        lamp.location = (-1.2, -2.0, 2.5)
+        to_box = mathutils.Vector((0.0, 0.9, 0.6)) - lamp.location
+        lamp.rotation_euler = to_box.to_track_quat("-Z", "Y").to_euler()
     else:
         lamp.data.energy = 300.0
         lamp.data.shadow_soft_size = 0.0
@@ -474,11 +484,11 @@ def _lit_scene(light):
     return lamp
 
 
-@pytest.mark.parametrize("light", ["SUN", "POINT", "SPOT"])
+@pytest.mark.parametrize("light", ["SUN", "POINT", "SPOT", "AREA"])
 def test_lights_and_shadows_match_cycles(empty, light):
     """The lit model (on by default in a scene with a light): a diffuse box and wall lit by a
-    sun, a point or a spot light, with the box's shadow on the wall, seen directly and in
-    the mirror. Negative controls: shadows off, and the light turned or moved, must fail."""
+    sun, a point, a spot or an area light (its samples, core/lights.area_samples), with the
+    box's shadow on the wall, seen directly and in the mirror. Negative controls: shadows off, and the light turned or moved, must fail."""
     import bpy
     lamp = _lit_scene(light)
     scene = bpy.context.scene

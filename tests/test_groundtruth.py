@@ -768,3 +768,46 @@ def test_lit_integrator_matches_mitsuba_direct(mi, tmp_path):
     caught = np.abs(blocks(flat) - blocks(theirs)).mean() / theirs.mean()
     print(f"lit integrator against direct: {rel:.4f}, shadows off {caught:.4f}")
     assert caught > 0.03, caught
+
+
+def test_lit_integrator_integrates_an_area_light(mi, tmp_path):
+    """glossy_planes_direct's area light (a random point of it per sample) against Mitsuba's
+    `direct` with a real rectangle emitter of radiance rgb · W / (π A), one-sided, over a
+    diffuse ground that a blocker shadows softly. Negative control: the light taken as a
+    point at its centre (the integrator's own point light with the emitter's cosine lost)."""
+    from core import lights
+    ground = quad((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 4.0, "Ground", color=(0.8, 0.7, 0.6))
+    blocker = quad((0.3, 0.2, 1.0), (0.0, 0.0, 1.0), 1.0, "Blocker", color=(0.3, 0.5, 0.9))
+    cam = CameraArrays(eye=np.array([0.0, -5.0, 4.0]), rotation=look_at((0.0, -5.0, 4.0), (0.0, 0.0, 0.0)),
+                       fov_y=0.8, width=64, height=48)
+    hu, hv, centre = np.array([0.8, 0.0, 0.0]), np.array([0.0, -0.5, 0.0]), np.array([0.6, -0.4, 2.2])
+    panel = lights.area_light("Panel", (1.0, 0.9, 0.8), 300.0, centre, (0.0, 0.0, -1.0), hu, hv)
+    scene = SceneArrays(cam, WorldArrays(), [ground, blocker], Lighting((panel,), np.zeros(3), True))
+    ours = render(scene, str(tmp_path / "area"), 256, seed=1)
+    area = 4.0 * np.linalg.norm(hu) * np.linalg.norm(hv)
+    radiance = np.array([1.0, 0.9, 0.8]) * 300.0 / (math.pi * area)
+    to_world = np.eye(4)
+    to_world[:3, 0], to_world[:3, 1], to_world[:3, 2], to_world[:3, 3] = hu, hv, (0.0, 0.0, -1.0), centre
+    xml = open(os.path.join(str(tmp_path / "area"), "scene.xml")).read()
+    start, end = xml.index("<integrator"), xml.index("</integrator>") + len("</integrator>")
+    emitter = ('<shape type="rectangle"><transform name="to_world"><matrix value="%s"/></transform>'
+               '<emitter type="area"><rgb name="radiance" value="%s"/></emitter></shape>'
+               % (" ".join(map(str, to_world.ravel())), ", ".join(map(str, radiance))))
+    path = os.path.join(str(tmp_path / "area"), "scene_direct.xml")
+    with open(path, "w") as f:
+        f.write(xml[:start] + '<integrator type="direct"/>' + emitter + xml[end:])
+    theirs = np.array(mi.render(mi.load_file(path), spp=256, seed=1))[..., :3]
+    assert ours.max() > 0.1 and np.all(np.isfinite(ours))
+
+    def blocks(img):
+        return img.reshape(6, 8, 8, 8, 3).mean(axis=(1, 3))
+
+    rel = np.abs(blocks(ours) - blocks(theirs)).mean() / theirs.mean()
+    point = lights.point_light("Panel", (1.0, 0.9, 0.8), 300.0 * 4.0, centre)   # the same on axis
+    as_point = render(SceneArrays(cam, WorldArrays(), [ground, blocker], Lighting((point,), np.zeros(3), True)),
+                      str(tmp_path / "point"), 256, seed=1)
+    caught = np.abs(blocks(as_point) - blocks(theirs)).mean() / theirs.mean()
+    print(f"area light against direct: {rel:.4f}, as a point {caught:.4f}")
+    # Measured 0.0044 (as a point 0.24) at 256 spp.
+    assert rel < 0.02, rel
+    assert caught > 2 * rel, caught

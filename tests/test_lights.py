@@ -102,3 +102,38 @@ def test_spot_view_holds_its_cone(addon, half_angle):
             widest = max(widest, float(np.max(np.abs(ndc[:2]))))
     assert widest > 1.0 - 4.0 / shaders.SHADOW_MAP_SIZE
     assert texel == pytest.approx(2 * math.tan(half_angle) / shaders.SHADOW_MAP_SIZE, rel=0.01)
+
+
+def test_area_samples_split_the_light_into_equal_strata():
+    """An area light's GPU samples: AREA_SAMPLES_PER_SIDE² lights whose colours sum to its
+    own, at the centres of equal strata of its rectangle (mean = its centre, inside it), or
+    of its ellipse (inside it); a point light is itself."""
+    k = lights.AREA_SAMPLES_PER_SIDE
+    pos, u, v = np.array([1.0, 2.0, 3.0]), np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.25, 0.0])
+    rect = lights.area_light("Panel", (1.0, 0.5, 0.25), 100.0, pos, (0, 0, -1), u, v)
+    assert rect.color == pytest.approx(np.array([1.0, 0.5, 0.25]) * 100.0 / math.pi ** 2)
+    samples = lights.area_samples(rect)
+    assert len(samples) == k * k == rect.slots
+    assert sum(s.color for s in samples) == pytest.approx(rect.color)
+    offsets = np.array([s.position for s in samples]) - pos
+    assert offsets.mean(axis=0) == pytest.approx(np.zeros(3), abs=1e-12)
+    assert np.all(np.abs(offsets[:, 0]) < 0.5) and np.all(np.abs(offsets[:, 1]) < 0.25)
+    assert len({tuple(o) for o in offsets.round(9)}) == k * k
+    disk = lights.area_light("Disk", (1, 1, 1), 10.0, pos, (0, 0, -1), u, v, disk=True)
+    d = np.array([s.position for s in lights.area_samples(disk)]) - pos
+    assert np.all((d[:, 0] / 0.5) ** 2 + (d[:, 1] / 0.25) ** 2 < 1.0)
+    point = lights.point_light("Bulb", (1, 1, 1), 10.0, pos)
+    assert lights.area_samples(point) == (point,) and point.slots == 1
+
+
+def test_lights_fit_the_shaders_slots():
+    """An area light takes AREA_SAMPLES_PER_SIDE² of the MAX_LIGHTS slots; lights that do not
+    fit are left out in order, a later smaller one still taken."""
+    k2 = lights.AREA_SAMPLES_PER_SIDE ** 2
+    area = [lights.area_light(f"A{i}", (1, 1, 1), 1.0, (0, 0, i), (0, 0, -1), (1, 0, 0), (0, 1, 0))
+            for i in range(lights.MAX_LIGHTS // k2 + 1)]
+    bulb = lights.point_light("Bulb", (1, 1, 1), 1.0, (0, 0, 0))
+    fit = lights.fitting(area + [bulb])
+    assert [l.name for l in fit] == [a.name for a in area[:lights.MAX_LIGHTS // k2]] + (
+        ["Bulb"] if lights.MAX_LIGHTS % k2 else [])
+    assert len(lights.gpu_lights(area + [bulb])) <= lights.MAX_LIGHTS

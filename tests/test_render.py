@@ -271,21 +271,31 @@ def test_a_light_makes_the_scene_lit(demo):
     assert stats["lighting"] is None
 
 
-def test_area_lights_are_named_as_left_out(demo):
-    """The lit model takes suns, points and spots: an area light is left out, by name, in the
-    stats and their summary; a scene whose only light is an area light renders unlit; a
-    light hidden for renders does not light the scene."""
+def test_lights_beyond_the_slots_are_named_as_left_out(demo):
+    """An area light lights the scene (its samples take AREA_SAMPLES_PER_SIDE² of the
+    MAX_LIGHTS slots); lights that do not fit are left out, by name, in the stats and their
+    summary; a light hidden for renders does not light the scene, and a scene whose only
+    light the lit model cannot take renders unlit and names it."""
     import bpy
+    from glossy_planes.core import lights
     from glossy_planes.core.stats import summary_lines
-    area = bpy.data.objects.new("Panel", bpy.data.lights.new("Panel", "AREA"))
-    bpy.context.scene.collection.objects.link(area)
+    panels = []
+    for i in range(lights.MAX_LIGHTS // lights.AREA_SAMPLES_PER_SIDE ** 2 + 1):
+        panel = bpy.data.objects.new(f"Panel{i}", bpy.data.lights.new(f"Panel{i}", "AREA"))
+        panel.location = (0.0, -2.0 + i, 3.0)
+        bpy.context.scene.collection.objects.link(panel)
+        panels.append(panel)
     _, stats = render()
-    assert stats["lighting"] is None
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    bpy.context.scene.collection.objects.link(sun)
+    taken = [p.name for p in panels[:-1]]
+    assert sorted(stats["lighting"]["lights"]) == taken and stats["lighting"]["left_out"] == [panels[-1].name]
+    assert any("left out" in line and panels[-1].name in line for line in summary_lines(stats))
+    for p in panels:
+        p.hide_render = True
     _, stats = render()
-    assert stats["lighting"]["lights"] == ["Sun"] and stats["lighting"]["left_out"] == ["Panel"]
-    assert any("left out" in line and "Panel" in line for line in summary_lines(stats))
-    sun.hide_render = True
+    assert stats["lighting"] is None and stats["unlit_lights"] == []
+    panels[0].hide_render = False
+    panels[0].data.energy = float("nan")          # a light the model cannot take
+    bpy.context.view_layer.update()
     _, stats = render()
-    assert stats["lighting"] is None
+    assert stats["lighting"] is None and stats["unlit_lights"] == [panels[0].name]
+    assert any(line.startswith("unlit") and panels[0].name in line for line in summary_lines(stats))

@@ -1,6 +1,7 @@
 """Scenes for tools/bench.py, built by code, and their conversion for Cycles and EEVEE.
 
-    build("demo" | "sphere" | "floor_low" | "room" | "room_mesh", resolution) → bpy scene
+    build("demo" | "sphere" | "floor_low" | "room" | "room_mesh" | "lit" | "lit_floor" | "lit_area"
+          | "colonnade", resolution) → bpy scene
     build_triangle_scaling(subdivisions, resolution)     → demo scene, red box → ico-sphere
     use_cycles(scene, samples) / use_eevee(scene, raytracing)
 
@@ -133,13 +134,13 @@ def _light(scene, name, kind, energy, location=(0.0, 0.0, 0.0), rotation=(0.0, 0
     return lamp
 
 
-def build_lit(resolution, shine=300.0, metallic=1.0):
+def build_lit(resolution, shine=300.0, metallic=1.0, area=False):
     """Lit like a user's scene: a metal floor with a box, a pillar and a sphere, a low sun
     whose shadows fall from each target onto the next, a spot light on the pillar, and a bulb
     behind them whose highlight the floor shows (cut by the pillar's shadow); the world a dim
     sky (the ambient). With `metallic` 0 the floor is a grey dielectric: its
     diffuse part shows the light and the targets' shadows, its Fresnel-weighted lobe the
-    reflections."""
+    reflections. With `area` an area light stands where the spot was."""
     scene = _fresh()
     _grid_floor(16, 10.0, (0, 1.5, 0), shine, (0.9, 0.9, 0.9) if metallic >= 1.0 else (0.45, 0.45, 0.5),
                 metallic)
@@ -149,9 +150,14 @@ def build_lit(resolution, shine=300.0, metallic=1.0):
     bpy.ops.object.shade_smooth()
     _target(bpy.context.active_object, "WhiteBall", (0.8, 0.8, 0.8))
     _light(scene, "Sun", "SUN", 3.0, rotation=(1.15, 0.0, -1.0))
-    _light(scene, "Spot", "SPOT", 400.0, (2.2, -1.2, 2.6), (0.9, 0.0, 0.95))
-    bpy.data.lights["Spot"].spot_size = 0.8
-    bpy.data.lights["Spot"].spot_blend = 0.3
+    if area:           # the spot's place: a 1.2 × 0.6 m panel, its soft shadows on the floor
+        _light(scene, "Panel", "AREA", 400.0, (2.2, -1.2, 2.6), (0.9, 0.0, 0.95))
+        panel = bpy.data.lights["Panel"]
+        panel.shape, panel.size, panel.size_y = "RECTANGLE", 1.2, 0.6
+    else:
+        _light(scene, "Spot", "SPOT", 400.0, (2.2, -1.2, 2.6), (0.9, 0.0, 0.95))
+        bpy.data.lights["Spot"].spot_size = 0.8
+        bpy.data.lights["Spot"].spot_blend = 0.3
     _light(scene, "Bulb", "POINT", 100.0, (0.6, 3.5, 1.6))
     camera(scene, (0.6, -3.6, 1.5), (0.1, 1.2, 0.35), lens=35.0)
     _world(scene, (0.08, 0.1, 0.14))
@@ -334,7 +340,8 @@ def build(name, resolution=(512, 512)):
     builders = {"demo": build_demo, "sphere": build_sphere, "floor_low": build_floor_low,
                 "room": build_box_room, "room_mesh": lambda r: build_box_room(r, one_mesh=True),
                 "colonnade": build_colonnade, "lit": build_lit,
-                "lit_floor": lambda r: build_lit(r, metallic=0.0)}
+                "lit_floor": lambda r: build_lit(r, metallic=0.0),
+                "lit_area": lambda r: build_lit(r, metallic=0.0, area=True)}
     return builders[name](resolution)
 
 
