@@ -16,8 +16,8 @@ Cycles in tests/test_cycles_oracle.py):
          mean. The ground truth integrates it (a random point per sample); the GPU sums it
          at AREA_SAMPLES_PER_SIDE² strata (area_samples), each a light with a shadow map.
 A reflector the camera sees shows each light in its lobe, a highlight: pi * color * (f cos)
-towards the light, times the same visibility and, for point and spot lights, 1 / r^2 and the
-cone (f cos is the reflector's lobe: (shine + 1) / (2 pi) * max(p . l, 0)^shine weighted by
+towards the light, times the same visibility and, for point, spot and area lights, 1 / r^2 and
+the cone or the emitter's cosine (f cos is the reflector's lobe: (shine + 1) / (2 pi) * max(p . l, 0)^shine weighted by
 its Fresnel, groundtruth/phong_plugin.py). A light whose Glossy ray visibility is off has none.
 `visibility` is 1 where nothing lies between x and the light (a shadow map in the fast
 renderer, a shadow ray in the ground truth), and `ambient` is the world's radiance, constant
@@ -44,10 +44,10 @@ AREA_SAMPLES_PER_SIDE = 2
 @dataclass(frozen=True)
 class Light:
     name: str
-    kind: int                        # KIND_SUN, KIND_POINT or KIND_SPOT
+    kind: int                        # KIND_SUN, KIND_POINT, KIND_SPOT or KIND_AREA
     color: np.ndarray                # (3,) the factor of the falloff (module docstring)
-    position: np.ndarray             # (3,) float64 world position (point, spot)
-    direction: np.ndarray            # (3,) unit: towards the sun; the way a spot shines
+    position: np.ndarray             # (3,) float64 world position (point, spot, area centre)
+    direction: np.ndarray            # (3,) unit: towards the sun; the way a spot or area shines
     spot_cos: float = -1.0           # cos of a spot's half angle
     spot_smooth: float = math.inf    # 1 / ((1 - spot_cos) * blend); inf for a hard edge
     shadow: bool = True              # the light casts shadows (Blender's light "Shadow")
@@ -79,7 +79,7 @@ class Lighting:
     lights: Tuple[Light, ...] = ()
     ambient: np.ndarray = field(default_factory=lambda: np.zeros(3))   # (3,) world radiance
     shadows: bool = True
-    left_out: Tuple[str, ...] = ()   # the scene's lights the model does not take (area lights)
+    left_out: Tuple[str, ...] = ()   # the scene's lights the model does not take (no slot left)
 
     def as_dict(self) -> dict:
         """JSON-ready, for the Mitsuba integrator: the lights the GPU takes (fitting)."""
@@ -209,15 +209,18 @@ def sun_casters(to_sun: np.ndarray, boxes, planes) -> list:
     otherwise spread the map's texels over all its area. boxes[i] = (lo, hi)."""
     d = np.asarray(to_sun, np.float64)
     keep = []
+    corners = None
     for i, plane in enumerate(planes):
+        if plane is not None and corners is None:
+            corners = np.array([box_corners(*b) for b in boxes])
         if plane is None:
             keep.append(i)
             continue
         point, n = plane
         n = n if float(n @ d) >= 0.0 else -n            # the plane's sunlit side
         size = max(float(np.max(boxes[i][1] - boxes[i][0])), 1e-9)
-        behind = any(float(np.min((box_corners(*boxes[j]) - point) @ n)) < -PLANAR_TOLERANCE * size
-                     for j in range(len(boxes)) if j != i)
-        if behind:
+        depth = (corners - point) @ n                   # (N, 8): every box's corners
+        depth[i] = 0.0                                  # not itself
+        if float(depth.min()) < -PLANAR_TOLERANCE * size:
             keep.append(i)
     return keep

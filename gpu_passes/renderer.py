@@ -762,8 +762,14 @@ def pass_reflector_light(frame: Frame):
     which runs the shadow lookups whatever branch a light takes (docs/measurements.md)."""
     if frame.scene.lighting is None or not frame.reflectors:
         return
+    # never more samples than the composite takes (a draft's one per pixel)
+    samples = antialias.Lattice.for_supersample(frame.supersample, 1, 1).samples
+    rate = REFLECTOR_LIGHT_RATE if samples > REFLECTOR_LIGHT_RATE ** 2 else 1
+    limit = gpu.capabilities.max_texture_size_get()
+    if rate * max(frame.width, frame.height) > limit:
+        rate = 1
     block = _composite_block(frame.view_proj_np, frame)
-    with _reflector_target(frame, 1, REFLECTOR_LIGHT_RATE) as (_, (light,)):
+    with _reflector_target(frame, 1, rate) as (_, (light,)):
         sh = shaders.get("reflector_light").bind()
         sh.set(composite_c=block, lights_c=frame.gscene.shadows.block,
                shadow_atlas=frame.gscene.shadows.atlas)

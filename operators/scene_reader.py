@@ -178,10 +178,10 @@ def read_lights(depsgraph, hidden=lambda ob: False) -> Tuple[List[Light], List[s
         rgb = np.array(data.color[:3], np.float64)
         shadow = bool(getattr(data, "use_shadow", True))
         if data.type == "SUN":
-            light = lights.sun_light(name, rgb, float(data.energy), m[:3, 2])      # towards the sun: +Z
+            light = lights.sun_light(name, rgb, _power(data), m[:3, 2])      # towards the sun: +Z
         elif data.type in {"POINT", "SPOT"}:
             spot = data.type == "SPOT"
-            light = lights.point_light(name, rgb, float(data.energy), m[:3, 3], -m[:3, 2],
+            light = lights.point_light(name, rgb, _power(data), m[:3, 3], -m[:3, 2],
                                  float(data.spot_size) if spot else None,
                                  float(data.spot_blend) if spot else 0.0)
         elif data.type == "AREA":
@@ -202,12 +202,22 @@ def read_lights(depsgraph, hidden=lambda ob: False) -> Tuple[List[Light], List[s
 
 def _area_light(name, rgb, data, m) -> Light:
     """An area light: a square or disk of side `size`, a rectangle or ellipse of size ×
-    size_y, scaled with its object; it shines along its -Z (its Spread is not read: 180°)."""
+    size_y, scaled with its object; it shines along its -Z (its Spread is not read: 180°).
+    With Normalize off (Blender 4+) its power is per unit area, as Cycles takes it."""
     size_x = float(data.size)
     size_y = float(data.size_y) if data.shape in {"RECTANGLE", "ELLIPSE"} else size_x
-    return lights.area_light(name, rgb, float(data.energy), m[:3, 3], -m[:3, 2],
-                             m[:3, 0] * (size_x / 2.0), m[:3, 1] * (size_y / 2.0),
-                             disk=data.shape in {"DISK", "ELLIPSE"})
+    disk = data.shape in {"DISK", "ELLIPSE"}
+    half_u, half_v = m[:3, 0] * (size_x / 2.0), m[:3, 1] * (size_y / 2.0)
+    power = _power(data)
+    if not getattr(data, "normalize", True):
+        area = 4.0 * np.linalg.norm(half_u) * np.linalg.norm(half_v) * (math.pi / 4.0 if disk else 1.0)
+        power *= area
+    return lights.area_light(name, rgb, power, m[:3, 3], -m[:3, 2], half_u, half_v, disk=disk)
+
+
+def _power(data) -> float:
+    """A light's power (a sun's strength) times 2^Exposure (Blender 4+), as Cycles takes it."""
+    return float(data.energy) * 2.0 ** float(getattr(data, "exposure", 0.0))
 
 
 def read_lighting(scene, depsgraph, world: WorldArrays,

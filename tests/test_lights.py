@@ -128,12 +128,12 @@ def test_area_samples_split_the_light_into_equal_strata():
 
 def test_lights_fit_the_shaders_slots():
     """An area light takes AREA_SAMPLES_PER_SIDE² of the MAX_LIGHTS slots; lights that do not
-    fit are left out in order, a later smaller one still taken."""
+    fit are left out in order, and a later smaller one that still fits is taken."""
     k2 = lights.AREA_SAMPLES_PER_SIDE ** 2
-    area = [lights.area_light(f"A{i}", (1, 1, 1), 1.0, (0, 0, i), (0, 0, -1), (1, 0, 0), (0, 1, 0))
-            for i in range(lights.MAX_LIGHTS // k2 + 1)]
-    bulb = lights.point_light("Bulb", (1, 1, 1), 1.0, (0, 0, 0))
-    fit = lights.fitting(area + [bulb])
-    assert [l.name for l in fit] == [a.name for a in area[:lights.MAX_LIGHTS // k2]] + (
-        ["Bulb"] if lights.MAX_LIGHTS % k2 else [])
-    assert len(lights.gpu_lights(area + [bulb])) <= lights.MAX_LIGHTS
+    assert 2 * k2 > lights.MAX_LIGHTS - 1 > k2          # the case below needs room for this
+    def area(name):
+        return lights.area_light(name, (1, 1, 1), 1.0, (0, 0, 1), (0, 0, -1), (1, 0, 0), (0, 1, 0))
+    bulb1, bulb2 = (lights.point_light(n, (1, 1, 1), 1.0, (0, 0, 0)) for n in ("Bulb1", "Bulb2"))
+    fit = lights.fitting([area("A0"), bulb1, area("A1"), area("A2"), bulb2])
+    assert [l.name for l in fit] == ["A0", "Bulb1", "Bulb2"]
+    assert len(lights.gpu_lights([area("A0"), bulb1, area("A1"), bulb2])) == k2 + 2

@@ -286,9 +286,10 @@ def test_lights_beyond_the_slots_are_named_as_left_out(demo):
         bpy.context.scene.collection.objects.link(panel)
         panels.append(panel)
     _, stats = render()
-    taken = [p.name for p in panels[:-1]]
-    assert sorted(stats["lighting"]["lights"]) == taken and stats["lighting"]["left_out"] == [panels[-1].name]
-    assert any("left out" in line and panels[-1].name in line for line in summary_lines(stats))
+    names = {p.name for p in panels}
+    taken, left = stats["lighting"]["lights"], stats["lighting"]["left_out"]
+    assert len(taken) == len(panels) - 1 and len(left) == 1 and set(taken) | set(left) == names
+    assert any("left out" in line and left[0] in line for line in summary_lines(stats))
     for p in panels:
         p.hide_render = True
     _, stats = render()

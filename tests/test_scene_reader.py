@@ -66,3 +66,28 @@ def test_shine_follows_roughness_until_set_by_hand(bpy_empty):
     ob.active_material = None                                 # no material: Shine itself
     ob.data.materials.clear()
     assert shine() == pytest.approx(ob.glossy_planes.shine)
+
+
+def test_area_light_power_follows_normalize_and_exposure(bpy_empty):
+    """An area light's colour is rgb · W / π² (core/lights.py); with Normalize off Blender's
+    power is per unit area (times the light's area, 2 × 0.5 m scaled by 2 in x: 2 m²), and
+    Exposure multiplies every light's power by 2^exposure, as Cycles takes them."""
+    import math
+    import bpy
+    from glossy_planes.operators.scene_reader import read_lights
+    data = bpy.data.lights.new("Panel", "AREA")
+    data.shape, data.size, data.size_y, data.energy = "RECTANGLE", 2.0, 0.5, 10.0
+    lamp = bpy.data.objects.new("Panel", data)
+    lamp.scale = (2.0, 1.0, 1.0)
+    bpy.context.scene.collection.objects.link(lamp)
+    bpy.context.view_layer.update()
+
+    def colour():
+        found, _ = read_lights(bpy.context.evaluated_depsgraph_get())
+        return found[0].color[0]
+
+    assert colour() == pytest.approx(10.0 / math.pi ** 2)
+    data.normalize = False
+    assert colour() == pytest.approx(10.0 * 2.0 / math.pi ** 2)
+    data.normalize, data.exposure = True, 1.0
+    assert colour() == pytest.approx(20.0 / math.pi ** 2)

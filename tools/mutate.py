@@ -194,7 +194,7 @@ MUTATIONS = [
              [("LIGHTING/light_scale", "s *= max(cos_a, 0.0);", "s *= 1.0;")],
              [ORACLE, "-k", "AREA"]),
     Mutation("sun map over every mesh", "a plane with the scene on its sunlit side still widens the sun's map",
-             [("sun_casters", "        if behind:\n", "        if True:\n")],
+             [("sun_casters", "if float(depth.min()) < -PLANAR_TOLERANCE * size:", "if True:")],
              ["tests/test_lights.py"]),
     Mutation("spot view narrower than its cone", "the spot's one view spans 0.9 of its half angle",
              [("spot_matrix", "math.tan(math.acos(min(max(cos_half, -1.0), 1.0)))",
