@@ -209,10 +209,9 @@ def sun_casters(to_sun: np.ndarray, boxes, planes) -> list:
     otherwise spread the map's texels over all its area. boxes[i] = (lo, hi)."""
     d = np.asarray(to_sun, np.float64)
     keep = []
-    corners = None
+    if any(plane is not None for plane in planes):
+        corners = np.array([box_corners(*b) for b in boxes])        # (N, 8, 3)
     for i, plane in enumerate(planes):
-        if plane is not None and corners is None:
-            corners = np.array([box_corners(*b) for b in boxes])
         if plane is None:
             keep.append(i)
             continue

@@ -3,8 +3,8 @@
 Every light that casts a shadow gets one row of the shadow atlas (an R32F texture, tiles of
 shaders.SHADOW_MAP_SIZE²): a sun one tile, an orthographic view along its direction fitted
 to the meshes that can cast a shadow (core/lights.sun_casters); a spot one, a perspective
-view of its cone (up to SPOT_VIEW_MAX_HALF_ANGLE); a point light, or a wider spot, six, the
-faces of a cube around it. Each texel
+view of its cone (up to SPOT_VIEW_MAX_HALF_ANGLE); a point light, a wider spot or each of
+an area light's samples (core/lights.area_samples) six, the faces of a cube around it. Each texel
 holds the light-space distance of the nearest surface (along the sun's direction, or from the
 light), which shaders.LIGHTING compares with the shading point's. Every mesh casts, the
 reflectors included. An unlit scene gets an empty block and a 1 × 1 atlas, so the appearance
@@ -80,19 +80,26 @@ def sun_corners(direction: np.ndarray, boxes, planes) -> np.ndarray:
 CUBE_AXES = np.array([(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)], float)
 
 
-def cube_matrices(position: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-    """(6 view-projections, texel size at unit distance) of 90° views along ±x, ±y, ±z (the
-    order the shader picks a face in) from `position`, reaching the box [lo, hi]."""
+def _perspective(position: np.ndarray, lo: np.ndarray, hi: np.ndarray, tan_half: float) -> np.ndarray:
+    """A square perspective projection from `position` of half-angle atan(tan_half),
+    reaching the box [lo, hi]."""
     corners = light_model.box_corners(lo, hi)
     far = max(float(np.max(np.linalg.norm(corners - position, axis=1))) * 1.01, 1e-3)
     # standard depth: its resolution at distance d is about 6e-8 d² / near, 1e-3 keeps it to
     # a millimetre per metre of `far`; casters nearer the light than that are not seen
     near = max(far * 1e-3, 1e-6)
     proj = np.zeros((4, 4))
-    proj[0, 0] = proj[1, 1] = 1.0                  # tan(45°) = 1
+    proj[0, 0] = proj[1, 1] = 1.0 / tan_half
     proj[2, 2] = -(far + near) / (far - near)
     proj[2, 3] = -2.0 * far * near / (far - near)
     proj[3, 2] = -1.0
+    return proj
+
+
+def cube_matrices(position: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """(6 view-projections, texel size at unit distance) of 90° views along ±x, ±y, ±z (the
+    order the shader picks a face in) from `position`, reaching the box [lo, hi]."""
+    proj = _perspective(position, lo, hi, 1.0)      # tan(45°) = 1
     mats = [proj @ _view(_look_at(axis), position) for axis in CUBE_AXES]
     return mats, 2.0 / shaders.SHADOW_MAP_SIZE
 
@@ -102,18 +109,12 @@ def cube_matrices(position: np.ndarray, lo: np.ndarray, hi: np.ndarray):
 SPOT_VIEW_MAX_HALF_ANGLE = math.radians(75.0)
 
 
-def spot_matrix(position: np.ndarray, direction: np.ndarray, cos_half: float, lo, hi):
+def spot_matrix(position: np.ndarray, direction: np.ndarray, half_angle: float, lo, hi):
     """(view-projection, texel size at unit distance) of one square view along a spot's
-    axis whose inscribed cone holds the spot's, reaching the box [lo, hi]."""
-    far = max(float(np.max(np.linalg.norm(light_model.box_corners(lo, hi) - position, axis=1))) * 1.01, 1e-3)
-    near = max(far * 1e-3, 1e-6)
+    axis whose inscribed cone holds the spot's (of `half_angle`), reaching the box [lo, hi]."""
     # one texel more than the cone each side: the bilinear lookup reads its neighbour
-    t = math.tan(math.acos(min(max(cos_half, -1.0), 1.0))) * (1.0 + 2.0 / shaders.SHADOW_MAP_SIZE)
-    proj = np.zeros((4, 4))
-    proj[0, 0] = proj[1, 1] = 1.0 / t
-    proj[2, 2] = -(far + near) / (far - near)
-    proj[2, 3] = -2.0 * far * near / (far - near)
-    proj[3, 2] = -1.0
+    t = math.tan(half_angle) * (1.0 + 2.0 / shaders.SHADOW_MAP_SIZE)
+    proj = _perspective(position, lo, hi, t)
     return proj @ _view(_look_at(np.asarray(direction, np.float64)), position), 2.0 * t / shaders.SHADOW_MAP_SIZE
 
 
@@ -123,15 +124,16 @@ def _light_views(light, pos, boxes, planes, lo, hi):
     if light.kind == light_model.KIND_SUN:
         m, texel = sun_matrix(light.direction, sun_corners(light.direction, boxes, planes))
         return [m], texel
-    if light.kind == light_model.KIND_SPOT and math.acos(min(max(light.spot_cos, -1.0), 1.0)) <= SPOT_VIEW_MAX_HALF_ANGLE:
-        m, texel = spot_matrix(pos, light.direction, light.spot_cos, lo, hi)
+    half = math.acos(min(max(light.spot_cos, -1.0), 1.0))
+    if light.kind == light_model.KIND_SPOT and half <= SPOT_VIEW_MAX_HALF_ANGLE:
+        m, texel = spot_matrix(pos, light.direction, half, lo, hi)
         return [m], texel
     return cube_matrices(pos, lo, hi)
 
 
 def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
-    """(the uniform block's floats, each shadowed light's face matrices) for the scene's
-    lights, origin-relative: boxes[i] = (lo, hi) of each mesh, planes[i] = (point, normal)
+    """(the uniform block's floats, (light, face matrices) for each of the block's lights, no
+    matrices where it casts no shadow) for the scene's lights, origin-relative: boxes[i] = (lo, hi) of each mesh, planes[i] = (point, normal)
     of those that are planes (None otherwise; all None where `planes` is not given)."""
     planes = planes if planes is not None else [None] * len(boxes)
     lo = np.min([b[0] for b in boxes], axis=0)
@@ -153,7 +155,7 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
         for f, m in enumerate(mats):
             for c in range(4):
                 L.set(rows, i, f"FACE{f}_{c}", m[:, c])
-        faces.append(mats if shadow else [])
+        faces.append((light, mats if shadow else []))
     head = np.zeros(8, np.float32)
     head[0] = len(lights)
     if lighting is not None:
@@ -177,9 +179,9 @@ def build(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_bu
     data, faces = block_rows(scene, origin, boxes, planes)
     block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(data)))
     size = shaders.SHADOW_MAP_SIZE
-    if not any(faces):
+    if not any(mats for _, mats in faces):
         return ShadowSet(block, frame_scope.texture(1, 1, "R32F"), True)
-    width = size * max(len(f) for f in faces)
+    width = size * max(len(mats) for _, mats in faces)
     height = size * len(faces)
     atlas = frame_scope.texture(width, height, "R32F")
     depth = frame_scope.texture(width, height, "DEPTH_COMPONENT32F")
@@ -190,9 +192,7 @@ def build(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_bu
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
         sh.bind()
-        light_list = light_model.gpu_lights(scene.lighting.lights)
-        for i, mats in enumerate(faces):
-            light = light_list[i]
+        for i, (light, mats) in enumerate(faces):
             if light.kind == light_model.KIND_SUN:
                 ref = (*light.direction, 0.0)
             else:

@@ -718,33 +718,46 @@ def _lit_quads(shadows=True):
     cast the blocker's shadow on the ground; the world black (Mitsuba's `direct` would
     shadow an ambient world, the lit model does not)."""
     from core import lights
+    lamp = lights.point_light("Lamp", (1.0, 0.9, 0.8), 400.0, (1.0, -1.0, 3.0))
+    sun = lights.sun_light("Sun", (0.6, 0.7, 1.0), 2.0, (-0.3, 0.2, 1.0))
+    return _quads_lit_by((lamp, sun), shadows), lamp, sun
+
+
+def _quads_lit_by(light_list, shadows=True):
+    """The diffuse ground and its blocker, seen from above, lit by `light_list` only."""
     ground = quad((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 4.0, "Ground", color=(0.8, 0.7, 0.6))
     blocker = quad((0.3, 0.2, 1.0), (0.0, 0.0, 1.0), 1.0, "Blocker", color=(0.3, 0.5, 0.9))
     cam = CameraArrays(eye=np.array([0.0, -5.0, 4.0]), rotation=look_at((0.0, -5.0, 4.0), (0.0, 0.0, 0.0)),
                        fov_y=0.8, width=64, height=48)
-    lamp = lights.point_light("Lamp", (1.0, 0.9, 0.8), 400.0, (1.0, -1.0, 3.0))
-    sun = lights.sun_light("Sun", (0.6, 0.7, 1.0), 2.0, (-0.3, 0.2, 1.0))
-    return SceneArrays(cam, WorldArrays(), [ground, blocker],
-                       Lighting((lamp, sun), np.zeros(3), shadows)), lamp, sun
+    return SceneArrays(cam, WorldArrays(), [ground, blocker], Lighting(tuple(light_list), np.zeros(3), shadows))
+
+
+def _blocks(img):
+    """8 × 8 means of a 48 × 64 image: Mitsuba's `direct` picks one light per sample (noise)."""
+    return img.reshape(6, 8, 8, 8, 3).mean(axis=(1, 3))
+
+
+def _with_direct_emitters(directory, emitters: str) -> str:
+    """scene_direct.xml: the export's scene.xml with Mitsuba's own `direct` integrator and
+    `emitters` (Mitsuba XML) in place of glossy_planes_direct and its lights."""
+    xml = open(os.path.join(directory, "scene.xml")).read()
+    start = xml.index("<integrator")
+    end = xml.index("</integrator>") + len("</integrator>")
+    path = os.path.join(directory, "scene_direct.xml")
+    with open(path, "w") as f:
+        f.write(xml[:start] + '<integrator type="direct"/>' + emitters + xml[end:])
+    return path
 
 
 def _with_direct_integrator(directory, lamp, sun):
     """scene.xml with Mitsuba's own `direct` integrator and the same lights as emitters:
     a point light of intensity pi * colour, a directional one of irradiance pi * colour
     (core/lights.py's colours are radiances of a white surface)."""
-    xml = open(os.path.join(directory, "scene.xml")).read()
-    start = xml.index("<integrator")
-    end = xml.index("</integrator>") + len("</integrator>")
-    emitters = (
+    return _with_direct_emitters(directory, (
         '<emitter type="point"><point name="position" value="%s"/><rgb name="intensity" value="%s"/></emitter>'
         % (", ".join(map(str, lamp.position)), ", ".join(str(math.pi * c) for c in lamp.color))
         + '<emitter type="directional"><vector name="direction" value="%s"/><rgb name="irradiance" value="%s"/></emitter>'
-        % (", ".join(str(-c) for c in sun.direction), ", ".join(str(math.pi * c) for c in sun.color)))
-    xml = xml[:start] + '<integrator type="direct"/>' + emitters + xml[end:]
-    path = os.path.join(directory, "scene_direct.xml")
-    with open(path, "w") as f:
-        f.write(xml)
-    return path
+        % (", ".join(str(-c) for c in sun.direction), ", ".join(str(math.pi * c) for c in sun.color))))
 
 
 def test_lit_integrator_matches_mitsuba_direct(mi, tmp_path):
@@ -756,16 +769,12 @@ def test_lit_integrator_matches_mitsuba_direct(mi, tmp_path):
     theirs = np.array(mi.render(mi.load_file(_with_direct_integrator(str(tmp_path / "lit"), lamp, sun)),
                                 spp=64, seed=1))[..., :3]
     assert ours.max() > 0.1 and np.all(np.isfinite(ours))
-
-    def blocks(img):            # 8 × 8 means: `direct` picks one light per sample (noise)
-        return img.reshape(6, 8, 8, 8, 3).mean(axis=(1, 3))
-
-    rel = np.abs(blocks(ours) - blocks(theirs)).mean() / theirs.mean()
+    rel = np.abs(_blocks(ours) - _blocks(theirs)).mean() / theirs.mean()
     # Measured 0.0063 (shadows off 0.074); per pixel 0.039, the noise of `direct`'s light
     # selection.
     assert rel < 0.015, rel
     flat = render(_lit_quads(shadows=False)[0], str(tmp_path / "flat"), 64, seed=1)
-    caught = np.abs(blocks(flat) - blocks(theirs)).mean() / theirs.mean()
+    caught = np.abs(_blocks(flat) - _blocks(theirs)).mean() / theirs.mean()
     print(f"lit integrator against direct: {rel:.4f}, shadows off {caught:.4f}")
     assert caught > 0.03, caught
 
@@ -776,37 +785,23 @@ def test_lit_integrator_integrates_an_area_light(mi, tmp_path):
     diffuse ground that a blocker shadows softly. Negative control: the light taken as a
     point at its centre (the integrator's own point light with the emitter's cosine lost)."""
     from core import lights
-    ground = quad((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 4.0, "Ground", color=(0.8, 0.7, 0.6))
-    blocker = quad((0.3, 0.2, 1.0), (0.0, 0.0, 1.0), 1.0, "Blocker", color=(0.3, 0.5, 0.9))
-    cam = CameraArrays(eye=np.array([0.0, -5.0, 4.0]), rotation=look_at((0.0, -5.0, 4.0), (0.0, 0.0, 0.0)),
-                       fov_y=0.8, width=64, height=48)
     hu, hv, centre = np.array([0.8, 0.0, 0.0]), np.array([0.0, -0.5, 0.0]), np.array([0.6, -0.4, 2.2])
     panel = lights.area_light("Panel", (1.0, 0.9, 0.8), 300.0, centre, (0.0, 0.0, -1.0), hu, hv)
-    scene = SceneArrays(cam, WorldArrays(), [ground, blocker], Lighting((panel,), np.zeros(3), True))
-    ours = render(scene, str(tmp_path / "area"), 256, seed=1)
+    ours = render(_quads_lit_by((panel,)), str(tmp_path / "area"), 256, seed=1)
     area = 4.0 * np.linalg.norm(hu) * np.linalg.norm(hv)
     radiance = np.array([1.0, 0.9, 0.8]) * 300.0 / (math.pi * area)
     to_world = np.eye(4)
     to_world[:3, 0], to_world[:3, 1], to_world[:3, 2], to_world[:3, 3] = hu, hv, (0.0, 0.0, -1.0), centre
-    xml = open(os.path.join(str(tmp_path / "area"), "scene.xml")).read()
-    start, end = xml.index("<integrator"), xml.index("</integrator>") + len("</integrator>")
-    emitter = ('<shape type="rectangle"><transform name="to_world"><matrix value="%s"/></transform>'
-               '<emitter type="area"><rgb name="radiance" value="%s"/></emitter></shape>'
-               % (" ".join(map(str, to_world.ravel())), ", ".join(map(str, radiance))))
-    path = os.path.join(str(tmp_path / "area"), "scene_direct.xml")
-    with open(path, "w") as f:
-        f.write(xml[:start] + '<integrator type="direct"/>' + emitter + xml[end:])
+    path = _with_direct_emitters(str(tmp_path / "area"), (
+        '<shape type="rectangle"><transform name="to_world"><matrix value="%s"/></transform>'
+        '<emitter type="area"><rgb name="radiance" value="%s"/></emitter></shape>'
+        % (" ".join(map(str, to_world.ravel())), ", ".join(map(str, radiance)))))
     theirs = np.array(mi.render(mi.load_file(path), spp=256, seed=1))[..., :3]
     assert ours.max() > 0.1 and np.all(np.isfinite(ours))
-
-    def blocks(img):
-        return img.reshape(6, 8, 8, 8, 3).mean(axis=(1, 3))
-
-    rel = np.abs(blocks(ours) - blocks(theirs)).mean() / theirs.mean()
+    rel = np.abs(_blocks(ours) - _blocks(theirs)).mean() / theirs.mean()
     point = lights.point_light("Panel", (1.0, 0.9, 0.8), 300.0 * 4.0, centre)   # the same on axis
-    as_point = render(SceneArrays(cam, WorldArrays(), [ground, blocker], Lighting((point,), np.zeros(3), True)),
-                      str(tmp_path / "point"), 256, seed=1)
-    caught = np.abs(blocks(as_point) - blocks(theirs)).mean() / theirs.mean()
+    as_point = render(_quads_lit_by((point,)), str(tmp_path / "point"), 256, seed=1)
+    caught = np.abs(_blocks(as_point) - _blocks(theirs)).mean() / theirs.mean()
     print(f"area light against direct: {rel:.4f}, as a point {caught:.4f}")
     # Measured 0.0044 (as a point 0.24) at 256 spp.
     assert rel < 0.02, rel

@@ -88,7 +88,7 @@ def test_spot_view_holds_its_cone(addon, half_angle):
     from glossy_planes.gpu_passes import shadows, shaders
     pos, axis = np.array([1.0, -2.0, 3.0]), np.array([0.3, 0.5, -0.8]) / np.linalg.norm([0.3, 0.5, -0.8])
     lo, hi = np.array([-5.0, -5.0, 0.0]), np.array([5.0, 5.0, 2.0])
-    m, texel = shadows.spot_matrix(pos, axis, math.cos(half_angle), lo, hi)
+    m, texel = shadows.spot_matrix(pos, axis, half_angle, lo, hi)
     u = np.cross(axis, [0, 0, 1.0])
     u /= np.linalg.norm(u)
     w = np.cross(axis, u)

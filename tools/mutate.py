@@ -197,8 +197,7 @@ MUTATIONS = [
              [("sun_casters", "if float(depth.min()) < -PLANAR_TOLERANCE * size:", "if True:")],
              ["tests/test_lights.py"]),
     Mutation("spot view narrower than its cone", "the spot's one view spans 0.9 of its half angle",
-             [("spot_matrix", "math.tan(math.acos(min(max(cos_half, -1.0), 1.0)))",
-               "math.tan(0.9 * math.acos(min(max(cos_half, -1.0), 1.0)))")],
+             [("spot_matrix", "math.tan(half_angle)", "math.tan(0.9 * half_angle)")],
              ["tests/test_lights.py", ORACLE, "-k", "spot or SPOT"]),
 ]
 
