@@ -7,6 +7,7 @@ flat and smooth shading both survive.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import List, Optional, Tuple
 
@@ -61,6 +62,12 @@ class MeshArrays:
         self._bounds, self._bounds_of = (lo, hi), id(self.positions)
 
 
+#: An orthographic camera is planned like a perspective one this high (radians) whose eye is
+#: its view's height away, so that a thing looks as large in both and angles such as
+#: Settings.psi keep their meaning: 2·atan(1/2), about 53°.
+ORTHO_EQUIVALENT_FOV = 2.0 * math.atan(0.5)
+
+
 @dataclass
 class CameraArrays:
     eye: np.ndarray                 # (3,) float64 world position
@@ -74,10 +81,24 @@ class CameraArrays:
     # shift or a viewport's panned camera view gives. The image centre looks along
     # (offset_x · tan(fov_x / 2), offset_y · tan(fov_y / 2), -1) in camera space.
     frustum_offset: Tuple[float, float] = (0.0, 0.0)
+    # An orthographic camera's image height in world units (0: a perspective camera, whose
+    # fov_y sets the view). Its rays run parallel along `forward` from the image plane
+    # through `eye`; fov_y is then unused. The offset above moves the image in NDC units.
+    ortho_height: float = 0.0
 
     @property
     def forward(self) -> np.ndarray:
         return -self.rotation[:, 2]
+
+    @property
+    def orthographic(self) -> bool:
+        return self.ortho_height > 0.0
+
+    @property
+    def pixel_angle(self) -> float:
+        """The angle one pixel subtends (Settings.psi's unit); an orthographic camera's is
+        that of the perspective view ORTHO_EQUIVALENT_FOV high it is planned like."""
+        return (ORTHO_EQUIVALENT_FOV if self.orthographic else self.fov_y) / self.height
 
     @property
     def aspect(self) -> float:

@@ -357,7 +357,8 @@ class Frame:
     use_envmap: int
     envmap: object
     progress: object = None
-    eye: Tuple[float, float, float] = (0.0, 0.0, 0.0)   # the origin is the eye
+    # the camera's centre relative to the origin (the eye), homogeneous: camera.eye_homogeneous
+    eye: Tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
     view_proj_np: Optional[np.ndarray] = None
     slabs: Optional[SlabSet] = None
     reflectors: List[ReflectorInput] = field(default_factory=list)
@@ -375,11 +376,12 @@ class Frame:
         """shaders.FRAME_BLOCK's std140 contents for reflector r: the per-render constants of
         the slab walk, its own targets' rows (each reflector traces its own slab stacks, so
         the target count is its own) and every layer's row."""
-        head = np.zeros(28, np.float32)
+        head = np.zeros(32, np.float32)
         head[:16] = np.asarray(self.view_proj_np, np.float32).T.ravel()   # GLSL: column-major
-        head[16:20] = (*self.eye, self.slabs.layer_size)
+        head[16:20] = self.eye
         head[20:24] = self.world_color
         head[24:28] = (self.slabs.atlas_width, r.target_count, self.use_envmap, self.slabs.levels)
+        head[28] = self.slabs.layer_size
         targets = np.zeros((shaders.MAX_TARGETS, layout.TARGETS.width, 4), np.float32)
         targets[:len(target_rows)] = target_rows[:shaders.MAX_TARGETS]
         layers = np.zeros((shaders.MAX_LAYERS, layout.LAYERS.width, 4), np.float32)
@@ -412,7 +414,8 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
     frame = Frame(scene, plan, mode, width, height, max(int(supersample), 1), origin,
                   _matrix(vp), _matrix(np.linalg.inv(vp)), scope, gscene,
                   (*[float(c) * world.strength for c in world.color], float(world.strength)),
-                  int(world.envmap is not None), envmap, progress, view_proj_np=vp)
+                  int(world.envmap is not None), envmap, progress,
+                  eye=tuple(float(c) for c in cam_math.eye_homogeneous(cam, origin)), view_proj_np=vp)
     frame.timings["upload"] = t_upload
     if gscene.shadows.lit:
         frame.timings["shadows"] = time.perf_counter() - t0 - t_upload
@@ -731,6 +734,8 @@ def pass_resolve(frame: Frame):
     resolved = {}
     rays = max([r.ray_count for r in frame.reflectors] + [1])
     resolve_range = shaders.RESOLVE_RANGE_K / math.sqrt(rays)
+    cam = frame.scene.camera
+    ortho = cam.orthographic     # a pixel's footprint: an angle × distance, or a width
     for name, src in frame.reflection.items():
         if id(src) not in resolved:
             out = scope.texture(w, h, "RGBA32F")
@@ -741,7 +746,8 @@ def pass_resolve(frame: Frame):
                               resolve_range=resolve_range, src=src, guide_tex=guide,
                               use_footprint=int(frame.hits is not None),
                               hit_tex=frame.hits if frame.hits is not None else guide,
-                              pixel_angle=float(frame.scene.camera.fov_y) / frame.height)
+                              pixel_angle=0.0 if ortho else cam.pixel_angle,
+                              pixel_size=cam_math.pixel_footprint(cam, 0.0) if ortho else 0.0)
                 sh.draw(quad)
                 _sync(ofb)
             resolved[id(src)] = out
@@ -785,7 +791,7 @@ def _composite_block(vp: np.ndarray, frame: Frame):
     block = np.zeros(36, np.float32)
     block[:16] = vp.astype(np.float32).T.ravel()    # GLSL: column-major
     block[16:32] = np.asarray(frame.view_proj_np, np.float32).T.ravel()
-    block[32:35] = frame.eye
+    block[32:36] = frame.eye
     return frame.scope.keep(gpu.types.GPUUniformBuf(_float_buffer(block)))
 
 

@@ -52,7 +52,23 @@ SHADOW_NORMAL_OFFSET = 0.5
 SHADOW_BIAS = 1.0
 SHADOW_SLOPE_BIAS = 2.0
 
-FRAME = """
+# The view ray to a point p (relative to the origin) and p's distance along it. `eye` is
+# the camera's centre, homogeneous (core/camera.eye_homogeneous): (eye, 1), or for an
+# orthographic camera the point at infinity (-forward, 0); the origin is then on its
+# image plane, and the distance is the depth along forward.
+VIEW = """
+vec3 view_ray(vec3 p)
+{
+  return normalize(p * eye.w - eye.xyz);
+}
+
+float view_distance(vec3 p)
+{
+  return eye.w > 0.5 ? length(p - eye.xyz) : dot(p, -eye.xyz);
+}
+"""
+
+FRAME = VIEW + """
 const float PI = 3.14159265358979;
 
 void lobe_frame(vec3 n, out vec3 t, out vec3 b)
@@ -256,7 +272,7 @@ bool surface_frame(out vec3 P, out vec3 N, out vec3 R, out vec3 T, out vec3 B)
 {
   P = wpos;
   N = normalize(wnrm);
-  vec3 V = normalize(wpos - eye);
+  vec3 V = view_ray(wpos);
   if (!gl_FrontFacing || dot(N, -V) <= 0.0 || any(isnan(N))) {
     return false;
   }
@@ -405,7 +421,7 @@ PER_VERTEX_VERT = """
 void main()
 {
   vec3 N = normalize(nrm);
-  vec3 V = normalize(pos - eye);
+  vec3 V = view_ray(pos);
   vec3 R = reflect(V, N);
   vec3 T, B;
   lobe_frame(R, T, B);
@@ -445,7 +461,7 @@ PER_VERTEX_FRAG = """
 void main()
 {
   vec3 N = normalize(wnrm);
-  vec3 V = normalize(wpos - eye);
+  vec3 V = view_ray(wpos);
   if (!gl_FrontFacing || dot(N, -V) <= 0.0) {
     fragColor = vec4(0.0);
     return;
@@ -478,11 +494,11 @@ void main()
 # (false where its back faces the eye), and its Principled lobe (principled = (metallic, f0,
 # lit, shine)): weighted by metallic x Base Color + (1 - metallic) x Schlick's Fresnel F;
 # metallic 1 is the unlit model's tint.
-REFLECTOR_SURFACE = """
+REFLECTOR_SURFACE = VIEW + """
 bool reflector_facing(out vec3 N, out vec3 V)
 {
   N = normalize(wnrm);
-  V = normalize(wpos - eye);
+  V = view_ray(wpos);
   if (any(isnan(N))) {
     N = -V;            /* an unknown normal: facing the eye (its reflection is computed so) */
   }
@@ -542,12 +558,12 @@ void main()
 # The resolve's guide, per visible reflector pixel: its mirror direction R in units of the
 # lobe's width σ = 1/√shine (so two pixels' difference is their directions' angle over σ)
 # and its distance from the eye; R = 0 where the rays were not rotated per pixel.
-GUIDE_FRAG = """
+GUIDE_FRAG = VIEW + """
 void main()
 {
-  vec3 V = normalize(wpos - eye);
+  vec3 V = view_ray(wpos);
   vec3 R = reflect(V, normalize(wnrm));
-  guide = vec4(jittered != 0 ? R * sqrt(max(shine, 1.0)) : vec3(0.0), length(wpos - eye));
+  guide = vec4(jittered != 0 ? R * sqrt(max(shine, 1.0)) : vec3(0.0), view_distance(wpos));
 }
 """
 
@@ -577,11 +593,12 @@ void main()
   if (use_footprint != 0) {
     range_scale *= RESOLVE_FOOTPRINT_RANGE;
     /* The lobe's own blur on the image, in pixels (one σ = 1/√shine of angle, at the
-     * distance t of the nearest thing the rays hit, seen from the eye across d + t): the
+     * distance t of the nearest thing the rays hit, seen from the eye across d + t, or
+     * by parallel rays for an orthographic camera, whose pixel_size is its pixel's width): the
      * kernel stays a fraction of it, so it adds little blur where the reflection is sharp
      * (contact) and averages widely in a soft tail. */
     float t = texelFetch(hit_tex, p, 0).w;
-    float footprint = t / ((g.w + t) * length(g.xyz) * pixel_angle);
+    float footprint = t / ((pixel_size + (g.w + t) * pixel_angle) * length(g.xyz));
     float s = max(RESOLVE_FOOTPRINT * footprint, 1e-3);
     inv_s2 = 1.0 / (s * s);
   }
@@ -863,7 +880,7 @@ BACKGROUND_FRAG = """
 void main()
 {
   vec4 p = inv_view_proj * vec4(ndc, 1.0, 1.0);
-  vec3 d = normalize(p.xyz / p.w - eye);
+  vec3 d = view_ray(p.xyz / p.w);
   fragColor = vec4(world_radiance(d), 1.0);
 }
 """
@@ -892,9 +909,10 @@ MAX_LAYERS = 1024
 FRAME_BLOCK_TYPEDEF = f"""
 struct FrameConstants {{
   mat4 view_proj;
-  vec4 eye_layer;   /* eye, layer size */
+  vec4 eye;         /* the camera's centre, homogeneous (core/camera.eye_homogeneous) */
   vec4 world_color;
   vec4 sizes;       /* atlas width, target count, use_envmap, mip levels */
+  vec4 layer_info;  /* layer size, 0, 0, 0 */
   vec4 target_data[{MAX_TARGETS * layout.TARGETS.width}];  /* layout.TARGETS rows */
   vec4 layer_data[{MAX_LAYERS * layout.LAYERS.width}];   /* layout.LAYERS rows */
 }};
@@ -902,8 +920,8 @@ struct FrameConstants {{
 # In the sources, not as create-info defines: those precede Blender's own headers, which
 # use some of these names.
 FRAME_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
-    ("view_proj", "(frame_c.view_proj)"), ("eye", "(frame_c.eye_layer.xyz)"),
-    ("layer_size", "(frame_c.eye_layer.w)"), ("world_color", "(frame_c.world_color)"),
+    ("view_proj", "(frame_c.view_proj)"), ("eye", "(frame_c.eye)"),
+    ("layer_size", "(frame_c.layer_info.x)"), ("world_color", "(frame_c.world_color)"),
     ("atlas_width", "(frame_c.sizes.x)"), ("target_count", "int(frame_c.sizes.y)"),
     ("use_envmap", "int(frame_c.sizes.z)"), ("mip_levels", "int(frame_c.sizes.w)"),
     ("TARGET(j, texel)", f"(frame_c.target_data[(j) * {layout.TARGETS.width} + (texel)])"),
@@ -915,12 +933,12 @@ COMPOSITE_BLOCK_TYPEDEF = """
 struct CompositeConstants {
   mat4 view_proj;    /* through the antialiasing lattice (core/antialias.py) */
   mat4 screen_proj;  /* the camera's own */
-  vec4 eye;
+  vec4 eye;          /* the camera's centre, homogeneous (core/camera.eye_homogeneous) */
 };
 """
 COMPOSITE_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
     ("view_proj", "(composite_c.view_proj)"), ("screen_proj", "(composite_c.screen_proj)"),
-    ("eye", "(composite_c.eye.xyz)")))
+    ("eye", "(composite_c.eye)")))
 # The lit model's lights (layout.LIGHTS rows, core/lights.py) and the shadow atlas's tile size.
 LIGHTS_BLOCK = ("LightConstants", "lights_c")
 LIGHTS_BLOCK_TYPEDEF = f"""
@@ -994,7 +1012,7 @@ SPECS: Dict[str, ShaderSpec] = {
     "flat": ShaderSpec((("VEC3", "pos"),), (("MAT4", "view_proj"), ("VEC4", "color")), (),
                        FLAT_VERT, FLAT_FRAG),
     "background": ShaderSpec(
-        QUAD_IN, (("MAT4", "inv_view_proj"), ("VEC3", "eye")) + WORLD_UNIFORMS,
+        QUAD_IN, (("MAT4", "inv_view_proj"), ("VEC4", "eye")) + WORLD_UNIFORMS,
         (("FLOAT_2D", "envmap"),), BACKGROUND_VERT, FRAME + WORLD + BACKGROUND_FRAG,
         (("VEC2", "ndc"),)),
     "accumulate": ShaderSpec(
@@ -1013,16 +1031,16 @@ SPECS: Dict[str, ShaderSpec] = {
     "per_vertex": ShaderSpec(
         REFLECTOR_IN, (("INT", "ray_index"), ("INT", "layer_index"), ("INT", "target_index")),
         TRACE_SAMPLERS[:2], FRAME_BLOCK_ALIASES + FRAME + PER_VERTEX_VERT,
-        FRAME_BLOCK_ALIASES + PER_VERTEX_FRAG,
+        FRAME_BLOCK_ALIASES + VIEW + PER_VERTEX_FRAG,
         REFLECTOR_IFACE + (("VEC2", "slab_uv"), ("FLOAT", "slab_t")),
         blocks=(FRAME_BLOCK,), typedefs=FRAME_BLOCK_TYPEDEF),
     # second output: the fragment's slab reads, for the stats
-    "guide": ShaderSpec(REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC3", "eye"), ("INT", "jittered"),
+    "guide": ShaderSpec(REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC4", "eye"), ("INT", "jittered"),
                                        ("FLOAT", "shine")),
                         (), REFLECTOR_VERT, GUIDE_FRAG, REFLECTOR_IFACE, outputs=(("VEC4", "guide"),)),
     "resolve": ShaderSpec(QUAD_IN, (("FLOAT", "resolve_depth"), ("FLOAT", "resolve_sigma"),
                                     ("FLOAT", "resolve_range"), ("INT", "use_footprint"),
-                                    ("FLOAT", "pixel_angle")),
+                                    ("FLOAT", "pixel_angle"), ("FLOAT", "pixel_size")),
                           (("FLOAT_2D", "src"), ("FLOAT_2D", "guide_tex"), ("FLOAT_2D", "hit_tex")),
                           _QUAD_VERT, RESOLVE_FRAG),
     "fused": _trace_spec(FUSED_FRAG, outputs=(("VEC4", "fragColor"), ("VEC4", "readCount"))),

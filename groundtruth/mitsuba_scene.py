@@ -273,25 +273,53 @@ def camera_to_world(camera: CameraArrays) -> np.ndarray:
     return m
 
 
-def _sensor_xml(camera: CameraArrays, spp_default: int) -> str:
+def ortho_to_world(camera: CameraArrays) -> np.ndarray:
+    """4x4 to_world of Mitsuba's `orthographic` sensor, which sees x in [-1, 1] across the
+    film (y in [-1/aspect, 1/aspect]): camera_to_world scaled by half the view's width in x
+    and y, its origin moved by the frustum offset (for parallel rays, a shift of the image
+    is a shift of the camera)."""
+    half_w = 0.5 * camera.ortho_height * camera.aspect
+    m = camera_to_world(camera)
+    r = m[:3, :3].copy()
+    # m's x column is -right (Mitsuba's +X is left), its y column up
+    shift = -r[:, 0] * camera.frustum_offset[0] * half_w \
+        + r[:, 1] * camera.frustum_offset[1] * 0.5 * camera.ortho_height
+    m[:3, 3] += shift
+    m[:3, 0] *= half_w
+    m[:3, 1] *= half_w
+    return m
+
+
+def _projection_xml(camera: CameraArrays) -> List[str]:
+    """The sensor's opening tag and its projection: perspective (with its principal point
+    offset) or orthographic."""
+    if camera.orthographic:
+        return ['    <sensor type="orthographic" id="camera">',
+                '        <transform name="to_world">',
+                '            <matrix value="%s"/>' % _matrix(ortho_to_world(camera)),
+                '        </transform>']
     fov = math.degrees(float(camera.fov_y))
     if not (0.0 < fov < 180.0):
         raise ValueError("camera fov_y must be in (0, pi), got %r" % camera.fov_y)
-    near = max(float(camera.clip_start), 1e-6)
-    far = max(float(camera.clip_end), near * 1.0001)
     offset = camera.frustum_offset
-    return "\n".join([
+    return [
         '    <sensor type="perspective" id="camera">',
         '        <string name="fov_axis" value="y"/>',
         '        <float name="fov" value="%s"/>' % _fmt(fov),
         # Mitsuba's principal point offset is a fraction of the film, its y down the image
         '        <float name="principal_point_offset_x" value="%s"/>' % _fmt(0.5 * float(offset[0])),
         '        <float name="principal_point_offset_y" value="%s"/>' % _fmt(-0.5 * float(offset[1])),
-        '        <float name="near_clip" value="%s"/>' % _fmt(near),
-        '        <float name="far_clip" value="%s"/>' % _fmt(far),
         '        <transform name="to_world">',
         '            <matrix value="%s"/>' % _matrix(camera_to_world(camera)),
-        '        </transform>',
+        '        </transform>']
+
+
+def _sensor_xml(camera: CameraArrays, spp_default: int) -> str:
+    near = max(float(camera.clip_start), 1e-6)
+    far = max(float(camera.clip_end), near * 1.0001)
+    return "\n".join(_projection_xml(camera) + [
+        '        <float name="near_clip" value="%s"/>' % _fmt(near),
+        '        <float name="far_clip" value="%s"/>' % _fmt(far),
         '        <sampler type="independent">',
         '            <integer name="sample_count" value="$spp"/>',
         '        </sampler>',

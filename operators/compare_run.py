@@ -89,7 +89,7 @@ def compare(scene, depsgraph, directory: str, reference_spp: int = 1024,
     noise = comparison.reference_noise(ref, ref2)
     pipeline.ensure_gpu_context(scene)
     base = pipeline.settings_for(scene)
-    pixel = arrays.camera.fov_y / arrays.camera.height
+    pixel = arrays.camera.pixel_angle
     names = list(preset_names or presets_mod.names())
     mask_holder = {}
 

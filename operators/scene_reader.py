@@ -344,8 +344,9 @@ def read_camera(scene) -> CameraArrays:
     if cam.type != "CAMERA":
         raise SceneError(f"the scene camera '{cam.name}' is not a camera object")
     data = cam.data
-    if data.type != "PERSP":
-        raise SceneError(f"camera '{cam.name}' is {data.type.lower()}: only perspective cameras are supported")
+    if data.type not in ("PERSP", "ORTHO"):
+        raise SceneError(f"camera '{cam.name}' is {data.type.lower()}: only perspective and "
+                         "orthographic cameras are supported")
     r = scene.render
     w = max(int(round(r.resolution_x * r.resolution_percentage / 100)), 1)
     h = max(int(round(r.resolution_y * r.resolution_percentage / 100)), 1)
@@ -356,8 +357,14 @@ def read_camera(scene) -> CameraArrays:
         sensor = data.sensor_width
     else:
         sensor = data.sensor_width if fit == "HORIZONTAL" else data.sensor_height
-    half = math.atan(sensor / (2.0 * data.lens))
-    fov_y = 2 * math.atan(math.tan(half) / aspect) if fit == "HORIZONTAL" else 2 * half
+    ortho_height = 0.0
+    if data.type == "ORTHO":
+        # Orthographic Scale is the fitted side's width in scene units
+        ortho_height = data.ortho_scale / aspect if fit == "HORIZONTAL" else data.ortho_scale
+        fov_y = 0.0
+    else:
+        half = math.atan(sensor / (2.0 * data.lens))
+        fov_y = 2 * math.atan(math.tan(half) / aspect) if fit == "HORIZONTAL" else 2 * half
     m = _matrix(cam.matrix_world)
     rot = m[:3, :3] / np.linalg.norm(m[:3, :3], axis=0, keepdims=True)
     # Lens shift is in units of the fitted side of the frame: the off-centre frustum's
@@ -366,7 +373,8 @@ def read_camera(scene) -> CameraArrays:
     offset = (sx, sy * aspect) if fit == "HORIZONTAL" else (sx / aspect, sy)
     return CameraArrays(eye=m[:3, 3].copy(), rotation=rot, fov_y=fov_y, width=w, height=h,
                         clip_start=data.clip_start, clip_end=data.clip_end,
-                        frustum_offset=(float(offset[0]), float(offset[1])))
+                        frustum_offset=(float(offset[0]), float(offset[1])),
+                        ortho_height=float(ortho_height))
 
 
 def read_world(scene) -> WorldArrays:

@@ -54,7 +54,7 @@ def quality_settings(scene, camera, quality: str):
     or the scene's own."""
     base = pipeline.settings_for(scene)
     if quality == DRAFT:
-        settings, mode, _ = presets.preset("draft", base, camera.fov_y / camera.height)
+        settings, mode, _ = presets.preset("draft", base, camera.pixel_angle)
         return replace(settings, sample_triangles=DRAFT_SAMPLE_TRIANGLES), mode, DRAFT_SUPERSAMPLE
     return base, scene.glossy_planes.mode, scene.glossy_planes.supersample
 

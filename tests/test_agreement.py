@@ -156,6 +156,40 @@ def test_demo_flip_bound(demo, tmp_path):
     assert flip < 0.02, flip
 
 
+# Measured at 128², default preset, 256-spp reference: 0.0139 (the demo's perspective view
+# 0.0127 at 160²: the boxes' aliased silhouettes); every view ray through the camera's
+# position (tools/mutate.py's "orthographic view ray as perspective") 0.175, the scale 10 %
+# off 0.131.
+ORTHO_FLIP = 0.02
+
+
+def test_orthographic_camera_matches_mitsuba(bpy_empty, tmp_path):
+    """The demo scene (glossy floor, shine 200) through an orthographic camera, against the
+    export rendered by Mitsuba's `orthographic` sensor. Negative control: our render with
+    the camera's Orthographic Scale 10 % off."""
+    import bpy
+    from glossy_planes.core import metrics
+    from glossy_planes.operators import compare_run
+    from glossy_planes.operators.demo_scene import build_demo_scene
+    build_demo_scene((128, 128))
+    cam = bpy.context.scene.camera
+    cam.data.type = "ORTHO"
+    cam.data.ortho_scale = 2.6
+    bpy.context.view_layer.update()
+    reference = compare_run.preflight()[0]
+    compare_run.export(bpy.context.scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "ortho"))
+    ref = reference.render_reference(str(tmp_path / "ortho"), 256, seed=3)
+    fast, _ = render()
+    flip, _ = metrics.flip(fast[..., :3], ref)
+    cam.data.ortho_scale = 2.6 * 1.1
+    bpy.context.view_layer.update()
+    scaled, _ = render()
+    scaled_flip, _ = metrics.flip(scaled[..., :3], ref)
+    print(f"orthographic FLIP {flip:.4f}, scale 10 % off {scaled_flip:.4f}")
+    assert flip < ORTHO_FLIP, flip
+    assert scaled_flip > ORTHO_FLIP, scaled_flip
+
+
 def test_environment_map_agrees_with_mitsuba(addon, tmp_path):
     """An equirectangular world seen directly and in a near-mirror: both renderers must look
     up the same texel for the same direction."""

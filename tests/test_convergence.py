@@ -137,7 +137,7 @@ def measure(name, request, tmp_path_factory, presets=SWEEP):
     mitsuba = [_reference(reference, scene_dir, cache, MITSUBA_SPP, seed) for seed in MITSUBA_SEEDS]
     pipeline.ensure_gpu_context(scene)
     base = pipeline.settings_for(scene)
-    pixel = arrays.camera.fov_y / arrays.camera.height
+    pixel = arrays.camera.pixel_angle
     out, mask = {}, None
     for p in presets:
         renderer.free_caches()
@@ -222,7 +222,7 @@ def test_mip_mapped_lookups_agree(addon, request, tmp_path_factory, name):
     pipeline.ensure_gpu_context(scene)
     arrays = scene_reader.read_scene(scene, bpy.context.evaluated_depsgraph_get())
     base = dataclasses.replace(pipeline.settings_for(scene), use_mipmaps=True)
-    settings, mode, ss = presets_mod.preset("default", base, arrays.camera.fov_y / arrays.camera.height)
+    settings, mode, ss = presets_mod.preset("default", base, arrays.camera.pixel_angle)
     renderer.free_caches()
     rgba, stats = pipeline.render_arrays(arrays, settings, mode, supersample=ss)
     mip, plain = _scores(rgba, m["reference"], m["mask"]), m["ours"]["default"]

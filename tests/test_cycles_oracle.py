@@ -100,6 +100,32 @@ def test_camera_lens_shift(empty, size, fit):
     assert_caught(unshifted, ref, CUBES_MEAN, CUBES_FRAC, what="lens shift ignored")
 
 
+@pytest.mark.parametrize("size,fit,shift", [((64, 48), "AUTO", (0.0, 0.0)),
+                                            ((48, 64), "VERTICAL", (0.1, -0.06))])
+def test_orthographic_camera(empty, size, fit, shift):
+    """An orthographic camera (Orthographic Scale on the fitted side, lens shift a shift of
+    the frame): parallel view rays, the reflections planned with them. Negative controls:
+    the scale read 5 % off, and the same framing by a perspective camera."""
+    cam, _, _ = cubes_scene(size, fit)
+    cam.data.type = "ORTHO"
+    cam.data.ortho_scale = 4.2
+    cam.data.shift_x, cam.data.shift_y = shift
+    empty.context.view_layer.update()
+    ref = oh.cycles()
+    ours, mask = oh.ours()
+    assert mask.mean() > 0.2
+    assert_agree_everywhere(ours, ref, CUBES_MEAN, CUBES_FRAC, mask)
+    cam.data.ortho_scale = 4.2 * 1.05
+    empty.context.view_layer.update()
+    scaled, _ = oh.ours()
+    assert_caught(scaled, ref, CUBES_MEAN, CUBES_FRAC, what="scale 5 % off")
+    cam.data.ortho_scale = 4.2
+    cam.data.type = "PERSP"
+    empty.context.view_layer.update()
+    persp, _ = oh.ours()
+    assert_caught(persp, ref, CUBES_MEAN, CUBES_FRAC, what="perspective")
+
+
 @pytest.mark.parametrize("mode", ["FUSED", "MULTIPASS"])
 def test_reflection_and_depth_order(empty, mode):
     """Overlapping targets in a near mirror, in both modes. Negative controls on the mirror

@@ -313,6 +313,34 @@ def test_camera_convention(mi, tmp_path, offset):
     assert np.isclose(np.linalg.det(to_world[:3, :3]), 1.0)
 
 
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (0.3, -0.2)])
+def test_orthographic_camera_convention(mi, tmp_path, offset):
+    """An orthographic camera: quads at known points land where core.camera puts them, an
+    image ortho_height high whose centre moves by the offset times half the frame, at any
+    depth, in Mitsuba's `orthographic` sensor too (ms.ortho_to_world)."""
+    eye = np.array([3.0, -4.0, 2.0])
+    rot = look_at(eye, (0.5, 0.2, 0.3), up=(0.2, 0.1, 1.0))
+    cam = CameraArrays(eye=eye, rotation=rot, fov_y=0.0, width=64, height=48,
+                       frustum_offset=offset, ortho_height=3.0)
+    local = np.array([(1.2, 0.9, -5.0), (-1.0, 0.3, -9.0), (0.2, -1.1, -4.0)])
+    pts = [eye + rot @ c for c in local]
+    meshes = []
+    for i, p in enumerate(pts):
+        color = np.zeros(3)
+        color[i] = 1.0
+        meshes.append(quad(p, rot[:, 2], 0.25, "dot%d" % i, ROLE_TARGET, color=color))
+    img = render(SceneArrays(cam, WorldArrays(), meshes), tmp_path / "cam", 16)
+    from core import camera as core_camera
+    expected = core_camera.project_to_pixel(np.array(pts), cam)
+    width = 3.0 * cam.aspect
+    closed = np.stack([(local[:, 0] / width + 0.5 - offset[0] / 2) * 64,
+                       (0.5 - local[:, 1] / 3.0 + offset[1] / 2) * 48], axis=1)
+    np.testing.assert_allclose(expected, closed, atol=1e-9)
+    for i in range(3):
+        got = centroid(img[..., i])
+        assert np.linalg.norm(got - expected[i]) < 0.5, (i, got, expected[i])
+
+
 def _blender_env_bilinear(env, d):
     """Blender/GL lookup: texel centres at ((j+.5)/W, (i+.5)/H), row 0 = bottom, u wraps,
     v clamps."""

@@ -12,6 +12,11 @@ from core.scene_arrays import MeshArrays  # noqa: E402
 from planning_cases import box_mesh  # noqa: E402
 
 
+def from_eye(eye):
+    """parts.Distance of a perspective eye at `eye`."""
+    return lambda centres: np.linalg.norm(centres - np.asarray(eye, float), axis=1)
+
+
 def joined(*meshes, name="Joined"):
     pos = np.concatenate([m.positions for m in meshes])
     cols = np.concatenate([np.full_like(m.positions, i, np.float32) for i, m in enumerate(meshes)])
@@ -46,7 +51,7 @@ def test_split_large_triangles_keeps_area_and_interpolates():
 
 
 def test_compact_mesh_is_planned_whole():
-    eye = np.array([0.0, -8.0, 1.0])
+    eye = from_eye([0.0, -8.0, 1.0])
     near = joined(box_mesh("a", [0, 0, 0], [0.3, 0.3, 0.3]), box_mesh("b", [0.5, 0, 0], [0.8, 0.3, 0.3]))
     assert parts.split_parts([near], eye, 8) == {}
 
@@ -54,7 +59,7 @@ def test_compact_mesh_is_planned_whole():
 def test_far_apart_islands_become_parts_with_their_own_triangles():
     """Six columns 12 m wide as one mesh (an Array modifier): six parts, one per column,
     each holding exactly that column's triangles and colours."""
-    eye = np.array([0.0, -6.0, 1.5])
+    eye = from_eye([0.0, -6.0, 1.5])
     cols = [box_mesh(f"c{i}", [-6 + 2.2 * i, 0, 0], [-5.6 + 2.2 * i, 0.4, 3]) for i in range(6)]
     out = parts.split_parts([joined(*cols, name="Colonnade")], eye, 8)["Colonnade"]
     assert [p.name for p in out] == [f"Colonnade/part {k}" for k in range(1, 7)]
@@ -67,7 +72,7 @@ def test_far_apart_islands_become_parts_with_their_own_triangles():
 def test_a_large_island_is_bisected_while_stacks_are_spare():
     """A 20 m wall of two triangles, 3 m from the eye: cut in two halves per spare stack, the
     parts cover the wall exactly (area kept) and none is larger than the wall's half."""
-    eye = np.array([0.0, -3.0, 1.0])
+    eye = from_eye([0.0, -3.0, 1.0])
     wall = MeshArrays("Wall", "TARGET", np.array([[-10, 0, 0], [10, 0, 0], [10, 0, 3],
                                                   [-10, 0, 0], [10, 0, 3], [-10, 0, 3]], float),
                       np.tile(np.float32([0, -1, 0]), (6, 1)), np.ones((6, 3), np.float32))

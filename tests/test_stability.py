@@ -241,7 +241,7 @@ def test_resolution_limits(bpy_empty):
 
 # -------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize("case,needle", [
-    ("no_camera", "no camera"), ("ortho", "only perspective"), ("no_reflector", "no visible reflector"),
+    ("no_camera", "no camera"), ("panoramic", "only perspective and orthographic"), ("no_reflector", "no visible reflector"),
     ("no_target", "no visible target"), ("non_mesh_role", "only geometry"),
 ])
 def test_bad_input_cancels_clearly(bpy_empty, case, needle):
@@ -249,8 +249,8 @@ def test_bad_input_cancels_clearly(bpy_empty, case, needle):
     bpy = bpy_empty
     if case == "no_camera":
         scene.camera = None
-    elif case == "ortho":
-        scene.camera.data.type = "ORTHO"
+    elif case == "panoramic":
+        scene.camera.data.type = "PANO"
     elif case == "no_reflector":
         bpy.data.objects["Floor"].glossy_planes.role = "NONE"
     elif case == "no_target":

@@ -30,10 +30,22 @@ def test_camera_from_view_inverts_the_camera_matrices():
     # the offset moves the image: the eye's forward axis projects off the centre
     px = cm.project_to_pixel(cam.eye + 10 * cam.forward, cam)[0]
     assert px == pytest.approx((100 - 0.2 * 100, 60 - 0.1 * 60))   # ndc = -offset
-    ortho = np.eye(4)
-    ortho[2, 2] = -0.04
-    with pytest.raises(cm.UnsupportedView, match="orthographic"):
-        cm.camera_from_view(view, ortho, 200, 120)
+    # an orthographic view, shifted the same way: the image height, the offset and the clip
+    # range come back; the forward axis projects off the centre at any depth
+    flat = CameraArrays(eye=cam.eye, rotation=q, fov_y=0.0, width=200, height=120, clip_start=0.1,
+                        clip_end=50.0, frustum_offset=(0.2, -0.1), ortho_height=3.5)
+    got = cm.camera_from_view(view, cm.projection_matrix(flat), 200, 120)
+    assert got.orthographic and got.ortho_height == pytest.approx(3.5)
+    assert np.allclose(got.eye, cam.eye) and np.allclose(got.rotation, cam.rotation)
+    assert got.frustum_offset == pytest.approx((0.2, -0.1))
+    assert got.clip_start == pytest.approx(0.1) and got.clip_end == pytest.approx(50.0)
+    for depth in (1.0, 30.0):
+        px = cm.project_to_pixel(cam.eye + depth * cam.forward, flat)[0]
+        assert px == pytest.approx((100 - 0.2 * 100, 60 - 0.1 * 60))
+    oblique = cm.projection_matrix(cam)
+    oblique[3, 3] = 0.5          # neither projection
+    with pytest.raises(cm.UnsupportedView, match="neither perspective nor orthographic"):
+        cm.camera_from_view(view, oblique, 200, 120)
 
 
 def _matrices(scene, bpy, w=W, h=H):
@@ -51,9 +63,16 @@ def _orbit(scene, degrees):
     return (turn @ scene.camera.matrix_world).inverted()
 
 
-def test_viewport_frame_agrees_with_f12(demo, tmp_path):
+@pytest.mark.parametrize("kind", ["PERSP", "ORTHO"])
+def test_viewport_frame_agrees_with_f12(demo, tmp_path, kind):
+    """The camera view (the viewport through Blender's own calc_matrix_camera, perspective or
+    orthographic with a lens shift) renders what F12 renders from the scene camera."""
     import bpy
     from glossy_planes.operators import pipeline, viewport
+    if kind == "ORTHO":
+        demo.camera.data.type = "ORTHO"
+        demo.camera.data.ortho_scale = 3.0
+        demo.camera.data.shift_x, demo.camera.data.shift_y = 0.05, -0.08
     demo.render.resolution_x, demo.render.resolution_y = W, H
     demo.render.engine = "GLOSSY_PLANES"
     demo.render.image_settings.file_format = "OPEN_EXR"
@@ -182,16 +201,16 @@ def test_failures_are_a_message_tried_once(demo, capsys):
     from glossy_planes.gpu_passes import display
     from glossy_planes.operators import viewport
     depsgraph, view, proj = _matrices(demo, bpy)
-    ortho = np.eye(4)
-    ortho[2, 2] = -0.02
+    bad = np.array(proj, np.float64)
+    bad[3, 3] = 0.5              # a projection the method cannot take
     session = viewport.ViewportSession()
     calls = []
     real = session.render
     session.render = lambda *a, **k: calls.append(1) or real(*a, **k)
     try:
-        first = session.step(depsgraph, view, ortho, W, H)
-        assert first.frame is None and "orthographic" in first.message and first.wait is None
-        again = session.step(depsgraph, view, ortho, W, H)
+        first = session.step(depsgraph, view, bad, W, H)
+        assert first.frame is None and "cannot render" in first.message and first.wait is None
+        again = session.step(depsgraph, view, bad, W, H)
         assert again.message == first.message and len(calls) == 1
         assert display.live_textures() == 0          # no stale image under the message
         ok = session.step(depsgraph, view, proj, W, H)

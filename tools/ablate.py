@@ -115,7 +115,7 @@ def main(argv=None):
         pipeline.ensure_gpu_context(scene)
         arrays = scene_reader.read_scene(scene, depsgraph)
         base = pipeline.settings_for(scene)
-        pixel = arrays.camera.fov_y / arrays.camera.height
+        pixel = arrays.camera.pixel_angle
         mask = None
         for v in names:
             settings, mode, ss = variant_settings(v, base, pixel)

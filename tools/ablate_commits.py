@@ -44,7 +44,7 @@ for name in scenes.split(","):
     pipeline.ensure_gpu_context(scene)
     arrays = scene_reader.read_scene(scene, depsgraph)
     settings, mode, ss = presets.preset("default", pipeline.settings_for(scene),
-                                        arrays.camera.fov_y / arrays.camera.height)
+                                        arrays.camera.pixel_angle)
     def fn():
         try:
             renderer.free_caches(keep_allocations=True)

@@ -59,7 +59,7 @@ def apply_preset(scene, name):
         cam = read_camera(scene)
     except SceneError as exc:
         raise CliError(str(exc)) from exc
-    s.psi = psi_px * cam.fov_y / cam.height
+    s.psi = psi_px * cam.pixel_angle
 
 
 def cmd_render(args):

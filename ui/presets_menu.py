@@ -28,7 +28,7 @@ def apply_preset(scene, name: str) -> None:
     else:
         from ..operators.scene_reader import read_camera
         cam = read_camera(scene)
-        s.psi = p.psi_pixels * cam.fov_y / cam.height
+        s.psi = p.psi_pixels * cam.pixel_angle
 
 
 PRESET_ITEMS = [(n, n.replace("_", " ").title(), f"The {n} preset (core/presets.py)")

@@ -11,16 +11,20 @@ first so that a wall of two triangles can be bisected too). Parts beyond the sta
 takes are grouped into shared stacks as separate objects are, so cutting further than the
 stacks available would only have them merged again, into stacks less compact than the cut
 that made them. "Compact" is measured from the eye: a part's λ at most PART_RADIUS_FRACTION
-of its centre's distance from the eye.
+of its centre's apparent distance (core/camera.apparent_distance: from the eye, or an
+orthographic view's height).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Optional
+from typing import Callable, List, Optional
 
 import numpy as np
 
 from ..scene_arrays import MeshArrays
+
+#: (N,3) centres → (N,) how far each looks (core/camera.apparent_distance for one camera).
+Distance = Callable[[np.ndarray], np.ndarray]
 
 #: A part's λ at most this fraction of its centre's distance from the eye (it subtends at
 #: most about 2·atan(0.5) = 53° there); what is larger is cut. Measured in docs/tuning.md.
@@ -66,23 +70,23 @@ def connected_components(corner_ids: np.ndarray) -> np.ndarray:
     return labels.ravel()
 
 
-def box_excess(lo: np.ndarray, hi: np.ndarray, eye: np.ndarray) -> float:
-    """λ / (PART_RADIUS_FRACTION · distance from the eye to the centre) of a box: above 1,
-    not compact."""
+def box_excess(lo: np.ndarray, hi: np.ndarray, distance: Distance) -> float:
+    """λ / (PART_RADIUS_FRACTION · the centre's apparent distance) of a box: above 1, not
+    compact."""
     lam, c = 0.5 * float(np.linalg.norm(hi - lo)), 0.5 * (lo + hi)
-    return lam / max(PART_RADIUS_FRACTION * float(np.linalg.norm(c - eye)), 1e-12)
+    return lam / max(PART_RADIUS_FRACTION * float(distance(c[None])[0]), 1e-12)
 
 
-def excess(tris: np.ndarray, eye: np.ndarray) -> float:
+def excess(tris: np.ndarray, distance: Distance) -> float:
     """box_excess of the triangles' box; 0 for no triangles or a non-finite corner (such a
     mesh is planned whole, and skipped)."""
     if len(tris) == 0 or not np.all(np.isfinite(tris)):
         return 0.0
     flat = tris.reshape(-1, 3)
-    return box_excess(flat.min(axis=0), flat.max(axis=0), eye)
+    return box_excess(flat.min(axis=0), flat.max(axis=0), distance)
 
 
-def whole_excess(meshes: List[MeshArrays], eye: np.ndarray) -> np.ndarray:
+def whole_excess(meshes: List[MeshArrays], distance: Distance) -> np.ndarray:
     """(N,) box_excess of each whole mesh, all at once; 0 for a mesh of fewer than two
     triangles or with a non-finite corner (planned whole, and skipped)."""
     out = np.zeros(len(meshes))
@@ -94,7 +98,7 @@ def whole_excess(meshes: List[MeshArrays], eye: np.ndarray) -> np.ndarray:
         finite = np.all(np.isfinite(lo) & np.isfinite(hi), axis=1)
         with np.errstate(invalid="ignore", over="ignore"):
             lam = 0.5 * np.linalg.norm(hi - lo, axis=1)
-            dist = np.linalg.norm(0.5 * (lo + hi) - eye, axis=1)
+            dist = distance(0.5 * (lo + hi))
             e = lam / np.maximum(PART_RADIUS_FRACTION * dist, 1e-12)
         out[ok] = np.where(finite, e, 0.0)
     return out
@@ -142,13 +146,13 @@ class Piece:
     def tris(self) -> np.ndarray:
         return self.arrays()[0]
 
-    def excess(self, eye) -> float:
+    def excess(self, distance: Distance) -> float:
         if self.attrs is None:
             b = self.source.bounds()
             ok = b is not None and self.source.triangle_count >= 2 and np.all(np.isfinite(b[0])) \
                 and np.all(np.isfinite(b[1]))
-            return box_excess(b[0], b[1], eye) if ok else 0.0
-        return excess(self.tris, eye)
+            return box_excess(b[0], b[1], distance) if ok else 0.0
+        return excess(self.tris, distance)
 
     def select(self, index) -> "Piece":
         return Piece(self.source, [a[index] for a in self.arrays()])
@@ -170,7 +174,7 @@ def islands(mesh: MeshArrays) -> List[Piece]:
     return [whole.select(np.sort(m)) for m in members]
 
 
-def bisect(piece: Piece, eye: np.ndarray) -> Optional[List[Piece]]:
+def bisect(piece: Piece) -> Optional[List[Piece]]:
     """Two halves of a piece, at the median of its triangles' centroids along the longest
     axis of its box, triangles longer than a quarter of that axis split first; None where
     all centroids coincide (one triangle)."""
@@ -185,19 +189,19 @@ def bisect(piece: Piece, eye: np.ndarray) -> Optional[List[Piece]]:
     return [fine.select(np.sort(order[:half])), fine.select(np.sort(order[half:]))]
 
 
-def cut_targets(meshes: List[MeshArrays], eye: np.ndarray, stacks: int) -> List[Piece]:
+def cut_targets(meshes: List[MeshArrays], distance: Distance, stacks: int) -> List[Piece]:
     """Every target as pieces: a compact mesh whole, any other by its islands; then, while
     there are fewer pieces than `stacks`, the least compact piece (if not compact) bisected."""
     pieces: List[Piece] = []
-    for m, e in zip(meshes, whole_excess(meshes, eye)):
+    for m, e in zip(meshes, whole_excess(meshes, distance)):
         pieces += [Piece(m)] if e <= 1.0 else islands(m)
     tried = set()
     while len(pieces) < stacks:
-        scores = [(-p.excess(eye), i) for i, p in enumerate(pieces) if id(p) not in tried]
+        scores = [(-p.excess(distance), i) for i, p in enumerate(pieces) if id(p) not in tried]
         if not scores or -min(scores)[0] <= 1.0:
             break
         i = min(scores)[1]
-        halves = bisect(pieces[i], eye)
+        halves = bisect(pieces[i])
         if halves is None:
             tried.add(id(pieces[i]))
             continue
@@ -230,7 +234,7 @@ def as_meshes(pieces: List[Piece]) -> dict:
     return out
 
 
-def split_parts(meshes: List[MeshArrays], eye: np.ndarray, stacks: int) -> dict:
+def split_parts(meshes: List[MeshArrays], distance: Distance, stacks: int) -> dict:
     """The targets that are cut, as {name: parts}; the others are planned whole. The meshes
     themselves are left as they are."""
-    return as_meshes(cut_targets(meshes, eye, stacks))
+    return as_meshes(cut_targets(meshes, distance, stacks))

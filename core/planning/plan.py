@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import Dict, List, Optional
 
 import numpy as np
-from ..camera import orthonormal_basis
+from ..camera import apparent_distance, orthonormal_basis
 from ..scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays
 from .grouping import black_occluder, group_proxy, group_targets
 from .parts import split_parts
@@ -206,7 +207,8 @@ def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
     plan = Plan([], [], settings, psi, [])
     # one reflector pass takes max_target_groups stacks, the other reflectors' occluders included
     stacks = max(int(settings.max_target_groups) - max(len(scene.reflectors) - 1, 0), 1)
-    plan.parts = split_parts(scene.targets, cam.eye, stacks) if scene.reflectors else {}
+    plan.parts = split_parts(scene.targets, partial(apparent_distance, cam), stacks) \
+        if scene.reflectors else {}
     targets_in_parts = [p for t in scene.targets for p in plan.parts.get(t.name, [t])]
     if plan.parts:
         plan.notes.append("cut into compact parts: " + ", ".join(

@@ -5,6 +5,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from ..camera import pixel_footprint
 from ..scene_arrays import CameraArrays
 from .settings import Settings
 from .visibility import BoundingVolume
@@ -146,13 +147,12 @@ def plane_spacing(cam: CameraArrays, o_bar, bv, direction, settings: Settings,
     if s_d <= 1e-9 * bv.radius:
         return PlaneSet(np.array([s_first, s_last]), False)
     l_eo = float(np.linalg.norm(cam.eye - o_bar))
-    per_length = max(settings.d_pix, 1e-12) * 2.0 * math.tan(cam.fov_y / 2.0) / cam.height \
-        * spread_factor(spread)
+    scale = max(settings.d_pix, 1e-12) * spread_factor(spread)
     offsets = [s_first]
     s = s_first
     while s < s_last and len(offsets) <= settings.max_planes:
         l_i = l_eo + distance_to_plane(o_bar, bv, direction, s)
-        s += max(per_length * l_i, 1e-12 * s_d)
+        s += max(scale * pixel_footprint(cam, l_i), 1e-12 * s_d)
         offsets.append(min(s, s_last))
     capped = s < s_last or (len(offsets) - 1) > settings.max_planes
     if capped:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from .planes import distance_to_plane
 from .settings import Settings
-from .textures import texel_footprint
+from ..camera import ray_footprint
 
 
 # --------------------------------------------------------------------- sample rays (§5)
@@ -175,4 +175,4 @@ def ray_spacing(cam, o_bar, bv, direction, offsets, psi) -> float:
     l_far = distance_to_plane(o_bar, bv, direction, offsets[-1])
     if l_far <= 1e-9 * bv.radius:
         return math.inf
-    return texel_footprint(l_eo + l_far, psi) / l_far
+    return ray_footprint(cam, l_eo + l_far, psi) / l_far

@@ -59,7 +59,11 @@ def _edges_to_split(a: np.ndarray, b: np.ndarray, cam: CameraArrays, max_angle: 
         near = np.linalg.norm(p + t[:, None] * d - cam.eye, axis=1)
         near = np.maximum(near, max(float(cam.clip_start), 1e-9))
         return np.sqrt(length2) > max_angle * near
-    split = one_way(a, b) | one_way(b, a)
+    if cam.orthographic:
+        # parallel rays map a flat reflector onto a plane affinely: interpolation is exact
+        split = np.zeros(len(a), bool)
+    else:
+        split = one_way(a, b) | one_way(b, a)
     ca, cb = to_clip(a, cam), to_clip(b, cam)
     outside = np.zeros(len(a), bool)
     for k, sign in ((0, 1), (0, -1), (1, 1), (1, -1), (2, 1), (2, -1)):

@@ -5,6 +5,7 @@ import math
 from typing import TYPE_CHECKING, List
 
 import numpy as np
+from ..camera import ray_footprint
 from ..scene_arrays import CameraArrays, MeshArrays
 from .planes import distance_to_plane
 from .settings import EPS
@@ -16,11 +17,11 @@ if TYPE_CHECKING:
 
 # ---------------------------------------------------------------- §4.2 texture resolution
 def default_psi(cam: CameraArrays) -> float:
-    return cam.fov_y / cam.height
+    return cam.pixel_angle
 
 
 def texel_footprint(l_i: float, psi: float) -> float:
-    """w_i = 2 l_i tan(ψ/2)."""
+    """w_i = 2 l_i tan(ψ/2) (a perspective camera's; camera.ray_footprint takes either)."""
     return 2.0 * l_i * math.tan(psi / 2.0)
 
 
@@ -35,7 +36,7 @@ def texture_resolutions(cam, o_bar, bv, direction, offsets, psi, max_size):
     l_eo = float(np.linalg.norm(cam.eye - o_bar))
     res, clamped = [], False
     for s in offsets[:-1]:
-        w = texel_footprint(l_eo + distance_to_plane(o_bar, bv, direction, s), psi)
+        w = ray_footprint(cam, l_eo + distance_to_plane(o_bar, bv, direction, s), psi)
         want = next_pow2(2.0 * bv.radius / max(w, EPS * bv.radius))
         got = int(min(max(want, 8), max_size))
         clamped |= got < want

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import List, Optional
 
 import numpy as np
-from ..camera import triangles_in_frustum
+from ..camera import toward_eye, triangles_in_frustum
 from ..scene_arrays import CameraArrays, MeshArrays
 from .settings import EPS, Settings
 
@@ -148,13 +148,13 @@ def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float,
         return None
     tris, cn, fn = reflector_corner_rays(reflector)
     finite = np.all(np.isfinite(tris), axis=(1, 2))
-    front = np.einsum("ij,ij->i", fn, cam.eye - tris[:, 0]) > 0
+    front = np.einsum("ij,ij->i", fn, toward_eye(cam, tris[:, 0])) > 0
     keep = finite & front & (np.linalg.norm(fn, axis=1) > 0)
     keep &= triangles_in_frustum(np.where(finite[:, None, None], tris, 0.0), cam)
     if not keep.any():
         return None
     st, sn = subdivide_large(tris[keep], cn[keep], size, max_level=8, max_triangles=max_triangles)
-    v = st - cam.eye
+    v = -toward_eye(cam, st.reshape(-1, 3)).reshape(st.shape)
     v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
     coarse = bool(len(st)) and bool(longest_edges(st).max() > size * (1.0 + 1e-9))
     return MirrorSamples(st, sn, mirror(v, sn), coarse=coarse)
@@ -271,12 +271,13 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
     if count == 0:
         return Visibility(0, None, None)
     # Ō and R̄ weighted by the solid angle each sample corner's patch subtends at the eye
-    # (cos / distance²): the pixels a reflection covers, not the reflector's area, which on
-    # a convex mirror is mostly its limb, where a wide patch shows the target in few pixels.
+    # (cos / distance²; cos alone for an orthographic camera, whose toward_eye is a unit
+    # vector): the pixels a reflection covers, not the reflector's area, which on a convex
+    # mirror is mostly its limb, where a wide patch shows the target in few pixels.
     pts = np.concatenate([p[h] for p, h in zip(points, hits)])
     all_dirs = np.concatenate([r[h] for r, h in zip(rays, hits)])
     nrm = np.concatenate([smp.normals.reshape(-1, 3)[h] for smp, h in zip(samples, hits)])
-    to_eye = cam.eye - pts
+    to_eye = toward_eye(cam, pts)
     d2 = np.maximum(np.sum(to_eye * to_eye, axis=1), EPS)
     w = np.maximum(np.einsum("ij,ij->i", nrm, to_eye), 0.0) / d2 ** 1.5
     w = w / w.sum() if w.sum() > 0 else np.full(len(pts), 1.0 / len(pts))

@@ -18,7 +18,7 @@ def worker_ours(spec, result):
     arrays = scene_reader.read_scene(scene, bpy.context.evaluated_depsgraph_get())
     result["baseline_rss_mb"] = round(peak_rss_mb(), 1)
     base = pipeline.settings_for(scene)
-    pixel = arrays.camera.fov_y / arrays.camera.height
+    pixel = arrays.camera.pixel_angle
     raw = spec["raw"]
     from glossy_planes.gpu_passes import renderer
     for name in spec["presets"]:
@@ -72,7 +72,7 @@ def worker_scaling(spec, result):
         arrays = scene_reader.read_scene(scene, bpy.context.evaluated_depsgraph_get())
         t_read = time.perf_counter() - t0
         settings, mode, ss = presets.preset("default", pipeline.settings_for(scene),
-                                            arrays.camera.fov_y / arrays.camera.height)
+                                            arrays.camera.pixel_angle)
         if series == "planes":
             settings = replace(settings, d_pix=0.01, max_planes=point)
         elif series == "rays":
