@@ -97,7 +97,8 @@ class GlossyPlanesSceneSettings(bpy.types.PropertyGroup):
                                            "is Automatic is a target (role None opts out)")
     lighting: EnumProperty(
         name="Lighting",
-        items=[("AUTO", "Automatic", "Lit by the scene's lights where it has one, unlit otherwise"),
+        items=[("AUTO", "Automatic", "Lit by the scene's lights and world where it has a light or "
+                                         "a world that is not black, unlit otherwise"),
                ("LIT", "Lights", "Surfaces show their Base Color lit by the scene's lights and world"),
                ("UNLIT", "Unlit", "The paper's set-up: every target shows its Base Color as it is")],
         default="AUTO",

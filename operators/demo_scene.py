@@ -26,5 +26,8 @@ def build_demo_scene(resolution=(512, 512), shine=200.0, scale=1.0, offset=(0.0,
     camera(scene, off + mathutils.Vector((0.9, -4.4, 1.5)) * scale,
            off + mathutils.Vector((0.45, 0.9, 0.35)) * scale, lens=35.0, clip=(0.05 * scale, 100.0 * scale))
     constant_world(scene, (0.05, 0.06, 0.08))
+    # the paper's set-up: targets show their Base Color as it is (lit, the dim world would
+    # darken them to a twentieth)
+    scene.glossy_planes.lighting = "UNLIT"
     finish(scene, resolution)
     return scene

@@ -223,13 +223,14 @@ def _power(data) -> float:
 def read_lighting(scene, depsgraph, world: WorldArrays,
                   hidden=lambda ob: False) -> Tuple[Optional[Lighting], Tuple[str, ...]]:
     """(the lit model's lights and ambient, or None for the unlit model: Lighting 'LIT', or
-    'AUTO' in a scene with at least one light the model takes (read_lights, `hidden`);
-    the lights an unlit 'AUTO' render leaves out although the scene has them)."""
+    'AUTO' in a scene with at least one light the model takes (read_lights, `hidden`) or a
+    world that is not black; the lights an unlit 'AUTO' render leaves out although the
+    scene has them)."""
     settings = scene.glossy_planes
     if settings.lighting == "UNLIT":
         return None, ()
     found, left_out = read_lights(depsgraph, hidden)
-    if settings.lighting == "AUTO" and not found:
+    if settings.lighting == "AUTO" and not found and world.is_black:
         return None, tuple(left_out)
     if world.envmap is not None:
         ambient = lights.envmap_mean(world.envmap) * world.strength

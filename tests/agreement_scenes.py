@@ -42,6 +42,7 @@ def _world(bpy, scene, rgb=(0.05, 0.06, 0.08)):
 
 def _finish(bpy, scene, size):
     from glossy_planes.operators.scene_builders import finish
+    scene.glossy_planes.lighting = "UNLIT"     # the paper's set-up (no lamp, a dim world)
     return finish(scene, (int(size), int(size)))
 
 

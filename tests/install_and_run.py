@@ -110,7 +110,9 @@ for shine in (30.0, 3000.0):
     buried = next(t for t in stats["targets"] if t["name"] == "Buried")
     checks[f"buried_skipped_{int(shine)}"] = bool(buried["skipped"] and "planes" not in buried)
 checks["sharper"] = widths[3000.0] < widths[30.0]
-# A sun: the lit model's shaders, shadow maps and Principled floor on this release.
+# A sun: the lit model's shaders, shadow maps and Principled floor on this release (the
+# demo is set to the paper's Unlit; Automatic takes the sun).
+scene.glossy_planes.lighting = "AUTO"
 sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
 scene.collection.objects.link(sun)
 sun.data.energy = 2.0

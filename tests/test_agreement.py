@@ -81,6 +81,7 @@ def mirror_wall_scene(bpy, size=64, textured=False):
     scene.world.use_nodes = True
     bg = next(n for n in scene.world.node_tree.nodes if n.type == "BACKGROUND")
     bg.inputs["Color"].default_value = (0.1, 0.2, 0.3, 1)
+    scene.glossy_planes.lighting = "UNLIT"             # the card shows its colour as it is
     scene.render.resolution_x = scene.render.resolution_y = size
     bpy.context.view_layer.update()
     return scene, wall, card
@@ -305,3 +306,37 @@ def test_area_light_matches_its_ground_truth(addon, tmp_path):
     print(f"area light FLIP {flip:.4f}, shadows off {flat_flip:.4f}, turned {turned_flip:.4f}")
     assert flip < AREA_FLIP, flip
     assert flat_flip > AREA_FLIP and turned_flip > AREA_FLIP, (flat_flip, turned_flip)
+
+
+# Measured at 128², default preset, 256-spp reference: 0.0028; the unlit model (Base Color
+# as it is, twice what the half-grey world gives) 0.150.
+WORLD_LIT_FLIP = 0.01
+
+
+def test_world_alone_lights_the_scene(bpy_empty, tmp_path):
+    """No lamp, a grey world, Lighting Automatic: the targets and the dielectric floor's
+    diffuse part are lit by the world (an unoccluded ambient), in both renderers. Negative
+    control: the unlit model against the same reference."""
+    import bpy
+    from glossy_planes.core import metrics
+    from glossy_planes.operators import compare_run
+    from glossy_planes.operators.demo_scene import build_demo_scene
+    from glossy_planes.operators.scene_builders import constant_world
+    scene = build_demo_scene((128, 128))
+    scene.glossy_planes.lighting = "AUTO"
+    constant_world(scene, (0.5, 0.5, 0.5))
+    bsdf = bpy.data.materials["Floor"].node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Metallic"].default_value = 0.0
+    bpy.context.view_layer.update()
+    reference = compare_run.preflight()[0]
+    compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "world"))
+    ref = reference.render_reference(str(tmp_path / "world"), 256, seed=3)
+    fast, stats = render()
+    assert stats["lighting"] is not None and stats["lighting"]["lights"] == []
+    flip, _ = metrics.flip(fast[..., :3], ref)
+    scene.glossy_planes.lighting = "UNLIT"
+    unlit, _ = render()
+    unlit_flip, _ = metrics.flip(unlit[..., :3], ref)
+    print(f"world-lit FLIP {flip:.4f}, unlit {unlit_flip:.4f}")
+    assert flip < WORLD_LIT_FLIP, flip
+    assert unlit_flip > WORLD_LIT_FLIP, unlit_flip

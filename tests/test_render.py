@@ -238,11 +238,15 @@ def test_image_texture_appearance(demo):
 
 
 def test_a_light_makes_the_scene_lit(demo):
-    """Automatic lighting: a scene without lights is unlit; adding a sun lights it (the
-    boxes' faces differ from the unlit appearance), moving the sun changes the image through
-    the kept sample textures, and Unlit gives back the unlit image exactly."""
+    """Automatic lighting: a scene without lights and with a black world is unlit; adding a
+    sun lights it (the boxes' faces differ from the unlit appearance), moving the sun changes
+    the image through the kept sample textures, and Unlit gives back the unlit image exactly."""
     import bpy
-    flat, _ = render()
+    from glossy_planes.operators.scene_builders import constant_world
+    demo.glossy_planes.lighting = "AUTO"          # the demo is set to the paper's Unlit
+    constant_world(demo, (0.0, 0.0, 0.0))
+    flat, stats = render()
+    assert stats["lighting"] is None
     sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
     bpy.context.scene.collection.objects.link(sun)
     sun.data.energy = 1.0
@@ -274,11 +278,14 @@ def test_a_light_makes_the_scene_lit(demo):
 def test_lights_beyond_the_slots_are_named_as_left_out(demo):
     """An area light lights the scene (its samples take AREA_SAMPLES_PER_SIDE² of the
     MAX_LIGHTS slots); lights that do not fit are left out, by name, in the stats and their
-    summary; a light hidden for renders does not light the scene, and a scene whose only
-    light the lit model cannot take renders unlit and names it."""
+    summary; a light hidden for renders does not light the scene, and a scene (world black)
+    whose only light the lit model cannot take renders unlit and names it."""
     import bpy
     from glossy_planes.core import lights
     from glossy_planes.core.stats import summary_lines
+    from glossy_planes.operators.scene_builders import constant_world
+    demo.glossy_planes.lighting = "AUTO"
+    constant_world(demo, (0.0, 0.0, 0.0))
     panels = []
     for i in range(lights.MAX_LIGHTS // lights.AREA_SAMPLES_PER_SIDE ** 2 + 1):
         panel = bpy.data.objects.new(f"Panel{i}", bpy.data.lights.new(f"Panel{i}", "AREA"))

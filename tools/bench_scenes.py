@@ -62,7 +62,11 @@ def _world(scene, rgb=(0.05, 0.06, 0.08)):
 
 
 def _finish(scene, resolution):
+    """The render size, and a scene without lamps set to the paper's unlit model (targets
+    show their Base Color; Automatic lighting would light them by the dim world alone)."""
     from glossy_planes.operators.scene_builders import finish
+    if not any(ob.type == "LIGHT" for ob in scene.objects):
+        scene.glossy_planes.lighting = "UNLIT"
     return finish(scene, resolution)
 
 
