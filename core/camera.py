@@ -125,6 +125,15 @@ def ray_footprint(cam: CameraArrays, path_length: float, psi: float) -> float:
     return 2.0 * path_length * math.tan(psi / 2.0)
 
 
+def depth_offset(cam: CameraArrays) -> float:
+    """What the shaders add to view_distance so that a depth is one from an eye: 0 for a
+    perspective camera; for an orthographic one, whose depths run from its position (even
+    negative: a viewport's near plane lies behind it), its near plane put at the equivalent
+    eye's distance, its view height. Depth ratios (the resolve's edge test) then behave as
+    in the equivalent perspective view wherever the camera object stands."""
+    return cam.ortho_height - float(cam.clip_start) if cam.orthographic else 0.0
+
+
 def apparent_distance(cam: CameraArrays, points: np.ndarray) -> np.ndarray:
     """(N,3) → (N,) the distance that says how large a thing at each point looks: from the
     eye; for an orthographic camera, that of its equivalent perspective eye (its view
@@ -144,7 +153,7 @@ def to_clip(points: np.ndarray, cam: CameraArrays) -> np.ndarray:
 
 def project_to_pixel(points: np.ndarray, cam: CameraArrays) -> np.ndarray:
     """(N,3) world points → (N,2) pixel coordinates (x right, y down from the top row),
-    pixel centres at half-integers. Points behind the eye give NaN."""
+    pixel centres at half-integers. Points behind a perspective eye give NaN."""
     clip = to_clip(np.atleast_2d(points), cam)
     w = clip[:, 3]
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -129,7 +129,8 @@ class SceneArrays:
     # the unlit model, where every colour is the radiance a mesh shows.
     lighting: Optional[Lighting] = None
     # Lights an unlit render leaves out although the scene has them (Lighting Automatic with
-    # only lights the lit model cannot take, such as non-finite ones): named in the stats.
+    # only lights the lit model cannot take, such as non-finite ones, and a black world):
+    # named in the stats.
     unlit_lights: Tuple[str, ...] = ()
 
     def by_role(self, role: str) -> List[MeshArrays]:

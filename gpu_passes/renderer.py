@@ -723,7 +723,8 @@ def pass_resolve(frame: Frame):
         return
     w, h, scope = frame.width, frame.height, frame.scope
     with _reflector_target(frame, 1) as (_, (guide,)):
-        sh = shaders.get("guide").bind().set(view_proj=frame.view_proj, eye=frame.eye)
+        sh = shaders.get("guide").bind().set(view_proj=frame.view_proj, eye=frame.eye,
+                                             depth_offset=cam_math.depth_offset(frame.scene.camera))
         for r in frame.reflectors:
             sh.set(jittered=int(r.jittered(settings)), shine=r.shine)
             sh.draw(r.batch)

@@ -557,13 +557,15 @@ void main()
 
 # The resolve's guide, per visible reflector pixel: its mirror direction R in units of the
 # lobe's width σ = 1/√shine (so two pixels' difference is their directions' angle over σ)
-# and its distance from the eye; R = 0 where the rays were not rotated per pixel.
+# and its distance from the eye (camera.depth_offset: from an orthographic view's equivalent
+# eye); R = 0 where the rays were not rotated per pixel.
 GUIDE_FRAG = VIEW + """
 void main()
 {
   vec3 V = view_ray(wpos);
   vec3 R = reflect(V, normalize(wnrm));
-  guide = vec4(jittered != 0 ? R * sqrt(max(shine, 1.0)) : vec3(0.0), view_distance(wpos));
+  guide = vec4(jittered != 0 ? R * sqrt(max(shine, 1.0)) : vec3(0.0),
+               view_distance(wpos) + depth_offset);
 }
 """
 
@@ -1036,7 +1038,7 @@ SPECS: Dict[str, ShaderSpec] = {
         blocks=(FRAME_BLOCK,), typedefs=FRAME_BLOCK_TYPEDEF),
     # second output: the fragment's slab reads, for the stats
     "guide": ShaderSpec(REFLECTOR_IN, (("MAT4", "view_proj"), ("VEC4", "eye"), ("INT", "jittered"),
-                                       ("FLOAT", "shine")),
+                                       ("FLOAT", "shine"), ("FLOAT", "depth_offset")),
                         (), REFLECTOR_VERT, GUIDE_FRAG, REFLECTOR_IFACE, outputs=(("VEC4", "guide"),)),
     "resolve": ShaderSpec(QUAD_IN, (("FLOAT", "resolve_depth"), ("FLOAT", "resolve_sigma"),
                                     ("FLOAT", "resolve_range"), ("INT", "use_footprint"),

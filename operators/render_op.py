@@ -45,6 +45,8 @@ class GLOSSY_PLANES_OT_render(bpy.types.Operator):
             msg += "; skipped " + ", ".join(f"{name} ({reason})" for name, reason in skipped)
         if stats.get("unlit_lights"):
             msg += "; unlit, lights left out: " + ", ".join(stats["unlit_lights"])
+        elif (stats.get("lighting") or {}).get("left_out"):
+            msg += "; lights left out: " + ", ".join(stats["lighting"]["left_out"])
         self.report({"INFO"}, msg)
         return {"FINISHED"}
 

@@ -368,8 +368,9 @@ def read_camera(scene) -> CameraArrays:
         fov_y = 2 * math.atan(math.tan(half) / aspect) if fit == "HORIZONTAL" else 2 * half
     m = _matrix(cam.matrix_world)
     rot = m[:3, :3] / np.linalg.norm(m[:3, :3], axis=0, keepdims=True)
-    # Lens shift is in units of the fitted side of the frame: the off-centre frustum's
-    # entries (0, 2) and (1, 2) of the projection, as Camera.calc_matrix_camera gives them
+    # Lens shift is in units of the fitted side of the frame: the frame's offset in NDC units,
+    # as Camera.calc_matrix_camera gives it (perspective: entries (0, 2) and (1, 2) of the
+    # projection; orthographic: minus entries (0, 3) and (1, 3))
     sx, sy = 2.0 * data.shift_x, 2.0 * data.shift_y
     offset = (sx, sy * aspect) if fit == "HORIZONTAL" else (sx / aspect, sy)
     return CameraArrays(eye=m[:3, 3].copy(), rotation=rot, fov_y=fov_y, width=w, height=h,

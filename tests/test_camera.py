@@ -57,6 +57,17 @@ def test_orthographic_footprints_are_one_pixel_wide_at_any_distance():
     assert h[3] == 0.0 and np.allclose(h[:3], -cam.forward)
 
 
+def test_orthographic_depths_are_from_an_eye_even_behind_the_camera():
+    """An orthographic viewport's near plane lies behind its camera (Blender: -clip_end / 2):
+    with depth_offset every visible depth is at least the view height, as from the
+    equivalent eye, so the resolve's relative depth test has a positive scale."""
+    from dataclasses import replace
+    cam = replace(_ortho([0, -6, 3], [0, 0, 0.5]), clip_start=-50.0, clip_end=100.0)
+    depths = np.linspace(cam.clip_start, cam.clip_end, 7)      # dot(p - eye, forward)
+    assert np.all(depths + camera.depth_offset(cam) >= cam.ortho_height - 1e-9)
+    assert camera.depth_offset(look_at([0, -6, 3], [0, 0, 0.5])) == 0.0
+
+
 def test_orthographic_plan_spaces_planes_and_texels_by_the_pixel_width():
     """A box over a floor seen by parallel rays: the floor's mirror rays are all one
     direction, the planes are d_pix pixel widths apart whatever their distance, each slab's

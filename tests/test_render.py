@@ -307,3 +307,22 @@ def test_lights_beyond_the_slots_are_named_as_left_out(demo):
     _, stats = render()
     assert stats["lighting"] is None and stats["unlit_lights"] == [panels[0].name]
     assert any(line.startswith("unlit") and panels[0].name in line for line in summary_lines(stats))
+
+def test_orthographic_image_does_not_depend_on_where_the_camera_stands(demo):
+    """An orthographic camera moved back along its axis sees the same picture (parallel rays),
+    so the render must not change either: planes, texels and the resolve's depth test
+    (camera.depth_offset) take nothing from the camera's distance."""
+    import bpy
+    cam = demo.camera
+    cam.data.type = "ORTHO"
+    cam.data.ortho_scale = 3.0
+    cam.data.clip_end = 400.0
+    bpy.context.view_layer.update()
+    near, _ = render()
+    import mathutils
+    cam.location -= 30.0 * (cam.matrix_world.to_3x3() @ mathutils.Vector((0.0, 0.0, -1.0)))
+    bpy.context.view_layer.update()
+    far, _ = render()
+    d = np.abs(near[..., :3] - far[..., :3])
+    assert near[..., :3].max() > 0.3
+    assert d.mean() < 2e-3 and np.mean(d.max(axis=2) > 0.05) < 2e-3, (d.mean(), d.max())

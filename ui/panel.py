@@ -28,7 +28,7 @@ def draw_shine(row, ob, active: bool):
 
 
 def draw_lighting(layout, scene):
-    """The radiance model: lit by the scene's lights (with shadows) or unlit."""
+    """The radiance model: lit by the scene's lights (with shadows) and world, or unlit."""
     row = layout.row(align=True)
     row.prop(scene.glossy_planes, "lighting", text="")
     sub = row.row(align=True)

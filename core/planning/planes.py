@@ -139,8 +139,8 @@ def spread_factor(spread: float) -> float:
 
 def plane_spacing(cam: CameraArrays, o_bar, bv, direction, settings: Settings,
                   spread: float = 0.0, span=None) -> PlaneSet:
-    """Eq. 1-3: d_i = d_pix · y_i / y_pix with y_i = 2 l_i tan(θ/2), l_i = l_eo + l_osi;
-    finer by spread_factor(spread) for rays spreading wider than the reference angle. The
+    """Eq. 1-3: d_i = d_pix · y_i / y_pix with y_i = 2 l_i tan(θ/2), l_i = l_eo + l_osi
+    (camera.pixel_footprint; an orthographic pixel's width at any l_i); finer by spread_factor(spread) for rays spreading wider than the reference angle. The
     planes run over `span` (first, last offset from c), by default B's corners' extent."""
     s_first, s_last = plane_extent(bv, direction) if span is None else span
     s_d = s_last - s_first

@@ -170,7 +170,8 @@ def ray_spacing(cam, o_bar, bv, direction, offsets, psi) -> float:
     the lobe then got its mirror ray alone and the reflection was a sharp mirror image cut
     into slab steps. w_i / l_osi = ψ' (l_eo / l_osi + 1) falls with distance, so the farthest
     plane gives the smaller of the two and the ray count no longer hangs on the nearest
-    plane's distance alone; max_rays still caps it."""
+    plane's distance alone; max_rays still caps it. (An orthographic camera's footprint is
+    one width at every distance, camera.ray_footprint: δ = w / l_far.)"""
     l_eo = float(np.linalg.norm(cam.eye - o_bar))
     l_far = distance_to_plane(o_bar, bv, direction, offsets[-1])
     if l_far <= 1e-9 * bv.radius:
