@@ -20,8 +20,11 @@ towards the light, times the same visibility and, for point, spot and area light
 the cone or the emitter's cosine (f cos is the reflector's lobe: (shine + 1) / (2 pi) * max(p . l, 0)^shine weighted by
 its Fresnel, groundtruth/phong_plugin.py). A light whose Glossy ray visibility is off has none.
 `visibility` is 1 where nothing lies between x and the light (a shadow map in the fast
-renderer, a shadow ray in the ground truth), and `ambient` is the world's radiance, constant
-(an environment map by its mean, over the sphere), unoccluded. An Emission material emits its
+renderer, a shadow ray in the ground truth), and `ambient` is the world's radiance seen by a
+Lambertian surface of normal n, unoccluded: a constant world's colour, or for an environment
+map A(n) = (1/pi) ∫ L(w) max(n . w, 0) dw, which the GPU interpolates from a table of it
+(envmap_ambient_map, summed over the map's texels) and the ground truth estimates by a
+cosine-weighted direction per sample. An Emission material emits its
 colour unlit. The GPU passes (gpu_passes/shadows.py) and the Mitsuba integrator
 (groundtruth/phong_plugin.py) both take a Lighting, so they compute the same numbers.
 """
@@ -29,9 +32,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
+
+from .envmap import envmap_direction
 
 KIND_SUN, KIND_POINT, KIND_SPOT, KIND_AREA = 0, 1, 2, 3
 KINDS = {"SUN": KIND_SUN, "POINT": KIND_POINT, "SPOT": KIND_SPOT, "AREA": KIND_AREA}
@@ -77,14 +82,20 @@ class Light:
 @dataclass(frozen=True)
 class Lighting:
     lights: Tuple[Light, ...] = ()
-    ambient: np.ndarray = field(default_factory=lambda: np.zeros(3))   # (3,) world radiance
+    ambient: np.ndarray = field(default_factory=lambda: np.zeros(3))   # (3,) world radiance (mean)
     shadows: bool = True
     left_out: Tuple[str, ...] = ()   # the scene's lights the model does not take (no slot left)
+    # AMBIENT_MAP_SHAPE + (3,): A(n) tabulated (envmap_ambient_map) for an environment map;
+    # None for a constant world, whose A(n) is `ambient` everywhere
+    ambient_map: Optional[np.ndarray] = None
 
     def as_dict(self) -> dict:
-        """JSON-ready, for the Mitsuba integrator: the lights the GPU takes (fitting)."""
+        """JSON-ready, for the Mitsuba integrator: the lights the GPU takes (fitting); with an
+        environment map, `ambient_world`: the integrator estimates A(n) from the scene's own
+        environment emitter instead of the constant."""
         return {"lights": [light.as_dict() for light in fitting(self.lights)],
-                "ambient": [float(c) for c in self.ambient], "shadows": bool(self.shadows)}
+                "ambient": [float(c) for c in self.ambient], "shadows": bool(self.shadows),
+                "ambient_world": self.ambient_map is not None}
 
     def stats(self) -> dict:
         """What the render's statistics say about its light."""
@@ -164,6 +175,48 @@ def fitting(lights) -> Tuple[Light, ...]:
 def gpu_lights(lights) -> Tuple[Light, ...]:
     """What the shaders' block holds: the fitting lights, area lights as their samples."""
     return tuple(s for light in fitting(lights) for s in area_samples(light))
+
+
+#: The grid A(n) is tabulated on (rows along v from pole to pole, columns along u, core/envmap.py's
+#: convention), and the bins the map is summed into first.
+AMBIENT_MAP_SHAPE = (16, 32)
+_AMBIENT_BINS = (64, 128)
+
+
+def _binned_sky(envmap: np.ndarray):
+    """(B, 3) directions, (B, 3) radiance × solid angle of the map's texels summed into at
+    most _AMBIENT_BINS bins (a cosine-weighted sum needs no finer map)."""
+    env = np.asarray(envmap)[..., :3]
+    h, w = env.shape[:2]
+    v = (np.arange(h) + 0.5) / h
+    solid = (np.cos((v - 0.5) * math.pi) * (math.pi / h) * (2.0 * math.pi / w)).astype(np.float32)
+    bh, bw = min(h, _AMBIENT_BINS[0]), min(w, _AMBIENT_BINS[1])
+    # bin k holds the rows (columns) i with floor(i · bins / size) = k
+    row_starts = -(-np.arange(bh) * h // bh)
+    col_starts = -(-np.arange(bw) * w // bw)
+    by_rows = np.add.reduceat(env * solid[:, None, None], row_starts, axis=0)
+    power = np.nan_to_num(np.add.reduceat(by_rows, col_starts, axis=1).reshape(-1, 3).astype(np.float64))
+    # the bin's direction: its centre (cos-weighted sums are smooth across a bin)
+    bu, bv = np.meshgrid((np.arange(bw) + 0.5) / bw, (np.arange(bh) + 0.5) / bh)
+    return envmap_direction(bu, bv).reshape(-1, 3), power
+
+
+def ambient_of_directions(envmap: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(N, 3) A(n) of the map for unit normals, by the sum over its (binned) texels."""
+    dirs, power = _binned_sky(envmap)
+    cos = np.maximum(np.atleast_2d(np.asarray(normals, np.float64)) @ dirs.T, 0.0)
+    return cos @ power / math.pi
+
+
+def envmap_ambient_map(envmap: np.ndarray) -> np.ndarray:
+    """AMBIENT_MAP_SHAPE + (3,): A(n) on the grid u = (j + 0.5) / cols, v = i / (rows - 1)
+    (n = envmap_direction of each), which the shaders interpolate bilinearly (LIGHTING's
+    ambient_at). Its first and last rows are the poles, one direction each, so a normal at
+    or near a pole, whose azimuth is undefined or unstable, gets the same value at any u."""
+    rows, cols = AMBIENT_MAP_SHAPE
+    u, v = np.meshgrid((np.arange(cols) + 0.5) / cols, np.arange(rows) / (rows - 1))
+    n = envmap_direction(u, v).reshape(-1, 3)
+    return ambient_of_directions(envmap, n).reshape(rows, cols, 3)
 
 
 def envmap_mean(envmap: np.ndarray) -> np.ndarray:

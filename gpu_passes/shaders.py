@@ -645,7 +645,31 @@ void main()
 # surface, compared at the shading point moved SHADOW_NORMAL_OFFSET texels along its normal
 # and SHADOW_BIAS (+ the slope term) texels towards the light; one bilinear comparison of the
 # 2 x 2 texels around it filters the edge (docs/tuning.md).
-LIGHTING = """
+# (No LIGHTING shader includes FRAME, which defines PI for the slab walk.)
+LIGHTING = "const float PI = 3.14159265358979;\n" + GLSL_ENVMAP_UV + """
+/* The world's light on a Lambertian surface of normal n (core/lights.py: A(n), interpolated
+ * from its table, core/lights.envmap_ambient_map, for an environment map; the constant
+ * otherwise). Its columns wrap in u; its first and last rows are the poles. */
+vec3 ambient_at(vec3 n)
+{
+  if (!use_ambient_map) {
+    return ambient;
+  }
+  vec2 uv = envmap_uv(n);
+  float x = fract(uv.x) * float(AMBIENT_COLS) - 0.5;
+  float y = clamp(uv.y, 0.0, 1.0) * float(AMBIENT_ROWS - 1);     /* rows from pole to pole */
+  int x0 = int(floor(x));
+  int y0 = min(int(y), AMBIENT_ROWS - 2);
+  float fx = x - float(x0);
+  float fy = y - float(y0);
+  int xa = (x0 + AMBIENT_COLS) % AMBIENT_COLS;
+  int xb = (x0 + 1) % AMBIENT_COLS;
+  vec3 low = mix(AMBIENT_MAP(y0 * AMBIENT_COLS + xa), AMBIENT_MAP(y0 * AMBIENT_COLS + xb), fx);
+  vec3 high = mix(AMBIENT_MAP((y0 + 1) * AMBIENT_COLS + xa),
+                  AMBIENT_MAP((y0 + 1) * AMBIENT_COLS + xb), fx);
+  return mix(low, high, fy);
+}
+
 float light_distance(int i, int kind, vec3 q)
 {
   return kind == 0 ? -dot(q, LIGHT(i, LIGHT_DIRECTION).xyz) : length(q - LIGHT(i, LIGHT_POSITION).xyz);
@@ -728,7 +752,7 @@ float light_scale(int i, int kind, vec3 p, out vec3 l, out float dist)
 void surface_light(vec3 p, vec3 n, vec3 r, float shine, bool want_diffuse, bool want_spec,
                    out vec3 diffuse, out vec3 spec)
 {
-  diffuse = ambient;
+  diffuse = ambient_at(n);
   spec = vec3(0.0);
   for (int i = 0; i < light_count; i++) {
     int kind = int(LIGHT(i, LIGHT_HEAD).x);
@@ -946,13 +970,17 @@ LIGHTS_BLOCK = ("LightConstants", "lights_c")
 LIGHTS_BLOCK_TYPEDEF = f"""
 struct LightConstants {{
   vec4 head;        /* light count, ambient rgb */
-  vec4 atlas;       /* shadow tile size in texels, 0, 0, 0 */
+  vec4 atlas;       /* shadow tile size in texels, ambient from ambient_map (1) or head (0), 0, 0 */
+  vec4 ambient_map[{lights.AMBIENT_MAP_SHAPE[0] * lights.AMBIENT_MAP_SHAPE[1]}];  /* core/lights.envmap_ambient_map, rows of u */
   vec4 light_data[{lights.MAX_LIGHTS * layout.LIGHTS.width}];  /* layout.LIGHTS rows */
 }};
 """
+# Floats of the block before its light rows (head, atlas, ambient_map): gpu_passes/shadows.py.
+LIGHTS_BLOCK_HEAD_FLOATS = 4 + 4 + 4 * lights.AMBIENT_MAP_SHAPE[0] * lights.AMBIENT_MAP_SHAPE[1]
 LIGHTS_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
     ("light_count", "int(lights_c.head.x)"), ("ambient", "(lights_c.head.yzw)"),
-    ("shadow_tile", "(lights_c.atlas.x)"),
+    ("shadow_tile", "(lights_c.atlas.x)"), ("use_ambient_map", "(lights_c.atlas.y != 0.0)"),
+    ("AMBIENT_MAP(k)", "(lights_c.ambient_map[k].rgb)"),
     ("LIGHT(i, texel)", f"(lights_c.light_data[(i) * {layout.LIGHTS.width} + (texel)])")))
 TRACE_UNIFORMS = (("FLOAT", "ray_spacing"), ("FLOAT", "lobe_half"), ("FLOAT", "lobe_u_max"),
                   ("INT", "ray_count"), ("INT", "ray_index"), ("FLOAT", "shine"),
@@ -1064,7 +1092,9 @@ for _name in ("fused", "reflect", "blend"):
                                                       + ((("USE_MIP", ""),) if _mip else ())
                                                       + ((("USE_LOBE", ""),) if _lobe else ()))
 
-_COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT)),
+_COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)),
+                   ("AMBIENT_ROWS", str(lights.AMBIENT_MAP_SHAPE[0])),
+                   ("AMBIENT_COLS", str(lights.AMBIENT_MAP_SHAPE[1])), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT)),
                    ("SHADOW_NORMAL_OFFSET", repr(SHADOW_NORMAL_OFFSET)),
                    ("SHADOW_BIAS", repr(SHADOW_BIAS)),
                    ("SHADOW_SLOPE_BIAS", repr(SHADOW_SLOPE_BIAS)),

@@ -156,10 +156,13 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
             for c in range(4):
                 L.set(rows, i, f"FACE{f}_{c}", m[:, c])
         faces.append((light, mats if shadow else []))
-    head = np.zeros(8, np.float32)
+    head = np.zeros(shaders.LIGHTS_BLOCK_HEAD_FLOATS, np.float32)
     head[0] = len(lights)
     if lighting is not None:
         head[1:4] = lighting.ambient
+        if lighting.ambient_map is not None:
+            head[5] = 1.0
+            head[8:].reshape(-1, 4)[:, :3] = lighting.ambient_map.reshape(-1, 3)
     head[4] = shaders.SHADOW_MAP_SIZE
     return np.concatenate([head, rows.ravel()]), faces
 
@@ -169,7 +172,8 @@ def build(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_bu
     tiles. `frame_scope` is the render's renderer._Scope (it owns what is made here)."""
     if scene.lighting is None:
         block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(
-            np.zeros(8 + layout.LIGHTS.width * 4 * light_model.MAX_LIGHTS, np.float32))))
+            np.zeros(shaders.LIGHTS_BLOCK_HEAD_FLOATS + layout.LIGHTS.width * 4 * light_model.MAX_LIGHTS,
+                     np.float32))))
         return ShadowSet(block, frame_scope.texture(1, 1, "R32F"), False)
     meshes = [m for m in scene.meshes if m.triangle_count]
     boxes = [(m.bounds()[0] - origin, m.bounds()[1] - origin) for m in meshes]

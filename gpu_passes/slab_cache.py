@@ -35,6 +35,8 @@ def lighting_key(scene: SceneArrays) -> bytes:
         return b""
     h = hashlib.blake2b(digest_size=16)
     h.update(json.dumps(scene.lighting.as_dict(), sort_keys=True).encode())
+    if scene.lighting.ambient_map is not None:
+        h.update(np.ascontiguousarray(scene.lighting.ambient_map, np.float64).tobytes())
     for mesh in scene.meshes:
         h.update(np.ascontiguousarray(mesh.positions).tobytes())
         h.update(mesh.name.encode() + b"\0" + bytes([mesh.emits]))

@@ -222,7 +222,21 @@ def _make_integrator():
             data = json.loads(props.get("lighting", "") or "{}")
             self.lights = list(data.get("lights", []))
             self.ambient = [float(c) for c in data.get("ambient", (0.0, 0.0, 0.0))]
+            self.ambient_world = bool(data.get("ambient_world", False))
             self.shadows = bool(data.get("shadows", True))
+
+        def _ambient(self, scene, si, sampler, active):
+            """The world's light on a Lambertian surface, unoccluded (core/lights.py's A(n)):
+            the constant, or with `ambient_world` the scene's environment emitter in one
+            cosine-weighted direction about the normal (an estimate of A(n) whose mean over
+            the samples is exact; the GPU's spherical harmonics are not used here)."""
+            env = scene.environment()
+            if not self.ambient_world or env is None:
+                return mi.Color3f(*self.ambient)
+            d = si.sh_frame.to_world(mi.warp.square_to_cosine_hemisphere(sampler.next_2d(active)))
+            es = dr.zeros(mi.SurfaceInteraction3f)
+            es.wi = -d
+            return dr.select(active, env.eval(es, active), 0.0)
 
         def _direct(self, scene, si, albedo, diffuse, bsdf, lobe, sampler):
             """The direct light at `si` (core/lights.py): albedo * (ambient + sum of colour x
@@ -232,7 +246,7 @@ def _make_integrator():
             of its surface (the estimate of its integral)."""
             n = si.sh_frame.n
             active = diffuse | lobe
-            total = mi.Color3f(*self.ambient)
+            total = self._ambient(scene, si, sampler, diffuse)
             shine = mi.Color3f(0.0)
             glossy_ctx = mi.BSDFContext()
             glossy_ctx.component = 0

@@ -232,12 +232,14 @@ def read_lighting(scene, depsgraph, world: WorldArrays,
     found, left_out = read_lights(depsgraph, hidden)
     if settings.lighting == "AUTO" and not found and world.is_black:
         return None, tuple(left_out)
+    ambient_map = None
     if world.envmap is not None:
         ambient = lights.envmap_mean(world.envmap) * world.strength
+        ambient_map = np.nan_to_num(lights.envmap_ambient_map(world.envmap) * world.strength)
     else:
         ambient = np.asarray(world.color, np.float64) * world.strength
     return Lighting(tuple(found), np.nan_to_num(ambient), bool(settings.use_shadows),
-                    tuple(left_out)), ()
+                    tuple(left_out), ambient_map), ()
 
 
 def _looks(ob_eval, cache: dict) -> List[Tuple[np.ndarray, str]]:

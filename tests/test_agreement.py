@@ -308,6 +308,23 @@ def test_area_light_matches_its_ground_truth(addon, tmp_path):
     assert flat_flip > AREA_FLIP and turned_flip > AREA_FLIP, (flat_flip, turned_flip)
 
 
+def _world_lit_demo(directory, make_world):
+    """The demo at 128², Lighting Automatic, no lamp, a dielectric floor, the world that
+    make_world(scene) sets; and its 256-spp ground truth."""
+    import bpy
+    from glossy_planes.operators import compare_run
+    from glossy_planes.operators.demo_scene import build_demo_scene
+    scene = build_demo_scene((128, 128))
+    scene.glossy_planes.lighting = "AUTO"
+    make_world(scene)
+    bsdf = bpy.data.materials["Floor"].node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Metallic"].default_value = 0.0
+    bpy.context.view_layer.update()
+    reference = compare_run.preflight()[0]
+    compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), str(directory))
+    return scene, reference.render_reference(str(directory), 256, seed=3)
+
+
 # Measured at 128², default preset, 256-spp reference: 0.0028; the unlit model (Base Color
 # as it is, twice what the half-grey world gives) 0.150.
 WORLD_LIT_FLIP = 0.01
@@ -317,20 +334,9 @@ def test_world_alone_lights_the_scene(bpy_empty, tmp_path):
     """No lamp, a grey world, Lighting Automatic: the targets and the dielectric floor's
     diffuse part are lit by the world (an unoccluded ambient), in both renderers. Negative
     control: the unlit model against the same reference."""
-    import bpy
     from glossy_planes.core import metrics
-    from glossy_planes.operators import compare_run
-    from glossy_planes.operators.demo_scene import build_demo_scene
     from glossy_planes.operators.scene_builders import constant_world
-    scene = build_demo_scene((128, 128))
-    scene.glossy_planes.lighting = "AUTO"
-    constant_world(scene, (0.5, 0.5, 0.5))
-    bsdf = bpy.data.materials["Floor"].node_tree.nodes["Principled BSDF"]
-    bsdf.inputs["Metallic"].default_value = 0.0
-    bpy.context.view_layer.update()
-    reference = compare_run.preflight()[0]
-    compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "world"))
-    ref = reference.render_reference(str(tmp_path / "world"), 256, seed=3)
+    scene, ref = _world_lit_demo(tmp_path / "world", lambda s: constant_world(s, (0.5, 0.5, 0.5)))
     fast, stats = render()
     assert stats["lighting"] is not None and stats["lighting"]["lights"] == []
     flip, _ = metrics.flip(fast[..., :3], ref)
@@ -340,3 +346,47 @@ def test_world_alone_lights_the_scene(bpy_empty, tmp_path):
     print(f"world-lit FLIP {flip:.4f}, unlit {unlit_flip:.4f}")
     assert flip < WORLD_LIT_FLIP, flip
     assert unlit_flip > WORLD_LIT_FLIP, unlit_flip
+
+
+def sky_map(height=32, width=64, upside_down=False):
+    """(H, W, 4) a sky, row 0 = top: warm white above the horizon, bluer towards +X (u = 0.5)
+    and warmer towards -X, a dark ground below; its A(n) differs strongly between up, down
+    and the sides."""
+    v = 1.0 - (np.arange(height) + 0.5) / height                # Blender's v, 1 at the top row
+    u = (np.arange(width) + 0.5) / width
+    px = np.zeros((height, width, 4), np.float32)
+    px[..., 3] = 1.0
+    px[v > 0.5, :, :3] = (1.0, 0.9, 0.7)
+    px[v <= 0.5, :, :3] = (0.05, 0.04, 0.03)
+    towards_x = np.cos((u - 0.5) * 2.0 * np.pi)                 # 1 at +X, -1 at -X
+    px[v > 0.5, :, 2] += 0.5 * towards_x[None, :]
+    px[v > 0.5, :, 0] -= 0.3 * towards_x[None, :]
+    return px[::-1].copy() if upside_down else px
+
+
+# Measured at 128², default preset, 256-spp reference: 0.0145 (0.0109 against 1024 spp, whose
+# own noise, a second seed, is 0.0087); the sky's A(n) by its mean alone (tools/mutate.py's
+# "ambient by its mean") 0.296, the sky upside down in our render 0.877.
+SKY_FLIP = 0.025
+
+
+def test_an_environment_map_lights_by_the_normal(bpy_empty, tmp_path):
+    """No lamp, a sky map (Lighting Automatic): box tops lit by the bright sky, their sides by
+    the horizon and the blue glow, the floor's diffuse part by the sky, as the ground truth's
+    cosine-weighted samples of the same map give them. Negative control: the map upside
+    down in our render (the ground lighting the tops)."""
+    import bpy
+    import oracle_helpers as oh
+    from glossy_planes.core import metrics
+    image = oh.image_from_array("Sky", sky_map(), float_buffer=True)
+    scene, ref = _world_lit_demo(tmp_path / "sky", lambda s: oh.envmap_world(image))
+    fast, stats = render()
+    assert stats["lighting"]["lights"] == []
+    flip, _ = metrics.flip(fast[..., :3], ref)
+    oh.set_image_pixels(image, sky_map(upside_down=True))
+    bpy.context.view_layer.update()
+    flipped, _ = render()
+    flipped_flip, _ = metrics.flip(flipped[..., :3], ref)
+    print(f"sky FLIP {flip:.4f}, upside down {flipped_flip:.4f}")
+    assert flip < SKY_FLIP, flip
+    assert flipped_flip > SKY_FLIP, flipped_flip

@@ -137,3 +137,40 @@ def test_lights_fit_the_shaders_slots():
     fit = lights.fitting([area("A0"), bulb1, area("A1"), area("A2"), bulb2])
     assert [l.name for l in fit] == ["A0", "Bulb1", "Bulb2"]
     assert len(lights.gpu_lights([area("A0"), bulb1, area("A1"), bulb2])) == k2 + 2
+
+
+def _sky(height=48, width=96, azimuth_term=0.0):
+    """Radiance 1 (+ azimuth_term · cos of the azimuth) above the horizon, 0 below, row 0 =
+    bottom (core/envmap.py)."""
+    from core.envmap import envmap_direction
+    u, v = np.meshgrid((np.arange(width) + 0.5) / width, (np.arange(height) + 0.5) / height)
+    d = envmap_direction(u, v)
+    sky = (1.0 + azimuth_term * d[..., 0] / np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-12))
+    return np.repeat(np.where(d[..., 2] > 0, sky, 0.0)[..., None], 3, axis=2)
+
+
+def test_ambient_of_a_hemisphere_sky_is_its_closed_form():
+    """A Lambertian surface under a sky of radiance 1 above the horizon: A(n) = (1 + n_z) / 2
+    (the share of its cosine lobe above the horizon), up 1, sideways 1/2, down 0."""
+    normals = np.array([[0, 0, 1.0], [1, 0, 0], [0, -1, 0], [0, 0, -1], [0.6, 0, 0.8], [0, 0.6, -0.8]])
+    got = lights.ambient_of_directions(_sky(), normals)[:, 0]
+    assert got == pytest.approx((1.0 + normals[:, 2]) / 2.0, abs=0.01)
+
+
+def test_ambient_table_has_its_poles_as_rows():
+    """The table the shaders interpolate: its first and last rows are the poles (one value
+    whatever the column, as a normal at a pole has no azimuth), the rows between hold A(n)
+    at their directions."""
+    from core.envmap import envmap_direction
+    env = _sky(azimuth_term=0.5)
+    table = lights.envmap_ambient_map(env)
+    rows, cols = lights.AMBIENT_MAP_SHAPE
+    assert table.shape == (rows, cols, 3)
+    up, down = lights.ambient_of_directions(env, np.array([[0, 0, 1.0], [0, 0, -1.0]]))
+    assert np.allclose(table[-1], up, atol=1e-9) and np.allclose(table[0], down, atol=1e-9)
+    i, j = rows // 3, cols // 5
+    n = envmap_direction((j + 0.5) / cols, i / (rows - 1))
+    assert table[i, j] == pytest.approx(lights.ambient_of_directions(env, n[None])[0])
+    # the sky is brighter towards +X (u = 0.5): so is the table's horizon row
+    mid = table[rows // 2, :, 0]
+    assert mid[cols // 2] > mid[0] + 0.1
