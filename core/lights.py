@@ -14,7 +14,7 @@ Cycles in tests/test_cycles_oracle.py):
          its surface y of rgb * P / (pi^2 A) * max(n . l, 0) max(-d . l, 0) / r^2 dA(y)
          (d the way it shines), so color = rgb * P / pi^2 and the falloff is that integral's
          mean. The ground truth integrates it (a random point per sample); the GPU sums it
-         at AREA_SAMPLES_PER_SIDE² strata (area_samples), each a light with a shadow map.
+         at AREA_SAMPLES_PER_SIDE² strata (light_samples), each a light with a shadow map.
 A reflector the camera sees shows each light in its lobe, a highlight: pi * color * (f cos)
 towards the light, times the same visibility and, for point, spot and area lights, 1 / r^2 and
 the cone or the emitter's cosine (f cos is the reflector's lobe: (shine + 1) / (2 pi) * max(p . l, 0)^shine weighted by
@@ -31,7 +31,7 @@ colour unlit. The GPU passes (gpu_passes/shadows.py) and the Mitsuba integrator
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Optional, Tuple
 
 import numpy as np
@@ -62,11 +62,26 @@ class Light:
     half_u: np.ndarray = field(default_factory=lambda: np.zeros(3))
     half_v: np.ndarray = field(default_factory=lambda: np.zeros(3))
     disk: bool = False
+    # The light's size, for soft shadows: a point or spot light's radius (Blender's Radius),
+    # a sun's angular radius as its tangent (Blender's Angle / 2); 0: hard shadows.
+    size: float = 0.0
+    # A sample of a light with a size or an area (light_samples): the radius of its stratum
+    # in the same units (an area's in metres), by which the GPU blurs its shadow's edge; and
+    # a spot's sample its offset from the spot's centre, (t, b) in _frame(direction): its
+    # cone is the spot's, from the centre.
+    stratum: float = 0.0
+    offset: Tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def soft(self) -> bool:
+        return self.kind != KIND_AREA and self.size > 0.0
 
     @property
     def slots(self) -> int:
-        """Lights of the shaders' block it takes (area_samples)."""
-        return AREA_SAMPLES_PER_SIDE ** 2 if self.kind == KIND_AREA and np.any(self.half_u) else 1
+        """Lights of the shaders' block it takes (light_samples)."""
+        if self.soft or (self.kind == KIND_AREA and np.any(self.half_u)):
+            return AREA_SAMPLES_PER_SIDE ** 2
+        return 1
 
     def as_dict(self) -> dict:
         """JSON-ready, for the Mitsuba integrator."""
@@ -76,7 +91,8 @@ class Light:
                 "spot_cos": float(self.spot_cos),
                 "spot_smooth": float(min(self.spot_smooth, 1e30)), "shadow": bool(self.shadow),
                 "highlight": bool(self.highlight), "half_u": [float(c) for c in self.half_u],
-                "half_v": [float(c) for c in self.half_v], "disk": bool(self.disk)}
+                "half_v": [float(c) for c in self.half_v], "disk": bool(self.disk),
+                "size": float(self.size)}
 
 
 @dataclass(frozen=True)
@@ -145,36 +161,108 @@ def _concentric(a: np.ndarray, b: np.ndarray):
     return r * np.cos(phi), r * np.sin(phi)
 
 
-def area_samples(light: Light) -> Tuple[Light, ...]:
-    """The GPU's stand-in for an area light: one light at the centre of each of its
-    AREA_SAMPLES_PER_SIDE² equal-area strata, each with its share of the colour (the falloff
-    keeps the emitter's cosine). Any other light is itself."""
-    if light.slots == 1:
-        return (light,)
+def _disk_strata() -> Tuple[np.ndarray, np.ndarray]:
+    """The centres of AREA_SAMPLES_PER_SIDE² equal-area strata of the unit square [-1, 1]²."""
     k = AREA_SAMPLES_PER_SIDE
     c = (np.arange(k) + 0.5) / k * 2.0 - 1.0
-    a, b = [x.ravel() for x in np.meshgrid(c, c, indexing="ij")]
-    if light.disk:
-        a, b = _concentric(a, b)
-    return tuple(Light(f"{light.name}#{i}", KIND_AREA, light.color / (k * k),
-                       light.position + a[i] * light.half_u + b[i] * light.half_v, light.direction,
-                       shadow=light.shadow, highlight=light.highlight) for i in range(k * k))
+    a, b = np.meshgrid(c, c, indexing="ij")
+    return a.ravel(), b.ravel()
 
 
-def fitting(lights) -> Tuple[Light, ...]:
-    """The lights, in order, that fit the shaders' MAX_LIGHTS slots (an area light takes
-    several); the rest are left out."""
-    out, used = [], 0
+def light_samples(light: Light, focus=None) -> Tuple[Light, ...]:
+    """The GPU's stand-in for a light with a size, one light at the centre of each of
+    AREA_SAMPLES_PER_SIDE² equal-area strata, each with its share of the colour:
+    - an area light: points of its surface (the falloff keeps the emitter's cosine);
+    - a soft sun: directions across its disk (tangents up to `size` about its direction);
+    - a soft point or spot light: points of a disk of its radius facing `focus` (the
+      scene's centre; a spot's disk faces along its axis), as its sphere looks from there.
+    Any other light is itself. The ground truth samples the same shapes at random."""
+    if light.slots == 1:
+        return (light,)
+    a, b = _disk_strata()
+    n = len(a)
+    if light.kind == KIND_AREA:
+        if light.disk:
+            a, b = _concentric(a, b)
+        stratum = math.sqrt(np.linalg.norm(light.half_u) * np.linalg.norm(light.half_v)) / AREA_SAMPLES_PER_SIDE
+        return tuple(Light(f"{light.name}#{i}", KIND_AREA, light.color / n,
+                           light.position + a[i] * light.half_u + b[i] * light.half_v, light.direction,
+                           shadow=light.shadow, highlight=light.highlight, stratum=stratum)
+                     for i in range(n))
+    a, b = _concentric(a, b)
+    if light.kind == KIND_SUN:
+        t, bb = _frame(light.direction)
+        dirs = light.direction + light.size * (a[:, None] * t + b[:, None] * bb)
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        return tuple(replace(light, name=f"{light.name}#{i}", color=light.color / n, direction=dirs[i],
+                             size=0.0, stratum=light.size / AREA_SAMPLES_PER_SIDE) for i in range(n))
+    axis = light.direction if light.kind == KIND_SPOT or focus is None \
+        else np.asarray(focus, np.float64) - light.position
+    if not np.linalg.norm(axis) > 0:
+        axis = light.direction
+    t, bb = _frame(axis / np.linalg.norm(axis))
+    spot = light.kind == KIND_SPOT
+    return tuple(replace(light, name=f"{light.name}#{i}", color=light.color / n, size=0.0,
+                         position=light.position + light.size * (a[i] * t + b[i] * bb),
+                         stratum=light.size / AREA_SAMPLES_PER_SIDE,
+                         offset=(light.size * a[i], light.size * b[i]) if spot else (0.0, 0.0))
+                 for i in range(n))
+
+
+def _frame(n: np.ndarray):
+    """Two unit vectors perpendicular to unit n and to each other."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    t = np.cross(n, a)
+    t /= np.linalg.norm(t)
+    return t, np.cross(n, t)
+
+
+#: A light's size below this, as an angle's tangent seen from the scene (a sun's angular
+#: radius; a point light's radius over its distance to the scene's centre), gives hard
+#: shadows: its penumbra would be under about two texels of its shadow map where a blocker
+#: stands a quarter of the scene from what it shadows, not worth its four shadow maps
+#: (a sun's default Angle, 0.526°, stays hard).
+SOFT_MIN_TAN = 0.01
+
+
+def visible_sizes(lights, centre) -> Tuple[Light, ...]:
+    """The lights with the sizes below SOFT_MIN_TAN, seen from `centre` (the scene's), set
+    to 0."""
+    out = []
     for light in lights:
-        if used + light.slots <= MAX_LIGHTS:
-            out.append(light)
-            used += light.slots
+        if light.soft:
+            seen = light.size if light.kind == KIND_SUN else \
+                light.size / max(float(np.linalg.norm(np.asarray(centre) - light.position)), 1e-12)
+            if not seen >= SOFT_MIN_TAN:
+                light = replace(light, size=0.0)
+        out.append(light)
     return tuple(out)
 
 
-def gpu_lights(lights) -> Tuple[Light, ...]:
-    """What the shaders' block holds: the fitting lights, area lights as their samples."""
-    return tuple(s for light in fitting(lights) for s in area_samples(light))
+def fitting(lights) -> Tuple[Light, ...]:
+    """The lights, in order, that fit the shaders' MAX_LIGHTS slots: first every light with
+    the fewest slots it can take (an area light its samples, any other one), the rest left
+    out; then, while slots remain, soft lights in order get their samples; a soft light that
+    gets none is taken with hard shadows (size 0)."""
+    out, used = [], 0
+    for light in lights:
+        least = 1 if light.soft else light.slots
+        if used + least <= MAX_LIGHTS:
+            out.append(light)
+            used += least
+    for i, light in enumerate(out):
+        if light.soft:
+            if used + light.slots - 1 <= MAX_LIGHTS:
+                used += light.slots - 1
+            else:
+                out[i] = replace(light, size=0.0)
+    return tuple(out)
+
+
+def gpu_lights(lights, focus=None) -> Tuple[Light, ...]:
+    """What the shaders' block holds: the fitting lights, lights with a size as their
+    samples (light_samples; `focus` the scene's centre)."""
+    return tuple(s for light in fitting(lights) for s in light_samples(light, focus))
 
 
 #: The grid A(n) is tabulated on (rows along v from pole to pole, columns along u, core/envmap.py's

@@ -68,7 +68,9 @@ LIGHTS = DataTable("LIGHT", ("HEAD", "COLOR", "POSITION", "DIRECTION", "HIGHLIGH
     "(colour, a shadow-map texel's world size: at unit distance for point and spot lights)",
     "(position - origin, shadow atlas row)",
     "(unit direction: towards the sun, or the way a spot shines; face count)",
-    "(1 where reflectors show the light in their lobe, else 0; 0, 0, 0)",
+    "(1 where reflectors show the light in their lobe, else 0; the radius of its stratum as a "
+    "sample of a light with a size, core/lights.Light.stratum, which blurs its shadow; a spot "
+    "sample's offset from the spot's centre in core/lights._frame of its axis, Light.offset)",
 ) + tuple(f"column {c} of face {f}'s light view-projection" for f in range(SHADOW_FACES)
           for c in range(4)))
 

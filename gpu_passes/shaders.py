@@ -675,6 +675,20 @@ float light_distance(int i, int kind, vec3 q)
   return kind == 0 ? -dot(q, LIGHT(i, LIGHT_DIRECTION).xyz) : length(q - LIGHT(i, LIGHT_POSITION).xyz);
 }
 
+/* One bilinear comparison in the shadow atlas: the 2 x 2 texels of `tile` around t (texel
+ * units), weighted by its position. */
+float shadow_tap(ivec2 tile, int size, vec2 t, float ref)
+{
+  vec2 f = fract(t);
+  ivec2 b = ivec2(floor(t));
+  vec4 lit;
+  for (int k = 0; k < 4; k++) {
+    ivec2 ij = clamp(b + ivec2(k & 1, k >> 1), ivec2(0), ivec2(size - 1));
+    lit[k] = ref <= texelFetch(shadow_atlas, tile + ij, 0).r ? 1.0 : 0.0;
+  }
+  return mix(mix(lit.x, lit.y, f.x), mix(lit.z, lit.w, f.x), f.y);
+}
+
 float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
 {
   if (LIGHT(i, LIGHT_HEAD).y == 0.0) {
@@ -708,16 +722,42 @@ float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
   float tan_l = sqrt(max(1.0 - cos_l * cos_l, 0.0)) / max(cos_l, 1e-3);
   float ref = light_distance(i, kind, q) - (SHADOW_BIAS + SHADOW_SLOPE_BIAS * min(tan_l, 8.0)) * texel;
   vec2 t = uv * float(size) - 0.5;
-  vec2 f = fract(t);
-  ivec2 b = ivec2(floor(t));
   ivec2 tile = ivec2(face, int(LIGHT(i, LIGHT_POSITION).w)) * size;
-  /* one bilinear comparison: the 2 x 2 texels around the point, weighted by its position */
-  vec4 lit;
-  for (int k = 0; k < 4; k++) {
-    ivec2 ij = clamp(b + ivec2(k & 1, k >> 1), ivec2(0), ivec2(size - 1));
-    lit[k] = ref <= texelFetch(shadow_atlas, tile + ij, 0).r ? 1.0 : 0.0;
+  float stratum = LIGHT(i, LIGHT_HIGHLIGHT).y;
+  if (stratum <= 0.0) {
+    return shadow_tap(tile, size, t, ref);
   }
-  return mix(mix(lit.x, lit.y, f.x), mix(lit.z, lit.w, f.x), f.y);
+  /* A sample of a light with a size: its edge blurred by the penumbra its stratum casts,
+   * stratum x (receiver - blocker) (over the blocker's distance for a point), the blocker
+   * the nearest depth found across the widest blur. */
+  /* the receiver's own depth changes by tan_l texels per texel: a tap r texels away
+   * compares against ref less that (receiver-plane bias), so a sloped floor does not
+   * shadow itself */
+  float slope = min(tan_l, 8.0) * texel;
+  float reach = 0.5 * SOFT_MAX_TEXELS * 1.41421356;
+  float blocker = 3e38;
+  for (int k = 0; k < 4; k++) {
+    vec2 o = vec2(k & 1, k >> 1) * 2.0 - 1.0;
+    ivec2 ij = clamp(ivec2(floor(t + o * (0.5 * SOFT_MAX_TEXELS) + 0.5)), ivec2(0), ivec2(size - 1));
+    float d = texelFetch(shadow_atlas, tile + ij, 0).r;
+    blocker = d < ref - slope * reach ? min(blocker, d) : blocker;
+  }
+  if (blocker > 1e38) {
+    return shadow_tap(tile, size, t, ref);
+  }
+  float delta = max(ref - blocker, 0.0);
+  float spread = kind == 0 ? stratum * delta : stratum * delta / max(dist - delta, 1e-4 * dist);
+  float w = min(spread / texel, SOFT_MAX_TEXELS);
+  if (w < 0.5) {
+    return shadow_tap(tile, size, t, ref);
+  }
+  /* a 3 x 3 box of bilinear taps across the penumbra's width */
+  float sum = 0.0;
+  for (int k = 0; k < 9; k++) {
+    vec2 o = (vec2(k % 3, k / 3) - 1.0) * (w / 1.5);
+    sum += shadow_tap(tile, size, t + o, ref - slope * length(o));
+  }
+  return sum / 9.0;
 }
 
 /* (falloff without n.l, direction to the light, distance) of light i at p: 1 for a sun,
@@ -736,6 +776,15 @@ float light_scale(int i, int kind, vec3 p, out vec3 l, out float dist)
   float cos_a = -dot(l, LIGHT(i, LIGHT_DIRECTION).xyz);
   if (kind == 2) {
     vec4 head = LIGHT(i, LIGHT_HEAD);
+    vec2 off = LIGHT(i, LIGHT_HIGHLIGHT).zw;
+    if (off != vec2(0.0)) {
+      /* a sample of a spot with a radius: its cone from the spot's centre, off its own
+       * position by off in core/lights._frame of the axis (one smooth edge, not four) */
+      vec3 n = LIGHT(i, LIGHT_DIRECTION).xyz;
+      vec3 t = normalize(cross(n, abs(n.x) < 0.9 ? vec3(1.0, 0.0, 0.0) : vec3(0.0, 1.0, 0.0)));
+      vec3 centre = LIGHT(i, LIGHT_POSITION).xyz - off.x * t - off.y * cross(n, t);
+      cos_a = -dot(normalize(centre - p), n);
+    }
     s *= cos_a > head.z ? smoothstep(0.0, 1.0, (cos_a - head.z) * head.w) : 0.0;
   }
   else if (kind == 3) {
@@ -975,6 +1024,9 @@ struct LightConstants {{
   vec4 light_data[{lights.MAX_LIGHTS * layout.LIGHTS.width}];  /* layout.LIGHTS rows */
 }};
 """
+# The widest blur (texels of a shadow map) of a soft light sample's shadow edge, and the
+# reach of the search for its blocker (docs/tuning.md).
+SOFT_MAX_TEXELS = 64.0
 # Floats of the block before its light rows (head, atlas, ambient_map): gpu_passes/shadows.py.
 LIGHTS_BLOCK_HEAD_FLOATS = 4 + 4 + 4 * lights.AMBIENT_MAP_SHAPE[0] * lights.AMBIENT_MAP_SHAPE[1]
 LIGHTS_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
@@ -1093,6 +1145,7 @@ for _name in ("fused", "reflect", "blend"):
                                                       + ((("USE_LOBE", ""),) if _lobe else ()))
 
 _COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)),
+                   ("SOFT_MAX_TEXELS", repr(SOFT_MAX_TEXELS)),
                    ("AMBIENT_ROWS", str(lights.AMBIENT_MAP_SHAPE[0])),
                    ("AMBIENT_COLS", str(lights.AMBIENT_MAP_SHAPE[1])), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT)),
                    ("SHADOW_NORMAL_OFFSET", repr(SHADOW_NORMAL_OFFSET)),

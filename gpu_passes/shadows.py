@@ -4,7 +4,7 @@ Every light that casts a shadow gets one row of the shadow atlas (an R32F textur
 shaders.SHADOW_MAP_SIZE²): a sun one tile, an orthographic view along its direction fitted
 to the meshes that can cast a shadow (core/lights.sun_casters); a spot one, a perspective
 view of its cone (up to SPOT_VIEW_MAX_HALF_ANGLE); a point light, a wider spot or each of
-an area light's samples (core/lights.area_samples) six, the faces of a cube around it. Each texel
+an area light's samples (core/lights.light_samples) six, the faces of a cube around it. Each texel
 holds the light-space distance of the nearest surface (along the sun's direction, or from the
 light), which shaders.LIGHTING compares with the shading point's. Every mesh casts, the
 reflectors included. An unlit scene gets an empty block and a 1 × 1 atlas, so the appearance
@@ -139,7 +139,9 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
     lo = np.min([b[0] for b in boxes], axis=0)
     hi = np.max([b[1] for b in boxes], axis=0)
     lighting = scene.lighting
-    lights = light_model.gpu_lights(lighting.lights) if lighting is not None else ()
+    # a soft point light's samples face the scene's centre
+    focus = 0.5 * (lo + hi) + origin
+    lights = light_model.gpu_lights(lighting.lights, focus) if lighting is not None else ()
     rows = layout.LIGHTS.rows(light_model.MAX_LIGHTS)
     faces = []
     L = layout.LIGHTS
@@ -151,7 +153,7 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
         L.set(rows, i, "COLOR", (*light.color, texel))
         L.set(rows, i, "POSITION", (*pos, i))
         L.set(rows, i, "DIRECTION", (*light.direction, len(mats)))
-        L.set(rows, i, "HIGHLIGHT", (float(light.highlight),))
+        L.set(rows, i, "HIGHLIGHT", (float(light.highlight), light.stratum, *light.offset))
         for f, m in enumerate(mats):
             for c in range(4):
                 L.set(rows, i, f"FACE{f}_{c}", m[:, c])

@@ -252,12 +252,26 @@ def _make_integrator():
             glossy_ctx.component = 0
             for light in self.lights:
                 kind = int(light["kind"])
+                size = float(light.get("size", 0.0)) if kind != 3 else 0.0
+                if size > 0.0:
+                    # a light with a size (core/lights.Light.size): a random point of its
+                    # disk as seen from here (a sun: a direction within its tangents), which
+                    # the whole estimate takes (falloff, cone, shadow ray, highlight)
+                    xy = mi.warp.square_to_uniform_disk_concentric(sampler.next_2d(active))
+                    centre = mi.Vector3f(*light["direction"]) if kind == 0 else \
+                        dr.normalize(mi.Point3f(*light["position"]) - si.p)
+                    frame = mi.Frame3f(centre)
+                    offset = size * (xy.x * frame.s + xy.y * frame.t)
                 if kind == 0:
                     l = mi.Vector3f(*light["direction"])
+                    if size > 0.0:
+                        l = dr.normalize(l + offset)
                     scale = mi.Float(1.0)
                     shadow_ray = si.spawn_ray(l)
                 else:
                     lp = mi.Point3f(*light["position"])
+                    if size > 0.0:
+                        lp = lp + offset
                     if kind == 3:
                         xi = sampler.next_2d(active)
                         if light.get("disk", False):
@@ -271,6 +285,8 @@ def _make_integrator():
                     scale = 1.0 / r2
                     cos_a = -dr.dot(l, mi.Vector3f(*light["direction"]))
                     if kind == 2:
+                        if size > 0.0:       # the spot's cone from its centre (core/lights.Light.offset)
+                            cos_a = -dr.dot(dr.normalize(lp - offset - si.p), mi.Vector3f(*light["direction"]))
                         x = (cos_a - light["spot_cos"]) * light["spot_smooth"]
                         scale = scale * dr.select(cos_a > light["spot_cos"], _smoothstep(x), 0.0)
                     elif kind == 3:

@@ -160,10 +160,12 @@ def _surface(ob, role: str, cache: dict) -> dict:
     return dict(shine=_shine(ob, role), emits=_emits(ob, cache), metallic=metallic, f0=f0)
 
 
-def read_lights(depsgraph, hidden=lambda ob: False) -> Tuple[List[Light], List[str]]:
+def read_lights(depsgraph, hidden=lambda ob: False, centre=None) -> Tuple[List[Light], List[str]]:
     """(the scene's lights as core.lights.Light, the names of lights the lit model leaves
     out: non-finite ones, and any beyond core.lights.MAX_LIGHTS' slots). `hidden(owner)`
-    says an object is not rendered (its camera icon or its collections), as for meshes."""
+    says an object is not rendered (its camera icon or its collections), as for meshes;
+    sizes too small to soften a shadow seen from `centre` (the scene's) are dropped
+    (core/lights.visible_sizes)."""
     out, skipped = [], []
     for inst in depsgraph.object_instances:
         ob = inst.object
@@ -179,24 +181,26 @@ def read_lights(depsgraph, hidden=lambda ob: False) -> Tuple[List[Light], List[s
         shadow = bool(getattr(data, "use_shadow", True))
         if data.type == "SUN":
             light = lights.sun_light(name, rgb, _power(data), m[:3, 2])      # towards the sun: +Z
+            light = replace(light, size=math.tan(min(float(data.angle), math.radians(179.0)) / 2.0))
         elif data.type in {"POINT", "SPOT"}:
             spot = data.type == "SPOT"
             light = lights.point_light(name, rgb, _power(data), m[:3, 3], -m[:3, 2],
                                  float(data.spot_size) if spot else None,
                                  float(data.spot_blend) if spot else 0.0)
+            light = replace(light, size=max(float(data.shadow_soft_size), 0.0))
         elif data.type == "AREA":
             light = _area_light(name, rgb, data, m)
         else:
             skipped.append(name)
             continue
-        if not all(np.all(np.isfinite(v)) for v in (light.color, light.position, light.direction,
+        if not all(np.all(np.isfinite(v)) for v in (light.color, light.position, light.direction, [light.size],
                                                      light.half_u, light.half_v)):
             skipped.append(name)
             continue
         out.append(replace(light, shadow=shadow, highlight=bool(getattr(ob, "visible_glossy", True))))
-    fit = lights.fitting(out)
-    kept = {id(light) for light in fit}
-    skipped += [light.name for light in out if id(light) not in kept]
+    fit = lights.fitting(lights.visible_sizes(out, np.zeros(3) if centre is None else centre))
+    kept = {light.name for light in fit}        # fitting may take a soft light hard (a copy)
+    skipped += [light.name for light in out if light.name not in kept]
     return list(fit), skipped
 
 
@@ -215,13 +219,22 @@ def _area_light(name, rgb, data, m) -> Light:
     return lights.area_light(name, rgb, power, m[:3, 3], -m[:3, 2], half_u, half_v, disk=disk)
 
 
+def _centre(meshes) -> np.ndarray:
+    """The centre of the meshes' finite bounds (the origin where there are none)."""
+    boxes = [m.bounds() for m in meshes if m.triangle_count]
+    boxes = [b for b in boxes if b is not None and np.all(np.isfinite(b[0])) and np.all(np.isfinite(b[1]))]
+    if not boxes:
+        return np.zeros(3)
+    return 0.5 * (np.min([b[0] for b in boxes], axis=0) + np.max([b[1] for b in boxes], axis=0))
+
+
 def _power(data) -> float:
     """A light's power (a sun's strength) times 2^Exposure (Blender 4+), as Cycles takes it."""
     return float(data.energy) * 2.0 ** float(getattr(data, "exposure", 0.0))
 
 
-def read_lighting(scene, depsgraph, world: WorldArrays,
-                  hidden=lambda ob: False) -> Tuple[Optional[Lighting], Tuple[str, ...]]:
+def read_lighting(scene, depsgraph, world: WorldArrays, hidden=lambda ob: False,
+                  centre=None) -> Tuple[Optional[Lighting], Tuple[str, ...]]:
     """(the lit model's lights and ambient, or None for the unlit model: Lighting 'LIT', or
     'AUTO' in a scene with at least one light the model takes (read_lights, `hidden`) or a
     world that is not black; the lights an unlit 'AUTO' render leaves out although the
@@ -229,7 +242,7 @@ def read_lighting(scene, depsgraph, world: WorldArrays,
     settings = scene.glossy_planes
     if settings.lighting == "UNLIT":
         return None, ()
-    found, left_out = read_lights(depsgraph, hidden)
+    found, left_out = read_lights(depsgraph, hidden, centre)
     if settings.lighting == "AUTO" and not found and world.is_black:
         return None, tuple(left_out)
     ambient_map = None
@@ -501,5 +514,6 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry
                          "Automatic with the scene's Automatic targets on")
     world = read_world(scene)
     lighting, unlit_lights = read_lighting(scene, depsgraph, world,
-                                           lambda ob: _hidden_for_render(ob, hidden_collections, users))
+                                           lambda ob: _hidden_for_render(ob, hidden_collections, users),
+                                           _centre(meshes))
     return SceneArrays(camera, world, meshes, lighting, unlit_lights)

@@ -11,6 +11,15 @@ import pytest
 from blender_helpers import render
 
 
+def _ground_truth(directory, spp=256):
+    """The current scene exported to `directory` and rendered by Mitsuba (spp, seed 3)."""
+    import bpy
+    from glossy_planes.operators import compare_run
+    reference = compare_run.preflight()[0]
+    compare_run.export(bpy.context.scene, bpy.context.evaluated_depsgraph_get(), str(directory))
+    return reference.render_reference(str(directory), spp, seed=3)
+
+
 def _exr(path):
     from glossy_planes.operators.pipeline import read_image
     return read_image(str(path))
@@ -170,16 +179,13 @@ def test_orthographic_camera_matches_mitsuba(bpy_empty, tmp_path):
     the camera's Orthographic Scale 10 % off."""
     import bpy
     from glossy_planes.core import metrics
-    from glossy_planes.operators import compare_run
     from glossy_planes.operators.demo_scene import build_demo_scene
     build_demo_scene((128, 128))
     cam = bpy.context.scene.camera
     cam.data.type = "ORTHO"
     cam.data.ortho_scale = 2.6
     bpy.context.view_layer.update()
-    reference = compare_run.preflight()[0]
-    compare_run.export(bpy.context.scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "ortho"))
-    ref = reference.render_reference(str(tmp_path / "ortho"), 256, seed=3)
+    ref = _ground_truth(tmp_path / "ortho")
     fast, _ = render()
     flip, _ = metrics.flip(fast[..., :3], ref)
     cam.data.ortho_scale = 2.6 * 1.1
@@ -241,11 +247,8 @@ def test_lit_scene_matches_its_ground_truth(addon, tmp_path, name):
     import bpy
     import bench_scenes                       # tools/ is on sys.path (tests/conftest.py)
     from glossy_planes.core import metrics
-    from glossy_planes.operators import compare_run
-    reference = compare_run.preflight()[0]
     bench_scenes.build(name, (128, 128))
-    compare_run.export(bpy.context.scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "lit"))
-    ref = reference.render_reference(str(tmp_path / "lit"), 256, seed=3)
+    ref = _ground_truth(tmp_path / "lit")
     fast, stats = render()
     assert sorted(stats["lighting"]["lights"]) == ["Bulb", "Spot", "Sun"]
     flip, _ = metrics.flip(fast[..., :3], ref)
@@ -287,11 +290,8 @@ def test_area_light_matches_its_ground_truth(addon, tmp_path):
     import bpy
     import bench_scenes
     from glossy_planes.core import metrics
-    from glossy_planes.operators import compare_run
-    reference = compare_run.preflight()[0]
     bench_scenes.build("lit_area", (128, 128))
-    compare_run.export(bpy.context.scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "area"))
-    ref = reference.render_reference(str(tmp_path / "area"), 256, seed=3)
+    ref = _ground_truth(tmp_path / "area")
     fast, stats = render()
     assert "Panel" in stats["lighting"]["lights"] and not stats["lighting"]["left_out"]
     flip, _ = metrics.flip(fast[..., :3], ref)
@@ -312,7 +312,6 @@ def _world_lit_demo(directory, make_world):
     """The demo at 128², Lighting Automatic, no lamp, a dielectric floor, the world that
     make_world(scene) sets; and its 256-spp ground truth."""
     import bpy
-    from glossy_planes.operators import compare_run
     from glossy_planes.operators.demo_scene import build_demo_scene
     scene = build_demo_scene((128, 128))
     scene.glossy_planes.lighting = "AUTO"
@@ -320,9 +319,7 @@ def _world_lit_demo(directory, make_world):
     bsdf = bpy.data.materials["Floor"].node_tree.nodes["Principled BSDF"]
     bsdf.inputs["Metallic"].default_value = 0.0
     bpy.context.view_layer.update()
-    reference = compare_run.preflight()[0]
-    compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), str(directory))
-    return scene, reference.render_reference(str(directory), 256, seed=3)
+    return scene, _ground_truth(directory)
 
 
 # Measured at 128², default preset, 256-spp reference: 0.0028; the unlit model (Base Color
@@ -390,3 +387,39 @@ def test_an_environment_map_lights_by_the_normal(bpy_empty, tmp_path):
     print(f"sky FLIP {flip:.4f}, upside down {flipped_flip:.4f}")
     assert flip < SKY_FLIP, flip
     assert flipped_flip > SKY_FLIP, flipped_flip
+
+
+# Measured at 128², default preset, 256-spp reference: 0.0100 (the lit_floor scene, its bulb
+# hidden, with a 20° sun and a 0.3 m spot; against 1024 spp with the bulb, the sun alone
+# 0.0091, the spot alone 0.0046, neither 0.0042: the sun's four directions show as steps on
+# the pillar's and the ball's terminators); the sizes ignored in our render 0.0193; each spot
+# sample with its own cone (tools/mutate.py) rings at the cone's edge.
+SOFT_FLIP = 0.013
+
+
+def test_soft_shadows_match_their_ground_truth(addon, tmp_path):
+    """The dielectric lit scene with a sun 20° wide and a spot of 0.3 m radius: our 2 × 2
+    samples of each (core/lights.light_samples) against the ground truth's random point of
+    each light per sample. Negative control: the sizes ignored in our render (hard
+    shadows) against the same reference."""
+    import math
+    import bpy
+    import bench_scenes
+    from glossy_planes.core import metrics
+    bench_scenes.build("lit_floor", (128, 128))
+    bpy.data.lights["Sun"].angle = math.radians(20.0)
+    bpy.data.lights["Spot"].shadow_soft_size = 0.3
+    bpy.data.objects["Bulb"].hide_render = True     # both soft lights' samples fit the slots
+    bpy.context.view_layer.update()
+    ref = _ground_truth(tmp_path / "soft")
+    fast, stats = render()
+    assert sorted(stats["lighting"]["lights"]) == ["Spot", "Sun"]
+    flip, _ = metrics.flip(fast[..., :3], ref)
+    bpy.data.lights["Sun"].angle = 0.0
+    bpy.data.lights["Spot"].shadow_soft_size = 0.0
+    bpy.context.view_layer.update()
+    hard, _ = render()
+    hard_flip, _ = metrics.flip(hard[..., :3], ref)
+    print(f"soft FLIP {flip:.4f}, hard {hard_flip:.4f}")
+    assert flip < SOFT_FLIP, flip
+    assert hard_flip > SOFT_FLIP, hard_flip

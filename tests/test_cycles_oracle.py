@@ -464,16 +464,24 @@ def _diffuse_material(name, rgb):
 # 0.0112 / 0.054, 0.0083 / 0.042; the light moved 0.059 / 0.33, 0.015 / 0.086, 0.012 / 0.083;
 # unlit 0.09-0.24 / 0.38.
 LIT_LEVEL = 0.05
+SOFT_SUN_ANGLE, SOFT_POINT_RADIUS = 30.0, 0.5      # degrees, metres
 # AREA measured at mean 0.0025, frac 0.0098 (its 2 × 2 samples' penumbra in steps; one sample
 # at its centre instead: 0.0039, 0.018; shadows off 0.011; the light moved 0.015).
-LIT_BOUNDS = {"SUN": (0.006, 0.035), "POINT": (0.004, 0.025), "SPOT": (0.003, 0.016), "AREA": (0.0033, 0.015)}
+LIT_BOUNDS = {"SUN": (0.006, 0.035), "POINT": (0.004, 0.025), "SPOT": (0.003, 0.016), "AREA": (0.0033, 0.015),
+              "SOFT_SUN": (0.0063, 0.040), "SOFT_POINT": (0.0038, 0.016)}
+# SOFT_SUN (30°) measured at mean 0.0056, frac 0.030 (its 2 × 2 sample directions, each
+# shadow's edge blurred by its stratum's penumbra), its size ignored 0.0066 / 0.045;
+# SOFT_POINT (0.5 m) 0.0032 / 0.012, its size ignored 0.0043 / 0.019.
 
 
 def _lit_scene(light):
     """Over a mirror floor, a diffuse box in front of a diffuse wall, lit by one light from
     the front so that the box's shadow falls on the wall and on itself, both seen directly
-    and in the mirror. Returns the light object."""
+    and in the mirror. SOFT_SUN and SOFT_POINT: the sun SOFT_SUN_ANGLE wide, the point light
+    a sphere of SOFT_POINT_RADIUS (soft shadows). Returns the light object."""
     import bpy
+    soft = light.startswith("SOFT_")
+    light = light[len("SOFT_"):] if soft else light
     oh.floor_mirror()
     box = oh.box("Box", (0.0, 0.9, 0.6), (0.8, 0.8, 1.2), (1.0, 1.0, 1.0))
     box.data.materials.clear()
@@ -505,15 +513,19 @@ def _lit_scene(light):
             lamp.data.spot_size = 0.9
             lamp.data.spot_blend = 0.3
             lamp.rotation_euler = (0.75, 0.0, -0.45)     # the cone's edge crosses the wall
+    if soft and light == "SUN":
+        lamp.data.angle = math.radians(SOFT_SUN_ANGLE)
+    elif soft:
+        lamp.data.shadow_soft_size = SOFT_POINT_RADIUS
     oh.camera((1.5, -4.0, 2.6), (0.0, 0.5, 0.6), size=(96, 72))
     bpy.context.view_layer.update()
     return lamp
 
 
-@pytest.mark.parametrize("light", ["SUN", "POINT", "SPOT", "AREA"])
+@pytest.mark.parametrize("light", ["SUN", "POINT", "SPOT", "AREA", "SOFT_SUN", "SOFT_POINT"])
 def test_lights_and_shadows_match_cycles(empty, light):
     """The lit model (on by default in a scene with a light): a diffuse box and wall lit by a
-    sun, a point, a spot or an area light (its samples, core/lights.area_samples), with the
+    sun, a point, a spot or an area light (its samples, core/lights.light_samples), with the
     box's shadow on the wall, seen directly and in the mirror. Negative controls: shadows off, and the light turned or moved, must fail."""
     import bpy
     lamp = _lit_scene(light)
@@ -528,7 +540,14 @@ def test_lights_and_shadows_match_cycles(empty, light):
     scene.glossy_planes.use_shadows = False   # negative control: no shadows
     controls = {"shadows off": oh.ours()[0]}
     scene.glossy_planes.use_shadows = True
-    if light == "SUN":
+    if light.startswith("SOFT_"):             # negative control: the light's size ignored
+        attr = "angle" if light == "SOFT_SUN" else "shadow_soft_size"
+        size = getattr(lamp.data, attr)
+        setattr(lamp.data, attr, 0.0)
+        bpy.context.view_layer.update()
+        controls["hard shadows"] = oh.ours()[0]
+        setattr(lamp.data, attr, size)
+    if light.endswith("SUN"):
         lamp.rotation_euler.z += 0.25            # negative control: the sun turned
     else:
         lamp.location.x += 0.5                   # negative control: the light moved

@@ -112,7 +112,7 @@ def test_area_samples_split_the_light_into_equal_strata():
     pos, u, v = np.array([1.0, 2.0, 3.0]), np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.25, 0.0])
     rect = lights.area_light("Panel", (1.0, 0.5, 0.25), 100.0, pos, (0, 0, -1), u, v)
     assert rect.color == pytest.approx(np.array([1.0, 0.5, 0.25]) * 100.0 / math.pi ** 2)
-    samples = lights.area_samples(rect)
+    samples = lights.light_samples(rect)
     assert len(samples) == k * k == rect.slots
     assert sum(s.color for s in samples) == pytest.approx(rect.color)
     offsets = np.array([s.position for s in samples]) - pos
@@ -120,10 +120,10 @@ def test_area_samples_split_the_light_into_equal_strata():
     assert np.all(np.abs(offsets[:, 0]) < 0.5) and np.all(np.abs(offsets[:, 1]) < 0.25)
     assert len({tuple(o) for o in offsets.round(9)}) == k * k
     disk = lights.area_light("Disk", (1, 1, 1), 10.0, pos, (0, 0, -1), u, v, disk=True)
-    d = np.array([s.position for s in lights.area_samples(disk)]) - pos
+    d = np.array([s.position for s in lights.light_samples(disk)]) - pos
     assert np.all((d[:, 0] / 0.5) ** 2 + (d[:, 1] / 0.25) ** 2 < 1.0)
     point = lights.point_light("Bulb", (1, 1, 1), 10.0, pos)
-    assert lights.area_samples(point) == (point,) and point.slots == 1
+    assert lights.light_samples(point) == (point,) and point.slots == 1
 
 
 def test_lights_fit_the_shaders_slots():
@@ -174,3 +174,50 @@ def test_ambient_table_has_its_poles_as_rows():
     # the sky is brighter towards +X (u = 0.5): so is the table's horizon row
     mid = table[rows // 2, :, 0]
     assert mid[cols // 2] > mid[0] + 0.1
+
+
+def test_soft_lights_sample_their_size():
+    """A sun with an angle: AREA_SAMPLES_PER_SIDE² directions within its angular radius
+    (tangents up to its size), their mean its direction, their colours its own. A point
+    light with a radius: points of a disk of that radius facing the scene's centre; a
+    spot's disk faces along its axis, each sample carrying its offset from the centre (its
+    cone is the spot's). Each sample blurs its shadow by its stratum, a share of the size."""
+    from dataclasses import replace
+    k2 = lights.AREA_SAMPLES_PER_SIDE ** 2
+    sun = replace(lights.sun_light("Sun", (1, 1, 1), 3.0, (0.3, -0.2, 1.0)), size=math.tan(0.15))
+    samples = lights.light_samples(sun)
+    assert len(samples) == k2 == sun.slots and sum(s.color for s in samples) == pytest.approx(sun.color)
+    dirs = np.array([s.direction for s in samples])
+    cos = dirs @ sun.direction
+    assert np.all(cos >= math.cos(0.15) - 1e-12) and np.all(cos < 1.0 - 1e-6)
+    assert np.mean(dirs, axis=0) / np.linalg.norm(np.mean(dirs, axis=0)) == pytest.approx(sun.direction)
+    assert all(s.size == 0.0 and s.stratum == pytest.approx(sun.size / lights.AREA_SAMPLES_PER_SIDE)
+               for s in samples)
+    bulb = replace(lights.point_light("Bulb", (1, 1, 1), 50.0, (0, 0, 3)), size=0.4)
+    focus = np.array([2.0, 0.0, 0.0])
+    off = np.array([s.position for s in lights.light_samples(bulb, focus)]) - bulb.position
+    axis = (focus - bulb.position) / np.linalg.norm(focus - bulb.position)
+    assert np.allclose(off @ axis, 0.0) and np.all(np.linalg.norm(off, axis=1) <= 0.4)
+    assert off.mean(axis=0) == pytest.approx(np.zeros(3), abs=1e-12)
+    spot = replace(lights.point_light("Spot", (1, 1, 1), 50.0, (0, 0, 3), (0, 0.6, -0.8), 0.8), size=0.4)
+    for s in lights.light_samples(spot, focus):
+        t, b = lights._frame(spot.direction)
+        assert s.position - s.offset[0] * t - s.offset[1] * b == pytest.approx(spot.position)
+        assert abs((s.position - spot.position) @ spot.direction) < 1e-12
+
+
+def test_soft_lights_give_way_to_lights_and_tiny_sizes_are_hard():
+    """Every light gets a slot before a soft one gets its samples: three soft point lights
+    are all taken, the first soft and the others hard; a size under SOFT_MIN_TAN seen from
+    the scene's centre (a sun's default 0.526° Angle) is dropped."""
+    from dataclasses import replace
+    bulbs = [replace(lights.point_light(f"B{i}", (1, 1, 1), 10.0, (i, 0, 3)), size=0.3) for i in range(3)]
+    fit = lights.fitting(bulbs)
+    assert [l.name for l in fit] == ["B0", "B1", "B2"]
+    assert [l.soft for l in fit] == [True, False, False]
+    assert sum(l.slots for l in fit) <= lights.MAX_LIGHTS
+    sun = replace(lights.sun_light("Sun", (1, 1, 1), 3.0, (0, 0, 1)), size=math.tan(math.radians(0.526) / 2))
+    near = replace(bulbs[0], size=0.3)
+    kept = lights.visible_sizes([sun, near, replace(near, name="Far", position=np.array([0, 0, 100.0]))],
+                                np.zeros(3))
+    assert [l.size for l in kept] == [0.0, 0.3, 0.0]

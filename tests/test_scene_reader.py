@@ -68,6 +68,30 @@ def test_shine_follows_roughness_until_set_by_hand(bpy_empty):
     assert shine() == pytest.approx(ob.glossy_planes.shine)
 
 
+def test_light_sizes_are_read(bpy_empty):
+    """A point light's Radius is its size (metres), a sun's Angle its angular radius as a
+    tangent; both seen from the scene's centre, where a tiny one is dropped."""
+    import math
+    import bpy
+    import numpy as np
+    from glossy_planes.operators.scene_reader import read_lights
+    for kind, setup in (("POINT", lambda d: setattr(d, "shadow_soft_size", 0.25)),
+                        ("SUN", lambda d: setattr(d, "angle", math.radians(10.0)))):
+        data = bpy.data.lights.new(kind, kind)
+        setup(data)
+        lamp = bpy.data.objects.new(kind, data)
+        lamp.location = (0.0, 0.0, 3.0)
+        bpy.context.scene.collection.objects.link(lamp)
+    bpy.context.view_layer.update()
+    found, _ = read_lights(bpy.context.evaluated_depsgraph_get(), centre=np.zeros(3))
+    sizes = {light.name: light.size for light in found}
+    assert sizes == pytest.approx({"POINT": 0.25, "SUN": math.tan(math.radians(5.0))})
+    bpy.data.lights["POINT"].shadow_soft_size = 0.01          # 0.01 / 3 m: under SOFT_MIN_TAN
+    bpy.context.view_layer.update()
+    found, _ = read_lights(bpy.context.evaluated_depsgraph_get(), centre=np.zeros(3))
+    assert {light.name: light.size for light in found}["POINT"] == 0.0
+
+
 def test_area_light_power_follows_normalize_and_exposure(bpy_empty):
     """An area light's colour is rgb · W / π² (core/lights.py); with Normalize off Blender's
     power is per unit area (times the light's area, 2 × 0.5 m scaled by 2 in x: 2 m²), and
