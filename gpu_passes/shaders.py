@@ -751,13 +751,13 @@ float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
   if (w < 0.5) {
     return shadow_tap(tile, size, t, ref);
   }
-  /* a 3 x 3 box of bilinear taps across the penumbra's width */
+  /* a 2 x 2 box of bilinear taps across the penumbra's width */
   float sum = 0.0;
-  for (int k = 0; k < 9; k++) {
-    vec2 o = (vec2(k % 3, k / 3) - 1.0) * (w / 1.5);
+  for (int k = 0; k < 4; k++) {
+    vec2 o = (vec2(k & 1, k >> 1) * 2.0 - 1.0) * (0.5 * w);
     sum += shadow_tap(tile, size, t + o, ref - slope * length(o));
   }
-  return sum / 9.0;
+  return 0.25 * sum;
 }
 
 /* (falloff without n.l, direction to the light, distance) of light i at p: 1 for a sun,

@@ -53,7 +53,7 @@ MUTATIONS = [
                "    float best_d = -1.0;\n    for (int j = 0; j < n; j++) {\n      if (dist[j] < 2e30 && dist[j] > best_d) {")],
              [ORACLE, "-k", "depth_order"]),
     Mutation("no shadows", "every shadow-map lookup says lit",
-             [("LIGHTING/visibility", "lit[k] = ref <= texelFetch(shadow_atlas, tile + ij, 0).r ? 1.0 : 0.0;",
+             [("LIGHTING/shadow_tap", "lit[k] = ref <= texelFetch(shadow_atlas, tile + ij, 0).r ? 1.0 : 0.0;",
                "lit[k] = 1.0;")],
              [ORACLE, "-k", "lights_and_shadows"]),
     Mutation("rotate the environment", "core/envmap.py back to the map turned 180° about Z",
