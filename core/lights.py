@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Optional, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 
@@ -176,7 +176,8 @@ def light_samples(light: Light, focus=None) -> Tuple[Light, ...]:
     - a soft sun: directions across its disk (tangents up to `size` about its direction);
     - a soft point or spot light: points of a disk of its radius facing `focus` (the
       scene's centre; a spot's disk faces along its axis), as its sphere looks from there.
-    Any other light is itself. The ground truth samples the same shapes at random."""
+    Any other light is itself. The ground truth samples each light at random per sample,
+    a point's or spot's disk facing the shading point (as a sphere looks from there)."""
     if light.slots == 1:
         return (light,)
     a, b = _disk_strata()
@@ -200,8 +201,10 @@ def light_samples(light: Light, focus=None) -> Tuple[Light, ...]:
         else np.asarray(focus, np.float64) - light.position
     if not np.linalg.norm(axis) > 0:
         axis = light.direction
-    t, bb = _frame(axis / np.linalg.norm(axis))
     spot = light.kind == KIND_SPOT
+    # a spot's frame as the shaders rebuild it from its float32 axis (light_scale), so that
+    # both take the same branch of _frame
+    t, bb = _frame(np.float32(light.direction).astype(np.float64) if spot else axis / np.linalg.norm(axis))
     return tuple(replace(light, name=f"{light.name}#{i}", color=light.color / n, size=0.0,
                          position=light.position + light.size * (a[i] * t + b[i] * bb),
                          stratum=light.size / AREA_SAMPLES_PER_SIDE,
@@ -225,11 +228,13 @@ def _frame(n: np.ndarray):
 SOFT_MIN_TAN = 0.01
 
 
-def visible_sizes(lights, centre) -> Tuple[Light, ...]:
-    """The lights with the sizes below SOFT_MIN_TAN, seen from `centre` (the scene's), set
-    to 0."""
+def visible_sizes(lights, centre, shadows: bool = True) -> Tuple[Light, ...]:
+    """The lights with the sizes below SOFT_MIN_TAN, seen from `centre` (the scene's), and
+    those that cast no shadow (or all, without `shadows`), set to size 0."""
     out = []
     for light in lights:
+        if light.soft and not (shadows and light.shadow):
+            light = replace(light, size=0.0)
         if light.soft:
             seen = light.size if light.kind == KIND_SUN else \
                 light.size / max(float(np.linalg.norm(np.asarray(centre) - light.position)), 1e-12)
@@ -240,23 +245,28 @@ def visible_sizes(lights, centre) -> Tuple[Light, ...]:
 
 
 def fitting(lights) -> Tuple[Light, ...]:
-    """The lights, in order, that fit the shaders' MAX_LIGHTS slots: first every light with
-    the fewest slots it can take (an area light its samples, any other one), the rest left
-    out; then, while slots remain, soft lights in order get their samples; a soft light that
-    gets none is taken with hard shadows (size 0)."""
+    """The lights, in order, that fit the shaders' MAX_LIGHTS slots (fitted_indices)."""
+    return tuple(light for _, light in fitted_indices(lights))
+
+
+def fitted_indices(lights) -> List[Tuple[int, Light]]:
+    """(index in `lights`, the light as taken) of those that fit the shaders' MAX_LIGHTS
+    slots: first every light with the fewest slots it can take (an area light its samples,
+    any other one), the rest left out; then, while slots remain, soft lights in order get
+    their samples; a soft light that gets none is taken with hard shadows (size 0)."""
     out, used = [], 0
-    for light in lights:
+    for i, light in enumerate(lights):
         least = 1 if light.soft else light.slots
         if used + least <= MAX_LIGHTS:
-            out.append(light)
+            out.append((i, light))
             used += least
-    for i, light in enumerate(out):
+    for k, (i, light) in enumerate(out):
         if light.soft:
             if used + light.slots - 1 <= MAX_LIGHTS:
                 used += light.slots - 1
             else:
-                out[i] = replace(light, size=0.0)
-    return tuple(out)
+                out[k] = (i, replace(light, size=0.0))
+    return out
 
 
 def gpu_lights(lights, focus=None) -> Tuple[Light, ...]:
@@ -275,18 +285,31 @@ def _binned_sky(envmap: np.ndarray):
     """(B, 3) directions, (B, 3) radiance × solid angle of the map's texels summed into at
     most _AMBIENT_BINS bins (a cosine-weighted sum needs no finer map)."""
     env = np.asarray(envmap)[..., :3]
+    # a map coarser than the bins is repeated up to them first: each texel then spreads
+    # over its latitude band and longitude as the image does, not onto its centre alone
+    env = np.repeat(np.repeat(env, -(-_AMBIENT_BINS[0] // env.shape[0]), axis=0),
+                    -(-_AMBIENT_BINS[1] // env.shape[1]), axis=1)
     h, w = env.shape[:2]
-    v = (np.arange(h) + 0.5) / h
-    solid = (np.cos((v - 0.5) * math.pi) * (math.pi / h) * (2.0 * math.pi / w)).astype(np.float32)
-    bh, bw = min(h, _AMBIENT_BINS[0]), min(w, _AMBIENT_BINS[1])
+    edges = (np.arange(h + 1) / h - 0.5) * math.pi                   # latitudes of row edges
+    solid = ((np.sin(edges[1:]) - np.sin(edges[:-1])) * (2.0 * math.pi / w)).astype(np.float32)
+    bh, bw = _AMBIENT_BINS
     # bin k holds the rows (columns) i with floor(i · bins / size) = k
     row_starts = -(-np.arange(bh) * h // bh)
     col_starts = -(-np.arange(bw) * w // bw)
     by_rows = np.add.reduceat(env * solid[:, None, None], row_starts, axis=0)
     power = np.nan_to_num(np.add.reduceat(by_rows, col_starts, axis=1).reshape(-1, 3).astype(np.float64))
-    # the bin's direction: its centre (cos-weighted sums are smooth across a bin)
-    bu, bv = np.meshgrid((np.arange(bw) + 0.5) / bw, (np.arange(bh) + 0.5) / bh)
-    return envmap_direction(bu, bv).reshape(-1, 3), power
+    # the bin's direction: the solid-angle weighted mean of its texels' (cos-weighted sums
+    # are smooth across a bin), separable in rows (latitude) and columns (azimuth)
+    lat = (np.arange(h) + 0.5) / h * math.pi - math.pi / 2
+    azimuth = -((np.arange(w) + 0.5) / w - 0.5) * 2.0 * math.pi     # core/envmap.py
+    ring = np.add.reduceat(solid * np.cos(lat), row_starts)
+    height = np.add.reduceat(solid * np.sin(lat), row_starts)
+    cx = np.add.reduceat(np.cos(azimuth), col_starts)
+    cy = np.add.reduceat(np.sin(azimuth), col_starts)
+    count = np.diff(np.append(col_starts, w))
+    d = np.stack([ring[:, None] * cx[None, :], ring[:, None] * cy[None, :],
+                  height[:, None] * count[None, :]], axis=-1).reshape(-1, 3)
+    return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300), power
 
 
 def ambient_of_directions(envmap: np.ndarray, normals: np.ndarray) -> np.ndarray:

@@ -652,7 +652,7 @@ LIGHTING = "const float PI = 3.14159265358979;\n" + GLSL_ENVMAP_UV + """
  * otherwise). Its columns wrap in u; its first and last rows are the poles. */
 vec3 ambient_at(vec3 n)
 {
-  if (!use_ambient_map) {
+  if (!use_ambient_map || dot(n, n) == 0.0) {     /* an unknown normal: the mean */
     return ambient;
   }
   vec2 uv = envmap_uv(n);
@@ -736,11 +736,11 @@ float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
   float slope = min(tan_l, 8.0) * texel;
   float reach = 0.5 * SOFT_MAX_TEXELS * 1.41421356;
   float blocker = 3e38;
-  for (int k = 0; k < 4; k++) {
-    vec2 o = vec2(k & 1, k >> 1) * 2.0 - 1.0;
+  for (int k = 0; k < 5; k++) {       /* the point itself, then four taps at the reach */
+    vec2 o = k == 0 ? vec2(0.0) : vec2((k - 1) & 1, (k - 1) >> 1) * 2.0 - 1.0;
     ivec2 ij = clamp(ivec2(floor(t + o * (0.5 * SOFT_MAX_TEXELS) + 0.5)), ivec2(0), ivec2(size - 1));
     float d = texelFetch(shadow_atlas, tile + ij, 0).r;
-    blocker = d < ref - slope * reach ? min(blocker, d) : blocker;
+    blocker = d < ref - slope * (k == 0 ? 1.0 : reach) ? min(blocker, d) : blocker;
   }
   if (blocker > 1e38) {
     return shadow_tap(tile, size, t, ref);

@@ -125,6 +125,11 @@ def _light_views(light, pos, boxes, planes, lo, hi):
         m, texel = sun_matrix(light.direction, sun_corners(light.direction, boxes, planes))
         return [m], texel
     half = math.acos(min(max(light.spot_cos, -1.0), 1.0))
+    if any(light.offset):
+        # a soft spot's sample: the cone is the centre's, which reaches points up to
+        # atan(offset / distance) further out as seen from here (none nearer than the box)
+        near = float(np.linalg.norm(np.maximum(np.maximum(lo - pos, 0.0), pos - hi)))
+        half = half + math.atan2(math.hypot(*light.offset), near) if near > 0 else math.pi
     if light.kind == light_model.KIND_SPOT and half <= SPOT_VIEW_MAX_HALF_ANGLE:
         m, texel = spot_matrix(pos, light.direction, half, lo, hi)
         return [m], texel

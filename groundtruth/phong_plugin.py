@@ -229,7 +229,7 @@ def _make_integrator():
             """The world's light on a Lambertian surface, unoccluded (core/lights.py's A(n)):
             the constant, or with `ambient_world` the scene's environment emitter in one
             cosine-weighted direction about the normal (an estimate of A(n) whose mean over
-            the samples is exact; the GPU's spherical harmonics are not used here)."""
+            the samples is exact; the GPU's table of it is not used here)."""
             env = scene.environment()
             if not self.ambient_world or env is None:
                 return mi.Color3f(*self.ambient)

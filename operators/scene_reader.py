@@ -160,12 +160,13 @@ def _surface(ob, role: str, cache: dict) -> dict:
     return dict(shine=_shine(ob, role), emits=_emits(ob, cache), metallic=metallic, f0=f0)
 
 
-def read_lights(depsgraph, hidden=lambda ob: False, centre=None) -> Tuple[List[Light], List[str]]:
+def read_lights(depsgraph, hidden=lambda ob: False, centre=None,
+                shadows: bool = True) -> Tuple[List[Light], List[str]]:
     """(the scene's lights as core.lights.Light, the names of lights the lit model leaves
     out: non-finite ones, and any beyond core.lights.MAX_LIGHTS' slots). `hidden(owner)`
     says an object is not rendered (its camera icon or its collections), as for meshes;
-    sizes too small to soften a shadow seen from `centre` (the scene's) are dropped
-    (core/lights.visible_sizes)."""
+    sizes too small to soften a shadow seen from `centre` (the scene's), or of lights that
+    cast none (all without `shadows`), are dropped (core/lights.visible_sizes)."""
     out, skipped = [], []
     for inst in depsgraph.object_instances:
         ob = inst.object
@@ -198,10 +199,11 @@ def read_lights(depsgraph, hidden=lambda ob: False, centre=None) -> Tuple[List[L
             skipped.append(name)
             continue
         out.append(replace(light, shadow=shadow, highlight=bool(getattr(ob, "visible_glossy", True))))
-    fit = lights.fitting(lights.visible_sizes(out, np.zeros(3) if centre is None else centre))
-    kept = {light.name for light in fit}        # fitting may take a soft light hard (a copy)
-    skipped += [light.name for light in out if light.name not in kept]
-    return list(fit), skipped
+    fit = lights.fitted_indices(lights.visible_sizes(out, np.zeros(3) if centre is None else centre,
+                                                     shadows))
+    kept = {i for i, _ in fit}
+    skipped += [light.name for i, light in enumerate(out) if i not in kept]
+    return [light for _, light in fit], skipped
 
 
 def _area_light(name, rgb, data, m) -> Light:
@@ -242,7 +244,7 @@ def read_lighting(scene, depsgraph, world: WorldArrays, hidden=lambda ob: False,
     settings = scene.glossy_planes
     if settings.lighting == "UNLIT":
         return None, ()
-    found, left_out = read_lights(depsgraph, hidden, centre)
+    found, left_out = read_lights(depsgraph, hidden, centre, bool(settings.use_shadows))
     if settings.lighting == "AUTO" and not found and world.is_black:
         return None, tuple(left_out)
     ambient_map = None

@@ -361,9 +361,10 @@ def sky_map(height=32, width=64, upside_down=False):
     return px[::-1].copy() if upside_down else px
 
 
-# Measured at 128², default preset, 256-spp reference: 0.0145 (0.0109 against 1024 spp, whose
-# own noise, a second seed, is 0.0087); the sky's A(n) by its mean alone (tools/mutate.py's
-# "ambient by its mean") 0.296, the sky upside down in our render 0.877.
+# Measured at 128², default preset, 256-spp reference: 0.0132 (before the texels' exact solid
+# angles 0.0145, 0.0109 against 1024 spp, whose own noise, a second seed, is 0.0087); the
+# sky's A(n) by its mean alone (tools/mutate.py's "ambient by its mean") 0.296, the sky
+# upside down in our render 0.877.
 SKY_FLIP = 0.025
 
 

@@ -465,7 +465,8 @@ def _diffuse_material(name, rgb):
 # unlit 0.09-0.24 / 0.38.
 LIT_LEVEL = 0.05
 SOFT_SUN_ANGLE, SOFT_POINT_RADIUS = 30.0, 0.5      # degrees, metres
-# AREA measured at mean 0.0025, frac 0.0098 (its 2 × 2 samples' penumbra in steps; one sample
+# AREA measured at mean 0.0024, frac 0.0095 (its 2 × 2 samples, each edge blurred by its
+# stratum's penumbra; 0.0025 / 0.0098 unblurred, in steps; one sample
 # at its centre instead: 0.0039, 0.018; shadows off 0.011; the light moved 0.015).
 LIT_BOUNDS = {"SUN": (0.006, 0.035), "POINT": (0.004, 0.025), "SPOT": (0.003, 0.016), "AREA": (0.0033, 0.015),
               "SOFT_SUN": (0.0063, 0.040), "SOFT_POINT": (0.0038, 0.016)}

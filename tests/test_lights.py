@@ -202,8 +202,9 @@ def test_soft_lights_sample_their_size():
     spot = replace(lights.point_light("Spot", (1, 1, 1), 50.0, (0, 0, 3), (0, 0.6, -0.8), 0.8), size=0.4)
     for s in lights.light_samples(spot, focus):
         t, b = lights._frame(spot.direction)
-        assert s.position - s.offset[0] * t - s.offset[1] * b == pytest.approx(spot.position)
-        assert abs((s.position - spot.position) @ spot.direction) < 1e-12
+        # (the samples take the frame of the float32 axis the shaders rebuild it from)
+        assert s.position - s.offset[0] * t - s.offset[1] * b == pytest.approx(spot.position, abs=1e-6)
+        assert abs((s.position - spot.position) @ spot.direction) < 1e-6
 
 
 def test_soft_lights_give_way_to_lights_and_tiny_sizes_are_hard():
@@ -221,3 +222,33 @@ def test_soft_lights_give_way_to_lights_and_tiny_sizes_are_hard():
     kept = lights.visible_sizes([sun, near, replace(near, name="Far", position=np.array([0, 0, 100.0]))],
                                 np.zeros(3))
     assert [l.size for l in kept] == [0.0, 0.3, 0.0]
+
+
+def test_ambient_of_tiny_maps_spreads_each_texel_over_its_band():
+    """A map of one texel, or of 2 × 4, is a constant world: A(n) is its radiance for every
+    normal (each texel spread over its band of latitude, not put at its centre)."""
+    for shape in ((1, 1, 3), (2, 4, 3)):
+        got = lights.ambient_of_directions(np.full(shape, 0.7), np.array([[0, 0, 1.0], [1, 0, 0], [0, 0, -1.0]]))
+        assert got == pytest.approx(np.full((3, 3), 0.7), abs=0.002)
+
+
+def test_a_soft_spots_samples_see_the_centres_whole_cone(addon):
+    """A soft spot's samples light what the spot's cone from its centre reaches: each
+    sample's shadow view must hold every point of that cone down to the nearest caster,
+    although the sample stands off the axis (else those points would read as unshadowed)."""
+    from dataclasses import replace
+    from glossy_planes.gpu_passes import shadows
+    spot = replace(lights.point_light("Spot", (1, 1, 1), 100.0, (0, 0, 3), (0, 0, -1), 1.2), size=0.5)
+    lo, hi = np.array([-6.0, -6.0, 0.0]), np.array([6.0, 6.0, 1.5])
+    half = math.acos(spot.spot_cos)
+    for s in lights.light_samples(spot, np.zeros(3)):
+        mats, _ = shadows._light_views(s, s.position, [(lo, hi)], [None], lo, hi)
+        for phi in np.linspace(0, 2 * math.pi, 12, endpoint=False):
+            for depth in (1.5, 3.0):           # the box's top, the floor
+                d = np.array([math.sin(half) * math.cos(phi), math.sin(half) * math.sin(phi), -math.cos(half)])
+                p = spot.position + d * depth / math.cos(half) * 0.999
+                inside = False
+                for m in mats:
+                    c = m @ np.append(p, 1.0)
+                    inside |= bool(c[3] > 0 and np.all(np.abs(c[:2] / c[3]) <= 1.0))
+                assert inside, (s.name, phi, depth)
