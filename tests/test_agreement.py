@@ -424,3 +424,26 @@ def test_soft_shadows_match_their_ground_truth(addon, tmp_path):
     print(f"soft FLIP {flip:.4f}, hard {hard_flip:.4f}")
     assert flip < SOFT_FLIP, flip
     assert hard_flip > SOFT_FLIP, hard_flip
+
+
+# Measured at 160², default preset, 256-spp reference: 0.0035; shadows off 0.020.
+LIT_DEMO_FLIP = 0.01
+
+
+def test_lit_demo_matches_its_ground_truth(bpy_empty, tmp_path):
+    """The demo lit (`tools/cli.py demo --lit`): a low soft sun, a sky, a part-diffuse floor,
+    against its ground truth. Negative control: shadows off."""
+    import bpy
+    from glossy_planes.core import metrics
+    from glossy_planes.operators.demo_scene import build_demo_scene
+    build_demo_scene((160, 160), lit=True)
+    ref = _ground_truth(tmp_path / "lit_demo")
+    fast, stats = render()
+    assert stats["lighting"]["lights"] == ["Sun"]
+    flip, _ = metrics.flip(fast[..., :3], ref)
+    bpy.context.scene.glossy_planes.use_shadows = False
+    flat, _ = render()
+    flat_flip, _ = metrics.flip(flat[..., :3], ref)
+    print(f"lit demo FLIP {flip:.4f}, shadows off {flat_flip:.4f}")
+    assert flip < LIT_DEMO_FLIP, flip
+    assert flat_flip > LIT_DEMO_FLIP, flat_flip

@@ -21,6 +21,8 @@ def test_cli_render_and_export(tmp_path):
     proc = run_cli("export", "--demo", "--resolution", "64", "--out", str(tmp_path / "mi"))
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / "mi" / "scene.xml").exists()
+    lit = run_cli("render", "--demo", "--lit", "--resolution", "64", "--out", str(tmp_path / "lit.png"))
+    assert lit.returncode == 0 and (tmp_path / "lit.png").stat().st_size > 0, lit.stderr[-2000:]
     bad = run_cli("render", "--demo", "--resolution", "64", "--out", str(tmp_path / "x.tiff"))
     assert bad.returncode == 1 and "unsupported output type" in bad.stderr
 

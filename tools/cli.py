@@ -4,7 +4,7 @@
   python tools/cli.py render  --demo | --blend FILE.blend  --out image.png|.exr [--preset NAME]
   python tools/cli.py export  --demo | --blend FILE.blend  --out DIR
   python tools/cli.py compare --demo | --blend FILE.blend  --out DIR [--reference-spp N] [--max-spp N]
-  python tools/cli.py demo    --out DIR        (render + comparison of the built-in demo scene)
+  python tools/cli.py demo    --out DIR [--lit] (render + comparison of the built-in demo scene)
 """
 import argparse
 import json
@@ -39,7 +39,7 @@ def open_scene(args):
     else:
         bpy.ops.wm.read_homefile(use_empty=True)
         from glossy_planes.operators.demo_scene import build_demo_scene
-        build_demo_scene((args.resolution, args.resolution), shine=args.shine)
+        build_demo_scene((args.resolution, args.resolution), shine=args.shine, lit=args.lit)
     return bpy.context.scene
 
 
@@ -143,6 +143,8 @@ def main(argv=None):
             g.add_argument("--demo", action="store_true", help="build the built-in demo scene")
         p.add_argument("--resolution", type=int, default=512, help="demo scene resolution")
         p.add_argument("--shine", type=float, default=200.0, help="demo floor's Phong exponent")
+        p.add_argument("--lit", action="store_true",
+                       help="the demo lit by a sun and a sky, its floor part diffuse")
         p.add_argument("--out", required=True)
 
     import addon_loader
