@@ -71,6 +71,8 @@ class Light:
     # cone is the spot's, from the centre.
     stratum: float = 0.0
     offset: Tuple[float, float] = (0.0, 0.0)
+    # a light with a size that fitting took hard, the slots being taken (named in the stats)
+    hardened: bool = False
 
     @property
     def soft(self) -> bool:
@@ -117,7 +119,8 @@ class Lighting:
         """What the render's statistics say about its light."""
         return {"lights": [light.name for light in self.lights], "shadows": bool(self.shadows),
                 "ambient": [round(float(c), 6) for c in self.ambient],
-                "left_out": list(self.left_out)}
+                "left_out": list(self.left_out),
+                "hard_shadows": [light.name for light in self.lights if light.hardened]}
 
 
 def sun_light(name: str, rgb, strength: float, direction) -> Light:
@@ -265,7 +268,7 @@ def fitted_indices(lights) -> List[Tuple[int, Light]]:
             if used + light.slots - 1 <= MAX_LIGHTS:
                 used += light.slots - 1
             else:
-                out[k] = (i, replace(light, size=0.0))
+                out[k] = (i, replace(light, size=0.0, hardened=True))
     return out
 
 

@@ -326,3 +326,23 @@ def test_orthographic_image_does_not_depend_on_where_the_camera_stands(demo):
     d = np.abs(near[..., :3] - far[..., :3])
     assert near[..., :3].max() > 0.3
     assert d.mean() < 2e-3 and np.mean(d.max(axis=2) > 0.05) < 2e-3, (d.mean(), d.max())
+
+
+def test_soft_lights_beyond_the_slots_are_named_hard(demo):
+    """Three point lights with a Radius: the first gets its samples, the other two a slot
+    each with hard shadows, named in the stats and their summary."""
+    import bpy
+    from glossy_planes.core.stats import summary_lines
+    demo.glossy_planes.lighting = "AUTO"
+    for i in range(3):
+        lamp = bpy.data.objects.new(f"Bulb{i}", bpy.data.lights.new(f"Bulb{i}", "POINT"))
+        lamp.data.shadow_soft_size = 0.3
+        lamp.location = (-1.0 + i, -1.0, 3.0)
+        bpy.context.scene.collection.objects.link(lamp)
+    bpy.context.view_layer.update()
+    _, stats = render()
+    assert sorted(stats["lighting"]["lights"]) == ["Bulb0", "Bulb1", "Bulb2"]
+    hard = stats["lighting"]["hard_shadows"]
+    assert len(hard) == 2 and set(hard) < {"Bulb0", "Bulb1", "Bulb2"}
+    assert any(line.startswith("hard shadows") and hard[0] in line for line in summary_lines(stats))
+
