@@ -20,6 +20,13 @@ def _ground_truth(directory, spp=256):
     return reference.render_reference(str(directory), spp, seed=3)
 
 
+def _flip_against(ref):
+    """(FLIP of a render of the current scene against `ref`, its stats)."""
+    from glossy_planes.core import metrics
+    img, stats = render()
+    return metrics.flip(img[..., :3], ref)[0], stats
+
+
 def _exr(path):
     from glossy_planes.operators.pipeline import read_image
     return read_image(str(path))
@@ -152,13 +159,11 @@ def test_mirror_card_matches_mitsuba_subprocess(addon, tmp_path):
 def test_demo_flip_bound(demo, tmp_path):
     """Default preset on the demo scene against a 256-spp in-process reference."""
     import bpy
-    from glossy_planes.core import metrics
     from glossy_planes.operators import compare_run
     reference = compare_run.preflight()[0]
     compare_run.export(demo, bpy.context.evaluated_depsgraph_get(), str(tmp_path / "demo"))
     ref = reference.render_reference(str(tmp_path / "demo"), 256, seed=3)
-    fast, _ = render()
-    flip, _ = metrics.flip(fast[..., :3], ref)
+    flip, _ = _flip_against(ref)
     # Measured 0.0127 at 160×160 (llvmpipe, default preset, 256-spp reference): most of it is
     # the aliased silhouettes of the boxes seen directly, which Mitsuba's box filter smooths.
     # 0.02 leaves room for reference noise and rasteriser differences, and fails if a
@@ -178,7 +183,6 @@ def test_orthographic_camera_matches_mitsuba(bpy_empty, tmp_path):
     export rendered by Mitsuba's `orthographic` sensor. Negative control: our render with
     the camera's Orthographic Scale 10 % off."""
     import bpy
-    from glossy_planes.core import metrics
     from glossy_planes.operators.demo_scene import build_demo_scene
     build_demo_scene((128, 128))
     cam = bpy.context.scene.camera
@@ -186,12 +190,10 @@ def test_orthographic_camera_matches_mitsuba(bpy_empty, tmp_path):
     cam.data.ortho_scale = 2.6
     bpy.context.view_layer.update()
     ref = _ground_truth(tmp_path / "ortho")
-    fast, _ = render()
-    flip, _ = metrics.flip(fast[..., :3], ref)
+    flip, _ = _flip_against(ref)
     cam.data.ortho_scale = 2.6 * 1.1
     bpy.context.view_layer.update()
-    scaled, _ = render()
-    scaled_flip, _ = metrics.flip(scaled[..., :3], ref)
+    scaled_flip, _ = _flip_against(ref)
     print(f"orthographic FLIP {flip:.4f}, scale 10 % off {scaled_flip:.4f}")
     assert flip < ORTHO_FLIP, flip
     assert scaled_flip > ORTHO_FLIP, scaled_flip
@@ -201,7 +203,6 @@ def test_environment_map_agrees_with_mitsuba(addon, tmp_path):
     """An equirectangular world seen directly and in a near-mirror: both renderers must look
     up the same texel for the same direction."""
     import bpy
-    from glossy_planes.core import metrics
     from glossy_planes.operators import compare_run
     scene, wall, card = mirror_wall_scene(bpy, size=48)
     h, w = 16, 32
@@ -249,20 +250,17 @@ def test_lit_scene_matches_its_ground_truth(addon, tmp_path, name):
     from glossy_planes.core import metrics
     bench_scenes.build(name, (128, 128))
     ref = _ground_truth(tmp_path / "lit")
-    fast, stats = render()
+    flip, stats = _flip_against(ref)
     assert sorted(stats["lighting"]["lights"]) == ["Bulb", "Spot", "Sun"]
-    flip, _ = metrics.flip(fast[..., :3], ref)
     bpy.context.scene.glossy_planes.use_shadows = False
-    flat, _ = render()
-    flat_flip, _ = metrics.flip(flat[..., :3], ref)
+    flat_flip, _ = _flip_against(ref)
     print(f"{name} FLIP {flip:.4f}, shadows off {flat_flip:.4f}")
     assert flip < LIT_FLIP[name], flip
     assert flat_flip > LIT_FLIP[name], flat_flip
     bpy.context.scene.glossy_planes.use_shadows = True
     bpy.data.objects["Bulb"].visible_glossy = False     # negative control: no highlight
     bpy.context.view_layer.update()
-    dull, _ = render()
-    dull_flip, _ = metrics.flip(dull[..., :3], ref)
+    dull_flip, _ = _flip_against(ref)
     print(f"no highlight: {dull_flip:.4f}")
     assert dull_flip > LIT_FLIP[name], dull_flip
     bpy.data.objects["Bulb"].visible_glossy = True
@@ -289,20 +287,16 @@ def test_area_light_matches_its_ground_truth(addon, tmp_path):
     off, and the panel turned to face away from the targets' side."""
     import bpy
     import bench_scenes
-    from glossy_planes.core import metrics
     bench_scenes.build("lit_area", (128, 128))
     ref = _ground_truth(tmp_path / "area")
-    fast, stats = render()
+    flip, stats = _flip_against(ref)
     assert "Panel" in stats["lighting"]["lights"] and not stats["lighting"]["left_out"]
-    flip, _ = metrics.flip(fast[..., :3], ref)
     bpy.context.scene.glossy_planes.use_shadows = False
-    flat, _ = render()
-    flat_flip, _ = metrics.flip(flat[..., :3], ref)
+    flat_flip, _ = _flip_against(ref)
     bpy.context.scene.glossy_planes.use_shadows = True
     bpy.data.objects["Panel"].rotation_euler.x += 0.6
     bpy.context.view_layer.update()
-    turned, _ = render()
-    turned_flip, _ = metrics.flip(turned[..., :3], ref)
+    turned_flip, _ = _flip_against(ref)
     print(f"area light FLIP {flip:.4f}, shadows off {flat_flip:.4f}, turned {turned_flip:.4f}")
     assert flip < AREA_FLIP, flip
     assert flat_flip > AREA_FLIP and turned_flip > AREA_FLIP, (flat_flip, turned_flip)
@@ -331,15 +325,12 @@ def test_world_alone_lights_the_scene(bpy_empty, tmp_path):
     """No lamp, a grey world, Lighting Automatic: the targets and the dielectric floor's
     diffuse part are lit by the world (an unoccluded ambient), in both renderers. Negative
     control: the unlit model against the same reference."""
-    from glossy_planes.core import metrics
     from glossy_planes.operators.scene_builders import constant_world
     scene, ref = _world_lit_demo(tmp_path / "world", lambda s: constant_world(s, (0.5, 0.5, 0.5)))
-    fast, stats = render()
+    flip, stats = _flip_against(ref)
     assert stats["lighting"] is not None and stats["lighting"]["lights"] == []
-    flip, _ = metrics.flip(fast[..., :3], ref)
     scene.glossy_planes.lighting = "UNLIT"
-    unlit, _ = render()
-    unlit_flip, _ = metrics.flip(unlit[..., :3], ref)
+    unlit_flip, _ = _flip_against(ref)
     print(f"world-lit FLIP {flip:.4f}, unlit {unlit_flip:.4f}")
     assert flip < WORLD_LIT_FLIP, flip
     assert unlit_flip > WORLD_LIT_FLIP, unlit_flip
@@ -375,16 +366,13 @@ def test_an_environment_map_lights_by_the_normal(bpy_empty, tmp_path):
     down in our render (the ground lighting the tops)."""
     import bpy
     import oracle_helpers as oh
-    from glossy_planes.core import metrics
     image = oh.image_from_array("Sky", sky_map(), float_buffer=True)
     scene, ref = _world_lit_demo(tmp_path / "sky", lambda s: oh.envmap_world(image))
-    fast, stats = render()
+    flip, stats = _flip_against(ref)
     assert stats["lighting"]["lights"] == []
-    flip, _ = metrics.flip(fast[..., :3], ref)
     oh.set_image_pixels(image, sky_map(upside_down=True))
     bpy.context.view_layer.update()
-    flipped, _ = render()
-    flipped_flip, _ = metrics.flip(flipped[..., :3], ref)
+    flipped_flip, _ = _flip_against(ref)
     print(f"sky FLIP {flip:.4f}, upside down {flipped_flip:.4f}")
     assert flip < SKY_FLIP, flip
     assert flipped_flip > SKY_FLIP, flipped_flip
@@ -406,21 +394,18 @@ def test_soft_shadows_match_their_ground_truth(addon, tmp_path):
     import math
     import bpy
     import bench_scenes
-    from glossy_planes.core import metrics
     bench_scenes.build("lit_floor", (128, 128))
     bpy.data.lights["Sun"].angle = math.radians(20.0)
     bpy.data.lights["Spot"].shadow_soft_size = 0.3
     bpy.data.objects["Bulb"].hide_render = True     # both soft lights' samples fit the slots
     bpy.context.view_layer.update()
     ref = _ground_truth(tmp_path / "soft")
-    fast, stats = render()
+    flip, stats = _flip_against(ref)
     assert sorted(stats["lighting"]["lights"]) == ["Spot", "Sun"]
-    flip, _ = metrics.flip(fast[..., :3], ref)
     bpy.data.lights["Sun"].angle = 0.0
     bpy.data.lights["Spot"].shadow_soft_size = 0.0
     bpy.context.view_layer.update()
-    hard, _ = render()
-    hard_flip, _ = metrics.flip(hard[..., :3], ref)
+    hard_flip, _ = _flip_against(ref)
     print(f"soft FLIP {flip:.4f}, hard {hard_flip:.4f}")
     assert flip < SOFT_FLIP, flip
     assert hard_flip > SOFT_FLIP, hard_flip
@@ -434,16 +419,13 @@ def test_lit_demo_matches_its_ground_truth(bpy_empty, tmp_path):
     """The demo lit (`tools/cli.py demo --lit`): a low soft sun, a sky, a part-diffuse floor,
     against its ground truth. Negative control: shadows off."""
     import bpy
-    from glossy_planes.core import metrics
     from glossy_planes.operators.demo_scene import build_demo_scene
     build_demo_scene((160, 160), lit=True)
     ref = _ground_truth(tmp_path / "lit_demo")
-    fast, stats = render()
+    flip, stats = _flip_against(ref)
     assert stats["lighting"]["lights"] == ["Sun"]
-    flip, _ = metrics.flip(fast[..., :3], ref)
     bpy.context.scene.glossy_planes.use_shadows = False
-    flat, _ = render()
-    flat_flip, _ = metrics.flip(flat[..., :3], ref)
+    flat_flip, _ = _flip_against(ref)
     print(f"lit demo FLIP {flip:.4f}, shadows off {flat_flip:.4f}")
     assert flip < LIT_DEMO_FLIP, flip
     assert flat_flip > LIT_DEMO_FLIP, flat_flip
