@@ -85,6 +85,9 @@ class CameraArrays:
     # fov_y sets the view). Its rays run parallel along `forward` from the image plane
     # through `eye`; fov_y is then unused. The offset above moves the image in NDC units.
     ortho_height: float = 0.0
+    # A pixel's width over its height (Blender's Pixel Aspect X / Y); the image's shape on
+    # screen is width * pixel_aspect : height, as fov_y and ortho_height assume.
+    pixel_aspect: float = 1.0
 
     @property
     def forward(self) -> np.ndarray:
@@ -102,7 +105,8 @@ class CameraArrays:
 
     @property
     def aspect(self) -> float:
-        return self.width / self.height
+        """The image's width over its height as seen, not in pixels."""
+        return self.width * self.pixel_aspect / self.height
 
 
 @dataclass

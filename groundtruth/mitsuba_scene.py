@@ -278,16 +278,33 @@ def ortho_to_world(camera: CameraArrays) -> np.ndarray:
     film (y in [-1/aspect, 1/aspect]): camera_to_world scaled by half the view's width in x
     and y, its origin moved by the frustum offset (for parallel rays, a shift of the image
     is a shift of the camera)."""
-    half_w = 0.5 * camera.ortho_height * camera.aspect
+    half_w, half_h = 0.5 * camera.ortho_height * camera.aspect, 0.5 * camera.ortho_height
     m = camera_to_world(camera)
     r = m[:3, :3].copy()
     # m's x column is -right (Mitsuba's +X is left), its y column up
     shift = -r[:, 0] * camera.frustum_offset[0] * half_w \
-        + r[:, 1] * camera.frustum_offset[1] * 0.5 * camera.ortho_height
+        + r[:, 1] * camera.frustum_offset[1] * half_h
     m[:3, 3] += shift
     m[:3, 0] *= half_w
-    m[:3, 1] *= half_w
+    # the film's y runs to height / width pixels: non-square pixels stretch it to half_h
+    m[:3, 1] *= half_h * camera.width / camera.height
     return m
+
+
+class UnsupportedCamera(ValueError):
+    """A camera the Mitsuba export cannot reproduce; the message is for the user."""
+
+
+def check_camera(camera: CameraArrays) -> None:
+    """Raise UnsupportedCamera before anything is written for a camera Mitsuba cannot
+    take: its perspective sensor has square pixels and refuses a scaled to_world."""
+    if not camera.orthographic and abs(camera.pixel_aspect - 1.0) > 1e-6:
+        raise UnsupportedCamera(
+            "Mitsuba's perspective camera has square pixels; this camera's Pixel Aspect is "
+            f"{camera.pixel_aspect:.3g}:1. Set Output > Format > Pixel Aspect to 1 : 1 to "
+            "export or compare (Glossy Planes renders it either way)")
+    if not camera.orthographic and not (0.0 < math.degrees(float(camera.fov_y)) < 180.0):
+        raise UnsupportedCamera("the camera's field of view must be between 0 and 180 degrees")
 
 
 def _projection_xml(camera: CameraArrays) -> List[str]:
@@ -298,9 +315,8 @@ def _projection_xml(camera: CameraArrays) -> List[str]:
                 '        <transform name="to_world">',
                 '            <matrix value="%s"/>' % _matrix(ortho_to_world(camera)),
                 '        </transform>']
+    check_camera(camera)
     fov = math.degrees(float(camera.fov_y))
-    if not (0.0 < fov < 180.0):
-        raise ValueError("camera fov_y must be in (0, pi), got %r" % camera.fov_y)
     offset = camera.frustum_offset
     return [
         '    <sensor type="perspective" id="camera">',
@@ -575,8 +591,10 @@ def export_scene(scene: SceneArrays, directory, spp: int = 256) -> Dict:
     Returns {"directory", "scene", "meshes", "textures", "envmap", "plugin", "script",
     "skipped": [(mesh name, reason)], "files": [every path written], "removed": [stale
     files of an earlier export, deleted]} (absolute paths).
-    Raises PermissionError / OSError with a message when DIR cannot be written."""
+    Raises PermissionError / OSError with a message when DIR cannot be written, and
+    UnsupportedCamera before writing for a camera Mitsuba cannot take."""
     directory = os.path.abspath(os.fspath(directory))
+    check_camera(scene.camera)
     _check_writable(directory)
     for sub in ("meshes", "textures"):
         _check_writable(os.path.join(directory, sub))

@@ -38,13 +38,15 @@ def preflight(llvm_path: str = ""):
 
 def export(scene, depsgraph, directory: str, spp: int = 256):
     """Scene arrays → Mitsuba scene files; RenderFailed with a message on bad input."""
-    from ..groundtruth.mitsuba_scene import export_scene
+    from ..groundtruth.mitsuba_scene import UnsupportedCamera, export_scene
     try:
         arrays = scene_reader.read_scene(scene, depsgraph)
     except scene_reader.SceneError as exc:
         raise pipeline.RenderFailed(str(exc)) from exc
     try:
         return arrays, export_scene(arrays, directory, spp=spp)
+    except UnsupportedCamera as exc:
+        raise pipeline.RenderFailed(str(exc)) from exc
     except OSError as exc:
         raise pipeline.RenderFailed(f"cannot export to '{directory}': {exc}") from exc
 

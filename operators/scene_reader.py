@@ -368,7 +368,8 @@ def read_camera(scene) -> CameraArrays:
     r = scene.render
     w = max(int(round(r.resolution_x * r.resolution_percentage / 100)), 1)
     h = max(int(round(r.resolution_y * r.resolution_percentage / 100)), 1)
-    aspect = (w * r.pixel_aspect_x) / (h * r.pixel_aspect_y)
+    pixel_aspect = r.pixel_aspect_x / r.pixel_aspect_y
+    aspect = w * pixel_aspect / h
     fit = data.sensor_fit
     if fit == "AUTO":
         fit = "HORIZONTAL" if aspect >= 1 else "VERTICAL"
@@ -393,7 +394,7 @@ def read_camera(scene) -> CameraArrays:
     return CameraArrays(eye=m[:3, 3].copy(), rotation=rot, fov_y=fov_y, width=w, height=h,
                         clip_start=data.clip_start, clip_end=data.clip_end,
                         frustum_offset=(float(offset[0]), float(offset[1])),
-                        ortho_height=float(ortho_height))
+                        ortho_height=float(ortho_height), pixel_aspect=float(pixel_aspect))
 
 
 def read_world(scene) -> WorldArrays:

@@ -126,6 +126,29 @@ def test_orthographic_camera(empty, size, fit, shift):
     assert_caught(persp, ref, CUBES_MEAN, CUBES_FRAC, what="perspective")
 
 
+# Measured at 48×48 (PERSP AUTO, ORTHO VERTICAL): mean 0.0069 / 0.0069, share 0.003 / 0.003
+# (mirror 0.0097 / 0.0092); read with square pixels 0.063 / 0.082.
+@pytest.mark.parametrize("kind,fit", [("PERSP", "AUTO"), ("ORTHO", "VERTICAL")])
+def test_non_square_pixels(empty, kind, fit):
+    """Pixel Aspect 1.5 : 1 (a pixel half again as wide as high, as anamorphic footage has):
+    the frame is 1.5 times as wide as its pixel count says. Negative control: the same
+    camera read with square pixels."""
+    cam, _, _ = cubes_scene((48, 48), fit)
+    cam.data.type = kind
+    cam.data.ortho_scale = 4.2
+    r = empty.context.scene.render
+    r.pixel_aspect_x, r.pixel_aspect_y = 3.0, 2.0
+    empty.context.view_layer.update()
+    ref = oh.cycles()
+    ours, mask = oh.ours()
+    assert mask.mean() > 0.2
+    assert_agree_everywhere(ours, ref, CUBES_MEAN, CUBES_FRAC, mask)
+    r.pixel_aspect_x, r.pixel_aspect_y = 1.0, 1.0
+    empty.context.view_layer.update()
+    square, _ = oh.ours()
+    assert_caught(square, ref, CUBES_MEAN, CUBES_FRAC, what="square pixels")
+
+
 @pytest.mark.parametrize("mode", ["FUSED", "MULTIPASS"])
 def test_reflection_and_depth_order(empty, mode):
     """Overlapping targets in a near mirror, in both modes. Negative controls on the mirror

@@ -313,15 +313,17 @@ def test_camera_convention(mi, tmp_path, offset):
     assert np.isclose(np.linalg.det(to_world[:3, :3]), 1.0)
 
 
-@pytest.mark.parametrize("offset", [(0.0, 0.0), (0.3, -0.2)])
-def test_orthographic_camera_convention(mi, tmp_path, offset):
+@pytest.mark.parametrize("offset,pixel_aspect", [((0.0, 0.0), 1.0), ((0.3, -0.2), 1.0),
+                                                 ((0.3, -0.2), 1.25)])
+def test_orthographic_camera_convention(mi, tmp_path, offset, pixel_aspect):
     """An orthographic camera: quads at known points land where core.camera puts them, an
     image ortho_height high whose centre moves by the offset times half the frame, at any
-    depth, in Mitsuba's `orthographic` sensor too (ms.ortho_to_world)."""
+    depth, in Mitsuba's `orthographic` sensor too (ms.ortho_to_world), with square pixels
+    or not (a pixel 1.25 times as wide as high: the frame is 1.25 times as wide)."""
     eye = np.array([3.0, -4.0, 2.0])
     rot = look_at(eye, (0.5, 0.2, 0.3), up=(0.2, 0.1, 1.0))
     cam = CameraArrays(eye=eye, rotation=rot, fov_y=0.0, width=64, height=48,
-                       frustum_offset=offset, ortho_height=3.0)
+                       frustum_offset=offset, ortho_height=3.0, pixel_aspect=pixel_aspect)
     local = np.array([(1.2, 0.9, -5.0), (-1.0, 0.3, -9.0), (0.2, -1.1, -4.0)])
     pts = [eye + rot @ c for c in local]
     meshes = []
@@ -332,13 +334,25 @@ def test_orthographic_camera_convention(mi, tmp_path, offset):
     img = render(SceneArrays(cam, WorldArrays(), meshes), tmp_path / "cam", 16)
     from core import camera as core_camera
     expected = core_camera.project_to_pixel(np.array(pts), cam)
-    width = 3.0 * cam.aspect
+    width = 3.0 * 64 * pixel_aspect / 48
     closed = np.stack([(local[:, 0] / width + 0.5 - offset[0] / 2) * 64,
                        (0.5 - local[:, 1] / 3.0 + offset[1] / 2) * 48], axis=1)
     np.testing.assert_allclose(expected, closed, atol=1e-9)
     for i in range(3):
         got = centroid(img[..., i])
         assert np.linalg.norm(got - expected[i]) < 0.5, (i, got, expected[i])
+
+
+def test_perspective_non_square_pixels_are_refused_before_writing(tmp_path):
+    """Mitsuba's perspective sensor has square pixels (and refuses a scaled to_world): such a
+    camera is named before any file is written, not exported stretched."""
+    cam = CameraArrays(eye=np.zeros(3), rotation=np.eye(3), fov_y=0.8, width=64, height=48,
+                       pixel_aspect=2.0)
+    out = tmp_path / "out"
+    with pytest.raises(ms.UnsupportedCamera, match="Pixel Aspect is 2:1"):
+        ms.export_scene(SceneArrays(cam, WorldArrays(), [quad(np.array([0, 0, -3.0]),
+                        np.array([0, 0, 1.0]), 0.5, "q", ROLE_TARGET)]), out)
+    assert not out.exists() or not any(out.iterdir())
 
 
 def _blender_env_bilinear(env, d):

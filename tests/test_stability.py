@@ -401,6 +401,13 @@ def test_export_names_paths_and_existing_files(bpy_empty, tmp_path):
     blocked.write_text("a file, not a directory")
     with pytest.raises(RuntimeError, match="cannot export"):
         bpy.ops.glossy_planes.export_mitsuba(directory=str(blocked / "sub"))
+    # a camera Mitsuba cannot take is an ERROR before anything is written; F12 still renders
+    render = bpy.context.scene.render
+    render.pixel_aspect_x = 2.0
+    with pytest.raises(RuntimeError, match="Pixel Aspect is 2:1"):
+        bpy.ops.glossy_planes.export_mitsuba(directory=str(tmp_path / "anamorphic"))
+    assert not (tmp_path / "anamorphic").exists()
+    assert bpy.ops.render.render() == {"FINISHED"}
 
 
 def test_mitsuba_missing_fast_renderer_still_works(bpy_empty, tmp_path, monkeypatch, capfd):
