@@ -47,18 +47,32 @@ def _offsets(counts) -> np.ndarray:
 
 
 def _normal_matrices(lin: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) inverse transposes; zero for a singular matrix (its normals are unknown)."""
+    """(N, 3, 3) inverse transposes, each divided by its largest entry (normals are unit
+    after the map, and so float32 holds them at any object scale); zero for a singular
+    matrix (its normals are unknown)."""
     det = np.linalg.det(lin)
     ok = np.isfinite(det) & (det != 0.0)
     inv = np.zeros_like(lin)
     if ok.any():
         inv[ok] = np.linalg.inv(lin[ok])
+    peak = np.abs(inv).max(axis=(1, 2), keepdims=True)
+    inv = np.where(peak > 0.0, inv / np.where(peak > 0.0, peak, 1.0), 0.0)
     return np.transpose(inv, (0, 2, 1))
 
 
-def _apply(mats: np.ndarray, owner: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Row k of v mapped by mats[owner[k]]."""
-    return np.einsum("nij,nj->ni", mats[owner], v)
+def _mapped(parts: Sequence[np.ndarray], lin: np.ndarray, dtype, shift=None) -> np.ndarray:
+    """The rows of every parts[j] mapped by lin[j] (plus shift[j]), concatenated: one small
+    matmul per object, cheaper than gathering a 3 x 3 matrix for every row."""
+    out = np.empty((sum(len(p) for p in parts), 3), dtype)
+    mats = np.ascontiguousarray(np.transpose(lin, (0, 2, 1)), dtype)
+    start = 0
+    for j, p in enumerate(parts):
+        end = start + len(p)
+        np.matmul(p.astype(dtype, copy=False), mats[j], out=out[start:end])
+        if shift is not None:
+            out[start:end] += shift[j]
+        start = end
+    return out
 
 
 def world_meshes(objects: Sequence[ObjectMesh], textures: Dict[str, np.ndarray]
@@ -83,28 +97,26 @@ def world_meshes(objects: Sequence[ObjectMesh], textures: Dict[str, np.ndarray]
     n_tri = [o.triangle_count for o in objs]
     vert0, loop0, tri0 = _offsets(n_vert), _offsets(n_loop), _offsets(n_tri)
     ids = np.arange(len(objs))
-    vert_owner, loop_owner = np.repeat(ids, n_vert), np.repeat(ids, n_loop)
     tri_owner = np.repeat(ids, n_tri)
     corner_owner = np.repeat(tri_owner, 3)
 
     m = np.stack([np.asarray(o.matrix, np.float64) for o in objs])
     lin = m[:, :3, :3]
-    co = np.concatenate([o.co for o in objs]).astype(np.float64)
-    world_co = _apply(lin, vert_owner, co) + m[vert_owner, :3, 3]
-    cn = np.concatenate([o.corner_normals for o in objs]).astype(np.float64)
-    world_cn = _apply(_normal_matrices(lin), loop_owner, cn)
+    world_co = _mapped([o.co for o in objs], lin, np.float64, m[:, :3, 3])
+    world_cn = _mapped([o.corner_normals for o in objs], _normal_matrices(lin), np.float32)
 
+    verts = np.concatenate([o.tri_verts for o in objs]) + vert0[corner_owner]
+    loops = np.concatenate([o.tri_loops for o in objs]) + loop0[corner_owner]
     # Mirrored objects: keep front faces front by swapping the winding.
-    order = np.arange(3 * int(tri0[-1])).reshape(-1, 3)
     flipped = (np.linalg.det(lin) < 0)[tri_owner]
-    order[flipped] = order[flipped][:, [0, 2, 1]]
-    order = order.ravel()
-    verts = (np.concatenate([o.tri_verts for o in objs]) + vert0[corner_owner])[order]
-    loops = (np.concatenate([o.tri_loops for o in objs]) + loop0[corner_owner])[order]
+    if flipped.any():
+        order = np.arange(3 * int(tri0[-1])).reshape(-1, 3)
+        order[flipped] = order[flipped][:, [0, 2, 1]]
+        verts, loops = verts[order.ravel()], loops[order.ravel()]
     pos = world_co[verts]
     nrm = world_cn[loops]
-    ln = np.linalg.norm(nrm, axis=1, keepdims=True)
-    nrm = np.where(ln > 1e-20, nrm / np.maximum(ln, 1e-300), 0.0).astype(np.float32)
+    ln = np.sqrt(np.einsum("ij,ij->i", nrm, nrm))[:, None]
+    nrm = np.where(ln > 1e-20, nrm / np.where(ln > 1e-20, ln, 1.0), 0.0).astype(np.float32)
 
     n_look = [len(o.looks) for o in objs]
     look0 = _offsets(n_look)

@@ -62,6 +62,19 @@ class MeshArrays:
         self._bounds, self._bounds_of = (lo, hi), id(self.positions)
 
 
+def finite_bounds(meshes) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(indices (n,) of the meshes with a finite AABB, their lows (n, 3), their highs (n, 3)),
+    checked in one numpy call for all of them."""
+    boxes = [m.bounds() for m in meshes]
+    have = [i for i, b in enumerate(boxes) if b is not None]
+    if not have:
+        return np.zeros(0, int), np.zeros((0, 3)), np.zeros((0, 3))
+    lo = np.array([boxes[i][0] for i in have], np.float64)
+    hi = np.array([boxes[i][1] for i in have], np.float64)
+    ok = np.isfinite(lo).all(axis=1) & np.isfinite(hi).all(axis=1)
+    return np.asarray(have)[ok], lo[ok], hi[ok]
+
+
 #: An orthographic camera is planned like a perspective one this high (radians) whose eye is
 #: its view's height away, so that a thing looks as large in both and angles such as
 #: Settings.psi keep their meaning: 2·atan(1/2), about 53°.

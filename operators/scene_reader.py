@@ -17,7 +17,7 @@ from ..core import lights
 from ..core.lights import Light, Lighting
 from ..core.mesh_batch import ObjectMesh, world_meshes
 from ..core.scene_arrays import (ROLE_OTHER, ROLE_REFLECTOR, ROLE_TARGET, CameraArrays, MeshArrays,
-                                 SceneArrays, WorldArrays, phong_exponent_from_roughness)
+                                 SceneArrays, WorldArrays, finite_bounds, phong_exponent_from_roughness)
 
 GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT"}
 
@@ -54,37 +54,47 @@ def _linked_image(socket):
     return None
 
 
-def material_appearance(mat):
+def _shader_nodes(mat):
+    """(the first Principled BSDF, the first Emission) node of the material's tree, either
+    None: one walk over its nodes, which is what reading a material costs."""
+    emission = None
+    if mat is not None and mat.node_tree is not None and getattr(mat, "use_nodes", True):
+        for node in mat.node_tree.nodes:
+            kind = node.type
+            if kind == "BSDF_PRINCIPLED":
+                return node, emission
+            if kind == "EMISSION" and emission is None:
+                emission = node
+    return None, emission
+
+
+def material_appearance(mat, nodes=None):
     """(rgb, image or None) of the radiance model (docs/design.md, Radiance model) for one material: rgb is the
     constant colour, or with an image the factor it is multiplied by (an Emission's strength;
-    a linked socket's own default colour is unused, as in Blender)."""
+    a linked socket's own default colour is unused, as in Blender). `nodes`: its
+    _shader_nodes, when already found."""
     if mat is None:
         return np.ones(3, np.float32), None
-    if mat.node_tree is not None and getattr(mat, "use_nodes", True):
-        nodes = mat.node_tree.nodes
-        for node in nodes:
-            if node.type == "BSDF_PRINCIPLED":
-                sock = node.inputs["Base Color"]
-                image = _linked_image(sock)
-                rgb = np.ones(3) if image is not None else np.array(sock.default_value[:3])
-                return rgb.astype(np.float32), image
-        for node in nodes:
-            if node.type == "EMISSION":
-                sock = node.inputs["Color"]
-                strength = node.inputs["Strength"].default_value
-                image = _linked_image(sock)
-                rgb = np.ones(3) if image is not None else np.array(sock.default_value[:3])
-                return (rgb * strength).astype(np.float32), image
+    principled, emission = nodes if nodes is not None else _shader_nodes(mat)
+    if principled is not None:
+        sock = principled.inputs["Base Color"]
+        image = _linked_image(sock)
+        rgb = np.ones(3) if image is not None else np.array(sock.default_value[:3])
+        return rgb.astype(np.float32), image
+    if emission is not None:
+        sock = emission.inputs["Color"]
+        strength = emission.inputs["Strength"].default_value
+        image = _linked_image(sock)
+        rgb = np.ones(3) if image is not None else np.array(sock.default_value[:3])
+        return (rgb * strength).astype(np.float32), image
     return np.array(mat.diffuse_color[:3], np.float32), None
 
 
-def material_emits(mat) -> bool:
+def material_emits(mat, nodes=None) -> bool:
     """The material is an Emission shader (no Principled BSDF): in a lit scene it emits its
     colour unlit."""
-    if mat is None or mat.node_tree is None or not getattr(mat, "use_nodes", True):
-        return False
-    types = {node.type for node in mat.node_tree.nodes}
-    return "EMISSION" in types and "BSDF_PRINCIPLED" not in types
+    principled, emission = nodes if nodes is not None else _shader_nodes(mat)
+    return principled is None and emission is not None
 
 
 def _emits(ob_eval, cache: dict) -> bool:
@@ -223,11 +233,8 @@ def _area_light(name, rgb, data, m) -> Light:
 
 def _centre(meshes) -> np.ndarray:
     """The centre of the meshes' finite bounds (the origin where there are none)."""
-    boxes = [m.bounds() for m in meshes if m.triangle_count]
-    boxes = [b for b in boxes if b is not None and np.all(np.isfinite(b[0])) and np.all(np.isfinite(b[1]))]
-    if not boxes:
-        return np.zeros(3)
-    return 0.5 * (np.min([b[0] for b in boxes], axis=0) + np.max([b[1] for b in boxes], axis=0))
+    _, lo, hi = finite_bounds(meshes)
+    return 0.5 * (lo.min(axis=0) + hi.max(axis=0)) if len(lo) else np.zeros(3)
 
 
 def _power(data) -> float:
@@ -264,41 +271,82 @@ def _looks(ob_eval, cache: dict) -> List[Tuple[np.ndarray, str]]:
     for mat in [slot.material for slot in ob_eval.material_slots] or [None]:
         key = mat.name if mat is not None else None
         if key not in cache:
-            rgb, image = material_appearance(mat)
+            nodes = _shader_nodes(mat)
+            rgb, image = material_appearance(mat, nodes)
             if image is not None:
                 cache.setdefault("images", {})[image.name] = image
             cache[key] = (rgb, image.name if image is not None else "")
+            cache[("emits", key)] = material_emits(mat, nodes)
         out.append(cache[key])
     return out
 
 
+def _corner_verts(me) -> np.ndarray:
+    """(L,) int32 vertex of each face corner: the ".corner_vert" attribute is a plain array,
+    three times faster to copy than the loops' vertex_index (docs/measurements.md)."""
+    out = np.empty(len(me.loops), np.int32)
+    attr = me.attributes.get(".corner_vert")
+    if attr is not None and attr.domain == "CORNER" and attr.data_type == "INT":
+        attr.data.foreach_get("value", out)
+    else:
+        me.loops.foreach_get("vertex_index", out)
+    return out
+
+
+def _triangle_slots(me, nt: int, slots: int) -> np.ndarray:
+    """(T,) int32 material slot of each triangle, through its face's "material_index" (a
+    loop triangle's own field copies five times slower); all 0 with one slot or none."""
+    out = np.zeros(nt, np.int32)
+    attr = me.attributes.get("material_index")
+    if slots <= 1 or not nt or attr is None or attr.domain != "FACE":
+        return out
+    faces = np.empty(len(me.polygons), np.int32)
+    attr.data.foreach_get("value", faces)
+    tri_face = np.empty(nt, np.int32)
+    me.loop_triangle_polygons.foreach_get("value", tri_face)
+    return faces[tri_face]
+
+
+def _copy_arrays(me, uvs_wanted: bool, slots: int):
+    """(tri_verts, tri_loops, mat_index, co, corner normals, uvs or None) of a mesh."""
+    me.calc_loop_triangles()
+    nt = len(me.loop_triangles)
+    tri_loops = np.empty(nt * 3, np.int32)
+    me.loop_triangles.foreach_get("loops", tri_loops)
+    tri_verts = _corner_verts(me)[tri_loops] if nt else np.empty(0, np.int32)
+    co = np.empty(len(me.vertices) * 3, np.float32)
+    me.vertices.foreach_get("co", co)
+    cn = np.empty(len(me.loops) * 3, np.float32)
+    if nt:
+        me.corner_normals.foreach_get("vector", cn)
+    uvs = None
+    if uvs_wanted and nt and me.uv_layers.active is not None:
+        uvs = np.empty(len(me.loops) * 2, np.float32)
+        me.uv_layers.active.data.foreach_get("uv", uvs)
+        uvs = uvs.reshape(-1, 2)
+    return (tri_verts, tri_loops, _triangle_slots(me, nt, slots), co.reshape(-1, 3),
+            cn.reshape(-1, 3), uvs)
+
+
 def object_mesh(ob_eval, matrix_world, role: str, cache: dict) -> ObjectMesh:
     """The evaluated object's mesh copied out of Blender, object space, one foreach_get per
-    array (core/mesh_batch.py turns many of them into world-space MeshArrays at once)."""
-    me = ob_eval.to_mesh()
-    try:
-        me.calc_loop_triangles()
-        nt = len(me.loop_triangles)
-        tri_verts = np.empty(nt * 3, np.int32)
-        me.loop_triangles.foreach_get("vertices", tri_verts)
-        tri_loops = np.empty(nt * 3, np.int32)
-        me.loop_triangles.foreach_get("loops", tri_loops)
-        mat_index = np.empty(nt, np.int32)
-        me.loop_triangles.foreach_get("material_index", mat_index)
-        co = np.empty(len(me.vertices) * 3, np.float32)
-        me.vertices.foreach_get("co", co)
-        cn = np.empty(len(me.loops) * 3, np.float32)
-        if nt:
-            me.corner_normals.foreach_get("vector", cn)
-        uvs = None
-        if nt and me.uv_layers.active is not None:
-            uvs = np.empty(len(me.loops) * 2, np.float32)
-            me.uv_layers.active.data.foreach_get("uv", uvs)
-            uvs = uvs.reshape(-1, 2)
-    finally:
-        ob_eval.to_mesh_clear()
-    return ObjectMesh(ob_eval.name, role, np.array(matrix_world, np.float64), co.reshape(-1, 3),
-                      tri_verts, tri_loops, mat_index, cn.reshape(-1, 3), uvs, _looks(ob_eval, cache),
+    array it needs (core/mesh_batch.py turns many of them into world-space MeshArrays at
+    once): UVs only where a slot shows an image, slots only where there are several. A mesh
+    object outside Edit Mode is read from its evaluated data as it stands; anything else
+    (curves, text, an edited mesh) through a temporary to_mesh()."""
+    looks = _looks(ob_eval, cache)
+    uvs_wanted = any(image for _, image in looks)
+    slots = len(looks)
+    if ob_eval.type == "MESH" and ob_eval.original.mode != "EDIT":
+        arrays = _copy_arrays(ob_eval.data, uvs_wanted, slots)
+    else:
+        me = ob_eval.to_mesh()
+        try:
+            arrays = _copy_arrays(me, uvs_wanted, slots)
+        finally:
+            ob_eval.to_mesh_clear()
+    return ObjectMesh(ob_eval.name, role, np.array(matrix_world, np.float64), arrays[3],
+                      arrays[0], arrays[1], arrays[2], arrays[4], arrays[5], looks,
                       **_surface(ob_eval, role, cache))
 
 
@@ -439,13 +487,17 @@ def _object_mesh(ob, inst, role: str, cache: dict, geometry) -> ObjectMesh:
     if geometry is None or inst.is_instance:
         return object_mesh(ob, inst.matrix_world, role, cache)
     kept = geometry.entries.get(ob.original.name)
+    looks = _looks(ob, cache)
+    if kept is not None and (len(looks) != len(kept.looks) or
+                             (kept.uvs is None and any(image for _, image in looks))):
+        kept = None                   # read without the UVs or slots its materials now need
     if kept is None:
         kept = geometry.entries[ob.original.name] = object_mesh(ob, inst.matrix_world, role, cache)
         geometry.read += 1
         return kept
     geometry.reused += 1
     return replace(kept, matrix=np.array(inst.matrix_world, np.float64), role=role,
-                   looks=_looks(ob, cache), **_surface(ob, role, cache))
+                   looks=looks, **_surface(ob, role, cache))
 
 
 def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry=None) -> SceneArrays:

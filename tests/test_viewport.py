@@ -335,6 +335,22 @@ def test_depsgraph_updates_keep_unchanged_meshes(demo):
         red.update()
         edited = step()
         assert edited["objects_read"] >= 1 and edited["objects_read"] + edited["objects_kept"] == every
+        # an image linked into a kept mesh's material (a material update): the mesh was read
+        # without UVs, so it is read again for them, and the frame still equals a fresh one
+        img = bpy.data.images.new("Checks", 4, 4, float_buffer=True)
+        img.pixels.foreach_set(np.tile([1, 1, 0, 1, 0, 0, 1, 1], 8).astype(np.float32))
+        nodes = red.materials[0].node_tree.nodes
+        tex = nodes.new("ShaderNodeTexImage")
+        tex.image = img
+        red.materials[0].node_tree.links.new(tex.outputs["Color"],
+                                             nodes["Principled BSDF"].inputs["Base Color"])
+        bpy.context.view_layer.update()
+        # as a material's own update reports it (its node tree may add more, which drops all)
+        session.scene_changed([Update("MATERIAL", red.materials[0].name, False)])
+        frame = session.render(*_matrices(demo, bpy), W, H)
+        fresh = viewport.render_view(*_matrices(demo, bpy), W, H)
+        assert np.abs(frame.rgba - fresh.rgba).max() < 1e-5
+        assert frame.stats["viewport"]["objects_read"] == 1
         session.scene_changed()                               # no updates given: all read again
         assert session.render(*_matrices(demo, bpy), W, H).stats["viewport"]["objects_read"] == every
     finally:

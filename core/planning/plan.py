@@ -8,7 +8,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 from ..camera import apparent_distance, orthonormal_basis
-from ..scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays
+from ..scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays, finite_bounds
 from .grouping import black_occluder, group_proxy, group_targets
 from .parts import split_parts
 from .planes import extent_points, mesh_span, plane_normal, plane_spacing
@@ -168,24 +168,20 @@ def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, 
     # Many targets: the visibility test (§4.1 step 2) runs on candidate groups, a fixed
     # number whatever the object count; the groups the reflectors see are then merged into
     # at most `limit` slab stacks.
-    every = [m.bounds() for m in meshes]
-    live = [i for i, b in enumerate(every) if b is not None and np.all(np.isfinite(b[0]))
-            and np.all(np.isfinite(b[1]))]
-    live_set = set(live)
+    live, lows, highs = finite_bounds(meshes)
+    live_set = set(live.tolist())
     targets = [plan_target(meshes[i], reflectors, cam, settings, psi, cache=cache)
                for i in range(len(meshes)) if i not in live_set]
-    bounds = [every[i] for i in live]
+    bounds = list(zip(lows, highs))
     candidates = group_targets(bounds, CANDIDATES_PER_GROUP * limit)
-    boxes = [box_volume(np.min([bounds[i][0] for i in g], axis=0), np.max([bounds[i][1] for i in g], axis=0))
-             for g in candidates]
+    boxes = [box_volume(lows[g].min(axis=0), highs[g].max(axis=0)) for g in candidates]
     met = boxes_met(reflectors, cam, boxes, cache, widest_lobe(reflectors, settings))
     seen = [g for g, m in zip(candidates, met) if m]
     targets += [TargetPlan(f"candidates {k + 1} ({len(g)} objects)", skipped=True,
                            reason=skip_reason(Visibility(0, None, None)),
                            members=[meshes[live[i]].name for i in g])
                 for k, (g, m) in enumerate(zip(candidates, met)) if not m]
-    lo_hi = [(np.min([bounds[i][0] for i in g], axis=0), np.max([bounds[i][1] for i in g], axis=0))
-             for g in seen]
+    lo_hi = [(lows[g].min(axis=0), highs[g].max(axis=0)) for g in seen]
     stacks = group_targets(lo_hi, limit)
     for k, gg in enumerate(stacks):
         members = [meshes[live[i]] for c in gg for i in seen[c]]
