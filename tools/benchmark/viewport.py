@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from .common import _record, say, timed
+from .common import _record, image_size, say, timed
 
 def worker_viewport(spec, result):
     """Viewport frames (operators/viewport.py) at each quality: a full frame from scratch, a
@@ -15,12 +15,12 @@ def worker_viewport(spec, result):
     from glossy_planes.core.viewport import DRAFT, FINAL
     from glossy_planes.gpu_passes import renderer
     from glossy_planes.operators import pipeline, viewport
-    res = spec["res"]
-    scene = bench_scenes.build(spec["scene"], (res, res))
+    w, h = image_size(spec["res"])
+    scene = bench_scenes.build(spec["scene"], (w, h))
     pipeline.ensure_gpu_context(scene)
     depsgraph = bpy.context.evaluated_depsgraph_get()
     cam = scene.camera
-    proj = cam.calc_matrix_camera(depsgraph, x=res, y=res)
+    proj = cam.calc_matrix_camera(depsgraph, x=w, y=h)
     targets = [ob for ob in scene.objects if ob.glossy_planes.role == "TARGET" and ob.visible_get()]
     pivot = sum((ob.matrix_world.translation for ob in targets), mathutils.Vector()) / len(targets)
 
@@ -32,23 +32,23 @@ def worker_viewport(spec, result):
     for quality in (DRAFT, FINAL):
         def full():
             renderer.free_caches(keep_allocations=True)
-            return viewport.render_view(depsgraph, view(0.0), proj, res, res, quality)
+            return viewport.render_view(depsgraph, view(0.0), proj, w, h, quality)
 
         session = viewport.ViewportSession()
-        session.render(depsgraph, view(0.0), proj, res, res, quality)
+        session.render(depsgraph, view(0.0), proj, w, h, quality)
         turns = iter(range(10 ** 6))
 
         def camera_move():
             # back and forth around the primed view, always within the tolerance
             side = 1.0 if next(turns) % 2 == 0 else -1.0
-            return session.render(depsgraph, view(side * VIEWPORT_ORBIT_DEG), proj, res, res, quality)
+            return session.render(depsgraph, view(side * VIEWPORT_ORBIT_DEG), proj, w, h, quality)
 
         def target_move():
             # always a new place, so no cached set holds it
             targets[0].location.x += VIEWPORT_TARGET_STEP
             bpy.context.view_layer.update()
             session.scene_changed()
-            return session.render(depsgraph, view(0.0), proj, res, res, quality)
+            return session.render(depsgraph, view(0.0), proj, w, h, quality)
 
         for case, fn in (("full frame", full), ("camera move", camera_move),
                          ("target move", target_move)):
