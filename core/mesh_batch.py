@@ -56,7 +56,7 @@ def _normal_matrices(lin: np.ndarray) -> np.ndarray:
     if ok.any():
         inv[ok] = np.linalg.inv(lin[ok])
     peak = np.abs(inv).max(axis=(1, 2), keepdims=True)
-    inv = np.where(peak > 0.0, inv / np.where(peak > 0.0, peak, 1.0), 0.0)
+    inv = inv / np.where(peak > 0.0, peak, 1.0)          # a singular matrix's zeros stay zero
     return np.transpose(inv, (0, 2, 1))
 
 

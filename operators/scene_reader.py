@@ -297,8 +297,10 @@ def _triangle_slots(me, nt: int, slots: int) -> np.ndarray:
     """(T,) int32 material slot of each triangle, through its face's "material_index" (a
     loop triangle's own field copies five times slower); all 0 with one slot or none."""
     out = np.zeros(nt, np.int32)
+    if slots <= 1 or not nt:
+        return out
     attr = me.attributes.get("material_index")
-    if slots <= 1 or not nt or attr is None or attr.domain != "FACE":
+    if attr is None or attr.domain != "FACE":
         return out
     faces = np.empty(len(me.polygons), np.int32)
     attr.data.foreach_get("value", faces)
@@ -307,8 +309,14 @@ def _triangle_slots(me, nt: int, slots: int) -> np.ndarray:
     return faces[tri_face]
 
 
-def _copy_arrays(me, uvs_wanted: bool, slots: int):
-    """(tri_verts, tri_loops, mat_index, co, corner normals, uvs or None) of a mesh."""
+def _shows_images(looks) -> bool:
+    """Some slot shows an image: the object's UVs are needed."""
+    return any(image for _, image in looks)
+
+
+def _copy_arrays(me, uvs_wanted: bool, slots: int) -> dict:
+    """ObjectMesh's array fields of a mesh, by name (tri_verts, tri_loops, mat_index, co,
+    corner_normals, uvs: None unless wanted and the mesh has a UV map)."""
     me.calc_loop_triangles()
     nt = len(me.loop_triangles)
     tri_loops = np.empty(nt * 3, np.int32)
@@ -324,8 +332,8 @@ def _copy_arrays(me, uvs_wanted: bool, slots: int):
         uvs = np.empty(len(me.loops) * 2, np.float32)
         me.uv_layers.active.data.foreach_get("uv", uvs)
         uvs = uvs.reshape(-1, 2)
-    return (tri_verts, tri_loops, _triangle_slots(me, nt, slots), co.reshape(-1, 3),
-            cn.reshape(-1, 3), uvs)
+    return dict(tri_verts=tri_verts, tri_loops=tri_loops, mat_index=_triangle_slots(me, nt, slots),
+                co=co.reshape(-1, 3), corner_normals=cn.reshape(-1, 3), uvs=uvs)
 
 
 def object_mesh(ob_eval, matrix_world, role: str, cache: dict) -> ObjectMesh:
@@ -335,8 +343,7 @@ def object_mesh(ob_eval, matrix_world, role: str, cache: dict) -> ObjectMesh:
     object outside Edit Mode is read from its evaluated data as it stands; anything else
     (curves, text, an edited mesh) through a temporary to_mesh()."""
     looks = _looks(ob_eval, cache)
-    uvs_wanted = any(image for _, image in looks)
-    slots = len(looks)
+    uvs_wanted, slots = _shows_images(looks), len(looks)
     if ob_eval.type == "MESH" and ob_eval.original.mode != "EDIT":
         arrays = _copy_arrays(ob_eval.data, uvs_wanted, slots)
     else:
@@ -345,9 +352,8 @@ def object_mesh(ob_eval, matrix_world, role: str, cache: dict) -> ObjectMesh:
             arrays = _copy_arrays(me, uvs_wanted, slots)
         finally:
             ob_eval.to_mesh_clear()
-    return ObjectMesh(ob_eval.name, role, np.array(matrix_world, np.float64), arrays[3],
-                      arrays[0], arrays[1], arrays[2], arrays[4], arrays[5], looks,
-                      **_surface(ob_eval, role, cache))
+    return ObjectMesh(ob_eval.name, role, np.array(matrix_world, np.float64), looks=looks,
+                      **arrays, **_surface(ob_eval, role, cache))
 
 
 def _textures(objects: List[ObjectMesh], cache: dict) -> dict:
@@ -489,7 +495,7 @@ def _object_mesh(ob, inst, role: str, cache: dict, geometry) -> ObjectMesh:
     kept = geometry.entries.get(ob.original.name)
     looks = _looks(ob, cache)
     if kept is not None and (len(looks) != len(kept.looks) or
-                             (kept.uvs is None and any(image for _, image in looks))):
+                             (kept.uvs is None and _shows_images(looks))):
         kept = None                   # read without the UVs or slots its materials now need
     if kept is None:
         kept = geometry.entries[ob.original.name] = object_mesh(ob, inst.matrix_world, role, cache)
