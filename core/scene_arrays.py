@@ -7,6 +7,7 @@ flat and smooth shading both survive.
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import List, Optional, Tuple
@@ -60,6 +61,19 @@ class MeshArrays:
     def know_bounds(self, lo: np.ndarray, hi: np.ndarray) -> None:
         """Set the AABB bounds() returns, computed elsewhere (for many meshes at once)."""
         self._bounds, self._bounds_of = (lo, hi), id(self.positions)
+
+
+def fingerprint(*arrays) -> str:
+    """A digest of arrays' contents (None counts as absent): equal arrays, equal digests."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in arrays:
+        if a is None:
+            h.update(b"-")
+            continue
+        a = np.ascontiguousarray(a)
+        h.update(str((a.dtype, a.shape)).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def finite_bounds(meshes) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -6,11 +6,11 @@ target's geometry, appearance, planes and texture sizes, not on where the eye is
 that turns R̄ only a little can therefore keep the previous plan of that target: the shader
 intersects each ray with the kept planes, which is the same method with planes whose normal
 is a little off the mean reflection direction. A target whose own arrays changed is always
-re-planned (and so re-rendered).
+re-planned (and so re-rendered). A draft after a pure view change keeps even the whole plan,
+unplanned, on the same bound (view_keeps_plan).
 """
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -18,8 +18,8 @@ from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .planning import Plan, Settings, TargetPlan, drawn_scene, plan_scene
-from .scene_arrays import MeshArrays, SceneArrays
+from .planning import Plan, PlanMemo, Settings, TargetPlan, drawn_scene, plan_scene
+from .scene_arrays import ROLE_REFLECTOR, CameraArrays, MeshArrays, SceneArrays, fingerprint
 
 # How far R̄ may turn before a target's planes are placed anew: at 3° the kept planes cost a
 # sixth of what the draft already shows while the view moves (tests/test_viewport.py checks
@@ -33,6 +33,9 @@ DRAFT, FINAL = "draft", "final"
 # docs/tuning.md).
 DRAFT_PIXEL_SIZE = 2
 DRAFT_SUPERSAMPLE = 1
+# ... and traces its reflection at one ray set per DRAFT_TRACE_STEP² of its own pixels: a
+# glossy reflection is smooth, and the composite reads it bilinearly (docs/tuning.md).
+DRAFT_TRACE_STEP = 2
 # ... and plans on a reflector split into at most this many sample triangles (§4.1; F12 and the
 # final frame take Settings.sample_triangles): a quarter, for half the planning time.
 DRAFT_SAMPLE_TRIANGLES = 1024
@@ -50,11 +53,7 @@ REST_SECONDS = 0.35
 
 def mesh_fingerprint(mesh: MeshArrays) -> str:
     """Everything of a target that its sample textures are drawn from."""
-    h = hashlib.blake2b(digest_size=16)
-    for a in (mesh.positions, mesh.colors, mesh.uvs, mesh.texture):
-        if a is not None:
-            h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()
+    return fingerprint(mesh.positions, mesh.colors, mesh.uvs, mesh.texture)
 
 
 def r_bar_angle(a: TargetPlan, b: TargetPlan) -> float:
@@ -66,10 +65,67 @@ def r_bar_angle(a: TargetPlan, b: TargetPlan) -> float:
 @dataclass
 class PlanReuse:
     """Which targets kept their previous plan (their sample textures), and by how much R̄
-    had turned for each target that could have kept it."""
+    had turned for each target that could have kept it. `whole` when the frame kept the
+    whole plan, reflectors' rays included, without planning (view_keeps_plan); `remembered`
+    how many target plans the planner took from its memo of the same view (PlanMemo)."""
     kept: List[str] = field(default_factory=list)
     replanned: List[str] = field(default_factory=list)
     angles: Dict[str, float] = field(default_factory=dict)    # radians
+    whole: bool = False
+    remembered: int = 0
+
+
+def reflector_boxes(scene: SceneArrays) -> np.ndarray:
+    """(R, 2, 3) every reflector's world bounding box (min, max), its finite vertices'."""
+    boxes = []
+    for m in scene.meshes:
+        if m.role == ROLE_REFLECTOR and len(m.positions):
+            p = m.positions[np.all(np.isfinite(m.positions), axis=1)]
+            if len(p):
+                boxes.append((p.min(axis=0), p.max(axis=0)))
+    return np.array(boxes, np.float64).reshape(-1, 2, 3)
+
+
+def _box_distance(point: np.ndarray, boxes: np.ndarray) -> float:
+    """The distance from `point` to the nearest of `boxes` (0 inside one; inf for none)."""
+    if not len(boxes):
+        return math.inf
+    gap = np.maximum(np.maximum(boxes[:, 0] - point, point - boxes[:, 1]), 0.0)
+    return float(np.sqrt((gap ** 2).sum(axis=1)).min())
+
+
+def view_keeps_plan(planned: CameraArrays, now: CameraArrays, nearest: float,
+                    tolerance: float = R_BAR_TOLERANCE) -> bool:
+    """Whether a plan made for the camera `planned` still holds for `now` in a draft, the
+    scene being the same: the same image and lens, the view turned by less than `tolerance`,
+    and the eye moved so little that no mirror ray from a reflector point `nearest` or more
+    from the old eye turns by more than `tolerance` either (from distance l, a ray turns by
+    at most asin(|Δeye| / l), and l ≥ nearest - |Δeye| from the new eye); an orthographic
+    view's rays keep their direction, and its frame may slide by `tolerance` of its height.
+    The frame then draws the new view through the kept planes, rays and sample textures, as
+    a kept target's plan is drawn (keep_target_plans)."""
+    if (planned.width, planned.height, planned.orthographic) != (now.width, now.height, now.orthographic):
+        return False
+    lens = ("fov_y", "ortho_height", "pixel_aspect", "clip_start", "clip_end")
+    if any(not math.isclose(getattr(planned, k), getattr(now, k), rel_tol=1e-9) for k in lens) \
+            or not np.allclose(planned.frustum_offset, now.frustum_offset, rtol=0.0, atol=1e-12):
+        return False
+    turn = np.asarray(planned.rotation, np.float64).T @ np.asarray(now.rotation, np.float64)
+    if math.acos(float(np.clip((np.trace(turn) - 1.0) / 2.0, -1.0, 1.0))) >= tolerance:
+        return False
+    moved = float(np.linalg.norm(np.asarray(now.eye, np.float64) - np.asarray(planned.eye, np.float64)))
+    if now.orthographic:
+        return moved < tolerance * now.ortho_height
+    return moved < math.sin(tolerance) * (nearest - moved)
+
+
+def mirror_distance(plan: Plan, camera: CameraArrays, boxes: np.ndarray) -> float:
+    """view_keeps_plan's `nearest` for a plan made from `camera`: its nearest traced mirror
+    point, or where it traced none (no reflector in view), the nearest reflector box, so that
+    walking up to a reflector plans it anew."""
+    if math.isfinite(plan.mirror_distance):
+        return plan.mirror_distance
+    return _box_distance(np.asarray(camera.eye, np.float64), boxes)
 
 
 def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[[str], bool],
@@ -100,25 +156,49 @@ def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[
     return reuse
 
 
+@dataclass
+class _Planned:
+    """A PlanCache entry: the plan, its targets' fingerprints, the camera it was made for
+    and view_keeps_plan's `nearest` for it."""
+    plan: Plan
+    prints: Dict[str, str]
+    camera: CameraArrays
+    nearest: float
+
+
 class PlanCache:
     """The last plan per quality, with the fingerprints of the targets it was made from."""
 
     def __init__(self, tolerance: float = R_BAR_TOLERANCE):
         self.tolerance = tolerance
-        self.entries: Dict[str, Tuple[Plan, Dict[str, str]]] = {}
+        self.entries: Dict[str, _Planned] = {}
+        self.memos: Dict[str, PlanMemo] = {}
 
-    def plan(self, scene: SceneArrays, settings: Settings, quality: str) -> Tuple[Plan, PlanReuse]:
-        plan = plan_scene(scene, settings)
+    def plan(self, scene: SceneArrays, settings: Settings, quality: str,
+             view_only: bool = False) -> Tuple[Plan, PlanReuse]:
+        """The plan for `scene`. With `view_only` (nothing but the camera changed since the
+        last call for this quality, and these settings) the last plan is kept whole, unplanned,
+        while view_keeps_plan holds for the camera it was made for."""
+        last = self.entries.get(quality)
+        if view_only and last is not None and last.plan.settings == settings and \
+                view_keeps_plan(last.camera, scene.camera, last.nearest, self.tolerance):
+            return last.plan, PlanReuse(kept=[t.name for t in last.plan.targets if not t.skipped],
+                                        whole=True)
+        memo = self.memos.setdefault(quality, PlanMemo())
+        plan = plan_scene(scene, settings, memo)
         # by the meshes the slabs are drawn from: a target cut into parts by its parts
         prints = {m.name: mesh_fingerprint(m) for m in drawn_scene(scene, plan).targets}
-        previous, old_prints = self.entries.get(quality, (None, {}))
+        previous, old_prints = (last.plan, last.prints) if last is not None else (None, {})
         reuse = keep_target_plans(plan, previous, lambda name: name in prints and
                                   old_prints.get(name) == prints[name], self.tolerance)
-        self.entries[quality] = (plan, prints)
+        reuse.remembered = memo.hits
+        self.entries[quality] = _Planned(plan, prints, scene.camera,
+                                         mirror_distance(plan, scene.camera, reflector_boxes(scene)))
         return plan, reuse
 
     def clear(self):
         self.entries.clear()
+        self.memos.clear()
 
 
 # Datablock types whose updates leave every object's evaluated geometry as it was (a

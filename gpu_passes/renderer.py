@@ -165,6 +165,13 @@ class _Scope:
         self.arrays.append((key, tex))
         return tex
 
+    def lasting(self, w, h, fmt):
+        """(pool key, texture) from the pool that this render does not give back: a cache
+        keeps it, and gives it back to the pool when it drops it."""
+        key = ("texture", w, h, fmt)
+        return key, _pool.take(key, lambda: _allocate(lambda: gpu.types.GPUTexture((w, h), format=fmt),
+                                                      f"a {w}×{h} {fmt} texture"))
+
     def keep(self, obj):
         self.objects.append(obj)
         return obj
@@ -180,9 +187,9 @@ class _Scope:
         _pool.end_render(_release)
 
 
-def _give_back_slabs(entry: slab_cache.CachedSlabs):
-    """The slab cache dropped `entry`: its arrays go back to the pool for the next plan of the
-    same size."""
+def _give_back(entry):
+    """A cache dropped `entry` (slab_cache.CachedSlabs, shadows.CachedAtlas): its textures go
+    back to the pool for the next render that needs their size."""
     for key, tex in entry.allocations:
         _pool.give(key, tex)
 
@@ -337,6 +344,7 @@ class RenderOutput:
     reads: Optional[ReadCount]    # sample-texture reads per reflector pixel, where counted
     textures_reused: bool
     targets_drawn: Tuple[str, ...] = ()     # targets whose slabs were drawn, not reused or copied
+    shadows_reused: bool = False            # the shadow atlas came from the last render's
 
 
 @dataclass
@@ -371,6 +379,15 @@ class Frame:
     reflector_light: object = None    # lit scenes: the reflectors' own light per pixel (RGBA32F)
     reads: Optional[ReadCount] = None     # slab reads per shaded reflector pixel
     timings: Dict[str, float] = field(default_factory=dict)
+    # the reflection is traced at one pixel per trace_step × trace_step of the frame (a
+    # viewport draft's); the composite reads it bilinearly, renormalised by its coverage
+    trace_step: int = 1
+
+    @property
+    def trace_size(self) -> Tuple[int, int]:
+        """(width, height) the reflection passes run at."""
+        k = self.trace_step
+        return max(-(-self.width // k), 1), max(-(-self.height // k), 1)
 
     def frame_block(self, r: ReflectorInput, target_rows: np.ndarray) -> np.ndarray:
         """shaders.FRAME_BLOCK's std140 contents for reflector r: the per-render constants of
@@ -395,7 +412,7 @@ class Frame:
 
 
 def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _Scope,
-           progress) -> Frame:
+           progress, trace_step: int = 1) -> Frame:
     cam = scene.camera
     width, height = int(cam.width), int(cam.height)
     max_size = gpu.capabilities.max_texture_size_get()
@@ -409,13 +426,14 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
     t0 = time.perf_counter()
     gscene = GpuScene(scene, scope, origin)
     t_upload = time.perf_counter() - t0
-    gscene.shadows = shadows.build(scope, scene, origin, list(gscene.appearance.values())
-                                   + list(gscene.reflectors.values()), _float_buffer)
+    gscene.shadows = shadows.shadow_set(scope, scene, origin, list(gscene.appearance.values())
+                                   + list(gscene.reflectors.values()), _float_buffer, _shadow_cache)
     frame = Frame(scene, plan, mode, width, height, max(int(supersample), 1), origin,
                   _matrix(vp), _matrix(np.linalg.inv(vp)), scope, gscene,
                   (*[float(c) * world.strength for c in world.color], float(world.strength)),
                   int(world.envmap is not None), envmap, progress,
-                  eye=tuple(float(c) for c in cam_math.eye_homogeneous(cam, origin)), view_proj_np=vp)
+                  eye=tuple(float(c) for c in cam_math.eye_homogeneous(cam, origin)), view_proj_np=vp,
+                  trace_step=max(int(trace_step), 1))
     frame.timings["upload"] = t_upload
     if gscene.shadows.lit:
         frame.timings["shadows"] = time.perf_counter() - t0 - t_upload
@@ -423,15 +441,15 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
 
 
 def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, want_mask=False,
-           supersample: int = 1) -> RenderOutput:
-    """Run every pass."""
+           supersample: int = 1, trace_step: int = 1) -> RenderOutput:
+    """Run every pass; the reflection at one pixel per trace_step² of the image (Frame)."""
     if mode not in MODES:
         raise RenderError(f"unknown mode {mode!r}; use one of {MODES}")
     scope = _Scope()
     gpu.state.blend_set("NONE")
     gpu.state.face_culling_set("NONE")
     try:
-        frame = _frame(scene, plan, mode, supersample, scope, progress)
+        frame = _frame(scene, plan, mode, supersample, scope, progress, trace_step)
         passes = [pass_sample_textures, pass_mip_pyramid, pass_reflection, pass_resolve,
                   pass_reflector_light, pass_composite]
         if want_mask:
@@ -441,7 +459,7 @@ def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, w
             p(frame)
             frame.timings[p.__name__[len("pass_"):]] = time.perf_counter() - t0
         return RenderOutput(frame.rgba, frame.timings, frame.mask, frame.reads, frame.slabs.reused,
-                            tuple(frame.slabs.drawn))
+                            tuple(frame.slabs.drawn), frame.gscene.shadows.reused)
     finally:
         gpu.state.depth_test_set("NONE")
         gpu.state.depth_mask_set(False)
@@ -618,12 +636,12 @@ def pass_reflection(frame: Frame):
 def _fused(frame: Frame) -> Dict[str, object]:
     """One fragment pass per reflector over rays × slabs, all into one target; a second
     attachment takes each fragment's slab-read count."""
-    with _reflector_target(frame, 2) as (fb, (color, hits)):
+    with _reflector_target(frame, 2, frame.trace_size) as (fb, (color, hits)):
         for r in frame.reflectors:
             sh = shaders.get(r.variant("fused", frame.slabs.levels)).bind()
             sh.set(**frame.trace_uniforms(r), **r.uniforms(frame.plan.settings))
             sh.draw(r.batch)
-        counts = read_rgba(fb, frame.width, frame.height, slot=1)
+        counts = read_rgba(fb, *frame.trace_size, slot=1)
     frame.hits = hits
     shaded = counts[..., 1] > 0.5
     frame.reads = ReadCount.from_counts(counts[..., 0][shaded], counts[..., 2][shaded])
@@ -631,11 +649,11 @@ def _fused(frame: Frame) -> Dict[str, object]:
 
 
 @contextlib.contextmanager
-def _reflector_target(frame: Frame, attachments: int, rate: int = 1):
-    """A bound (rate W) × (rate H) target of `attachments` RGBA32F colour textures, cleared,
-    whose depth buffer holds the occluders' depth: a reflector drawn into it (depth test on)
-    shades only the pixels where it is visible. Yields (framebuffer, textures)."""
-    w, h, scope = frame.width * rate, frame.height * rate, frame.scope
+def _reflector_target(frame: Frame, attachments: int, size: Tuple[int, int]):
+    """A bound target of `size` with `attachments` RGBA32F colour textures, cleared, whose
+    depth buffer holds the occluders' depth: a reflector drawn into it (depth test on) shades
+    only the pixels where it is visible. Yields (framebuffer, textures)."""
+    (w, h), scope = size, frame.scope
     colors = tuple(scope.texture(w, h, "RGBA32F") for _ in range(attachments))
     depth = scope.texture(w, h, "DEPTH_COMPONENT32F")
     fb = scope.keep(gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=colors))
@@ -652,7 +670,7 @@ def _multipass(frame: Frame) -> Dict[str, object]:
     """One reflect texture per sample ray (fragment or per-vertex coordinates), each blended
     with its weight and the environment into the reflector's accumulator."""
     per_vertex = frame.plan.settings.per_vertex
-    scope, width, height = frame.scope, frame.width, frame.height
+    scope, (width, height) = frame.scope, frame.trace_size
     reflect = scope.offscreen(width, height, "RGBA16F")
     accum = {}
     total = sum(r.ray_count for r in frame.reflectors) or 1
@@ -721,8 +739,8 @@ def pass_resolve(frame: Frame):
     settings = frame.plan.settings
     if not settings.resolve or not any(r.jittered(settings) for r in frame.reflectors):
         return
-    w, h, scope = frame.width, frame.height, frame.scope
-    with _reflector_target(frame, 1) as (_, (guide,)):
+    (w, h), scope = frame.trace_size, frame.scope
+    with _reflector_target(frame, 1, (w, h)) as (_, (guide,)):
         sh = shaders.get("guide").bind().set(view_proj=frame.view_proj, eye=frame.eye,
                                              depth_offset=cam_math.depth_offset(frame.scene.camera))
         for r in frame.reflectors:
@@ -747,8 +765,9 @@ def pass_resolve(frame: Frame):
                               resolve_range=resolve_range, src=src, guide_tex=guide,
                               use_footprint=int(frame.hits is not None),
                               hit_tex=frame.hits if frame.hits is not None else guide,
-                              pixel_angle=0.0 if ortho else cam.pixel_angle,
-                              pixel_size=cam_math.pixel_footprint(cam, 0.0) if ortho else 0.0)
+                              pixel_angle=0.0 if ortho else cam.pixel_angle * frame.trace_step,
+                              pixel_size=cam_math.pixel_footprint(cam, 0.0) * frame.trace_step
+                              if ortho else 0.0)
                 sh.draw(quad)
                 _sync(ofb)
             resolved[id(src)] = out
@@ -776,7 +795,7 @@ def pass_reflector_light(frame: Frame):
     if rate * max(frame.width, frame.height) > limit:
         rate = 1
     block = _composite_block(frame.view_proj_np, frame)
-    with _reflector_target(frame, 1, rate) as (_, (light,)):
+    with _reflector_target(frame, 1, (frame.width * rate, frame.height * rate)) as (_, (light,)):
         sh = shaders.get("reflector_light").bind()
         sh.set(composite_c=block, lights_c=frame.gscene.shadows.block,
                shadow_atlas=frame.gscene.shadows.atlas)
@@ -885,7 +904,9 @@ def pass_mask(frame: Frame):
 # Sample textures of the last renders, reused while the targets, their planes and the
 # texture sizes are unchanged (a camera move changes R̄ and so the key); per target, see
 # slab_cache.py. Freed in unregister().
-_slab_cache = slab_cache.SlabCache(on_drop=_give_back_slabs)
+_slab_cache = slab_cache.SlabCache(on_drop=_give_back)
+# The last shadow atlas, kept while the lights and the meshes stand still (shadows.py).
+_shadow_cache = shadows.ShadowCache(on_drop=_give_back)
 
 
 def free_caches(keep_allocations: bool = False):
@@ -894,6 +915,7 @@ def free_caches(keep_allocations: bool = False):
     frames of a running renderer (how the bench and the comparison time a render "from
     scratch"); without, everything is freed (unregister, exit)."""
     _slab_cache.clear()
+    _shadow_cache.clear()
     if not keep_allocations:
         _pool.clear(_release)
 

@@ -672,7 +672,9 @@ vec3 ambient_at(vec3 n)
 
 float light_distance(int i, int kind, vec3 q)
 {
-  return kind == 0 ? -dot(q, LIGHT(i, LIGHT_DIRECTION).xyz) : length(q - LIGHT(i, LIGHT_POSITION).xyz);
+  /* a sun's from its anchor (shadows.block_rows), so the map holds for any origin */
+  vec3 d = q - LIGHT(i, LIGHT_POSITION).xyz;
+  return kind == 0 ? -dot(d, LIGHT(i, LIGHT_DIRECTION).xyz) : length(d);
 }
 
 /* One bilinear comparison in the shadow atlas: the 2 x 2 texels of `tile` around t (texel
@@ -849,8 +851,9 @@ void main()
 SHADOW_FRAG = """
 void main()
 {
-  /* light_ref: (direction towards the sun, 0) or (light position, 1) */
-  float d = light_ref.w == 0.0 ? -dot(v_pos, light_ref.xyz) : length(v_pos - light_ref.xyz);
+  /* light_ref: (a sun's anchor, 0) or (light position, 1); light_dir: towards the sun */
+  vec3 v = v_pos - light_ref.xyz;
+  float d = light_ref.w == 0.0 ? -dot(v, light_dir) : length(v);
   fragColor = vec4(d, 0.0, 0.0, 1.0);
 }
 """
@@ -1082,7 +1085,8 @@ SPECS: Dict[str, ShaderSpec] = {
         APPEARANCE_VERT, LIGHTS_BLOCK_ALIASES + LIGHTING + APPEARANCE_FRAG,
         (("VEC3", "v_color"), ("VEC2", "v_uv"), ("VEC3", "v_pos"), ("VEC3", "v_nrm")),
         blocks=(LIGHTS_BLOCK,), typedefs=LIGHTS_BLOCK_TYPEDEF),
-    "shadow": ShaderSpec((("VEC3", "pos"),), (("MAT4", "view_proj"), ("VEC4", "light_ref")), (),
+    "shadow": ShaderSpec((("VEC3", "pos"),), (("MAT4", "view_proj"), ("VEC4", "light_ref"),
+                                              ("VEC3", "light_dir")), (),
                          SHADOW_VERT, SHADOW_FRAG, (("VEC3", "v_pos"),)),
     "downsample": ShaderSpec(
         QUAD_IN, (("FLOAT", "src_size"), ("VEC4", "region"), ("INT", "layer")),

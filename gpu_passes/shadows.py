@@ -9,6 +9,11 @@ holds the light-space distance of the nearest surface (along the sun's direction
 light), which shaders.LIGHTING compares with the shading point's. Every mesh casts, the
 reflectors included. An unlit scene gets an empty block and a 1 × 1 atlas, so the appearance
 shader binds the same resources either way.
+
+A sun's distances are measured from an anchor, the centre of the meshes' boxes, not from the
+render's origin (the eye), so the atlas does not depend on the camera: `ShadowCache` keeps the
+last one while the lights and every mesh's positions are as they were, and a view change
+draws no shadow map (only the block's matrices, relative to the new origin, are made anew).
 """
 from __future__ import annotations
 
@@ -21,7 +26,7 @@ import numpy as np
 
 from ..core import lights as light_model
 from ..core.scene_arrays import SceneArrays
-from . import layout, shaders
+from . import layout, shaders, slab_cache
 
 FAR = 1e30          # the atlas's clear value: nothing between the light and the point
 
@@ -31,6 +36,36 @@ class ShadowSet:
     block: object                 # GPUUniformBuf: shaders.LIGHTS_BLOCK
     atlas: object                 # GPUTexture R32F
     lit: bool                     # the scene uses the lit model
+    reused: bool = False          # the atlas came from the ShadowCache
+
+
+@dataclass
+class CachedAtlas:
+    key: bytes
+    atlas: object
+    allocations: list             # (pool key, texture): the atlas and its depth buffer
+
+
+class ShadowCache:
+    """The last shadow atlas and its key (the lights and all meshes' positions,
+    slab_cache.lighting_key, and the tile size); `on_drop(entry)` when it is replaced or
+    cleared (the renderer gives its textures back to the pool)."""
+
+    def __init__(self, on_drop=lambda entry: None):
+        self.entry: Optional[CachedAtlas] = None
+        self.on_drop = on_drop
+
+    def get(self, key: bytes) -> Optional[object]:
+        return self.entry.atlas if self.entry is not None and self.entry.key == key else None
+
+    def store(self, entry: CachedAtlas):
+        self.clear()
+        self.entry = entry
+
+    def clear(self):
+        if self.entry is not None:
+            self.on_drop(self.entry)
+        self.entry = None
 
 
 def _look_at(forward: np.ndarray) -> np.ndarray:
@@ -137,9 +172,12 @@ def _light_views(light, pos, boxes, planes, lo, hi):
 
 
 def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
-    """(the uniform block's floats, (light, face matrices) for each of the block's lights, no
-    matrices where it casts no shadow) for the scene's lights, origin-relative: boxes[i] = (lo, hi) of each mesh, planes[i] = (point, normal)
-    of those that are planes (None otherwise; all None where `planes` is not given)."""
+    """(the uniform block's floats, (light, face matrices, reference) for each of the block's
+    lights, no matrices where it casts no shadow) for the scene's lights, origin-relative:
+    boxes[i] = (lo, hi) of each mesh, planes[i] = (point, normal) of those that are planes
+    (None otherwise; all None where `planes` is not given). The reference is where the
+    map's distances are measured from, as the shadow shader's light_ref: (light position, 1),
+    or a sun's (anchor, 0), the boxes' centre, which does not move with the origin."""
     planes = planes if planes is not None else [None] * len(boxes)
     lo = np.min([b[0] for b in boxes], axis=0)
     hi = np.max([b[1] for b in boxes], axis=0)
@@ -152,7 +190,8 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
     L = layout.LIGHTS
     for i, light in enumerate(lights):
         shadow = bool(lighting.shadows and light.shadow)
-        pos = np.asarray(light.position, np.float64) - origin
+        sun = light.kind == light_model.KIND_SUN
+        pos = 0.5 * (lo + hi) if sun else np.asarray(light.position, np.float64) - origin
         mats, texel = _light_views(light, pos, boxes, planes, lo, hi)
         L.set(rows, i, "HEAD", (light.kind, float(shadow), light.spot_cos, min(light.spot_smooth, 1e30)))
         L.set(rows, i, "COLOR", (*light.color, texel))
@@ -162,7 +201,7 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
         for f, m in enumerate(mats):
             for c in range(4):
                 L.set(rows, i, f"FACE{f}_{c}", m[:, c])
-        faces.append((light, mats if shadow else []))
+        faces.append((light, mats if shadow else [], (*(float(c) for c in pos), 0.0 if sun else 1.0)))
     head = np.zeros(shaders.LIGHTS_BLOCK_HEAD_FLOATS, np.float32)
     head[0] = len(lights)
     if lighting is not None:
@@ -174,9 +213,11 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
     return np.concatenate([head, rows.ravel()]), faces
 
 
-def build(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_buffer) -> ShadowSet:
+def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_buffer,
+          cache: Optional[ShadowCache] = None) -> ShadowSet:
     """The lights' block and atlas: every batch in `casters` drawn into each shadowed light's
-    tiles. `frame_scope` is the render's renderer._Scope (it owns what is made here)."""
+    tiles, or the `cache`'s atlas where it holds this scene's. `frame_scope` is the render's
+    renderer._Scope (it owns what is made here, but for an atlas the cache keeps)."""
     if scene.lighting is None:
         block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(
             np.zeros(shaders.LIGHTS_BLOCK_HEAD_FLOATS + layout.LIGHTS.width * 4 * light_model.MAX_LIGHTS,
@@ -190,12 +231,21 @@ def build(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_bu
     data, faces = block_rows(scene, origin, boxes, planes)
     block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(data)))
     size = shaders.SHADOW_MAP_SIZE
-    if not any(mats for _, mats in faces):
+    if not any(mats for _, mats, _ in faces):
         return ShadowSet(block, frame_scope.texture(1, 1, "R32F"), True)
-    width = size * max(len(mats) for _, mats in faces)
+    key = slab_cache.lighting_key(scene) + str(size).encode()
+    kept = cache.get(key) if cache is not None else None
+    if kept is not None:
+        return ShadowSet(block, kept, True, reused=True)
+    width = size * max(len(mats) for _, mats, _ in faces)
     height = size * len(faces)
-    atlas = frame_scope.texture(width, height, "R32F")
-    depth = frame_scope.texture(width, height, "DEPTH_COMPONENT32F")
+    if cache is not None:
+        (akey, atlas), (dkey, depth) = (frame_scope.lasting(width, height, fmt)
+                                        for fmt in ("R32F", "DEPTH_COMPONENT32F"))
+        cache.store(CachedAtlas(key, atlas, [(akey, atlas), (dkey, depth)]))
+    else:
+        atlas = frame_scope.texture(width, height, "R32F")
+        depth = frame_scope.texture(width, height, "DEPTH_COMPONENT32F")
     fb = frame_scope.keep(gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=atlas))
     sh = shaders.get("shadow")
     with fb.bind():
@@ -203,14 +253,11 @@ def build(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_bu
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
         sh.bind()
-        for i, (light, mats) in enumerate(faces):
-            if light.kind == light_model.KIND_SUN:
-                ref = (*light.direction, 0.0)
-            else:
-                ref = (*(np.asarray(light.position) - origin), 1.0)
+        for i, (light, mats, ref) in enumerate(faces):
             for f, m in enumerate(mats):
                 gpu.state.viewport_set(f * size, i * size, size, size)
-                sh.set(view_proj=_as_matrix(m), light_ref=tuple(float(c) for c in ref))
+                sh.set(view_proj=_as_matrix(m), light_ref=ref,
+                       light_dir=tuple(float(c) for c in light.direction))
                 for batch in casters:
                     sh.draw(batch)
         gpu.state.depth_test_set("NONE")

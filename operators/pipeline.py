@@ -59,10 +59,11 @@ def settings_for(scene) -> planning.Settings:
 
 
 def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None, supersample=1,
-                  want_mask=False, plan: planning.Plan = None):
+                  want_mask=False, plan: planning.Plan = None, trace_step: int = 1):
     """(rgba row 0 = top, stats dict[, reflector mask]) for scene arrays; RenderFailed on
     bad input. `supersample` k composites the direct view at k×k samples per pixel and
-    box-filters it, as Mitsuba's box filter does; reflections stay at one lookup per pixel.
+    box-filters it, as Mitsuba's box filter does; reflections stay at one lookup per pixel,
+    or per trace_step × trace_step pixels (a viewport draft's).
     `plan` replaces planning (the viewport passes one that keeps earlier targets' plans)."""
     t0 = time.perf_counter()
     plan = plan if plan is not None else planning.plan_scene(arrays, settings)
@@ -70,7 +71,7 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
     k = max(int(supersample), 1)
     try:
         out = renderer.render(planning.drawn_scene(arrays, plan), plan, mode=mode, progress=progress,
-                              want_mask=want_mask, supersample=k)
+                              want_mask=want_mask, supersample=k, trace_step=trace_step)
     except renderer.RenderError as exc:
         raise RenderFailed(str(exc)) from exc
     rgba, mask = out.rgba, out.mask
@@ -82,8 +83,10 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
     stats = stats_mod.plan_stats(plan, timings, total, mode, out.reads)
     stats["supersample"] = k
     stats["antialias_samples"] = antialias.Lattice.for_supersample(k, 1, 1).samples
+    stats["trace_step"] = max(int(trace_step), 1)
     stats["sample_textures_reused"] = out.textures_reused
     stats["sample_textures_drawn"] = list(out.targets_drawn)
+    stats["shadow_maps_reused"] = out.shadows_reused
     stats["lighting"] = arrays.lighting.stats() if arrays.lighting is not None else None
     stats["unlit_lights"] = list(arrays.unlit_lights)
     return (rgba, stats, mask) if want_mask else (rgba, stats)

@@ -10,7 +10,9 @@ What a session keeps between frames, and why:
 - the last plan per quality (core.viewport.PlanCache): a target whose arrays are unchanged
   and whose R̄ turned by less than core.viewport.R_BAR_TOLERANCE keeps its plan, so the
   renderer's sample-texture cache hits for it; a moved or edited target is re-planned and
-  only its own sample textures are drawn again (gpu_passes/slab_cache.py);
+  only its own sample textures are drawn again (gpu_passes/slab_cache.py); a draft after
+  a pure view change keeps the whole plan, unplanned, while core.viewport.view_keeps_plan
+  holds for the camera it was made for;
 - the displayed texture (gpu_passes/display.py), freed with the session.
 """
 from __future__ import annotations
@@ -24,8 +26,9 @@ import numpy as np
 
 from ..core import presets
 from ..core.camera import UnsupportedView, camera_from_view
-from ..core.viewport import (DRAFT, DRAFT_SAMPLE_TRIANGLES, DRAFT_SUPERSAMPLE, FINAL, GeometryCache,
-                             PlanCache, PlanReuse, Refinement, Update, frame_size)
+from ..core.planning import Settings
+from ..core.viewport import (DRAFT, DRAFT_SAMPLE_TRIANGLES, DRAFT_SUPERSAMPLE, DRAFT_TRACE_STEP, FINAL,
+                             GeometryCache, PlanCache, PlanReuse, Refinement, Update, frame_size)
 from ..gpu_passes.display import DisplayImage
 from . import pipeline, scene_reader
 
@@ -48,15 +51,25 @@ class Step:
     wait: Optional[float]
 
 
-def quality_settings(scene, camera, quality: str):
-    """(Settings, mode, supersample): the draft preset on top of the scene's settings, with
-    the draft's sample triangles and supersampling (the camera is already core.viewport.frame_size's),
-    or the scene's own."""
+@dataclass
+class FrameQuality:
+    """How a frame of one quality is planned and drawn (pipeline.render_arrays' arguments)."""
+    settings: Settings
+    mode: str
+    supersample: int
+    trace_step: int = 1
+
+
+def quality_settings(scene, camera, quality: str) -> FrameQuality:
+    """The draft preset on top of the scene's settings, with the draft's sample triangles,
+    supersampling and reflection step (the camera is already core.viewport.frame_size's), or
+    the scene's own."""
     base = pipeline.settings_for(scene)
     if quality == DRAFT:
         settings, mode, _ = presets.preset("draft", base, camera.pixel_angle)
-        return replace(settings, sample_triangles=DRAFT_SAMPLE_TRIANGLES), mode, DRAFT_SUPERSAMPLE
-    return base, scene.glossy_planes.mode, scene.glossy_planes.supersample
+        return FrameQuality(replace(settings, sample_triangles=DRAFT_SAMPLE_TRIANGLES), mode,
+                            DRAFT_SUPERSAMPLE, DRAFT_TRACE_STEP)
+    return FrameQuality(base, scene.glossy_planes.mode, scene.glossy_planes.supersample)
 
 
 class ViewportSession:
@@ -114,7 +127,8 @@ class ViewportSession:
         except UnsupportedView as exc:
             raise pipeline.RenderFailed(str(exc)) from exc
         scene = depsgraph.scene
-        if self.scene_dirty or self.arrays is None:
+        view_only = not self.scene_dirty and self.arrays is not None
+        if not view_only:
             try:
                 self.geometry.read = self.geometry.reused = 0
                 self.arrays = scene_reader.read_scene(scene, depsgraph, camera, self.geometry)
@@ -125,15 +139,18 @@ class ViewportSession:
             self.arrays = replace(self.arrays, camera=camera)
         t_read = time.perf_counter() - t0
         pipeline.ensure_gpu_context(scene)
-        settings, mode, supersample = quality_settings(scene, camera, quality)
+        q = quality_settings(scene, camera, quality)
         t1 = time.perf_counter()
-        plan, reuse = self.plans.plan(self.arrays, settings, quality)
+        # only a draft keeps its whole plan on a view change: the final frame is F12's
+        plan, reuse = self.plans.plan(self.arrays, q.settings, quality,
+                                      view_only=view_only and quality == DRAFT)
         t_plan = time.perf_counter() - t1
-        rgba, stats = pipeline.render_arrays(self.arrays, settings, mode, supersample=supersample,
-                                             plan=plan)
+        rgba, stats = pipeline.render_arrays(self.arrays, q.settings, q.mode, supersample=q.supersample,
+                                             plan=plan, trace_step=q.trace_step)
         stats["passes"] = {"read_scene": round(t_read, 6), **stats["passes"], "plan": round(t_plan, 6)}
         stats["total_seconds"] = round(time.perf_counter() - t0, 6)
-        stats["viewport"] = {"quality": quality, "plans_kept": reuse.kept,
+        stats["viewport"] = {"quality": quality, "plans_kept": reuse.kept, "plan_kept_whole": reuse.whole,
+                             "target_plans_remembered": reuse.remembered,
                              "plans_redone": reuse.replanned,
                              "objects_read": self.geometry.read, "objects_kept": self.geometry.reused}
         return ViewFrame(rgba, stats, quality, reuse)

@@ -48,6 +48,32 @@ def test_camera_from_view_inverts_the_camera_matrices():
         cm.camera_from_view(view, oblique, 200, 120)
 
 
+def test_view_keeps_plan_closed_form():
+    """core.viewport.view_keeps_plan: a draft's plan holds while the view turns less than the
+    tolerance and the eye moves less than sin(tolerance) of what lies between it and the
+    nearest traced mirror point; any other lens or image size plans again."""
+    from dataclasses import replace
+    from core.scene_arrays import CameraArrays
+    from core.viewport import R_BAR_TOLERANCE as tol, view_keeps_plan
+    cam = CameraArrays(eye=np.array([0.0, -4.0, 2.0]), rotation=np.eye(3), fov_y=0.8, width=200,
+                       height=120)
+    nearest = 3.0
+    assert view_keeps_plan(cam, cam, nearest)
+    for f, keeps in ((0.9, True), (1.1, False)):
+        # the eye moved by δ with δ = f sin(tol) (nearest - δ)
+        d = f * math.sin(tol) * nearest / (1 + f * math.sin(tol))
+        assert view_keeps_plan(cam, replace(cam, eye=cam.eye + [d, 0, 0]), nearest) is keeps
+        c, s_ = math.cos(f * tol), math.sin(f * tol)
+        turned = cam.rotation @ np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
+        assert view_keeps_plan(cam, replace(cam, rotation=turned), nearest) is keeps
+        flat = replace(cam, ortho_height=5.0)
+        slid = replace(flat, eye=flat.eye + [0, 0, f * tol * 5.0])
+        assert view_keeps_plan(flat, slid, 1e-9) is keeps      # parallel rays: no distance bound
+    for other in (dict(width=201), dict(fov_y=0.81), dict(frustum_offset=(0.01, 0.0)),
+                  dict(ortho_height=5.0), dict(pixel_aspect=1.1)):
+        assert not view_keeps_plan(cam, replace(cam, **other), nearest), other
+
+
 def _matrices(scene, bpy, w=W, h=H):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     cam = scene.camera
@@ -165,6 +191,118 @@ def test_camera_move_reuses_within_tolerance(demo):
     print(f"R̄ turned {math.degrees(max(near.reuse.angles.values())):.2f}°: reuse error {err:.2e}, "
           f"no reflection {yardstick:.3f}")
     assert err < yardstick / 40, (err, yardstick)
+
+
+def _draft_yardstick(demo):
+    """(reflector mask, no-reflection render) at the draft's frame size, as F12 renders it."""
+    from glossy_planes.core.viewport import DRAFT, frame_size
+    demo.render.resolution_x, demo.render.resolution_y = frame_size(W, H, DRAFT)
+    _, mask = render_masked()
+    no_reflection, _ = render_masked(no_reflection=True)
+    return mask, no_reflection
+
+
+def test_a_draft_keeps_its_whole_plan_while_the_view_moves_a_little(demo):
+    """On a pure view change within core.viewport.view_keeps_plan a draft plans nothing and
+    draws no sample texture; what it shows is a freshly planned draft's, up to a small error.
+    Beyond the bound, after a scene change, and in the final frame, it plans again."""
+    import bpy
+    from glossy_planes.core.viewport import DRAFT, FINAL
+    from glossy_planes.gpu_passes import renderer
+    from glossy_planes.operators import viewport
+    mask, no_reflection = _draft_yardstick(demo)
+    depsgraph, view0, proj = _matrices(demo, bpy)
+    session = viewport.ViewportSession()
+    try:
+        first = session.render(depsgraph, view0, proj, W, H, DRAFT)
+        near = session.render(depsgraph, _orbit(demo, 0.5), proj, W, H, DRAFT)
+        back = session.render(depsgraph, _orbit(demo, -0.5), proj, W, H, DRAFT)
+        final = session.render(depsgraph, _orbit(demo, -0.5), proj, W, H, FINAL)
+        final_moved = session.render(depsgraph, view0, proj, W, H, FINAL)
+        far = session.render(depsgraph, _orbit(demo, 12.0), proj, W, H, DRAFT)
+        session.scene_changed()
+        edited = session.render(depsgraph, _orbit(demo, 12.0), proj, W, H, DRAFT)
+    finally:
+        session.free()
+    assert not first.reuse.whole and first.stats["viewport"]["plan_kept_whole"] is False
+    for kept in (near, back):
+        assert kept.reuse.whole and kept.stats["viewport"]["plan_kept_whole"] is True
+        assert sorted(kept.reuse.kept) == ["BlueBox", "RedBox"] and kept.reuse.replanned == []
+        assert kept.stats["sample_textures_reused"] and kept.stats["sample_textures_drawn"] == []
+    assert not any(f.reuse.whole for f in (final, final_moved, far, edited))
+    renderer.free_caches()
+    fresh = viewport.render_view(depsgraph, _orbit(demo, -0.5), proj, W, H, DRAFT)
+    err = masked_error(back.rgba[..., :3], fresh.rgba[..., :3], mask)
+    yardstick = masked_error(fresh.rgba[..., :3], no_reflection, mask)
+    print(f"whole plan kept over 1°: error {err:.2e}, no reflection {yardstick:.3f}")
+    assert 0 < err < yardstick / 20, (err, yardstick)
+
+
+def test_a_draft_traces_its_reflection_at_a_coarser_step(demo):
+    """A draft traces the reflection once per DRAFT_TRACE_STEP² of its pixels and the
+    composite reads it bilinearly: close to tracing every pixel, and cheaper; the final
+    frame traces every pixel."""
+    import bpy
+    from glossy_planes.core.viewport import DRAFT, DRAFT_TRACE_STEP, FINAL
+    from glossy_planes.operators import pipeline, viewport
+    assert DRAFT_TRACE_STEP > 1
+    mask, no_reflection = _draft_yardstick(demo)
+    depsgraph, view0, proj = _matrices(demo, bpy)
+    session = viewport.ViewportSession()
+    try:
+        draft = session.render(depsgraph, view0, proj, W, H, DRAFT)
+        q = viewport.quality_settings(demo, session.arrays.camera, DRAFT)
+        plan, _ = session.plans.plan(session.arrays, q.settings, DRAFT, view_only=True)
+        every, stats = pipeline.render_arrays(session.arrays, q.settings, q.mode, supersample=q.supersample,
+                                              plan=plan, trace_step=1)
+        final = session.render(depsgraph, view0, proj, W, H, FINAL)
+    finally:
+        session.free()
+    assert draft.stats["trace_step"] == DRAFT_TRACE_STEP and final.stats["trace_step"] == 1
+    assert stats["trace_step"] == 1
+    err = masked_error(draft.rgba[..., :3], every[..., :3], mask)
+    yardstick = masked_error(every[..., :3], no_reflection, mask)
+    print(f"trace step {DRAFT_TRACE_STEP}: error {err:.2e} against every pixel, no reflection {yardstick:.3f}")
+    assert 0 < err < yardstick / 10, (err, yardstick)
+
+
+def test_shadow_maps_outlive_a_view_change_and_nothing_else(demo):
+    """A lit scene's shadow atlas is kept while the lights and the meshes stand still: a
+    view change reuses it and renders what a render from scratch renders; a moved caster
+    or a turned sun draws it again."""
+    import bpy
+    from glossy_planes.gpu_passes import renderer
+    from glossy_planes.operators import viewport
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.rotation_euler = (0.6, 0.2, 0.8)
+    bpy.context.collection.objects.link(sun)
+    demo.glossy_planes.lighting = "LIT"       # the demo is the paper's unlit set-up
+    bpy.context.view_layer.update()
+    depsgraph, view0, proj = _matrices(demo, bpy)
+    renderer.free_caches()
+    session = viewport.ViewportSession()
+    try:
+        first = session.render(depsgraph, view0, proj, W, H)
+        turned = session.render(depsgraph, _orbit(demo, 6.0), proj, W, H)
+        renderer.free_caches()
+        fresh = viewport.render_view(depsgraph, _orbit(demo, 6.0), proj, W, H)
+        again = session.render(depsgraph, view0, proj, W, H)
+        demo.objects["RedBox"].location.x += 0.3
+        bpy.context.view_layer.update()
+        session.scene_changed()
+        moved = session.render(depsgraph, view0, proj, W, H)
+        sun.rotation_euler.z += 0.3
+        bpy.context.view_layer.update()
+        session.scene_changed()
+        sunset = session.render(depsgraph, view0, proj, W, H)
+    finally:
+        session.free()
+    assert first.stats["lighting"] is not None
+    assert [f.stats["shadow_maps_reused"] for f in (first, turned, fresh, again, moved, sunset)] == \
+        [False, True, False, True, False, False]
+    # the same view from a kept atlas and from a drawn one: float rounding only
+    assert np.abs(turned.rgba - fresh.rgba).max() < 1e-4
+    assert np.abs(moved.rgba - again.rgba).max() > 0.1 and np.abs(sunset.rgba - moved.rgba).max() > 0.1
 
 
 def test_draft_then_final_once_the_view_rests(demo):

@@ -9,6 +9,7 @@ bpy, no gpu. `plan_scene` strings them together into the `Plan` the GPU passes e
 - rays:       §5 the lobe's sample rays and weights
 - refinement: the per-vertex mode's finer reflector
 - grouping:   many targets into a few slab stacks
+- memo:       what the viewport's next plan of the same view keeps from the last
 - plan:       the plan of a scene
 """
 from .settings import EPS, Settings  # noqa: F401
@@ -28,5 +29,6 @@ from .refinement import (PER_VERTEX_MAX_LEVELS, PER_VERTEX_MAX_TRIANGLES,  # noq
                          per_vertex_edge_angle, refine_for_per_vertex)
 from .grouping import GROUPING_UNITS, black_occluder, group_proxy, group_targets  # noqa: F401
 from .parts import MAX_PARTS_PER_MESH, PART_RADIUS_FRACTION, split_parts  # noqa: F401
+from .memo import PlanMemo  # noqa: F401
 from .plan import (CANDIDATES_PER_GROUP, Plan, ReflectorPlan, TargetPlan, drawn_scene,  # noqa: F401
                    plan_scene, plan_target, plan_targets)

@@ -10,6 +10,7 @@ import numpy as np
 from ..camera import apparent_distance, orthonormal_basis
 from ..scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays, finite_bounds
 from .grouping import black_occluder, group_proxy, group_targets
+from .memo import PlanMemo
 from .parts import split_parts
 from .planes import extent_points, mesh_span, plane_normal, plane_spacing
 from .rays import (SAMPLINGS, LobeSamples, RaySet, lobe_sample_count, ray_spacing, sample_rays,
@@ -82,6 +83,9 @@ class Plan:
     # a target mesh cut into compact parts (parts.split_parts): its name → the parts, which
     # the passes draw in its place
     parts: Dict[str, List[MeshArrays]] = field(default_factory=dict)
+    # how far from the eye the nearest reflector point lies whose mirror ray the plan traced
+    # (visibility.SampleCache.nearest; inf for none or an orthographic camera)
+    mirror_distance: float = math.inf
 
     @property
     def active_targets(self) -> List[TargetPlan]:
@@ -158,20 +162,31 @@ def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, 
                        [m.name for m in meshes], cache)
 
 
+def _remembered(memo: Optional[PlanMemo], reflectors, name: str, meshes: List[MeshArrays], make):
+    """make(), or the memo's copy of it for these reflectors and meshes."""
+    if memo is None:
+        return make()
+    return memo.target(",".join(r.name for r in reflectors), name, meshes, make)
+
+
 def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, psi: float,
-                 cache: SampleCache, limit: int):
+                 cache: SampleCache, limit: int, memo: Optional[PlanMemo] = None):
     """The targets' plans for the given reflectors, and a note when they were grouped: each
     target alone while `limit` slab stacks take them all, else grouped (group_targets)."""
     limit = max(int(limit), 1)
+
+    def alone(t: MeshArrays) -> TargetPlan:
+        return _remembered(memo, reflectors, t.name, [t],
+                           partial(plan_target, t, reflectors, cam, settings, psi, cache=cache))
+
     if len(meshes) <= limit:
-        return [plan_target(t, reflectors, cam, settings, psi, cache=cache) for t in meshes], None
+        return [alone(t) for t in meshes], None
     # Many targets: the visibility test (§4.1 step 2) runs on candidate groups, a fixed
     # number whatever the object count; the groups the reflectors see are then merged into
     # at most `limit` slab stacks.
     live, lows, highs = finite_bounds(meshes)
     live_set = set(live.tolist())
-    targets = [plan_target(meshes[i], reflectors, cam, settings, psi, cache=cache)
-               for i in range(len(meshes)) if i not in live_set]
+    targets = [alone(meshes[i]) for i in range(len(meshes)) if i not in live_set]
     bounds = list(zip(lows, highs))
     candidates = group_targets(bounds, CANDIDATES_PER_GROUP * limit)
     boxes = [box_volume(lows[g].min(axis=0), highs[g].max(axis=0)) for g in candidates]
@@ -185,21 +200,24 @@ def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, 
     stacks = group_targets(lo_hi, limit)
     for k, gg in enumerate(stacks):
         members = [meshes[live[i]] for c in gg for i in seen[c]]
-        targets.append(_plan_group(members, f"group {k + 1} ({len(members)} objects)",
-                                   reflectors, cam, settings, psi, cache))
+        name = f"group {k + 1} ({len(members)} objects)"
+        targets.append(_remembered(memo, reflectors, name, members, partial(
+            _plan_group, members, name, reflectors, cam, settings, psi, cache)))
     note = (f"{len(meshes)} targets: {sum(len(g) for g in seen)} in view of "
             f"{reflectors[0].name if len(reflectors) == 1 else 'a reflector'}, grouped into "
             f"{len(stacks)} slab stacks (one reflector pass takes {limit})")
     return targets, note
 
 
-def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
+def plan_scene(scene: SceneArrays, settings: Settings, memo: Optional[PlanMemo] = None) -> Plan:
     """Per reflector its own plans of the targets: its mirror rays decide which targets it
     sees and the direction R̄ of their planes (a floor's rays rise, a wall's run level;
-    planes placed for their mean would serve neither), and its own ray set."""
+    planes placed for their mean would serve neither), and its own ray set. A `memo` (the
+    viewport's) hands back what the last plan of the same view computed from the same meshes."""
     cam = scene.camera
     psi = settings.psi if settings.psi > 0 else default_psi(cam)
-    cache = SampleCache(settings.sample_triangles)    # the reflectors' MirrorSamples, per size
+    # the reflectors' MirrorSamples, per size
+    cache = memo.start(scene, settings, psi) if memo is not None else SampleCache(settings.sample_triangles)
     plan = Plan([], [], settings, psi, [])
     # one reflector pass takes max_target_groups stacks, the other reflectors' occluders included
     stacks = max(int(settings.max_target_groups) - max(len(scene.reflectors) - 1, 0), 1)
@@ -218,8 +236,9 @@ def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
         # Mitsuba's max_depth = 2 renders it), and it hides what lies behind it.
         others = [black_occluder(o) for o in scene.reflectors if o is not refl and o.triangle_count]
         limit = max(int(settings.max_target_groups) - len(others), 1)
-        targets, note = plan_targets(targets_in_parts, [refl], cam, settings, psi, cache, limit)
-        targets += [plan_target(o, [refl], cam, settings, psi, cache=cache) for o in others]
+        targets, note = plan_targets(targets_in_parts, [refl], cam, settings, psi, cache, limit, memo)
+        targets += [_remembered(memo, [refl], o.name, [o], partial(
+            plan_target, o, [refl], cam, settings, psi, cache=cache)) for o in others]
         for t in targets:
             t.reflector = refl.name
         plan.targets += targets
@@ -246,6 +265,10 @@ def plan_scene(scene: SceneArrays, settings: Settings) -> Plan:
                 plan.notes.append(f"{refl.name}: per-vertex refinement stopped at "
                                   f"{rp.refined.triangle_count} triangles")
         plan.reflectors.append(rp)
+    if not cam.orthographic:
+        plan.mirror_distance = cache.nearest(cam)
+    if memo is not None:
+        memo.finish()
     return plan
 
 

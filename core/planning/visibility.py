@@ -140,10 +140,9 @@ class MirrorSamples:
         return ray_box_hits(p, r, lo, hi)[row]
 
 
-def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float,
-                   max_triangles: int = MAX_SAMPLE_TRIANGLES) -> Optional[MirrorSamples]:
-    """§4.1 step 2's per-vertex mirror rays R = reflect(v, n) of the reflector's triangles that
-    face the camera and lie in the frustum, split until no edge is longer than `size`."""
+def seen_triangles(reflector: MeshArrays, cam: CameraArrays):
+    """(tris (T, 3, 3), corner normals (T, 3, 3)) of the reflector's triangles that face the
+    camera and lie in the frustum, or None: what mirror_samples splits, at any size."""
     if reflector.triangle_count == 0:
         return None
     tris, cn, fn = reflector_corner_rays(reflector)
@@ -151,9 +150,18 @@ def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float,
     front = np.einsum("ij,ij->i", fn, toward_eye(cam, tris[:, 0])) > 0
     keep = finite & front & (np.linalg.norm(fn, axis=1) > 0)
     keep &= triangles_in_frustum(np.where(finite[:, None, None], tris, 0.0), cam)
-    if not keep.any():
+    return (tris[keep], cn[keep]) if keep.any() else None
+
+
+def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float,
+                   max_triangles: int = MAX_SAMPLE_TRIANGLES, seen=False) -> Optional[MirrorSamples]:
+    """§4.1 step 2's per-vertex mirror rays R = reflect(v, n) of the reflector's triangles that
+    face the camera and lie in the frustum, split until no edge is longer than `size`.
+    `seen`: seen_triangles(reflector, cam), where already computed."""
+    seen = seen_triangles(reflector, cam) if seen is False else seen
+    if seen is None:
         return None
-    st, sn = subdivide_large(tris[keep], cn[keep], size, max_level=8, max_triangles=max_triangles)
+    st, sn = subdivide_large(*seen, size, max_level=8, max_triangles=max_triangles)
     v = -toward_eye(cam, st.reshape(-1, 3)).reshape(st.shape)
     v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
     coarse = bool(len(st)) and bool(longest_edges(st).max() > size * (1.0 + 1e-9))
@@ -201,16 +209,27 @@ class SampleCache:
     def __init__(self, max_triangles: int = MAX_SAMPLE_TRIANGLES):
         self.max_triangles = int(max_triangles)
         self.entries: dict = {}
+        self.seen: dict = {}         # per reflector: seen_triangles, which every size splits
 
     def samples(self, reflectors, cam: CameraArrays, size: float) -> List[MirrorSamples]:
         out = []
         for refl in reflectors:
             key = (refl.name, size)
             if key not in self.entries:
-                self.entries[key] = mirror_samples(refl, cam, size, self.max_triangles)
+                if refl.name not in self.seen:
+                    self.seen[refl.name] = seen_triangles(refl, cam)
+                self.entries[key] = mirror_samples(refl, cam, size, self.max_triangles,
+                                                   self.seen[refl.name])
             if self.entries[key] is not None:
                 out.append(self.entries[key])
         return out
+
+    def nearest(self, cam: CameraArrays) -> float:
+        """The distance from a perspective camera's eye to the nearest sample corner any
+        entry holds (inf for none): where the plan's mirror rays start nearest the eye."""
+        near = [float(np.linalg.norm(smp.points.reshape(-1, 3) - cam.eye, axis=1).min())
+                for smp in self.entries.values() if smp is not None and smp.points.size]
+        return min(near, default=math.inf)
 
 
 #: Boxes tested against all sample rays in one array operation (memory: this × corners × 3).
