@@ -229,12 +229,18 @@ class GpuScene:
                 self.images[mesh.name] = scope.keep(wrapped_texture(mesh.texture))
         self.white = scope.keep(_image_texture(np.ones((1, 1, 4), np.float32)))
 
-    def draw_appearances(self, names, view_proj):
+    def draw_appearances(self, names, view_proj, depth_first=False):
         """Each named mesh's appearance through `view_proj`; a reflector (another reflector's
         occluder in the radiance model's single bounce, planning.black_occluder) is drawn
         black. A shader is bound and given the shared uniforms once per run of meshes that
         use it, and a mesh's own only where they change: a scene of a thousand targets draws
-        them for every slab."""
+        them for every slab. With `depth_first`, where any of them is lit, their depth is
+        drawn first: lit shading is most of a fragment's cost, and then runs only for the
+        nearest fragment (the depth test passes equal depths; the image is the same)."""
+        if depth_first and any(name in self.lit for name in names):
+            _depth_only([self.appearance[n] for n in names if n in self.appearance], view_proj)
+            gpu.state.depth_test_set("LESS_EQUAL")
+            gpu.state.depth_mask_set(True)
         current, look = None, None
         for name in names:
             batch = self.appearance.get(name)
@@ -247,7 +253,7 @@ class GpuScene:
                 continue
             image = self.images.get(name)
             lit = name in self.lit
-            variant = "appearance_lit" if lit else "appearance"
+            variant = self.shadows.variant("appearance_lit") if lit else "appearance"
             if variant != current:
                 sh = shaders.get(variant).bind()
                 sh.set(view_proj=view_proj, lights_c=self.shadows.block, shadow_atlas=self.shadows.atlas)
@@ -532,7 +538,7 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
                         gpu.state.depth_test_set("LESS_EQUAL")
                         gpu.state.depth_mask_set(True)
                         # a group's slab holds all its members
-                        frame.gscene.draw_appearances(t.members, _matrix(m))
+                        frame.gscene.draw_appearances(t.members, _matrix(m), depth_first=True)
             layers[keys[j]].append(layer)
             L.set(layer_rows, layer, "RANGE", (near, far, res))
             # one texel wider than the triangles: bilinear reads reach that far
@@ -796,7 +802,7 @@ def pass_reflector_light(frame: Frame):
         rate = 1
     block = _composite_block(frame.view_proj_np, frame)
     with _reflector_target(frame, 1, (frame.width * rate, frame.height * rate)) as (_, (light,)):
-        sh = shaders.get("reflector_light").bind()
+        sh = shaders.get(frame.gscene.shadows.variant("reflector_light")).bind()
         sh.set(composite_c=block, lights_c=frame.gscene.shadows.block,
                shadow_atlas=frame.gscene.shadows.atlas)
         for r in frame.reflectors:
@@ -852,7 +858,7 @@ def pass_composite(frame: Frame):
             sh.draw(frame.scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": ndc.astype(np.float32)})))
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
-        frame.gscene.draw_appearances(frame.gscene.appearance, view_proj)
+        frame.gscene.draw_appearances(frame.gscene.appearance, view_proj, depth_first=True)
         light = frame.reflector_light
         sh = shaders.get("accumulate" if light is None else "accumulate_lit").bind()
         sh.set(composite_c=_composite_block(vp, frame))

@@ -725,6 +725,9 @@ float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
   float ref = light_distance(i, kind, q) - (SHADOW_BIAS + SHADOW_SLOPE_BIAS * min(tan_l, 8.0)) * texel;
   vec2 t = uv * float(size) - 0.5;
   ivec2 tile = ivec2(face, int(LIGHT(i, LIGHT_POSITION).w)) * size;
+#ifndef SOFT_SHADOWS
+  return shadow_tap(tile, size, t, ref);
+#else
   float stratum = LIGHT(i, LIGHT_HIGHLIGHT).y;
   if (stratum <= 0.0) {
     return shadow_tap(tile, size, t, ref);
@@ -760,6 +763,7 @@ float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
     sum += shadow_tap(tile, size, t + o, ref - slope * length(o));
   }
   return 0.25 * sum;
+#endif
 }
 
 /* (falloff without n.l, direction to the light, distance) of light i at p: 1 for a sun,
@@ -1030,6 +1034,8 @@ struct LightConstants {{
 # The widest blur (texels of a shadow map) of a soft light sample's shadow edge, and the
 # reach of the search for its blocker (docs/tuning.md).
 SOFT_MAX_TEXELS = 64.0
+# The name suffix of a lit shader's variant with the penumbra search (SOFT_SHADOWS).
+SOFT_SUFFIX = "_soft"
 # Floats of the block before its light rows (head, atlas, ambient_map): gpu_passes/shadows.py.
 LIGHTS_BLOCK_HEAD_FLOATS = 4 + 4 + 4 * lights.AMBIENT_MAP_SHAPE[0] * lights.AMBIENT_MAP_SHAPE[1]
 LIGHTS_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
@@ -1137,6 +1143,11 @@ SPECS: Dict[str, ShaderSpec] = {
 # llvmpipe pays for even where it is never entered (the composite took twice as long).
 for _name in ("appearance", "accumulate"):
     SPECS[_name + "_lit"] = replace(SPECS[_name], defines=SPECS[_name].defines + (("USE_LIGHTS", ""),))
+# ... and the penumbra search of lights with a size (SOFT_SHADOWS) only where a scene has one:
+# llvmpipe runs it for hard lights too, which took three quarters of a lit reflector's light
+# pass and half the lit composite (docs/measurements.md).
+for _name in ("appearance_lit", "reflector_light"):
+    SPECS[_name + SOFT_SUFFIX] = replace(SPECS[_name], defines=SPECS[_name].defines + (("SOFT_SHADOWS", ""),))
 # Variants of their own, so that a shader pays only for what it uses: mip-mapped lookups
 # (a second read and the level maths) and lobe sampling (directions generated per pixel);
 # `blend` reads no slab, so it has no mip variant.

@@ -37,6 +37,11 @@ class ShadowSet:
     atlas: object                 # GPUTexture R32F
     lit: bool                     # the scene uses the lit model
     reused: bool = False          # the atlas came from the ShadowCache
+    soft: bool = False            # a shadowed light has a size: its penumbra is searched
+
+    def variant(self, name: str) -> str:
+        """The lit shader `name`, with the penumbra search where this scene needs it."""
+        return name + shaders.SOFT_SUFFIX if self.soft else name
 
 
 @dataclass
@@ -233,10 +238,11 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
     size = shaders.SHADOW_MAP_SIZE
     if not any(mats for _, mats, _ in faces):
         return ShadowSet(block, frame_scope.texture(1, 1, "R32F"), True)
+    soft = any(mats and light.stratum > 0.0 for light, mats, _ in faces)
     key = slab_cache.lighting_key(scene) + str(size).encode()
     kept = cache.get(key) if cache is not None else None
     if kept is not None:
-        return ShadowSet(block, kept, True, reused=True)
+        return ShadowSet(block, kept, True, reused=True, soft=soft)
     width = size * max(len(mats) for _, mats, _ in faces)
     height = size * len(faces)
     if cache is not None:
@@ -262,7 +268,7 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
                     sh.draw(batch)
         gpu.state.depth_test_set("NONE")
         gpu.state.depth_mask_set(False)
-    return ShadowSet(block, atlas, True)
+    return ShadowSet(block, atlas, True, soft=soft)
 
 
 def _shifted(plane, origin):

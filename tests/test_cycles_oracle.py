@@ -492,10 +492,11 @@ SOFT_SUN_ANGLE, SOFT_POINT_RADIUS = 30.0, 0.5      # degrees, metres
 # stratum's penumbra; 0.0025 / 0.0098 unblurred, in steps; one sample
 # at its centre instead: 0.0039, 0.018; shadows off 0.011; the light moved 0.015).
 LIT_BOUNDS = {"SUN": (0.006, 0.035), "POINT": (0.004, 0.025), "SPOT": (0.003, 0.016), "AREA": (0.0033, 0.015),
-              "SOFT_SUN": (0.0063, 0.040), "SOFT_POINT": (0.0038, 0.016)}
-# SOFT_SUN (30°) measured at mean 0.0056, frac 0.030 (its 2 × 2 sample directions, each
-# shadow's edge blurred by its stratum's penumbra), its size ignored 0.0066 / 0.045;
-# SOFT_POINT (0.5 m) 0.0032 / 0.012, its size ignored 0.0043 / 0.019.
+              "SOFT_SUN": (0.0063, 0.034), "SOFT_POINT": (0.0038, 0.016)}
+# SOFT_SUN (30°) measured at mean 0.0057, frac 0.030 (its 2 × 2 sample directions, each
+# shadow's edge blurred by its stratum's penumbra), its size ignored 0.0066 / 0.045, the
+# penumbra search left out (the samples' steps alone) 0.0060 / 0.035;
+# SOFT_POINT (0.5 m) 0.0032 / 0.012, its size ignored 0.0043 / 0.019, no search 0.0033 / 0.012.
 
 
 def _lit_scene(light):

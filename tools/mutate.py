@@ -254,6 +254,9 @@ MUTATIONS = [
     Mutation("sun measured from the eye", "a sun's shadow distances are measured from the render's origin",
              [("block_rows", "pos = 0.5 * (lo + hi) if sun else", "pos = 0.0 * (lo + hi) if sun else")],
              ["tests/test_viewport.py", "-k", "shadow_maps"]),
+    Mutation("soft lights cast hard shadows", "the penumbra search is compiled out for every scene",
+             [("shadow_set", "soft = any(mats and light.stratum > 0.0 for light, mats, _ in faces)", "soft = False")],
+             [ORACLE, "-k", "lights_and_shadows and SOFT"]),
 ]
 
 
