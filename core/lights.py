@@ -73,6 +73,10 @@ class Light:
     offset: Tuple[float, float] = (0.0, 0.0)
     # a light with a size that fitting took hard, the slots being taken (named in the stats)
     hardened: bool = False
+    # AREA: Blender's Spread (the emission cone's full angle, radians); the model, as the
+    # ground truth's area emitter, shines over the whole half space (π), and the stats name
+    # every light whose Spread is narrower
+    spread: float = math.pi
 
     @property
     def soft(self) -> bool:
@@ -120,7 +124,13 @@ class Lighting:
         return {"lights": [light.name for light in self.lights], "shadows": bool(self.shadows),
                 "ambient": [round(float(c), 6) for c in self.ambient],
                 "left_out": list(self.left_out),
-                "hard_shadows": [light.name for light in self.lights if light.hardened]}
+                "hard_shadows": [light.name for light in self.lights if light.hardened],
+                "spread_ignored": sorted({light.name for light in self.lights
+                                          if light.spread < math.pi - SPREAD_TOLERANCE})}
+
+
+# Radians below 180° a Spread must be to be named as ignored (Blender's default is 180°).
+SPREAD_TOLERANCE = 1e-4
 
 
 def sun_light(name: str, rgb, strength: float, direction) -> Light:

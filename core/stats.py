@@ -110,6 +110,9 @@ def summary_lines(stats: dict):
         if light["left_out"]:
             lines.append(f"lights left out (over the shaders' {MAX_LIGHTS} slots, an area light taking "
                          f"{AREA_SAMPLES_PER_SIDE ** 2}, or not finite): {', '.join(light['left_out'])}")
+        if light.get("spread_ignored"):
+            lines.append("area lights shining over the whole half space, their Spread ignored "
+                         f"(as in the Mitsuba export): {', '.join(light['spread_ignored'])}")
         if light.get("hard_shadows"):
             lines.append(f"hard shadows (no slots left for their {AREA_SAMPLES_PER_SIDE ** 2} "
                          f"samples): {', '.join(light['hard_shadows'])}")

@@ -36,6 +36,9 @@ DRAFT_SUPERSAMPLE = 1
 # ... and traces its reflection at one ray set per DRAFT_TRACE_STEP² of its own pixels: a
 # glossy reflection is smooth, and the composite reads it bilinearly (docs/tuning.md).
 DRAFT_TRACE_STEP = 2
+# ... and draws a lit scene's shadow maps in tiles of this many texels a side, a quarter of the
+# final frame's texels for a frame of a quarter of its pixels (docs/tuning.md).
+DRAFT_SHADOW_TILE = 512
 # ... and plans on a reflector split into at most this many sample triangles (§4.1; F12 and the
 # final frame take Settings.sample_triangles): a quarter, for half the planning time.
 DRAFT_SAMPLE_TRIANGLES = 1024

@@ -418,7 +418,7 @@ class Frame:
 
 
 def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _Scope,
-           progress, trace_step: int = 1) -> Frame:
+           progress, trace_step: int = 1, shadow_tile: int = shaders.SHADOW_MAP_SIZE) -> Frame:
     cam = scene.camera
     width, height = int(cam.width), int(cam.height)
     max_size = gpu.capabilities.max_texture_size_get()
@@ -433,7 +433,8 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
     gscene = GpuScene(scene, scope, origin)
     t_upload = time.perf_counter() - t0
     gscene.shadows = shadows.shadow_set(scope, scene, origin, list(gscene.appearance.values())
-                                   + list(gscene.reflectors.values()), _float_buffer, _shadow_cache)
+                                   + list(gscene.reflectors.values()), _float_buffer, _shadow_cache,
+                                   shadow_tile)
     frame = Frame(scene, plan, mode, width, height, max(int(supersample), 1), origin,
                   _matrix(vp), _matrix(np.linalg.inv(vp)), scope, gscene,
                   (*[float(c) * world.strength for c in world.color], float(world.strength)),
@@ -447,15 +448,16 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
 
 
 def render(scene: SceneArrays, plan: Plan, mode: str = "FUSED", progress=None, want_mask=False,
-           supersample: int = 1, trace_step: int = 1) -> RenderOutput:
-    """Run every pass; the reflection at one pixel per trace_step² of the image (Frame)."""
+           supersample: int = 1, trace_step: int = 1, shadow_tile: int = shaders.SHADOW_MAP_SIZE) -> RenderOutput:
+    """Run every pass; the reflection at one pixel per trace_step² of the image (Frame), the
+    shadow maps in tiles of shadow_tile² texels."""
     if mode not in MODES:
         raise RenderError(f"unknown mode {mode!r}; use one of {MODES}")
     scope = _Scope()
     gpu.state.blend_set("NONE")
     gpu.state.face_culling_set("NONE")
     try:
-        frame = _frame(scene, plan, mode, supersample, scope, progress, trace_step)
+        frame = _frame(scene, plan, mode, supersample, scope, progress, trace_step, shadow_tile)
         passes = [pass_sample_textures, pass_mip_pyramid, pass_reflection, pass_resolve,
                   pass_reflector_light, pass_composite]
         if want_mask:

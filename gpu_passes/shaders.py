@@ -724,7 +724,8 @@ float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
   float tan_l = sqrt(max(1.0 - cos_l * cos_l, 0.0)) / max(cos_l, 1e-3);
   float ref = light_distance(i, kind, q) - (SHADOW_BIAS + SHADOW_SLOPE_BIAS * min(tan_l, 8.0)) * texel;
   vec2 t = uv * float(size) - 0.5;
-  ivec2 tile = ivec2(face, int(LIGHT(i, LIGHT_POSITION).w)) * size;
+  int k = int(LIGHT(i, LIGHT_POSITION).w) + face;      /* the atlas's tiles, row by row */
+  ivec2 tile = ivec2(k % shadow_columns, k / shadow_columns) * size;
 #ifndef SOFT_SHADOWS
   return shadow_tap(tile, size, t, ref);
 #else
@@ -1026,7 +1027,7 @@ LIGHTS_BLOCK = ("LightConstants", "lights_c")
 LIGHTS_BLOCK_TYPEDEF = f"""
 struct LightConstants {{
   vec4 head;        /* light count, ambient rgb */
-  vec4 atlas;       /* shadow tile size in texels, ambient from ambient_map (1) or head (0), 0, 0 */
+  vec4 atlas;       /* shadow tile size in texels, ambient from ambient_map (1) or head (0), the atlas's columns of tiles, 0 */
   vec4 ambient_map[{lights.AMBIENT_MAP_SHAPE[0] * lights.AMBIENT_MAP_SHAPE[1]}];  /* core/lights.envmap_ambient_map, rows of u */
   vec4 light_data[{lights.MAX_LIGHTS * layout.LIGHTS.width}];  /* layout.LIGHTS rows */
 }};
@@ -1041,6 +1042,7 @@ LIGHTS_BLOCK_HEAD_FLOATS = 4 + 4 + 4 * lights.AMBIENT_MAP_SHAPE[0] * lights.AMBI
 LIGHTS_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
     ("light_count", "int(lights_c.head.x)"), ("ambient", "(lights_c.head.yzw)"),
     ("shadow_tile", "(lights_c.atlas.x)"), ("use_ambient_map", "(lights_c.atlas.y != 0.0)"),
+    ("shadow_columns", "int(lights_c.atlas.z)"),
     ("AMBIENT_MAP(k)", "(lights_c.ambient_map[k].rgb)"),
     ("LIGHT(i, texel)", f"(lights_c.light_data[(i) * {layout.LIGHTS.width} + (texel)])")))
 TRACE_UNIFORMS = (("FLOAT", "ray_spacing"), ("FLOAT", "lobe_half"), ("FLOAT", "lobe_u_max"),

@@ -1,7 +1,8 @@
 """The lit model's lights on the GPU: the lights' uniform block and their shadow maps.
 
-Every light that casts a shadow gets one row of the shadow atlas (an R32F texture, tiles of
-shaders.SHADOW_MAP_SIZE²): a sun one tile, an orthographic view along its direction fitted
+Every light that casts a shadow gets tiles of the shadow atlas (an R32F texture of square
+tiles, shaders.SHADOW_MAP_SIZE² for a final frame, packed row by row, a light's tiles
+consecutive from its first, LIGHTS POSITION.w, in a block of ceil(√tiles) columns): a sun one tile, an orthographic view along its direction fitted
 to the meshes that can cast a shadow (core/lights.sun_casters); a spot one, a perspective
 view of its cone (up to SPOT_VIEW_MAX_HALF_ANGLE); a point light, a wider spot or each of
 an area light's samples (core/lights.light_samples) six, the faces of a cube around it. Each texel
@@ -18,6 +19,7 @@ draws no shadow map (only the block's matrices, relative to the new origin, are 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Optional
 
@@ -52,25 +54,32 @@ class CachedAtlas:
 
 
 class ShadowCache:
-    """The last shadow atlas and its key (the lights and all meshes' positions,
-    slab_cache.lighting_key, and the tile size); `on_drop(entry)` when it is replaced or
-    cleared (the renderer gives its textures back to the pool)."""
+    """The last `entries` shadow atlases by key (the lights and all meshes' positions,
+    slab_cache.lighting_key, and the tile size: the viewport's draft and final frames each
+    keep theirs); `on_drop(entry)` when one is evicted or cleared (the renderer gives its
+    textures back to the pool)."""
 
-    def __init__(self, on_drop=lambda entry: None):
-        self.entry: Optional[CachedAtlas] = None
+    def __init__(self, on_drop=lambda entry: None, entries: int = slab_cache.ENTRIES):
+        self.entries: "OrderedDict[bytes, CachedAtlas]" = OrderedDict()
+        self.limit = entries
         self.on_drop = on_drop
 
     def get(self, key: bytes) -> Optional[object]:
-        return self.entry.atlas if self.entry is not None and self.entry.key == key else None
+        entry = self.entries.get(key)
+        if entry is None:
+            return None
+        self.entries.move_to_end(key)
+        return entry.atlas
 
     def store(self, entry: CachedAtlas):
-        self.clear()
-        self.entry = entry
+        self.entries[entry.key] = entry
+        while len(self.entries) > self.limit:
+            self.on_drop(self.entries.popitem(last=False)[1])
 
     def clear(self):
-        if self.entry is not None:
-            self.on_drop(self.entry)
-        self.entry = None
+        for entry in self.entries.values():
+            self.on_drop(entry)
+        self.entries.clear()
 
 
 def _look_at(forward: np.ndarray) -> np.ndarray:
@@ -90,7 +99,7 @@ def _view(rot: np.ndarray, eye: np.ndarray) -> np.ndarray:
     return v
 
 
-def sun_matrix(direction: np.ndarray, corners: np.ndarray):
+def sun_matrix(direction: np.ndarray, corners: np.ndarray, tile: int = shaders.SHADOW_MAP_SIZE):
     """(view-projection, texel size) of an orthographic view along -direction (the way the
     light travels) holding the points `corners` (origin-relative: the casters' box corners)."""
     rot = _look_at(-direction)
@@ -107,7 +116,7 @@ def sun_matrix(direction: np.ndarray, corners: np.ndarray):
     near, far = -b[2], -a[2]
     proj[2, 2] = -2.0 / (far - near)
     proj[2, 3] = -(far + near) / (far - near)
-    return proj @ _view(rot, np.zeros(3)), side / shaders.SHADOW_MAP_SIZE
+    return proj @ _view(rot, np.zeros(3)), side / tile
 
 
 def sun_corners(direction: np.ndarray, boxes, planes) -> np.ndarray:
@@ -136,12 +145,12 @@ def _perspective(position: np.ndarray, lo: np.ndarray, hi: np.ndarray, tan_half:
     return proj
 
 
-def cube_matrices(position: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+def cube_matrices(position: np.ndarray, lo: np.ndarray, hi: np.ndarray, tile: int = shaders.SHADOW_MAP_SIZE):
     """(6 view-projections, texel size at unit distance) of 90° views along ±x, ±y, ±z (the
     order the shader picks a face in) from `position`, reaching the box [lo, hi]."""
     proj = _perspective(position, lo, hi, 1.0)      # tan(45°) = 1
     mats = [proj @ _view(_look_at(axis), position) for axis in CUBE_AXES]
-    return mats, 2.0 / shaders.SHADOW_MAP_SIZE
+    return mats, 2.0 / tile
 
 
 # A spot whose cone is at most this wide (half angle, radians) gets one perspective view
@@ -149,20 +158,21 @@ def cube_matrices(position: np.ndarray, lo: np.ndarray, hi: np.ndarray):
 SPOT_VIEW_MAX_HALF_ANGLE = math.radians(75.0)
 
 
-def spot_matrix(position: np.ndarray, direction: np.ndarray, half_angle: float, lo, hi):
+def spot_matrix(position: np.ndarray, direction: np.ndarray, half_angle: float, lo, hi,
+                tile: int = shaders.SHADOW_MAP_SIZE):
     """(view-projection, texel size at unit distance) of one square view along a spot's
     axis whose inscribed cone holds the spot's (of `half_angle`), reaching the box [lo, hi]."""
     # one texel more than the cone each side: the bilinear lookup reads its neighbour
-    t = math.tan(half_angle) * (1.0 + 2.0 / shaders.SHADOW_MAP_SIZE)
+    t = math.tan(half_angle) * (1.0 + 2.0 / tile)
     proj = _perspective(position, lo, hi, t)
-    return proj @ _view(_look_at(np.asarray(direction, np.float64)), position), 2.0 * t / shaders.SHADOW_MAP_SIZE
+    return proj @ _view(_look_at(np.asarray(direction, np.float64)), position), 2.0 * t / tile
 
 
-def _light_views(light, pos, boxes, planes, lo, hi):
+def _light_views(light, pos, boxes, planes, lo, hi, tile: int = shaders.SHADOW_MAP_SIZE):
     """(face matrices, texel size) of one light: a sun's view fitted to its casters, a
     narrow spot's one view, a cube for the rest."""
     if light.kind == light_model.KIND_SUN:
-        m, texel = sun_matrix(light.direction, sun_corners(light.direction, boxes, planes))
+        m, texel = sun_matrix(light.direction, sun_corners(light.direction, boxes, planes), tile)
         return [m], texel
     half = math.acos(min(max(light.spot_cos, -1.0), 1.0))
     if any(light.offset):
@@ -171,14 +181,24 @@ def _light_views(light, pos, boxes, planes, lo, hi):
         near = float(np.linalg.norm(np.maximum(np.maximum(lo - pos, 0.0), pos - hi)))
         half = half + math.atan2(math.hypot(*light.offset), near) if near > 0 else math.pi
     if light.kind == light_model.KIND_SPOT and half <= SPOT_VIEW_MAX_HALF_ANGLE:
-        m, texel = spot_matrix(pos, light.direction, half, lo, hi)
+        m, texel = spot_matrix(pos, light.direction, half, lo, hi, tile)
         return [m], texel
-    return cube_matrices(pos, lo, hi)
+    return cube_matrices(pos, lo, hi, tile)
 
 
-def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
-    """(the uniform block's floats, (light, face matrices, reference) for each of the block's
-    lights, no matrices where it casts no shadow) for the scene's lights, origin-relative:
+@dataclass
+class LightTiles:
+    """One light of the block as the shadow pass draws it."""
+    light: object                 # core.lights.Light
+    mats: list                    # its faces' view-projections, none where it casts no shadow
+    ref: tuple                    # the shadow shader's light_ref (block_rows)
+    first: int                    # its first tile in the atlas (the others follow)
+
+
+def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None,
+               tile: int = shaders.SHADOW_MAP_SIZE):
+    """(the uniform block's floats, [LightTiles] for each of the block's lights, atlas
+    columns) for the scene's lights and tiles of `tile`², origin-relative:
     boxes[i] = (lo, hi) of each mesh, planes[i] = (point, normal) of those that are planes
     (None otherwise; all None where `planes` is not given). The reference is where the
     map's distances are measured from, as the shadow shader's light_ref: (light position, 1),
@@ -193,20 +213,23 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
     rows = layout.LIGHTS.rows(light_model.MAX_LIGHTS)
     faces = []
     L = layout.LIGHTS
+    tiles = 0
     for i, light in enumerate(lights):
         shadow = bool(lighting.shadows and light.shadow)
         sun = light.kind == light_model.KIND_SUN
         pos = 0.5 * (lo + hi) if sun else np.asarray(light.position, np.float64) - origin
-        mats, texel = _light_views(light, pos, boxes, planes, lo, hi)
+        mats, texel = _light_views(light, pos, boxes, planes, lo, hi, tile)
         L.set(rows, i, "HEAD", (light.kind, float(shadow), light.spot_cos, min(light.spot_smooth, 1e30)))
         L.set(rows, i, "COLOR", (*light.color, texel))
-        L.set(rows, i, "POSITION", (*pos, i))
+        L.set(rows, i, "POSITION", (*pos, tiles))
         L.set(rows, i, "DIRECTION", (*light.direction, len(mats)))
         L.set(rows, i, "HIGHLIGHT", (float(light.highlight), light.stratum, *light.offset))
         for f, m in enumerate(mats):
             for c in range(4):
                 L.set(rows, i, f"FACE{f}_{c}", m[:, c])
-        faces.append((light, mats if shadow else [], (*(float(c) for c in pos), 0.0 if sun else 1.0)))
+        faces.append(LightTiles(light, mats if shadow else [],
+                                (*(float(c) for c in pos), 0.0 if sun else 1.0), tiles))
+        tiles += len(mats) if shadow else 0
     head = np.zeros(shaders.LIGHTS_BLOCK_HEAD_FLOATS, np.float32)
     head[0] = len(lights)
     if lighting is not None:
@@ -214,15 +237,18 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None):
         if lighting.ambient_map is not None:
             head[5] = 1.0
             head[8:].reshape(-1, 4)[:, :3] = lighting.ambient_map.reshape(-1, 3)
-    head[4] = shaders.SHADOW_MAP_SIZE
-    return np.concatenate([head, rows.ravel()]), faces
+    columns = max(math.ceil(math.sqrt(tiles)), 1)
+    head[4] = tile
+    head[6] = columns
+    return np.concatenate([head, rows.ravel()]), faces, columns
 
 
 def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_buffer,
-          cache: Optional[ShadowCache] = None) -> ShadowSet:
-    """The lights' block and atlas: every batch in `casters` drawn into each shadowed light's
-    tiles, or the `cache`'s atlas where it holds this scene's. `frame_scope` is the render's
-    renderer._Scope (it owns what is made here, but for an atlas the cache keeps)."""
+               cache: Optional[ShadowCache] = None, tile: int = shaders.SHADOW_MAP_SIZE) -> ShadowSet:
+    """The lights' block and atlas of `tile`² tiles: every batch in `casters` drawn into each
+    shadowed light's tiles, or the `cache`'s atlas where it holds this scene's. `frame_scope`
+    is the render's renderer._Scope (it owns what is made here, but for an atlas the cache
+    keeps)."""
     if scene.lighting is None:
         block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(
             np.zeros(shaders.LIGHTS_BLOCK_HEAD_FLOATS + layout.LIGHTS.width * 4 * light_model.MAX_LIGHTS,
@@ -233,18 +259,18 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
     planes = None
     if scene.lighting.shadows and any(lt.kind == light_model.KIND_SUN and lt.shadow for lt in scene.lighting.lights):
         planes = [_shifted(light_model.plane_of(m.positions), origin) for m in meshes]
-    data, faces = block_rows(scene, origin, boxes, planes)
+    data, faces, columns = block_rows(scene, origin, boxes, planes, tile)
     block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(data)))
-    size = shaders.SHADOW_MAP_SIZE
-    if not any(mats for _, mats, _ in faces):
+    size = int(tile)
+    if not any(f.mats for f in faces):
         return ShadowSet(block, frame_scope.texture(1, 1, "R32F"), True)
-    soft = any(mats and light.stratum > 0.0 for light, mats, _ in faces)
+    soft = any(f.mats and f.light.stratum > 0.0 for f in faces)
     key = slab_cache.lighting_key(scene) + str(size).encode()
     kept = cache.get(key) if cache is not None else None
     if kept is not None:
         return ShadowSet(block, kept, True, reused=True, soft=soft)
-    width = size * max(len(mats) for _, mats, _ in faces)
-    height = size * len(faces)
+    tiles = sum(len(f.mats) for f in faces)
+    width, height = size * columns, size * -(-tiles // columns)
     if cache is not None:
         (akey, atlas), (dkey, depth) = (frame_scope.lasting(width, height, fmt)
                                         for fmt in ("R32F", "DEPTH_COMPONENT32F"))
@@ -259,11 +285,12 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
         sh.bind()
-        for i, (light, mats, ref) in enumerate(faces):
-            for f, m in enumerate(mats):
-                gpu.state.viewport_set(f * size, i * size, size, size)
-                sh.set(view_proj=_as_matrix(m), light_ref=ref,
-                       light_dir=tuple(float(c) for c in light.direction))
+        for lt in faces:
+            for f, m in enumerate(lt.mats):
+                k = lt.first + f
+                gpu.state.viewport_set((k % columns) * size, (k // columns) * size, size, size)
+                sh.set(view_proj=_as_matrix(m), light_ref=lt.ref,
+                       light_dir=tuple(float(c) for c in lt.light.direction))
                 for batch in casters:
                     sh.draw(batch)
         gpu.state.depth_test_set("NONE")

@@ -59,11 +59,13 @@ def settings_for(scene) -> planning.Settings:
 
 
 def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None, supersample=1,
-                  want_mask=False, plan: planning.Plan = None, trace_step: int = 1):
+                  want_mask=False, plan: planning.Plan = None, trace_step: int = 1,
+                  shadow_tile: int = None):
     """(rgba row 0 = top, stats dict[, reflector mask]) for scene arrays; RenderFailed on
     bad input. `supersample` k composites the direct view at k×k samples per pixel and
     box-filters it, as Mitsuba's box filter does; reflections stay at one lookup per pixel,
-    or per trace_step × trace_step pixels (a viewport draft's).
+    or per trace_step × trace_step pixels (a viewport draft's); the shadow maps in tiles of
+    shadow_tile² texels (None: the renderer's own, shaders.SHADOW_MAP_SIZE).
     `plan` replaces planning (the viewport passes one that keeps earlier targets' plans)."""
     t0 = time.perf_counter()
     plan = plan if plan is not None else planning.plan_scene(arrays, settings)
@@ -71,7 +73,8 @@ def render_arrays(arrays, settings: planning.Settings, mode: str, progress=None,
     k = max(int(supersample), 1)
     try:
         out = renderer.render(planning.drawn_scene(arrays, plan), plan, mode=mode, progress=progress,
-                              want_mask=want_mask, supersample=k, trace_step=trace_step)
+                              want_mask=want_mask, supersample=k, trace_step=trace_step,
+                              **({} if shadow_tile is None else {"shadow_tile": int(shadow_tile)}))
     except renderer.RenderError as exc:
         raise RenderFailed(str(exc)) from exc
     rgba, mask = out.rgba, out.mask

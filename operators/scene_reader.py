@@ -218,7 +218,8 @@ def read_lights(depsgraph, hidden=lambda ob: False, centre=None,
 
 def _area_light(name, rgb, data, m) -> Light:
     """An area light: a square or disk of side `size`, a rectangle or ellipse of size ×
-    size_y, scaled with its object; it shines along its -Z (its Spread is not read: 180°).
+    size_y, scaled with its object; it shines along its -Z over the half space (a narrower
+    Spread is recorded, and named in the stats as ignored).
     With Normalize off (Blender 4+) its power is per unit area, as Cycles takes it."""
     size_x = float(data.size)
     size_y = float(data.size_y) if data.shape in {"RECTANGLE", "ELLIPSE"} else size_x
@@ -228,7 +229,8 @@ def _area_light(name, rgb, data, m) -> Light:
     if not getattr(data, "normalize", True):
         area = 4.0 * np.linalg.norm(half_u) * np.linalg.norm(half_v) * (math.pi / 4.0 if disk else 1.0)
         power *= area
-    return lights.area_light(name, rgb, power, m[:3, 3], -m[:3, 2], half_u, half_v, disk=disk)
+    light = lights.area_light(name, rgb, power, m[:3, 3], -m[:3, 2], half_u, half_v, disk=disk)
+    return replace(light, spread=float(getattr(data, "spread", math.pi)))
 
 
 def _centre(meshes) -> np.ndarray:

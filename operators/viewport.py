@@ -27,8 +27,9 @@ import numpy as np
 from ..core import presets
 from ..core.camera import UnsupportedView, camera_from_view
 from ..core.planning import Settings
-from ..core.viewport import (DRAFT, DRAFT_SAMPLE_TRIANGLES, DRAFT_SUPERSAMPLE, DRAFT_TRACE_STEP, FINAL,
-                             GeometryCache, PlanCache, PlanReuse, Refinement, Update, frame_size)
+from ..core.viewport import (DRAFT, DRAFT_SAMPLE_TRIANGLES, DRAFT_SHADOW_TILE, DRAFT_SUPERSAMPLE,
+                             DRAFT_TRACE_STEP, FINAL, GeometryCache, PlanCache, PlanReuse, Refinement,
+                             Update, frame_size)
 from ..gpu_passes.display import DisplayImage
 from . import pipeline, scene_reader
 
@@ -58,6 +59,7 @@ class FrameQuality:
     mode: str
     supersample: int
     trace_step: int = 1
+    shadow_tile: Optional[int] = None     # None: F12's
 
 
 def quality_settings(scene, camera, quality: str) -> FrameQuality:
@@ -68,7 +70,7 @@ def quality_settings(scene, camera, quality: str) -> FrameQuality:
     if quality == DRAFT:
         settings, mode, _ = presets.preset("draft", base, camera.pixel_angle)
         return FrameQuality(replace(settings, sample_triangles=DRAFT_SAMPLE_TRIANGLES), mode,
-                            DRAFT_SUPERSAMPLE, DRAFT_TRACE_STEP)
+                            DRAFT_SUPERSAMPLE, DRAFT_TRACE_STEP, DRAFT_SHADOW_TILE)
     return FrameQuality(base, scene.glossy_planes.mode, scene.glossy_planes.supersample)
 
 
@@ -146,7 +148,7 @@ class ViewportSession:
                                       view_only=view_only and quality == DRAFT)
         t_plan = time.perf_counter() - t1
         rgba, stats = pipeline.render_arrays(self.arrays, q.settings, q.mode, supersample=q.supersample,
-                                             plan=plan, trace_step=q.trace_step)
+                                             plan=plan, trace_step=q.trace_step, shadow_tile=q.shadow_tile)
         stats["passes"] = {"read_scene": round(t_read, 6), **stats["passes"], "plan": round(t_plan, 6)}
         stats["total_seconds"] = round(time.perf_counter() - t0, 6)
         stats["viewport"] = {"quality": quality, "plans_kept": reuse.kept, "plan_kept_whole": reuse.whole,

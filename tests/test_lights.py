@@ -252,3 +252,35 @@ def test_a_soft_spots_samples_see_the_centres_whole_cone(addon):
                     c = m @ np.append(p, 1.0)
                     inside |= bool(c[3] > 0 and np.all(np.abs(c[:2] / c[3]) <= 1.0))
                 assert inside, (s.name, phi, depth)
+
+
+def test_shadow_tiles_are_packed_without_overlap(addon):
+    """block_rows packs the shadowed lights' tiles row by row in ceil(√tiles) columns, each
+    light's consecutive from its first (LIGHTS POSITION.w), an unshadowed light none; the
+    atlas holds exactly those tiles, and the tile size sets every texel size."""
+    from glossy_planes.core.scene_arrays import CameraArrays, SceneArrays, WorldArrays
+    from glossy_planes.gpu_passes import layout, shaders, shadows
+    sun = lights.sun_light("Sun", (1, 1, 1), 3.0, TO_SUN)
+    bulb = lights.point_light("Bulb", (1, 1, 1), 100.0, (0.0, 0.0, 3.0))
+    spot = lights.point_light("Spot", (1, 1, 1), 100.0, (1.0, 0.0, 3.0), spot_size=0.8)
+    dark = replace_light(lights.point_light("NoShadow", (1, 1, 1), 100.0, (0.0, 1.0, 3.0)), shadow=False)
+    scene = SceneArrays(CameraArrays(np.zeros(3), np.eye(3), 0.8, 64, 64), WorldArrays(), [],
+                        lights.Lighting((sun, bulb, dark, spot)))
+    boxes = [_box((-1, -1, 0), (1, 1, 1))]
+    for tile in (shaders.SHADOW_MAP_SIZE, 256):
+        data, faces, columns = shadows.block_rows(scene, np.zeros(3), boxes, tile=tile)
+        assert [len(f.mats) for f in faces] == [1, 6, 0, 1] and columns == 3     # 8 tiles
+        assert [f.first for f in faces if f.mats] == [0, 1, 7]
+        rows = data[shaders.LIGHTS_BLOCK_HEAD_FLOATS:].reshape(-1, layout.LIGHTS.width, 4)
+        assert [rows[i, layout.LIGHTS.index("POSITION"), 3] for i in (0, 1, 3)] == [0, 1, 7]
+        assert data[4] == tile and data[6] == columns
+        texels = rows[:4, layout.LIGHTS.index("COLOR"), 3]
+        if tile != shaders.SHADOW_MAP_SIZE:
+            # (a spot's view is one texel wider than its cone on each side)
+            assert np.allclose(texels * tile, first_texels * shaders.SHADOW_MAP_SIZE, rtol=0.01)
+        first_texels = texels
+
+
+def replace_light(light, **kw):
+    from dataclasses import replace
+    return replace(light, **kw)

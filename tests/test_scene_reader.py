@@ -113,5 +113,16 @@ def test_area_light_power_follows_normalize_and_exposure(bpy_empty):
     assert colour() == pytest.approx(10.0 / math.pi ** 2)
     data.normalize = False
     assert colour() == pytest.approx(10.0 * 2.0 / math.pi ** 2)
+    # Spread is not modelled: a narrower one is recorded, and named in the stats
+    from glossy_planes.core import lights, stats
+    found, _ = read_lights(bpy.context.evaluated_depsgraph_get())
+    assert lights.Lighting(tuple(found)).stats()["spread_ignored"] == []
+    data.spread = math.radians(40.0)
+    found, _ = read_lights(bpy.context.evaluated_depsgraph_get())
+    assert found[0].spread == pytest.approx(math.radians(40.0))
+    lit = lights.Lighting(tuple(found))
+    assert lit.stats()["spread_ignored"] == ["Panel"]
+    assert any("Spread ignored" in line and "Panel" in line
+               for line in stats.summary_lines({"lighting": lit.stats()}))
     data.normalize, data.exposure = True, 1.0
     assert colour() == pytest.approx(20.0 / math.pi ** 2)

@@ -271,6 +271,7 @@ def test_shadow_maps_outlive_a_view_change_and_nothing_else(demo):
     view change reuses it and renders what a render from scratch renders; a moved caster
     or a turned sun draws it again."""
     import bpy
+    from glossy_planes.core.viewport import DRAFT
     from glossy_planes.gpu_passes import renderer
     from glossy_planes.operators import viewport
     sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
@@ -287,6 +288,9 @@ def test_shadow_maps_outlive_a_view_change_and_nothing_else(demo):
         renderer.free_caches()
         fresh = viewport.render_view(depsgraph, _orbit(demo, 6.0), proj, W, H)
         again = session.render(depsgraph, view0, proj, W, H)
+        # a draft's maps are its own (DRAFT_SHADOW_TILE), kept beside the final frame's
+        drafts = [session.render(depsgraph, _orbit(demo, a), proj, W, H, DRAFT) for a in (0.0, 1.0)]
+        final_again = session.render(depsgraph, view0, proj, W, H)
         demo.objects["RedBox"].location.x += 0.3
         bpy.context.view_layer.update()
         session.scene_changed()
@@ -298,8 +302,9 @@ def test_shadow_maps_outlive_a_view_change_and_nothing_else(demo):
     finally:
         session.free()
     assert first.stats["lighting"] is not None
-    assert [f.stats["shadow_maps_reused"] for f in (first, turned, fresh, again, moved, sunset)] == \
-        [False, True, False, True, False, False]
+    assert [f.stats["shadow_maps_reused"] for f in (first, turned, fresh, again, *drafts, final_again,
+                                                     moved, sunset)] == \
+        [False, True, False, True, False, True, True, False, False]
     # the same view from a kept atlas and from a drawn one: float rounding only
     assert np.abs(turned.rgba - fresh.rgba).max() < 1e-4
     assert np.abs(moved.rgba - again.rgba).max() > 0.1 and np.abs(sunset.rgba - moved.rgba).max() > 0.1

@@ -257,6 +257,9 @@ MUTATIONS = [
     Mutation("soft lights cast hard shadows", "the penumbra search is compiled out for every scene",
              [("shadow_set", "soft = any(mats and light.stratum > 0.0 for light, mats, _ in faces)", "soft = False")],
              [ORACLE, "-k", "lights_and_shadows and SOFT"]),
+    Mutation("shadow tiles overlap", "each light's tiles start at its own index, not after the last light's",
+             [("block_rows", "L.set(rows, i, \"POSITION\", (*pos, tiles))", "L.set(rows, i, \"POSITION\", (*pos, i))")],
+             ["tests/test_lights.py", "-k", "packed"]),
 ]
 
 
