@@ -19,7 +19,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 import numpy as np
 
 from .planning import Plan, PlanMemo, Settings, TargetPlan, drawn_scene, plan_scene
-from .scene_arrays import ROLE_REFLECTOR, CameraArrays, MeshArrays, SceneArrays, fingerprint
+from .scene_arrays import CameraArrays, MeshArrays, SceneArrays, finite_bounds, fingerprint
 
 # How far R̄ may turn before a target's planes are placed anew: at 3° the kept planes cost a
 # sixth of what the draft already shows while the view moves (tests/test_viewport.py checks
@@ -79,14 +79,9 @@ class PlanReuse:
 
 
 def reflector_boxes(scene: SceneArrays) -> np.ndarray:
-    """(R, 2, 3) every reflector's world bounding box (min, max), its finite vertices'."""
-    boxes = []
-    for m in scene.meshes:
-        if m.role == ROLE_REFLECTOR and len(m.positions):
-            p = m.positions[np.all(np.isfinite(m.positions), axis=1)]
-            if len(p):
-                boxes.append((p.min(axis=0), p.max(axis=0)))
-    return np.array(boxes, np.float64).reshape(-1, 2, 3)
+    """(R, 2, 3) the world bounding boxes (min, max) of the reflectors that have a finite one."""
+    _, lo, hi = finite_bounds(scene.reflectors)
+    return np.stack([lo, hi], axis=1)
 
 
 def _box_distance(point: np.ndarray, boxes: np.ndarray) -> float:
@@ -161,12 +156,14 @@ def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[
 
 @dataclass
 class _Planned:
-    """A PlanCache entry: the plan, its targets' fingerprints, the camera it was made for
-    and view_keeps_plan's `nearest` for it."""
+    """A PlanCache entry: the plan, its targets' fingerprints, the camera it was made for,
+    view_keeps_plan's `nearest` for it, and the scene's meshes (the list itself: a view-only
+    frame keeps it, any new read of the scene makes another)."""
     plan: Plan
     prints: Dict[str, str]
     camera: CameraArrays
     nearest: float
+    meshes: List[MeshArrays]
 
 
 class PlanCache:
@@ -181,9 +178,11 @@ class PlanCache:
              view_only: bool = False) -> Tuple[Plan, PlanReuse]:
         """The plan for `scene`. With `view_only` (nothing but the camera changed since the
         last call for this quality, and these settings) the last plan is kept whole, unplanned,
-        while view_keeps_plan holds for the camera it was made for."""
+        while view_keeps_plan holds for the camera it was made for and the scene's meshes are
+        the very ones it was made from."""
         last = self.entries.get(quality)
-        if view_only and last is not None and last.plan.settings == settings and \
+        if view_only and last is not None and last.meshes is scene.meshes and \
+                last.plan.settings == settings and \
                 view_keeps_plan(last.camera, scene.camera, last.nearest, self.tolerance):
             return last.plan, PlanReuse(kept=[t.name for t in last.plan.targets if not t.skipped],
                                         whole=True)
@@ -196,7 +195,8 @@ class PlanCache:
                                   old_prints.get(name) == prints[name], self.tolerance)
         reuse.remembered = memo.hits
         self.entries[quality] = _Planned(plan, prints, scene.camera,
-                                         mirror_distance(plan, scene.camera, reflector_boxes(scene)))
+                                         mirror_distance(plan, scene.camera, reflector_boxes(scene)),
+                                         scene.meshes)
         return plan, reuse
 
     def clear(self):

@@ -60,13 +60,14 @@ LAYERS = DataTable("LAYER", ("RANGE", "RECT"), (
 RAYS = DataTable("RAY", ("DIR",), ("(offset direction in the lobe frame, k_i)",))
 
 # one row per light (core/lights.py), positions relative to the origin; a light's shadow map
-# is row ROW of the shadow atlas, its tiles one per face: 1 for a sun, 6 (a cube) otherwise
+# is its tiles of the atlas, one per face (1 for a sun or a narrow spot, 6 for a cube), from
+# its first on, row by row in the atlas's columns (gpu_passes/shadows.py)
 SHADOW_FACES = 6
 LIGHTS = DataTable("LIGHT", ("HEAD", "COLOR", "POSITION", "DIRECTION", "HIGHLIGHT")
                    + tuple(f"FACE{f}_{c}" for f in range(SHADOW_FACES) for c in range(4)), (
     "(kind, casts a shadow 0/1, cos of a spot's half angle, spot smoothness)",
     "(colour, a shadow-map texel's world size: at unit distance for point and spot lights)",
-    "(position - origin, shadow atlas row)",
+    "(position - origin, or a sun's anchor, shadows.block_rows; its first tile in the atlas)",
     "(unit direction: towards the sun, or the way a spot shines; face count)",
     "(1 where reflectors show the light in their lobe, else 0; the radius of its stratum as a "
     "sample of a light with a size, core/lights.Light.stratum, which blurs its shadow; a spot "

@@ -4,8 +4,8 @@ Every pass of a frame allocates the same targets as the last frame did (the k× 
 reflection and its guide, the sample-texture array of the same plan), and a new allocation
 costs about as much as drawing into it: llvmpipe zero-fills it (0.03 s for the 1536² float
 composite of a 512² frame at 3×3 grid antialiasing, 0.03 s for a sample-texture array). A render's
-`_Scope` takes its targets from here and gives them back when it closes; the slab cache gives
-back the arrays it drops. Only contents are ever cached elsewhere; what comes from here is
+`_Scope` takes its targets from here and gives them back when it closes; the slab cache and
+the shadow cache give back the arrays and atlases they drop. Only contents are ever cached elsewhere; what comes from here is
 cleared or fully overwritten by the pass that takes it.
 
 Bounded: an object given back and not taken again within `KEEP_RENDERS` renders is dropped,

@@ -130,8 +130,9 @@ def _allocate(make, what: str):
 
 class _Scope:
     """Holds every GPU object of one render; `close` gives its render targets back to the
-    pool and drops the rest. Sample-texture arrays are not the scope's: the slab cache keeps
-    them, and gives them back to the pool when it drops them."""
+    pool and drops the rest. Sample-texture arrays and shadow atlases (`lasting`) are not the
+    scope's: the slab cache and the shadow cache keep them, and give them back to the pool
+    when they drop them."""
 
     def __init__(self):
         self.pooled = []          # (pool key, object) to give back
@@ -147,9 +148,7 @@ class _Scope:
         return off
 
     def texture(self, w, h, fmt):
-        key = ("texture", w, h, fmt)
-        tex = _pool.take(key, lambda: _allocate(lambda: gpu.types.GPUTexture((w, h), format=fmt),
-                                                f"a {w}×{h} {fmt} texture"))
+        key, tex = self.lasting(w, h, fmt)
         self.pooled.append((key, tex))
         return tex
 
@@ -236,7 +235,8 @@ class GpuScene:
         use it, and a mesh's own only where they change: a scene of a thousand targets draws
         them for every slab. With `depth_first`, where any of them is lit, their depth is
         drawn first: lit shading is most of a fragment's cost, and then runs only for the
-        nearest fragment (the depth test passes equal depths; the image is the same)."""
+        nearest fragment (the depth test passes equal depths: the `flat` and appearance
+        vertex shaders compute the position alike; on llvmpipe the image is the same to 6e-6)."""
         if depth_first and any(name in self.lit for name in names):
             _depth_only([self.appearance[n] for n in names if n in self.appearance], view_proj)
             gpu.state.depth_test_set("LESS_EQUAL")
@@ -388,6 +388,7 @@ class Frame:
     # the reflection is traced at one pixel per trace_step × trace_step of the frame (a
     # viewport draft's); the composite reads it bilinearly, renormalised by its coverage
     trace_step: int = 1
+    lit_key: bytes = b""          # slab_cache.lighting_key of the scene
 
     @property
     def trace_size(self) -> Tuple[int, int]:
@@ -432,15 +433,16 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
     t0 = time.perf_counter()
     gscene = GpuScene(scene, scope, origin)
     t_upload = time.perf_counter() - t0
+    lit_key = slab_cache.lighting_key(scene)      # the shadow maps' and the slabs' keys share it
     gscene.shadows = shadows.shadow_set(scope, scene, origin, list(gscene.appearance.values())
-                                   + list(gscene.reflectors.values()), _float_buffer, _shadow_cache,
-                                   shadow_tile)
+                                        + list(gscene.reflectors.values()), _float_buffer, _shadow_cache,
+                                        shadow_tile, lit_key)
     frame = Frame(scene, plan, mode, width, height, max(int(supersample), 1), origin,
                   _matrix(vp), _matrix(np.linalg.inv(vp)), scope, gscene,
                   (*[float(c) * world.strength for c in world.color], float(world.strength)),
                   int(world.envmap is not None), envmap, progress,
                   eye=tuple(float(c) for c in cam_math.eye_homogeneous(cam, origin)), view_proj_np=vp,
-                  trace_step=max(int(trace_step), 1))
+                  trace_step=max(int(trace_step), 1), lit_key=lit_key)
     frame.timings["upload"] = t_upload
     if gscene.shadows.lit:
         frame.timings["shadows"] = time.perf_counter() - t0 - t_upload
@@ -481,7 +483,7 @@ def pass_sample_textures(frame: Frame):
     """§4.3: every non-empty slab of every active target into one texture-array layer, and
     the layer and target tables (only the tables when the cache holds these textures; a
     target the cache holds in another set is copied from there, see slab_cache.py)."""
-    keys = slab_cache.target_keys(frame.scene, frame.plan)
+    keys = slab_cache.target_keys(frame.scene, frame.plan, frame.lit_key)
     key = slab_cache.set_key(keys, frame.plan.settings.use_mipmaps)
     reuse = _slab_cache.get(key) is not None
     frame.slabs = _sample_textures(frame, key, draw=not reuse, keys=keys)
@@ -913,7 +915,8 @@ def pass_mask(frame: Frame):
 # texture sizes are unchanged (a camera move changes R̄ and so the key); per target, see
 # slab_cache.py. Freed in unregister().
 _slab_cache = slab_cache.SlabCache(on_drop=_give_back)
-# The last shadow atlas, kept while the lights and the meshes stand still (shadows.py).
+# The last shadow atlases (a draft's and a final frame's), kept while the lights and the
+# meshes stand still (shadows.py).
 _shadow_cache = shadows.ShadowCache(on_drop=_give_back)
 
 

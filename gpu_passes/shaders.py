@@ -724,8 +724,8 @@ float visibility(int i, int kind, vec3 p, vec3 n, float dist, float cos_l)
   float tan_l = sqrt(max(1.0 - cos_l * cos_l, 0.0)) / max(cos_l, 1e-3);
   float ref = light_distance(i, kind, q) - (SHADOW_BIAS + SHADOW_SLOPE_BIAS * min(tan_l, 8.0)) * texel;
   vec2 t = uv * float(size) - 0.5;
-  int k = int(LIGHT(i, LIGHT_POSITION).w) + face;      /* the atlas's tiles, row by row */
-  ivec2 tile = ivec2(k % shadow_columns, k / shadow_columns) * size;
+  int tile_index = int(LIGHT(i, LIGHT_POSITION).w) + face;      /* the atlas's tiles, row by row */
+  ivec2 tile = ivec2(tile_index % shadow_columns, tile_index / shadow_columns) * size;
 #ifndef SOFT_SHADOWS
   return shadow_tap(tile, size, t, ref);
 #else

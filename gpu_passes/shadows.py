@@ -1,8 +1,8 @@
 """The lit model's lights on the GPU: the lights' uniform block and their shadow maps.
 
 Every light that casts a shadow gets tiles of the shadow atlas (an R32F texture of square
-tiles, shaders.SHADOW_MAP_SIZE² for a final frame, packed row by row, a light's tiles
-consecutive from its first, LIGHTS POSITION.w, in a block of ceil(√tiles) columns): a sun one tile, an orthographic view along its direction fitted
+tiles, shaders.SHADOW_MAP_SIZE² for a final frame, packed row by row in ceil(√tiles)
+columns, a light's tiles consecutive from its first, LIGHTS POSITION.w): a sun one tile, an orthographic view along its direction fitted
 to the meshes that can cast a shadow (core/lights.sun_casters); a spot one, a perspective
 view of its cone (up to SPOT_VIEW_MAX_HALF_ANGLE); a point light, a wider spot or each of
 an area light's samples (core/lights.light_samples) six, the faces of a cube around it. Each texel
@@ -13,8 +13,9 @@ shader binds the same resources either way.
 
 A sun's distances are measured from an anchor, the centre of the meshes' boxes, not from the
 render's origin (the eye), so the atlas does not depend on the camera: `ShadowCache` keeps the
-last one while the lights and every mesh's positions are as they were, and a view change
-draws no shadow map (only the block's matrices, relative to the new origin, are made anew).
+last atlases (a draft's and a final frame's) while the lights and every mesh's positions are
+as they were, and a view change draws no shadow map (only the block's matrices, relative to
+the new origin, are made anew).
 """
 from __future__ import annotations
 
@@ -50,7 +51,7 @@ class ShadowSet:
 class CachedAtlas:
     key: bytes
     atlas: object
-    allocations: list             # (pool key, texture): the atlas and its depth buffer
+    allocations: list             # (pool key, texture): the atlas
 
 
 class ShadowCache:
@@ -244,11 +245,12 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None,
 
 
 def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_buffer,
-               cache: Optional[ShadowCache] = None, tile: int = shaders.SHADOW_MAP_SIZE) -> ShadowSet:
+               cache: Optional[ShadowCache] = None, tile: int = shaders.SHADOW_MAP_SIZE,
+               lit_key: Optional[bytes] = None) -> ShadowSet:
     """The lights' block and atlas of `tile`² tiles: every batch in `casters` drawn into each
-    shadowed light's tiles, or the `cache`'s atlas where it holds this scene's. `frame_scope`
-    is the render's renderer._Scope (it owns what is made here, but for an atlas the cache
-    keeps)."""
+    shadowed light's tiles, or the `cache`'s atlas where it holds this scene's (`lit_key`:
+    slab_cache.lighting_key(scene), where already computed). `frame_scope` is the render's
+    renderer._Scope (it owns what is made here, but for an atlas the cache keeps)."""
     if scene.lighting is None:
         block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(
             np.zeros(shaders.LIGHTS_BLOCK_HEAD_FLOATS + layout.LIGHTS.width * 4 * light_model.MAX_LIGHTS,
@@ -265,19 +267,19 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
     if not any(f.mats for f in faces):
         return ShadowSet(block, frame_scope.texture(1, 1, "R32F"), True)
     soft = any(f.mats and f.light.stratum > 0.0 for f in faces)
-    key = slab_cache.lighting_key(scene) + str(size).encode()
+    key = (slab_cache.lighting_key(scene) if lit_key is None else lit_key) + str(size).encode()
     kept = cache.get(key) if cache is not None else None
     if kept is not None:
         return ShadowSet(block, kept, True, reused=True, soft=soft)
     tiles = sum(len(f.mats) for f in faces)
     width, height = size * columns, size * -(-tiles // columns)
     if cache is not None:
-        (akey, atlas), (dkey, depth) = (frame_scope.lasting(width, height, fmt)
-                                        for fmt in ("R32F", "DEPTH_COMPONENT32F"))
-        cache.store(CachedAtlas(key, atlas, [(akey, atlas), (dkey, depth)]))
+        akey, atlas = frame_scope.lasting(width, height, "R32F")
+        cache.store(CachedAtlas(key, atlas, [(akey, atlas)]))
     else:
         atlas = frame_scope.texture(width, height, "R32F")
-        depth = frame_scope.texture(width, height, "DEPTH_COMPONENT32F")
+    # the depth buffer serves the drawing only: the render's, never the cache's
+    depth = frame_scope.texture(width, height, "DEPTH_COMPONENT32F")
     fb = frame_scope.keep(gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=atlas))
     sh = shaders.get("shadow")
     with fb.bind():

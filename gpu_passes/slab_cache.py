@@ -63,8 +63,9 @@ def target_key(scene: SceneArrays, t: TargetPlan, lit: bytes = b"") -> str:
     return h.hexdigest()
 
 
-def target_keys(scene: SceneArrays, plan: Plan) -> List[str]:
-    lit = lighting_key(scene)
+def target_keys(scene: SceneArrays, plan: Plan, lit: Optional[bytes] = None) -> List[str]:
+    """Every active target's key; `lit` the scene's lighting_key where already computed."""
+    lit = lighting_key(scene) if lit is None else lit
     return [target_key(scene, t, lit) for t in plan.active_targets]
 
 

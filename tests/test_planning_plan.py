@@ -69,6 +69,11 @@ def test_a_memo_plans_only_what_changed_and_changes_nothing():
         by_first, by_after = ({t.name: t for t in p.targets} for p in (first, after))
         assert not (by_first["a"].center == by_after["a"].center).all()
         assert len(memo.targets) == 3          # a's old place forgotten
+        # a target shrunk to another sample size and back: the plan counts only its own
+        # samples (Plan.mirror_distance as F12's)
+        grown = [m if m.name != "a" else replace_positions(m, 0.2) for m in moved.meshes]
+        planning.plan_scene(SceneArrays(moved.camera, WorldArrays(), grown), settings, memo)
+        _plans_equal(planning.plan_scene(moved, settings, memo), planning.plan_scene(moved, settings))
         # another view: the memo starts again
         turned = SceneArrays(look_at([0.3, -4, 2], [0, 1, 0], 64, 64), WorldArrays(), moved.meshes)
         planning.plan_scene(turned, settings, memo)
@@ -77,6 +82,13 @@ def test_a_memo_plans_only_what_changed_and_changes_nothing():
         shiny = [m if m.role != "REFLECTOR" else planning_floor(shine=400.0) for m in moved.meshes]
         planning.plan_scene(SceneArrays(turned.camera, WorldArrays(), shiny), settings, memo)
         assert memo.hits == 0
+
+
+def replace_positions(mesh, scale):
+    """The mesh scaled by `scale` about its centre."""
+    from dataclasses import replace
+    c = mesh.positions.mean(axis=0)
+    return replace(mesh, positions=c + scale * (mesh.positions - c))
 
 
 def planning_floor(shine):

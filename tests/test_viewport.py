@@ -222,6 +222,10 @@ def test_a_draft_keeps_its_whole_plan_while_the_view_moves_a_little(demo):
         far = session.render(depsgraph, _orbit(demo, 12.0), proj, W, H, DRAFT)
         session.scene_changed()
         edited = session.render(depsgraph, _orbit(demo, 12.0), proj, W, H, DRAFT)
+        # the scene read again for a final frame: the draft's plan is of the old arrays
+        session.scene_changed()
+        session.render(depsgraph, _orbit(demo, 12.0), proj, W, H, FINAL)
+        reread = session.render(depsgraph, _orbit(demo, 12.5), proj, W, H, DRAFT)
     finally:
         session.free()
     assert not first.reuse.whole and first.stats["viewport"]["plan_kept_whole"] is False
@@ -229,7 +233,7 @@ def test_a_draft_keeps_its_whole_plan_while_the_view_moves_a_little(demo):
         assert kept.reuse.whole and kept.stats["viewport"]["plan_kept_whole"] is True
         assert sorted(kept.reuse.kept) == ["BlueBox", "RedBox"] and kept.reuse.replanned == []
         assert kept.stats["sample_textures_reused"] and kept.stats["sample_textures_drawn"] == []
-    assert not any(f.reuse.whole for f in (final, final_moved, far, edited))
+    assert not any(f.reuse.whole for f in (final, final_moved, far, edited, reread))
     renderer.free_caches()
     fresh = viewport.render_view(depsgraph, _orbit(demo, -0.5), proj, W, H, DRAFT)
     err = masked_error(back.rgba[..., :3], fresh.rgba[..., :3], mask)

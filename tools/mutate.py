@@ -255,7 +255,7 @@ MUTATIONS = [
              [("block_rows", "pos = 0.5 * (lo + hi) if sun else", "pos = 0.0 * (lo + hi) if sun else")],
              ["tests/test_viewport.py", "-k", "shadow_maps"]),
     Mutation("soft lights cast hard shadows", "the penumbra search is compiled out for every scene",
-             [("shadow_set", "soft = any(mats and light.stratum > 0.0 for light, mats, _ in faces)", "soft = False")],
+             [("shadow_set", "soft = any(f.mats and f.light.stratum > 0.0 for f in faces)", "soft = False")],
              [ORACLE, "-k", "lights_and_shadows and SOFT"]),
     Mutation("shadow tiles overlap", "each light's tiles start at its own index, not after the last light's",
              [("block_rows", "L.set(rows, i, \"POSITION\", (*pos, tiles))", "L.set(rows, i, \"POSITION\", (*pos, i))")],

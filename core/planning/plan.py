@@ -19,7 +19,7 @@ from .refinement import per_vertex_edge_angle, refine_for_per_vertex
 from .settings import Settings
 from .textures import default_psi, fit_texture_budget, occupied_slabs, slab_content_rects, texture_resolutions
 from .visibility import (SampleCache, Visibility, bounding_volume, box_volume, boxes_met, ray_spread,
-                         visible_reflector_triangles)
+                         sample_size, visible_reflector_triangles)
 
 
 # ------------------------------------------------------------------------------ the plan
@@ -266,7 +266,9 @@ def plan_scene(scene: SceneArrays, settings: Settings, memo: Optional[PlanMemo] 
                                   f"{rp.refined.triangle_count} triangles")
         plan.reflectors.append(rp)
     if not cam.orthographic:
-        plan.mirror_distance = cache.nearest(cam)
+        # the samples the targets' own plans were made from
+        sizes = {sample_size(t.radius) for t in plan.targets if t.radius > 0}
+        plan.mirror_distance = cache.nearest(cam, sizes)
     if memo is not None:
         memo.finish()
     return plan

@@ -224,11 +224,14 @@ class SampleCache:
                 out.append(self.entries[key])
         return out
 
-    def nearest(self, cam: CameraArrays) -> float:
-        """The distance from a perspective camera's eye to the nearest sample corner any
-        entry holds (inf for none): where the plan's mirror rays start nearest the eye."""
+    def nearest(self, cam: CameraArrays, sizes) -> float:
+        """The distance from a perspective camera's eye to the nearest sample corner of the
+        entries of these `sizes` (inf for none): where a plan's mirror rays start nearest the
+        eye, counted alike whether the entries were made for this plan or an earlier one."""
+        sizes = set(sizes)
         near = [float(np.linalg.norm(smp.points.reshape(-1, 3) - cam.eye, axis=1).min())
-                for smp in self.entries.values() if smp is not None and smp.points.size]
+                for (_, size), smp in self.entries.items()
+                if size in sizes and smp is not None and smp.points.size]
         return min(near, default=math.inf)
 
 
