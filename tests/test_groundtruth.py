@@ -821,6 +821,49 @@ def test_lit_integrator_matches_mitsuba_direct(mi, tmp_path):
     assert caught > 0.03, caught
 
 
+def _mirror_and_lit_card(max_lights=True):
+    """A metal floor (the plugin's lobe) and a diffuse card above and in front of the
+    camera, out of its view, lit by a point light behind the camera: the floor shows the
+    card and the light's highlight; the world black. Where Mitsuba's `path` at depth 3 (the
+    floor, the card, the light) computes exactly the lit model's transport."""
+    from core import lights
+    floor = quad((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 6.0, "Floor", ROLE_REFLECTOR)
+    floor.shine, floor.tint = 80.0, np.array([0.9, 0.8, 0.7], np.float32)
+    card = quad((0.0, 3.0, 3.0), (0.0, -1.0, 0.0), 2.0, "Card", color=(0.8, 0.3, 0.2))
+    lamp = lights.point_light("Lamp", (1.0, 0.95, 0.9), 900.0, (0.5, -2.0, 4.5))
+    cam = CameraArrays(eye=np.array([0.0, -5.0, 4.0]), rotation=look_at((0.0, -5.0, 4.0), (0.0, 0.0, 0.0)),
+                       fov_y=0.8, width=64, height=48)
+    return SceneArrays(cam, WorldArrays(), [floor, card], Lighting((lamp,), np.zeros(3), True)), lamp
+
+
+def test_lit_integrator_matches_mitsuba_path_at_depth_three(mi, tmp_path):
+    """glossy_planes_direct against Mitsuba's own `path` integrator, max_depth 3, on a glossy
+    metal floor reflecting a lit card that the camera does not see directly: one glossy
+    bounce and the light at the surface it reaches, which is all either computes there.
+    Negative control: `path` at depth 2 (the card unlit in the floor) must differ."""
+    scene, lamp = _mirror_and_lit_card()
+    ours = render(scene, str(tmp_path / "mirror"), 256, seed=1)
+    emitter = ('<emitter type="point"><point name="position" value="%s"/><rgb name="intensity" value="%s"/>'
+               '</emitter>' % (", ".join(map(str, lamp.position)), ", ".join(str(math.pi * c) for c in lamp.color)))
+    path = _with_direct_emitters(str(tmp_path / "mirror"), emitter)
+    xml = open(path).read()
+
+    def path_at(depth):
+        with open(path, "w") as f:
+            f.write(xml.replace('<integrator type="direct"/>',
+                                f'<integrator type="path"><integer name="max_depth" value="{depth}"/></integrator>'))
+        return np.array(mi.render(mi.load_file(path), spp=256, seed=1))[..., :3]
+
+    theirs, shallow = path_at(3), path_at(2)
+    assert ours.max() > 0.05 and np.all(np.isfinite(ours))
+    rel = np.abs(_blocks(ours) - _blocks(theirs)).mean() / theirs.mean()
+    caught = np.abs(_blocks(shallow) - _blocks(theirs)).mean() / theirs.mean()
+    print(f"lit integrator against path at depth 3: {rel:.4f}; depth 2 {caught:.4f}")
+    # Measured 0.014 at 256 spp (0.0045 at 1024: `path`'s glossy sampling noise), depth 2 0.80.
+    assert rel < 0.03, rel
+    assert caught > 4 * rel, caught
+
+
 def test_lit_integrator_integrates_an_area_light(mi, tmp_path):
     """glossy_planes_direct's area light (a random point of it per sample) against Mitsuba's
     `direct` with a real rectangle emitter of radiance rgb · W / (π A), one-sided, over a
