@@ -62,6 +62,13 @@ class MeshArrays:
         """Set the AABB bounds() returns, computed elsewhere (for many meshes at once)."""
         self._bounds, self._bounds_of = (lo, hi), id(self.positions)
 
+    def positions_print(self) -> str:
+        """fingerprint(positions), computed once per positions array (the planner's memo and
+        the lit model's key ask for it every viewport frame)."""
+        if getattr(self, "_print_of", None) is not self.positions:
+            self._print, self._print_of = fingerprint(self.positions), self.positions
+        return self._print
+
 
 def fingerprint(*arrays) -> str:
     """A digest of arrays' contents (None counts as absent): equal arrays, equal digests."""
@@ -74,6 +81,12 @@ def fingerprint(*arrays) -> str:
         h.update(str((a.dtype, a.shape)).encode())
         h.update(a.tobytes())
     return h.hexdigest()
+
+
+def box_distance(point: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The distance from `point` to the boxes [lo, hi] ((3,) or (n, 3) each; 0 inside)."""
+    gap = np.maximum(np.maximum(np.asarray(lo) - point, np.asarray(point) - hi), 0.0)
+    return np.sqrt((gap ** 2).sum(axis=-1))
 
 
 def finite_bounds(meshes) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:

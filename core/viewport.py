@@ -19,7 +19,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 import numpy as np
 
 from .planning import Plan, PlanMemo, Settings, TargetPlan, drawn_scene, plan_scene
-from .scene_arrays import CameraArrays, MeshArrays, SceneArrays, finite_bounds, fingerprint
+from .scene_arrays import CameraArrays, MeshArrays, SceneArrays, box_distance, finite_bounds, fingerprint
 
 # How far R̄ may turn before a target's planes are placed anew: at 3° the kept planes cost a
 # sixth of what the draft already shows while the view moves (tests/test_viewport.py checks
@@ -84,14 +84,6 @@ def reflector_boxes(scene: SceneArrays) -> np.ndarray:
     return np.stack([lo, hi], axis=1)
 
 
-def _box_distance(point: np.ndarray, boxes: np.ndarray) -> float:
-    """The distance from `point` to the nearest of `boxes` (0 inside one; inf for none)."""
-    if not len(boxes):
-        return math.inf
-    gap = np.maximum(np.maximum(boxes[:, 0] - point, point - boxes[:, 1]), 0.0)
-    return float(np.sqrt((gap ** 2).sum(axis=1)).min())
-
-
 def view_keeps_plan(planned: CameraArrays, now: CameraArrays, nearest: float,
                     tolerance: float = R_BAR_TOLERANCE) -> bool:
     """Whether a plan made for the camera `planned` still holds for `now` in a draft, the
@@ -123,7 +115,9 @@ def mirror_distance(plan: Plan, camera: CameraArrays, boxes: np.ndarray) -> floa
     walking up to a reflector plans it anew."""
     if math.isfinite(plan.mirror_distance):
         return plan.mirror_distance
-    return _box_distance(np.asarray(camera.eye, np.float64), boxes)
+    if not len(boxes):
+        return math.inf
+    return float(box_distance(np.asarray(camera.eye, np.float64), boxes[:, 0], boxes[:, 1]).min())
 
 
 def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[[str], bool],
@@ -175,13 +169,13 @@ class PlanCache:
         self.memos: Dict[str, PlanMemo] = {}
 
     def plan(self, scene: SceneArrays, settings: Settings, quality: str,
-             view_only: bool = False) -> Tuple[Plan, PlanReuse]:
-        """The plan for `scene`. With `view_only` (nothing but the camera changed since the
-        last call for this quality, and these settings) the last plan is kept whole, unplanned,
-        while view_keeps_plan holds for the camera it was made for and the scene's meshes are
-        the very ones it was made from."""
+             keep_whole: bool = False) -> Tuple[Plan, PlanReuse]:
+        """The plan for `scene`. With `keep_whole` (a draft) the last plan of this quality is
+        kept whole, unplanned, where it was made from the very meshes of `scene` (only the
+        camera changed: any read of the scene makes a new list), with these settings, and
+        view_keeps_plan holds for the camera it was made for."""
         last = self.entries.get(quality)
-        if view_only and last is not None and last.meshes is scene.meshes and \
+        if keep_whole and last is not None and last.meshes is scene.meshes and \
                 last.plan.settings == settings and \
                 view_keeps_plan(last.camera, scene.camera, last.nearest, self.tolerance):
             return last.plan, PlanReuse(kept=[t.name for t in last.plan.targets if not t.skipped],

@@ -28,7 +28,7 @@ import gpu
 import numpy as np
 
 from ..core import lights as light_model
-from ..core.scene_arrays import SceneArrays
+from ..core.scene_arrays import SceneArrays, box_distance
 from . import layout, shaders, slab_cache
 
 FAR = 1e30          # the atlas's clear value: nothing between the light and the point
@@ -179,7 +179,7 @@ def _light_views(light, pos, boxes, planes, lo, hi, tile: int = shaders.SHADOW_M
     if any(light.offset):
         # a soft spot's sample: the cone is the centre's, which reaches points up to
         # atan(offset / distance) further out as seen from here (none nearer than the box)
-        near = float(np.linalg.norm(np.maximum(np.maximum(lo - pos, 0.0), pos - hi)))
+        near = float(box_distance(pos, lo, hi))
         half = half + math.atan2(math.hypot(*light.offset), near) if near > 0 else math.pi
     if light.kind == light_model.KIND_SPOT and half <= SPOT_VIEW_MAX_HALF_ANGLE:
         m, texel = spot_matrix(pos, light.direction, half, lo, hi, tile)

@@ -144,8 +144,7 @@ class ViewportSession:
         q = quality_settings(scene, camera, quality)
         t1 = time.perf_counter()
         # only a draft keeps its whole plan on a view change: the final frame is F12's
-        plan, reuse = self.plans.plan(self.arrays, q.settings, quality,
-                                      view_only=view_only and quality == DRAFT)
+        plan, reuse = self.plans.plan(self.arrays, q.settings, quality, keep_whole=quality == DRAFT)
         t_plan = time.perf_counter() - t1
         rgba, stats = pipeline.render_arrays(self.arrays, q.settings, q.mode, supersample=q.supersample,
                                              plan=plan, trace_step=q.trace_step, shadow_tile=q.shadow_tile)

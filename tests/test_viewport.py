@@ -256,7 +256,7 @@ def test_a_draft_traces_its_reflection_at_a_coarser_step(demo):
     try:
         draft = session.render(depsgraph, view0, proj, W, H, DRAFT)
         q = viewport.quality_settings(demo, session.arrays.camera, DRAFT)
-        plan, _ = session.plans.plan(session.arrays, q.settings, DRAFT, view_only=True)
+        plan, _ = session.plans.plan(session.arrays, q.settings, DRAFT, keep_whole=True)
         every, stats = pipeline.render_arrays(session.arrays, q.settings, q.mode, supersample=q.supersample,
                                               plan=plan, trace_step=1)
         final = session.render(depsgraph, view0, proj, W, H, FINAL)

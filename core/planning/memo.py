@@ -54,7 +54,7 @@ class PlanMemo:
     def target(self, reflector: str, name: str, meshes: List[MeshArrays], make: Callable[[], object]):
         """The plan of target `name` (drawn from `meshes`) for `reflector`: a copy of the
         memo's where their positions are unchanged, else make()'s."""
-        key = (reflector, name, tuple((m.name, fingerprint(m.positions)) for m in meshes))
+        key = (reflector, name, tuple((m.name, m.positions_print()) for m in meshes))
         if key in self.targets:
             self.hits += 1
         else:
