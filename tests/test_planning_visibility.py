@@ -91,6 +91,70 @@ def test_lobe_reaches_what_the_mirror_rays_pass_by():
     assert planning.plan_target(box, [sharp], cam, planning.Settings(), 0.01).skipped
 
 
+def test_box_cells_closed_form():
+    """A wall 4 × 0.02 × 2.6 m: 4 cells along x, 3 up, one thick; each cell's sphere holds it."""
+    lo, hi = np.array([-2.0, -2.01, 0.0]), np.array([2.0, -1.99, 2.6])
+    centres, rho = visibility.box_cells(lo, hi)
+    assert len(centres) == 4 * 1 * 3
+    step = np.array([1.0, 0.02, 2.6 / 3])
+    assert rho == pytest.approx(np.linalg.norm(step) / 2)
+    assert np.allclose(np.sort(np.unique(centres[:, 0])), [-1.5, -0.5, 0.5, 1.5])
+    assert np.allclose(centres[:, 1], -2.0)
+    centre, zero = visibility.box_cells(np.ones(3), np.ones(3))
+    assert len(centre) == 1 and zero == 0.0
+
+
+def test_lobe_reaches_box_is_conservative_and_tighter_than_the_sphere():
+    """Random points and rays: wherever a point of the box lies within the cone the test says
+    it reaches (never a miss that is a hit); and a floor point in front of a wall, inside the
+    wall's bounding sphere, whose lobe points away, is not counted (the sphere counted it)."""
+    rng = np.random.default_rng(3)
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([3.0, 0.1, 1.0])
+    bv = visibility.box_volume(lo, hi)
+    p = rng.uniform(-3, 6, (400, 3))
+    r = rng.normal(size=(400, 3))
+    r /= np.linalg.norm(r, axis=1, keepdims=True)
+    half = math.radians(15)
+    got = visibility.lobe_reaches_box(p, r, bv, half)
+    box_pts = rng.uniform(lo, hi, (4000, 3))
+    d = box_pts[None] - p[:, None]
+    cos = np.einsum("nkj,nj->nk", d, r) / np.linalg.norm(d, axis=2)
+    truth = (cos >= math.cos(half)).any(axis=1)
+    assert not (truth & ~got).any()
+    assert got.sum() < len(p)                       # it is a test at all
+    front = np.array([[1.5, 1.0, 0.0]])             # 1 m in front of the wall, on the floor
+    away = np.array([[0.0, 0.6, 0.8]])              # up and away from it
+    assert visibility.lobe_reaches(front, away, bv.center, bv.radius, half)[0]
+    assert not visibility.lobe_reaches_box(front, away, bv, half)[0]
+
+
+def test_wall_behind_the_camera_is_skipped_in_a_room():
+    """The box room's front wall, 0.2 m behind the camera: no mirror ray of the floor in view
+    goes back to it (the floor's two triangles reach behind the camera, and their pieces there
+    counted it before), and no lobe of a shine-200 floor reaches it; the side and back walls
+    are still seen."""
+    floor = floor_mesh(4.0)
+    floor.shine = 200.0
+    front = box_mesh("front", [-2, -2.01, 0], [2, -1.99, 2.6])
+    settings = planning.Settings()
+    lobe = planning.plan.widest_lobe([floor], settings)
+    vis = planning.visible_reflector_triangles([floor], CAM, planning.bounding_volume(front), None, lobe)
+    assert vis.count == 0
+    for lo, hi in (([-2.01, -2, 0], [-1.99, 2, 2.6]), ([-2, 1.99, 0], [2, 2.01, 2.6])):
+        wall = box_mesh("wall", lo, hi)
+        assert planning.visible_reflector_triangles([floor], CAM, planning.bounding_volume(wall), None, lobe).count > 0
+
+
+def test_mirror_samples_lie_in_the_frustum():
+    """The floor's pieces are culled to the frustum again after splitting: every piece has a
+    corner in front of the camera's near side, where before half the floor behind it stayed."""
+    samples = visibility.mirror_samples(floor_mesh(4.0), CAM, 0.25)
+    clip = visibility.triangles_in_frustum(samples.points, CAM)
+    assert clip.all()
+    whole = visibility.subdivide_large(*visibility.seen_triangles(floor_mesh(4.0), CAM), 0.25, max_level=8)[0]
+    assert len(samples.points) < len(whole)
+
+
 def test_bounding_volume():
     bv = planning.bounding_volume(box_mesh("t", [0, 0, 0], [2, 2, 2]))
     assert np.allclose(bv.center, [1, 1, 1])

@@ -33,7 +33,13 @@ def test_box_room_reflects_every_wall(room_reference, one_mesh):
     from glossy_planes.core import metrics
     bench_scenes.build_box_room(SIZE, one_mesh=one_mesh)
     img, stats = render()
-    assert not [t for t in stats["targets"] if t["skipped"]], stats["targets"]
+    # Only the front wall, 0.2 m behind the camera, is left out: no mirror ray of the floor in
+    # view, and no lobe to its cutoff, goes back to it (the negative controls below show
+    # Mitsuba agrees); both halves of it when the room is one mesh.
+    skipped = [t for t in stats["targets"] if t["skipped"]]
+    assert len(skipped) == 2 and all("n = 0" in t["reason"] for t in skipped), stats["targets"]
+    if not one_mesh:
+        assert all(t["name"].startswith("WallFront/part ") for t in skipped), skipped
     if one_mesh:       # the joined room is planned in parts, each its own stack
         names = [m for t in stats["targets"] for m in t.get("members", [t["name"]])]
         assert len(names) >= 7 and all(n.startswith("Room/part ") for n in names), names

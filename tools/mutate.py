@@ -262,6 +262,12 @@ MUTATIONS = [
     Mutation("shadow tiles overlap", "each light's tiles start at its own index, not after the last light's",
              [("block_rows", "L.set(rows, i, \"POSITION\", (*pos, tiles))", "L.set(rows, i, \"POSITION\", (*pos, i))")],
              ["tests/test_lights.py", "-k", "packed"]),
+    Mutation("pieces behind the camera", "the reflector's pieces are not culled to the frustum after splitting",
+             [("mirror_samples", "st, sn = st[inside], sn[inside]", "pass")],
+             ["tests/test_planning_visibility.py", "-k", "behind_the_camera_is_skipped or frustum"]),
+    Mutation("lobe reach by the whole sphere", "the lobe test uses the box's one bounding sphere, not its cells",
+             [("lobe_reaches_box", "centres, rho = box_cells(bv.lo, bv.hi)", "centres, rho = bv.center[None], bv.radius")],
+             ["tests/test_planning_visibility.py", "-k", "lobe_reaches_box or behind_the_camera_is_skipped"]),
 ]
 
 

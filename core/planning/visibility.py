@@ -162,6 +162,10 @@ def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float,
     if seen is None:
         return None
     st, sn = subdivide_large(*seen, size, max_level=8, max_triangles=max_triangles)
+    # the frustum test again, on the pieces: a floor's few large triangles reach behind the
+    # camera, and their pieces there would send mirror rays to a wall it never shows
+    inside = triangles_in_frustum(st, cam)
+    st, sn = st[inside], sn[inside]
     v = -toward_eye(cam, st.reshape(-1, 3)).reshape(st.shape)
     v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
     coarse = bool(len(st)) and bool(longest_edges(st).max() > size * (1.0 + 1e-9))
@@ -192,14 +196,44 @@ def ray_box_hits(points: np.ndarray, rays: np.ndarray, lo: np.ndarray, hi: np.nd
 def lobe_reaches(points: np.ndarray, rays: np.ndarray, center: np.ndarray, radius: float,
                  half_angle: float) -> np.ndarray:
     """(N,) whether the cone of half-angle `half_angle` around each ray meets the sphere of
-    `radius` about `center` (the bounding sphere of the box): the lobe, to its cutoff,
-    reaches a target its mirror ray passes by."""
+    `radius` about `center`. Conservative: a cone that misses the sphere misses all in it."""
     d = center - points
     dist = np.linalg.norm(d, axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         cos = np.einsum("ij,ij->i", d, rays) / np.maximum(dist * np.linalg.norm(rays, axis=-1), EPS)
         angular = np.arcsin(np.clip(radius / np.maximum(dist, EPS), 0.0, 1.0))
     return (dist <= radius) | (np.arccos(np.clip(cos, -1.0, 1.0)) <= half_angle + angular)
+
+
+#: lobe_reaches_box cuts a box into at most this many cells along its longest axis, and
+#: along each other axis in proportion to its extent (a wall: LOBE_CELLS² cells, one thick).
+LOBE_CELLS = 4
+
+
+def box_cells(lo: np.ndarray, hi: np.ndarray, cells: int = LOBE_CELLS):
+    """(centres (K, 3), radius) of the near-cubic cells a box [lo, hi] is cut into, at most
+    `cells` along its longest axis: spheres far tighter than the box's own where the box is
+    long or flat, whose one sphere would hold the floor in front of a wall."""
+    ext = np.maximum(np.asarray(hi, float) - np.asarray(lo, float), 0.0)
+    longest = float(ext.max())
+    if not longest > 0:
+        return ((np.asarray(lo, float) + hi) / 2.0)[None], 0.0
+    n = np.clip(np.ceil(ext / longest * cells - 1e-9), 1, cells).astype(int)
+    step = ext / n
+    axes = [lo[k] + step[k] * (np.arange(n[k]) + 0.5) for k in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3), float(np.linalg.norm(step) / 2.0)
+
+
+def lobe_reaches_box(points: np.ndarray, rays: np.ndarray, bv: "BoundingVolume",
+                     half_angle: float) -> np.ndarray:
+    """(N,) whether the lobe's cone, to its cutoff, around each ray meets the box B: the
+    lobe reaches a target its mirror ray passes by. lobe_reaches for each of B's cells
+    (box_cells); still conservative, as each cell lies in its sphere."""
+    centres, rho = box_cells(bv.lo, bv.hi)
+    out = np.zeros(len(points), bool)
+    for c in centres:
+        out |= lobe_reaches(points, rays, c, max(rho, bv.radius * 1e-9), half_angle)
+    return out
 
 
 class SampleCache:
@@ -264,7 +298,7 @@ def boxes_met(reflectors: List[MeshArrays], cam: CameraArrays, boxes: List[Bound
             met[g] = ray_box_hits(p, r, lo, hi).any(axis=1)
         if lobe_half_angle > 0:
             for g in (k for k in index if not met[k]):
-                met[g] = lobe_reaches(p, r, boxes[g].center, boxes[g].radius, lobe_half_angle).any()
+                met[g] = lobe_reaches_box(p, r, boxes[g], lobe_half_angle).any()
     return met
 
 
@@ -288,7 +322,7 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
     pad = 1e-6 * bv.radius                  # a flat box (a wall) still has an inside
     hits = [smp.corner_hits(bv.lo - pad, bv.hi + pad) for smp in samples]
     if not any(h.any() for h in hits) and lobe_half_angle > 0:
-        hits = [lobe_reaches(p, r, bv.center, bv.radius, lobe_half_angle) for p, r in zip(points, rays)]
+        hits = [lobe_reaches_box(p, r, bv, lobe_half_angle) for p, r in zip(points, rays)]
     count = sum(int(h.reshape(-1, 3).any(axis=1).sum()) for h in hits)
     if count == 0:
         return Visibility(0, None, None)
