@@ -28,7 +28,7 @@ setup_llvm_path()           # the newest LLVM found (find_libllvm), as the add-o
 
 # A variant is a preset name with optional overrides, "PRESET+field=value+...", e.g.
 # "default+sampling=RINGS" or "default+max_rays=16+rotate_pattern=0"; the fields are
-# planning.Settings fields, plus mode and supersample. "per_vertex" names the paper preset.
+# planning.Settings fields, plus mode, supersample and trace_step (the viewport draft's). "per_vertex" names the paper preset.
 ALIASES = {"per_vertex": "paper_per_vertex"}
 
 
@@ -59,10 +59,11 @@ def variant_settings(name, base, pixel):
     over = dict(over)
     mode = over.pop("mode", mode)
     ss = over.pop("supersample", ss)
+    trace_step = over.pop("trace_step", 1)
     for flag in ("rotate_pattern", "resolve", "use_mipmaps"):
         if flag in over:
             over[flag] = bool(over[flag])
-    return replace(settings, **over), mode, ss
+    return replace(settings, **over), mode, ss, trace_step
 
 
 def main(argv=None):
@@ -118,11 +119,12 @@ def main(argv=None):
         pixel = arrays.camera.pixel_angle
         mask = None
         for v in names:
-            settings, mode, ss = variant_settings(v, base, pixel)
+            settings, mode, ss, step = variant_settings(v, base, pixel)
 
             def fn():
                 renderer.free_caches(keep_allocations=True)
-                return pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True)
+                return pipeline.render_arrays(arrays, settings, mode, supersample=ss, want_mask=True,
+                                             trace_step=step)
 
             t = timed(fn, repeats=args.repeats)      # the warm-up compiles the shaders
             (rgba, stats, m), sec, fastest = t.result, t.seconds, min(t.runs)

@@ -1,10 +1,10 @@
 """Glossy Planes benchmark (`make bench`): our presets against Mitsuba, Cycles and EEVEE on
-the scenes of tools/bench_scenes.py, the viewport's frames, and the scaling of the default
-preset. The command line; the work is in tools/benchmark/ (one module per method, the runner
+the scenes of tools/bench_scenes.py, three of them again at 1080p against Mitsuba, the
+viewport's frames, and the scaling of the default preset. The command line; the work is in tools/benchmark/ (one module per method, the runner
 and the report).
 
     .venv/bin/python tools/bench.py --out bench_out [--quick] [--scenes demo,sphere,floor_low,room,room_mesh]
-                                    [--skip-cycles] [--skip-eevee] [--skip-scaling]
+                                    [--skip-cycles] [--skip-eevee] [--skip-scaling] [--skip-large]
                                     [--skip-viewport] [--viewport-only]
 
 Every method runs in its own worker process (this script with --worker), so that its peak
@@ -49,6 +49,8 @@ def main(argv=None):
     ap.add_argument("--skip-cycles", action="store_true")
     ap.add_argument("--skip-eevee", action="store_true")
     ap.add_argument("--skip-scaling", action="store_true")
+    ap.add_argument("--skip-large", action="store_true",
+                    help="leave out the scenes' second run at the config's large size (1080p)")
     ap.add_argument("--objects", default="",
                     help="only the object-count bench: a floor with these object counts, e.g. 1,4,16,64,256")
     ap.add_argument("--objects-res", type=int, default=256)

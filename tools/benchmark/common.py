@@ -22,6 +22,11 @@ CONFIGS = {
                  "triangles": [4, 5, 6, 7, 8, 9],          # ico-sphere subdivisions
                  "planes": [4, 8, 16, 32, 64],
                  "rays": [8, 16, 32, 64, 128, 256]},
+        # the same scenes again at 1080p, against Mitsuba alone: time against pixels and
+        # the equal-error ratio at the larger size (a 512-spp reference and a shorter sweep:
+        # each Mitsuba run costs 7.9 times its 512² time)
+        large=dict(res=[1920, 1080], scenes=["demo", "sphere", "floor_low"], presets=["default"],
+                   mitsuba_spp=[1, 4, 16, 64, 128], reference_spp=512, noise_reference=False),
         worker_timeout=1500, slow=5.0),
     "quick": dict(
         res=64, presets=["draft", "default", "high", "multipass"],
@@ -30,6 +35,8 @@ CONFIGS = {
         scaling_res=64, scaling_repeats=3,
         scaling={"resolution": [32, 64, 128], "triangles": [3, 6], "planes": [4, 8],
                  "rays": [8, 32]},
+        large=dict(res=[96, 54], scenes=["demo"], presets=["default"], mitsuba_spp=[1, 4],
+                   reference_spp=16, noise_reference=False),
         worker_timeout=300, slow=1.0),
     # tools/gpu_bench.sh on an NVIDIA card: 1080p, our presets against Mitsuba's fastest
     # variant (cuda_ad_rgb there), no other renderers, scaling or viewport

@@ -101,6 +101,53 @@ class BenchReport:
         fig.savefig(path)
         return path
 
+    # ------------------------------------------------------------------ the large size
+
+    def large_size_markdown(self, doc):
+        """The large-size section: per scene, our default preset's and Mitsuba's times at the
+        main and the large size, the exponent of time against pixels between them, FLIP, and
+        the equal-error speed-ups at each size."""
+        from .common import fit_exponent, image_size, size_label
+        large = self.cfg["large"]
+        small_px = image_size(self.cfg["res"])
+        large_px = image_size(large["res"])
+        px = [small_px[0] * small_px[1], large_px[0] * large_px[1]]
+        common_spp = [n for n in large["mitsuba_spp"] if n in self.cfg["mitsuba_spp"]]
+        spp = max([n for n in common_spp if n <= 16] or common_spp or [None])
+        L = [f"## {size_label(self.cfg['res'])} and {size_label(large['res'])}: time against pixels", "",
+             f"Scenes {', '.join(large['scenes'])} again at {size_label(large['res'])}, "
+             f"against Mitsuba alone: a {large['reference_spp']}-spp reference, Mitsuba at "
+             f"{', '.join(str(n) for n in large['mitsuba_spp'])} spp, our default preset; same "
+             "timing as above. Exponent = slope of log(seconds) against log(pixels) between the "
+             f"two sizes ({px[1] / px[0]:.2f} times the pixels); Mitsuba's at {spp} spp. "
+             "Equal-error speed-ups as above, each size against its own reference.", ""]
+        get = lambda summary, method, setting: next(
+            (r for r in summary["runs"] if r["method"] == method and r["setting"] == setting), None)
+        e = lambda k: "" if k is None else f"{k:.2f}"
+        rows = []
+        for name, big in doc["large"].items():
+            small = doc["scenes"].get(name)
+            if small is None:
+                continue
+            ours = [get(x, "glossy_planes", "default") for x in (small, big)]
+            mits = [get(x, "mitsuba", f"spp={spp}") for x in (small, big)]
+            if None in ours:
+                continue
+            sp = [x["equal_error_speedup"].get("default", {}).get("mitsuba", {}) for x in (small, big)]
+            rows.append([name, f"{ours[0]['seconds']:.3f}", f"{ours[1]['seconds']:.3f}",
+                         e(fit_exponent(px, [r["seconds"] for r in ours])),
+                         e(fit_exponent(px, [r["seconds"] for r in mits])) if None not in mits else "",
+                         f"{ours[0]['flip']:.4f}", f"{ours[1]['flip']:.4f}",
+                         sp[0].get("flip", {}).get("text", ""), sp[1].get("flip", {}).get("text", ""),
+                         sp[1].get("relmse", {}).get("text", ""),
+                         f"[report]({big['report']})"])
+        L += md_table(["scene", f"ours {size_label(self.cfg['res'])} s", f"ours {size_label(large['res'])} s",
+                       "exponent (ours)", "exponent (Mitsuba)", f"FLIP {size_label(self.cfg['res'])}",
+                       f"FLIP {size_label(large['res'])}", f"equal-FLIP {size_label(self.cfg['res'])}",
+                       f"equal-FLIP {size_label(large['res'])}", f"equal-relMSE {size_label(large['res'])}",
+                       "report"], rows)
+        return L + [""]
+
     # ------------------------------------------------------------------ output
 
     def markdown(self, doc):
@@ -177,6 +224,8 @@ class BenchReport:
                           f"({'reused' if cr['reused'] else 'NOT reused'}): {cr['seconds']:.3f} s "
                           f"(median of {len(cr['times'])})."]
             L.append("")
+        if doc.get("large"):
+            L += self.large_size_markdown(doc)
         if doc["scaling"]:
             n = self.cfg["scaling_repeats"]
             L += ["## Scaling of the default preset (demo scene)", "",

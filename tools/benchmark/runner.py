@@ -96,35 +96,39 @@ class Bench(BenchReport):
 
     # ------------------------------------------------------------------ one scene
 
-    def scene_workers(self, name):
-        cfg, res = self.cfg, self.cfg["res"]
-        raw = os.path.join(self.raw, name)
+    def scene_workers(self, name, cfg=None, label=None, others=True):
+        """The workers of one scene: the reference, our presets, Mitsuba's sweep and (with
+        `others`) Cycles and EEVEE. `cfg` overrides the bench's configuration (the large
+        size's); `label` names the scene's folders and workers (default: its name)."""
+        cfg = self.cfg if cfg is None else cfg
+        res, label = cfg["res"], label or name
+        raw = os.path.join(self.raw, label)
         os.makedirs(raw, exist_ok=True)
         common = {"scene": name, "res": res, "raw": raw}
-        scene_dir = os.path.join(self.out, name, "mitsuba_scene")
+        scene_dir = os.path.join(self.out, label, "mitsuba_scene")
         cache = os.path.join(self.out, "cache")
         results = []
         mits = dict(common, kind="mitsuba", scene_dir=scene_dir, cache=cache,
                     reference_spp=cfg["reference_spp"], noise_reference=cfg["noise_reference"])
         if cfg["split_workers"]:
-            ref = self.run_worker(f"{name} reference", dict(mits, reference=True))
+            ref = self.run_worker(f"{label} reference", dict(mits, reference=True))
         else:
             ref = None
         groups = ([[p] for p in cfg["presets"]] if cfg["split_workers"] else [cfg["presets"]])
         # the default preset first: it writes the reflector mask
         groups.sort(key=lambda g: "default" not in g)
         for g in groups:
-            results.append(self.run_worker(f"{name} ours {'+'.join(g)}",
+            results.append(self.run_worker(f"{label} ours {'+'.join(g)}",
                                            dict(common, kind="ours", presets=g)))
         if cfg["split_workers"]:
-            results.append(self.run_worker(f"{name} mitsuba", dict(mits, sweep=cfg["mitsuba_spp"])))
+            results.append(self.run_worker(f"{label} mitsuba", dict(mits, sweep=cfg["mitsuba_spp"])))
         else:
-            ref = self.run_worker(f"{name} mitsuba", dict(mits, reference=True,
+            ref = self.run_worker(f"{label} mitsuba", dict(mits, reference=True,
                                                           sweep=cfg["mitsuba_spp"]))
             results.append(ref)
         # Cycles and EEVEE see targets converted to Emission: the unlit model only
         from bench_scenes import LIT_SCENES
-        lit = name in LIT_SCENES
+        lit = name in LIT_SCENES or not others
         if not self.args.skip_cycles and not lit:
             results.append(self.run_worker(f"{name} cycles", dict(common, kind="cycles",
                                                                   spp=cfg["cycles_spp"])))
@@ -137,6 +141,8 @@ class Bench(BenchReport):
         return (ref or {}).get("reference"), [r for r in results if r]
 
     def score_scene(self, name, reference, results):
+        """Score every run of one scene (or of its large-size `label`, its folder's name)
+        against the reference; write its report and side-by-side strip."""
         import numpy as np
         from glossy_planes.core import comparison, image_io
         from glossy_planes.core.report import write_report
@@ -228,6 +234,25 @@ class Bench(BenchReport):
             }
         return out
 
+    def large_size(self, large, scenes):
+        """The configuration's `large` scenes again at its larger size, against Mitsuba
+        alone, each in OUT/<scene>_<W>x<H>/: a summary per scene, as for the main size."""
+        cfg = dict(self.cfg, **{k: v for k, v in large.items() if k != "scenes"}, split_workers=True)
+        w, h = common.image_size(cfg["res"])
+        out = {}
+        for name in (s for s in large["scenes"] if s in scenes):
+            label = f"{name}_{w}x{h}"
+            self.log(f"=== scene {name} at {w}x{h}")
+            reference, results = self.scene_workers(name, cfg, label, others=False)
+            if reference is None:
+                self.failures.append({"worker": f"{label} scoring", "why": "no reference image",
+                                      "output_tail": []})
+                continue
+            runs, raws, meta, paths = self.score_scene(label, reference, results)
+            out[name] = self.summarise_scene(label, runs, raws, meta)
+            self.log(f"{label}: report {paths['md']}")
+        return out
+
     def viewport(self, scenes):
         out = {}
         for name in scenes:
@@ -261,6 +286,9 @@ class Bench(BenchReport):
             runs, raws, meta, paths = self.score_scene(name, reference, results)
             doc["scenes"][name] = self.summarise_scene(name, runs, raws, meta)
             self.log(f"{name}: report {paths['md']}")
+        large = self.cfg.get("large")
+        if large and not self.args.skip_large and not self.args.viewport_only:
+            doc["large"] = self.large_size(large, scenes)
         if not self.args.skip_viewport:
             self.log("=== viewport frames")
             doc["viewport"] = self.viewport(scenes)
