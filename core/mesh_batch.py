@@ -42,6 +42,25 @@ class ObjectMesh:
         return len(self.mat_index)
 
 
+#: ObjectMesh's arrays copied out of Blender
+ARRAY_FIELDS = ("co", "tri_verts", "tri_loops", "mat_index", "corner_normals", "uvs")
+
+
+def shows_as(last: ObjectMesh, kept: ObjectMesh, matrix: np.ndarray, role: str,
+             looks: List[Look], surface: dict) -> bool:
+    """Whether `last` is `kept`'s mesh (its very arrays) with this matrix, role, looks and
+    surface values (shine, emits, ...): then it gives the same world-space meshes."""
+    return (all(getattr(last, f) is getattr(kept, f) for f in ARRAY_FIELDS)
+            and last.matrix.tobytes() == matrix.tobytes() and last.role == role
+            and all(getattr(last, k) == v for k, v in surface.items())
+            and looks_key(last.looks) == looks_key(looks))
+
+
+def looks_key(looks: List[Look]) -> tuple:
+    """A comparable value of an object's slots' looks."""
+    return tuple((np.asarray(rgb, np.float32).tobytes(), image) for rgb, image in looks)
+
+
 def _offsets(counts) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 

@@ -62,12 +62,20 @@ class MeshArrays:
         """Set the AABB bounds() returns, computed elsewhere (for many meshes at once)."""
         self._bounds, self._bounds_of = (lo, hi), id(self.positions)
 
-    def positions_print(self) -> str:
-        """fingerprint(positions), computed once per positions array (the planner's memo and
-        the lit model's key ask for it every viewport frame)."""
-        if getattr(self, "_print_of", None) is not self.positions:
-            self._print, self._print_of = fingerprint(self.positions), self.positions
-        return self._print
+    def digest(self, *fields: str) -> str:
+        """The fingerprints of these fields' arrays (None counts as absent), joined; each
+        computed once per array the field holds: the arrays are never edited in place, and the
+        viewport hands the same MeshArrays to frame after frame (the planner's memo, the
+        slab keys and the lit model's key ask for them every frame)."""
+        memo = self.__dict__.setdefault("_digests", {})
+        parts = []
+        for field in fields:
+            a = getattr(self, field)
+            kept = memo.get(field)
+            if kept is None or kept[0] is not a:
+                kept = memo[field] = (a, fingerprint(a))
+            parts.append(kept[1])
+        return "".join(parts)
 
 
 def fingerprint(*arrays) -> str:
@@ -78,7 +86,8 @@ def fingerprint(*arrays) -> str:
             h.update(b"-")
             continue
         a = np.ascontiguousarray(a)
-        h.update(str((a.dtype, a.shape)).encode())
+        # dtype.str ('<f4'), not str(dtype): numpy's repr of a dtype costs tens of µs
+        h.update(f"{a.dtype.str}{a.shape}".encode())
         h.update(a.tobytes())
     return h.hexdigest()
 

@@ -19,7 +19,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 import numpy as np
 
 from .planning import Plan, PlanMemo, Settings, TargetPlan, drawn_scene, plan_scene
-from .scene_arrays import CameraArrays, MeshArrays, SceneArrays, box_distance, finite_bounds, fingerprint
+from .scene_arrays import CameraArrays, MeshArrays, SceneArrays, box_distance, finite_bounds
 
 # How far R̄ may turn before a target's planes are placed anew: at 3° the kept planes cost a
 # sixth of what the draft already shows while the view moves (tests/test_viewport.py checks
@@ -56,7 +56,7 @@ REST_SECONDS = 0.35
 
 def mesh_fingerprint(mesh: MeshArrays) -> str:
     """Everything of a target that its sample textures are drawn from."""
-    return fingerprint(mesh.positions, mesh.colors, mesh.uvs, mesh.texture)
+    return mesh.digest("positions", "colors", "uvs", "texture")
 
 
 def r_bar_angle(a: TargetPlan, b: TargetPlan) -> float:
@@ -217,27 +217,38 @@ class GeometryCache:
     name, kept across depsgraph updates that leave them as they were: a moved object costs
     the read of its matrix, not of its mesh. An object reported with a geometry update is
     read again; an update of any datablock outside GEOMETRY_NEUTRAL_TYPES (a mesh, a node
-    tree, a collection), or an unknown change, drops every entry."""
+    tree, a collection), or an unknown change, drops every entry.
+
+    An object whose matrix, materials and mesh are all as at the last read keeps that read's
+    ObjectMesh itself (`shown`) and the world-space MeshArrays made from it (`world`): the
+    same arrays frame after frame, so their bounds and digests are computed once. An image
+    update drops the world-space meshes (they hold the images' pixels)."""
 
     def __init__(self):
         self.entries: Dict[str, object] = {}
+        self.shown: Dict[str, object] = {}     # name → the ObjectMesh the last read handed out
+        self.world: Dict[str, tuple] = {}      # name → (that ObjectMesh, its MeshArrays)
         self.read = 0          # objects read from Blender, and kept ones reused, since counted
         self.reused = 0
 
     def apply(self, updates: Optional[List[Update]]) -> None:
         if updates is None:
-            self.entries.clear()
+            self.clear()
             return
         for u in updates:
             if u.id_type == "OBJECT":
                 if u.geometry:
-                    self.entries.pop(u.name, None)
+                    for kept in (self.entries, self.shown, self.world):
+                        kept.pop(u.name, None)
+            elif u.id_type == "IMAGE":
+                self.world.clear()
             elif u.id_type not in GEOMETRY_NEUTRAL_TYPES:
-                self.entries.clear()
+                self.clear()
                 return
 
     def clear(self):
-        self.entries.clear()
+        for kept in (self.entries, self.shown, self.world):
+            kept.clear()
 
 
 @dataclass

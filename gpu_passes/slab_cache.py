@@ -22,7 +22,7 @@ import numpy as np
 from gpu_extras.batch import batch_for_shader
 
 from ..core.planning import Plan, TargetPlan
-from ..core.scene_arrays import SceneArrays, fingerprint
+from ..core.scene_arrays import SceneArrays
 from . import shaders
 
 ENTRIES = 2
@@ -38,7 +38,7 @@ def lighting_key(scene: SceneArrays) -> bytes:
     if scene.lighting.ambient_map is not None:
         h.update(np.ascontiguousarray(scene.lighting.ambient_map, np.float64).tobytes())
     for mesh in scene.meshes:
-        h.update(f"{mesh.positions_print()}{mesh.name}\0{int(mesh.emits)}\0".encode())
+        h.update(f"{mesh.digest('positions')}{mesh.name}\0{int(mesh.emits)}\0".encode())
     return h.digest()
 
 
@@ -52,8 +52,8 @@ def target_key(scene: SceneArrays, t: TargetPlan, lit: bytes = b"") -> str:
     for name in t.members:
         mesh = by_name[name]
         # lit, the normals shade the slabs too (smooth or flat shading)
-        h.update(fingerprint(mesh.positions, mesh.colors, mesh.uvs, mesh.texture,
-                             mesh.normals if lit else None).encode() + name.encode() + b"\0")
+        h.update(mesh.digest("positions", "colors", "uvs", "texture", *(("normals",) if lit else ()))
+                 .encode() + name.encode() + b"\0")
     for a in (t.center, t.direction, t.axis_u, t.axis_v, t.offsets, np.asarray(t.resolutions), t.radius):
         h.update(np.ascontiguousarray(a).tobytes())
     h.update((t.name + "\0" + t.reflector).encode())

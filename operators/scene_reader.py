@@ -15,7 +15,7 @@ import numpy as np
 from ..core.image_io import srgb_to_linear
 from ..core import lights
 from ..core.lights import Light, Lighting
-from ..core.mesh_batch import ObjectMesh, world_meshes
+from ..core.mesh_batch import ObjectMesh, shows_as, world_meshes
 from ..core.scene_arrays import (ROLE_OTHER, ROLE_REFLECTOR, ROLE_TARGET, CameraArrays, MeshArrays,
                                  SceneArrays, WorldArrays, finite_bounds, phong_exponent_from_roughness)
 
@@ -367,9 +367,21 @@ def _textures(objects: List[ObjectMesh], cache: dict) -> dict:
     return {name: px for name, px in pixels.items() if px is not None}
 
 
-def world_arrays(objects: List[ObjectMesh], cache: dict) -> List[List[MeshArrays]]:
-    """Per object its world-space MeshArrays (mesh_batch.world_meshes)."""
-    return world_meshes(objects, _textures(objects, cache))
+def world_arrays(objects: List[ObjectMesh], cache: dict, geometry=None) -> List[List[MeshArrays]]:
+    """Per object its world-space MeshArrays (mesh_batch.world_meshes); an object whose
+    ObjectMesh is the one `geometry` (a viewport's GeometryCache) made them from last time
+    keeps those."""
+    kept = {} if geometry is None else {
+        k: geometry.world[o.name][1] for k, o in enumerate(objects)
+        if o.name in geometry.world and geometry.world[o.name][0] is o}
+    todo = [o for k, o in enumerate(objects) if k not in kept]
+    made = iter(world_meshes(todo, _textures(todo, cache)))
+    out = []
+    for k, o in enumerate(objects):
+        out.append(kept[k] if k in kept else next(made))
+        if geometry is not None and k not in kept and geometry.shown.get(o.name) is o:
+            geometry.world[o.name] = (o, out[-1])
+    return out
 
 
 def mesh_arrays(ob_eval, matrix_world, role: str) -> List[MeshArrays]:
@@ -501,11 +513,16 @@ def _object_mesh(ob, inst, role: str, cache: dict, geometry) -> ObjectMesh:
         kept = None                   # read without the UVs or slots its materials now need
     if kept is None:
         kept = geometry.entries[ob.original.name] = object_mesh(ob, inst.matrix_world, role, cache)
+        geometry.shown[ob.original.name] = kept
         geometry.read += 1
         return kept
     geometry.reused += 1
-    return replace(kept, matrix=np.array(inst.matrix_world, np.float64), role=role,
-                   looks=looks, **_surface(ob, role, cache))
+    matrix, surface = np.array(inst.matrix_world, np.float64), _surface(ob, role, cache)
+    last = geometry.shown.get(ob.original.name)
+    if last is not None and shows_as(last, kept, matrix, role, looks, surface):
+        return last                   # as last time: its world-space meshes are kept too
+    now = geometry.shown[ob.original.name] = replace(kept, matrix=matrix, role=role, looks=looks, **surface)
+    return now
 
 
 def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry=None) -> SceneArrays:
@@ -560,7 +577,7 @@ def read_scene(scene, depsgraph, camera: Optional[CameraArrays] = None, geometry
         used.add(name)
         objects.append(_object_mesh(ob, inst, role, cache, geometry))
         named.append((name, explicit))
-    for (name, explicit), parts in zip(named, world_arrays(objects, cache)):
+    for (name, explicit), parts in zip(named, world_arrays(objects, cache, geometry)):
         for k, mesh in enumerate(parts):
             if mesh.triangle_count == 0 and not explicit:
                 continue              # an automatic target with nothing to draw (a metaball's member)

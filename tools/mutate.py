@@ -125,8 +125,8 @@ MUTATIONS = [
              ["tests/test_render.py", "-k", "light"]),
     Mutation("stale sample textures", "the reuse key ignores the targets' colours and images",
              [("target_key",
-               "fingerprint(mesh.positions, mesh.colors, mesh.uvs, mesh.texture,",
-               "fingerprint(mesh.positions, None, None, None,")],
+               'mesh.digest("positions", "colors", "uvs", "texture",',
+               'mesh.digest("positions",')],
              ["tests/test_render.py", "-k", "reuse"]),
     Mutation("first image on every slot", "one image for the whole mesh, as before the split",
              [("world_meshes",
@@ -244,7 +244,7 @@ MUTATIONS = [
              [("ViewportSession", "keep_whole=quality == DRAFT", "keep_whole=True")],
              ["tests/test_viewport.py", "-k", "whole_plan"]),
     Mutation("a memo blind to moves", "the plan memo keys a target by its name, not its positions",
-             [("PlanMemo", "(m.name, m.positions_print())", "(m.name, len(m.positions))")],
+             [("PlanMemo", '(m.name, m.digest("positions"))', "(m.name, len(m.positions))")],
              ["tests/test_planning_plan.py", "-k", "memo"]),
     Mutation("a memo that lends its plans", "the plan memo hands out its own plans for the budget to edit",
              [("PlanMemo", "return copy.deepcopy(self.targets[key])", "return self.targets[key]")],
@@ -268,6 +268,13 @@ MUTATIONS = [
     Mutation("lobe reach by the whole sphere", "the lobe test uses the box's one bounding sphere, not its cells",
              [("lobe_reaches_box", "centres, rho = box_cells(bv.lo, bv.hi)", "centres, rho = bv.center[None], bv.radius")],
              ["tests/test_planning_visibility.py", "-k", "lobe_reaches_box or behind_the_camera_is_skipped"]),
+    Mutation("painted image kept", "an image update leaves the viewport's world-space meshes (and their pixels) kept",
+             [("GeometryCache", 'elif u.id_type == "IMAGE":\n                self.world.clear()',
+               'elif u.id_type == "IMAGE":\n                pass')],
+             ["tests/test_viewport.py", "-k", "world_meshes"]),
+    Mutation("moved object kept", "an object's world-space meshes are kept whatever its matrix",
+             [("shows_as", "and last.matrix.tobytes() == matrix.tobytes()", "")],
+             ["tests/test_viewport.py", "-k", "world_meshes or keep_unchanged"]),
 ]
 
 

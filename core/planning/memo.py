@@ -15,7 +15,7 @@ from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
-from ..scene_arrays import MeshArrays, SceneArrays, fingerprint
+from ..scene_arrays import MeshArrays, SceneArrays
 from .settings import Settings
 from .visibility import SampleCache
 
@@ -44,7 +44,7 @@ class PlanMemo:
         """Begin a plan: the samples of this view, kept when the camera, the settings and
         every reflector (positions, normals, shine) are as they were, else new."""
         view = (value_key(scene.camera), value_key(settings), float(psi),
-                tuple((r.name, fingerprint(r.positions, r.normals), float(r.shine))
+                tuple((r.name, r.digest("positions", "normals"), float(r.shine))
                       for r in scene.reflectors))
         if view != self.view:
             self.view, self.samples, self.targets = view, SampleCache(settings.sample_triangles), {}
@@ -54,7 +54,7 @@ class PlanMemo:
     def target(self, reflector: str, name: str, meshes: List[MeshArrays], make: Callable[[], object]):
         """The plan of target `name` (drawn from `meshes`) for `reflector`: a copy of the
         memo's where their positions are unchanged, else make()'s."""
-        key = (reflector, name, tuple((m.name, m.positions_print()) for m in meshes))
+        key = (reflector, name, tuple((m.name, m.digest("positions")) for m in meshes))
         if key in self.targets:
             self.hits += 1
         else:
