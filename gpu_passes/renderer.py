@@ -35,7 +35,7 @@ from gpu_extras.batch import batch_for_shader
 from ..core import antialias, camera as cam_math
 from ..core.stats import ReadCount
 from ..core.planning import Plan
-from ..core.scene_arrays import ROLE_REFLECTOR, SceneArrays
+from ..core.scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays
 from . import compat, layout, pool, shaders, shadows, slab_cache
 
 MODES = ("FUSED", "MULTIPASS")
@@ -193,11 +193,54 @@ def _give_back(entry):
         _pool.give(key, tex)
 
 
+def _appearance_batch(shader, mesh: MeshArrays, origin: np.ndarray):
+    """A target's (or other mesh's) vertex batch: every attribute of the lit appearance."""
+    pos = _finite32(mesh.positions - origin)
+    uv = mesh.uvs if mesh.uvs is not None else np.zeros((len(pos), 2), np.float32)
+    return batch_for_shader(shader, "TRIS", {"pos": pos, "col": _finite32(mesh.colors),
+                                             "uv": uv.astype(np.float32), "nrm": _finite32(mesh.normals)})
+
+
 def _finite32(a: np.ndarray) -> np.ndarray:
     """float32, NaN as 0 and infinities as the largest floats (np.nan_to_num), checked first:
     nan_to_num itself costs a thousand small meshes a fifth of a second."""
     a = np.asarray(a, np.float32)
     return a if np.isfinite(a).all() else np.nan_to_num(a, nan=0.0)
+
+
+class BatchCache:
+    """The vertex batches of the last two renders (a draft's and a final frame's, or a frame's
+    and another view's), by mesh, reused while the mesh's arrays (the very ones) and the
+    render's origin are the same: a viewport hands the same MeshArrays to frame after frame
+    while their objects stand still (the scene reader's GeometryCache), and a thousand
+    meshes took a tenth of a second to upload each frame."""
+
+    FIELDS = ("positions", "normals", "colors", "uvs")
+
+    def __init__(self):
+        self.last: dict = {}         # key → (mesh, batch) of the last render, and the one before
+        self.before: dict = {}
+        self.next: dict = {}
+
+    def batch(self, mesh: MeshArrays, origin: np.ndarray, make):
+        # the mesh object is kept with its batch, so the ids of its arrays stay unique
+        key = (mesh.name, mesh.role, origin.tobytes()) + tuple(id(getattr(mesh, f)) for f in self.FIELDS)
+        kept = self.last.get(key) or self.before.get(key)
+        if kept is None or kept[0] is not mesh:
+            kept = (mesh, make())
+        self.next[key] = kept
+        return kept[1]
+
+    def finish(self):
+        """End a render's uploads: keep its batches and the last render's, drop older ones."""
+        self.before, self.last, self.next = self.last, self.next, {}
+
+    def clear(self):
+        for kept in (self.last, self.before, self.next):
+            kept.clear()
+
+
+_batch_cache = BatchCache()
 
 
 class GpuScene:
@@ -213,20 +256,17 @@ class GpuScene:
         for mesh in scene.meshes:
             if mesh.triangle_count == 0:
                 continue
-            pos = _finite32(mesh.positions - origin)
             if mesh.role == ROLE_REFLECTOR:
-                self.reflectors[mesh.name] = scope.keep(batch_for_shader(
-                    refl, "TRIS", {"pos": pos, "nrm": _finite32(mesh.normals)}))
+                self.reflectors[mesh.name] = _batch_cache.batch(mesh, origin, lambda: batch_for_shader(
+                    refl, "TRIS", {"pos": _finite32(mesh.positions - origin), "nrm": _finite32(mesh.normals)}))
                 continue
-            uv = mesh.uvs if mesh.uvs is not None else np.zeros((len(pos), 2), np.float32)
-            self.appearance[mesh.name] = scope.keep(batch_for_shader(app, "TRIS", {
-                "pos": pos, "col": _finite32(mesh.colors), "uv": uv.astype(np.float32),
-                "nrm": _finite32(mesh.normals)}))
+            self.appearance[mesh.name] = _batch_cache.batch(mesh, origin, lambda: _appearance_batch(app, mesh, origin))
             if lit and not mesh.emits:
                 self.lit.add(mesh.name)
             if mesh.texture is not None:
                 self.images[mesh.name] = scope.keep(wrapped_texture(mesh.texture))
         self.white = scope.keep(_image_texture(np.ones((1, 1, 4), np.float32)))
+        _batch_cache.finish()
 
     def draw_appearances(self, names, view_proj, depth_first=False):
         """Each named mesh's appearance through `view_proj`; a reflector (another reflector's
@@ -927,6 +967,7 @@ def free_caches(keep_allocations: bool = False):
     scratch"); without, everything is freed (unregister, exit)."""
     _slab_cache.clear()
     _shadow_cache.clear()
+    _batch_cache.clear()
     if not keep_allocations:
         _pool.clear(_release)
 

@@ -346,6 +346,9 @@ def test_repeated_renders_keep_memory_flat(bpy_empty):
     small_demo(bpy_empty, size=48)
     for _ in range(10):
         render_or_error()
+    # as each render below starts: the caches freed (the last two renders' vertex batches too)
+    renderer.free_caches(keep_allocations=True)
+    render_or_error()
     gc.collect()
 
     def rss_mb():
@@ -370,7 +373,7 @@ def test_repeated_renders_keep_memory_flat(bpy_empty):
     grown = rss_mb() - start
     # Bound: 30 MB over 100 renders of 48×48 (each allocates ~1 MB of GPU buffers and frees them).
     assert grown < 30, f"resident memory grew {grown:.1f} MB over 100 renders"
-    assert gpu_objects() == objs      # batches (the GC-tracked GPU objects) are all dropped
+    assert gpu_objects() == objs      # no batch (a GC-tracked GPU object) outlives its caches
     renderer.free_caches()
     assert renderer.pooled_objects() == 0
 

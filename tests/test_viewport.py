@@ -507,11 +507,12 @@ def test_depsgraph_updates_keep_unchanged_meshes(demo):
 
 def test_unchanged_objects_keep_their_world_meshes(demo):
     """An object whose matrix, materials and mesh are as at the last read keeps the very
-    world-space MeshArrays of that read (their bounds and digests are not computed again); a
+    world-space MeshArrays of that read (their bounds, digests and vertex batches are not made again); a
     moved object gets new ones; an image update makes every textured mesh take the image's
     new pixels. Each frame equals one read from scratch."""
     import bpy
     from glossy_planes.core.viewport import Update
+    from glossy_planes.gpu_passes import renderer
     from glossy_planes.operators import viewport
     img = bpy.data.images.new("Paint", 4, 4, float_buffer=True)
     img.pixels.foreach_set(np.tile([1, 1, 0, 1, 0, 0, 1, 1], 8).astype(np.float32))
@@ -524,21 +525,27 @@ def test_unchanged_objects_keep_their_world_meshes(demo):
     bpy.context.view_layer.update()
     session = viewport.ViewportSession()
 
+    batches = {}
+
     def frame(updates):
         bpy.context.view_layer.update()
         session.scene_changed(updates)
         out = session.render(*_matrices(demo, bpy), W, H)
+        batches.clear()
+        batches.update({key[0]: entry[1] for key, entry in renderer._batch_cache.last.items()})
         fresh = viewport.render_view(*_matrices(demo, bpy), W, H)
         assert np.abs(out.rgba - fresh.rgba).max() < 1e-5
         return out, {m.name: m for m in session.arrays.meshes}
     try:
-        session.render(*_matrices(demo, bpy), W, H)
-        before = {m.name: m for m in session.arrays.meshes}
+        _, before = frame([])
+        drawn = dict(batches)
         demo.objects["RedBox"].location.x += 0.3
         _, after = frame([Update("OBJECT", "RedBox", False)])
         assert after["RedBox"] is not before["RedBox"]
         kept = [n for n in before if not n.startswith("RedBox")]
         assert len(kept) >= 2 and all(after[n] is before[n] for n in kept), kept
+        # ... and their vertex batches (renderer.BatchCache); the moved box's is new
+        assert all(batches[n] is drawn[n] for n in kept) and batches["RedBox"] is not drawn["RedBox"]
         shown = frame([])[0].rgba
         img.pixels.foreach_set(np.tile([0, 1, 1, 1, 1, 0, 0, 1], 8).astype(np.float32))
         img.update()

@@ -275,6 +275,13 @@ MUTATIONS = [
     Mutation("moved object kept", "an object's world-space meshes are kept whatever its matrix",
              [("shows_as", "and last.matrix.tobytes() == matrix.tobytes()", "")],
              ["tests/test_viewport.py", "-k", "world_meshes or keep_unchanged"]),
+    Mutation("batches kept by name", "a mesh's vertex batch is kept for the next render whatever its arrays",
+             [("BatchCache", "key = (mesh.name, mesh.role, origin.tobytes()) + tuple(id(getattr(mesh, f)) for f in self.FIELDS)",
+               "key = (mesh.name, mesh.role)"), ("BatchCache", "if kept is None or kept[0] is not mesh:", "if kept is None:")],
+             ["tests/test_viewport.py", "tests/test_render.py"]),
+    Mutation("batches never kept", "every render uploads every mesh again",
+             [("BatchCache", "kept = self.last.get(key) or self.before.get(key)", "kept = None")],
+             ["tests/test_viewport.py", "-k", "world_meshes"]),
 ]
 
 
