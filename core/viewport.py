@@ -222,7 +222,9 @@ class GeometryCache:
     An object whose matrix, materials and mesh are all as at the last read keeps that read's
     ObjectMesh itself (`shown`) and the world-space MeshArrays made from it (`world`): the
     same arrays frame after frame, so their bounds and digests are computed once. An image
-    update drops the world-space meshes (they hold the images' pixels)."""
+    update drops the world-space meshes (they hold the images' pixels). A kept mesh's arrays
+    are slices of the read that made them, which stays in memory while any of them is kept
+    (at most about twice one read's meshes)."""
 
     def __init__(self):
         self.entries: Dict[str, object] = {}

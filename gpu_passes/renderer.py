@@ -211,23 +211,25 @@ def _finite32(a: np.ndarray) -> np.ndarray:
 class BatchCache:
     """The vertex batches of the last two renders (a draft's and a final frame's, or a frame's
     and another view's), by mesh, reused while the mesh's arrays (the very ones) and the
-    render's origin are the same: a viewport hands the same MeshArrays to frame after frame
+    render's origin (the eye) are the same: a viewport hands the same MeshArrays to frame after frame
     while their objects stand still (the scene reader's GeometryCache), and a thousand
     meshes took a tenth of a second to upload each frame."""
 
     FIELDS = ("positions", "normals", "colors", "uvs")
 
     def __init__(self):
-        self.last: dict = {}         # key → (mesh, batch) of the last render, and the one before
+        self.last: dict = {}         # key → (arrays, batch) of the last render, and the one before
         self.before: dict = {}
         self.next: dict = {}
 
     def batch(self, mesh: MeshArrays, origin: np.ndarray, make):
-        # the mesh object is kept with its batch, so the ids of its arrays stay unique
-        key = (mesh.name, mesh.role, origin.tobytes()) + tuple(id(getattr(mesh, f)) for f in self.FIELDS)
+        # the arrays are kept with their batch (so their ids stay unique), not the mesh and
+        # its image's pixels
+        arrays = tuple(getattr(mesh, f) for f in self.FIELDS)
+        key = (mesh.name, mesh.role, origin.tobytes()) + tuple(map(id, arrays))
         kept = self.last.get(key) or self.before.get(key)
-        if kept is None or kept[0] is not mesh:
-            kept = (mesh, make())
+        if kept is None or any(a is not b for a, b in zip(kept[0], arrays)):
+            kept = (arrays, make())
         self.next[key] = kept
         return kept[1]
 

@@ -188,3 +188,15 @@ def test_small_target_far_from_the_floors_centre_is_seen():
     bv = planning.bounding_volume(box)
     vis = planning.visible_reflector_triangles([floor_mesh(6.0)], cam, bv)
     assert vis.count > 0 and vis.mean_direction[2] > 0.2      # up from the floor
+
+
+def test_a_triangle_beside_the_frustum_gives_no_samples():
+    """A triangle outside the frustum's corner, one vertex beyond the left plane, one beyond
+    the bottom, one beyond both: the conservative per-triangle test keeps it, and none of its
+    pieces is in view, so the reflector has no samples (None, as for one out of view)."""
+    cam = look_at([0, 0, 0], [0, 5, 0], 64, 64, math.radians(90))
+    tri = np.array([[-15, 5, 2.5], [2.5, 5, -15], [-15, 5, -15]], float)
+    wall = MeshArrays("Beside", "REFLECTOR", tri, np.tile(np.float32([0, -1, 0]), (3, 1)),
+                      np.ones((3, 3), np.float32))
+    assert visibility.triangles_in_frustum(tri[None], cam).all()
+    assert visibility.mirror_samples(wall, cam, 0.25) is None

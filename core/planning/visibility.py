@@ -165,6 +165,8 @@ def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float,
     # the frustum test again, on the pieces: a floor's few large triangles reach behind the
     # camera, and their pieces there would send mirror rays to a wall it never shows
     inside = triangles_in_frustum(st, cam)
+    if not inside.any():
+        return None
     st, sn = st[inside], sn[inside]
     v = -toward_eye(cam, st.reshape(-1, 3)).reshape(st.shape)
     v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
@@ -206,7 +208,7 @@ def lobe_reaches(points: np.ndarray, rays: np.ndarray, center: np.ndarray, radiu
 
 
 #: lobe_reaches_box cuts a box into at most this many cells along its longest axis, and
-#: along each other axis in proportion to its extent (a wall: LOBE_CELLS² cells, one thick).
+#: along each other axis in proportion to its extent (a square wall: LOBE_CELLS² cells, one thick).
 LOBE_CELLS = 4
 
 
@@ -228,11 +230,17 @@ def lobe_reaches_box(points: np.ndarray, rays: np.ndarray, bv: "BoundingVolume",
                      half_angle: float) -> np.ndarray:
     """(N,) whether the lobe's cone, to its cutoff, around each ray meets the box B: the
     lobe reaches a target its mirror ray passes by. lobe_reaches for each of B's cells
-    (box_cells); still conservative, as each cell lies in its sphere."""
+    (box_cells), tried only for the rays whose cone meets B's own sphere (which holds all
+    cells); still conservative, as each cell lies in its sphere."""
+    out = lobe_reaches(points, rays, bv.center, bv.radius, half_angle)
+    near = np.flatnonzero(out)
+    if not len(near):
+        return out
     centres, rho = box_cells(bv.lo, bv.hi)
-    out = np.zeros(len(points), bool)
+    cells = np.zeros(len(near), bool)
     for c in centres:
-        out |= lobe_reaches(points, rays, c, max(rho, bv.radius * 1e-9), half_angle)
+        cells |= lobe_reaches(points[near], rays[near], c, max(rho, bv.radius * 1e-9), half_angle)
+    out[near] = cells
     return out
 
 
@@ -276,7 +284,7 @@ BOXES_AT_ONCE = 16
 def boxes_met(reflectors: List[MeshArrays], cam: CameraArrays, boxes: List[BoundingVolume],
               cache: Optional[SampleCache] = None, lobe_half_angle: float = 0.0) -> np.ndarray:
     """(G,) whether any of the reflectors' sample corners sends its mirror ray into each box,
-    or its lobe to the box's sphere: visible_reflector_triangles' n > 0, for many boxes in one
+    or its lobe to the box (lobe_reaches_box): visible_reflector_triangles' n > 0, for many boxes in one
     pass over the samples (the candidate groups of a scene with many objects)."""
     cache = SampleCache() if cache is None else cache
     met = np.zeros(len(boxes), bool)
@@ -311,7 +319,7 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
     object beside the reflector: a wall standing on a floor's edge (its square lies where the
     floor's rays do not arrive), a ceiling, a target that encloses the reflector or the camera.
     Where no mirror ray meets B, the corners whose lobe (to its cutoff, `lobe_half_angle`)
-    reaches B's bounding sphere count instead. n = sample triangles with a counted corner;
+    reaches B (lobe_reaches_box) count instead. n = sample triangles with a counted corner;
     Ō and R̄ are the mean of the counted corners and of their mirror rays. `cache` keeps the
     reflectors' MirrorSamples per size across the targets of one plan."""
     samples = (SampleCache() if cache is None else cache).samples(reflectors, cam, sample_size(bv.radius))
