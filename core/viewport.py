@@ -240,7 +240,7 @@ class GeometryCache:
         for u in updates:
             if u.id_type == "OBJECT":
                 if u.geometry:
-                    for kept in (self.entries, self.shown, self.world):
+                    for kept in self._stores():
                         kept.pop(u.name, None)
             elif u.id_type == "IMAGE":
                 self.world.clear()
@@ -248,8 +248,12 @@ class GeometryCache:
                 self.clear()
                 return
 
+    def _stores(self):
+        """Everything kept per object name, dropped together."""
+        return self.entries, self.shown, self.world
+
     def clear(self):
-        for kept in (self.entries, self.shown, self.world):
+        for kept in self._stores():
             kept.clear()
 
 
