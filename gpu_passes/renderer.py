@@ -583,8 +583,9 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
                         gpu.state.viewport_set(0, 0, res, res)
                         gpu.state.depth_test_set("LESS_EQUAL")
                         gpu.state.depth_mask_set(True)
-                        # a group's slab holds all its members
-                        frame.gscene.draw_appearances(t.members, _matrix(m), depth_first=True)
+                        # a group's slab holds all its members (and a part's its neighbours)
+                        frame.gscene.draw_appearances(t.members + t.neighbours, _matrix(m),
+                                                      depth_first=True)
             layers[keys[j]].append(layer)
             L.set(layer_rows, layer, "RANGE", (near, far, res))
             # one texel wider than the triangles: bilinear reads reach that far

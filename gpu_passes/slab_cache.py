@@ -45,12 +45,16 @@ def lighting_key(scene: SceneArrays) -> bytes:
 def target_key(scene: SceneArrays, t: TargetPlan, lit: bytes = b"") -> str:
     """Everything one target's sample textures depend on: the geometry and appearance of
     each of its members (a group's slab stack holds several meshes), its planes and their
-    resolutions, the reflector it was planned for, and `lit` (lighting_key)."""
+    resolutions, the reflector it was planned for, and `lit` (lighting_key). A part's
+    neighbours (drawn at its border) count as its members do."""
     by_name = {m.name: m for m in scene.meshes}
     h = hashlib.blake2b(digest_size=16)
     h.update(lit)
-    for name in t.members:
-        mesh = by_name[name]
+    for name in t.members + ["\0neighbours"] + t.neighbours:
+        mesh = by_name.get(name)
+        if mesh is None:            # the separator
+            h.update(name.encode())
+            continue
         # lit, the normals shade the slabs too (smooth or flat shading)
         h.update(mesh.digest("positions", "colors", "uvs", "texture", *(("normals",) if lit else ()))
                  .encode() + name.encode() + b"\0")

@@ -100,3 +100,70 @@ def test_plan_scene_plans_the_parts_and_draws_them_in_place():
     drawn = planning.drawn_scene(scene, plan)
     assert [m.name for m in drawn.meshes][1:] == sorted(planned, key=lambda n: int(n.split()[-1]))
     assert scene.meshes[1].name == "Colonnade"          # the scene's own arrays untouched
+
+
+def test_neighbours_are_the_touching_parts_of_the_same_mesh():
+    """A 20 m wall in four parts side by side: each part's neighbours are the parts beside it
+    (drawn at its border); the six columns of a colonnade, 1.8 m apart, have none."""
+    eye = from_eye([0.0, -3.0, 1.0])
+    wall = MeshArrays("Wall", "TARGET", np.array([[-10, 0, 0], [10, 0, 0], [10, 0, 3],
+                                                  [-10, 0, 0], [10, 0, 3], [-10, 0, 3]], float),
+                      np.tile(np.float32([0, -1, 0]), (6, 1)), np.ones((6, 3), np.float32))
+    cut = parts.split_parts([wall], eye, 4)
+    near = parts.neighbours(cut)
+    order = sorted(cut["Wall"], key=lambda p: p.positions[:, 0].mean())
+    for k, p in enumerate(order):
+        beside = {q.name for q in order[max(k - 1, 0):k + 2] if q is not p}
+        assert beside <= set(near[p.name]), (p.name, near[p.name])
+    assert all(len(near[p.name]) >= 1 for p in order)
+    cols = [box_mesh(f"c{i}", [-6 + 2.2 * i, 0, 0], [-5.6 + 2.2 * i, 0.4, 3]) for i in range(6)]
+    colonnade = parts.split_parts([joined(*cols, name="Colonnade")], from_eye([0.0, -6.0, 1.5]), 8)
+    assert all(v == [] for v in parts.neighbours(colonnade).values())
+
+
+def _shell(walls, name="Shell"):
+    """Boxes (lo, hi) joined into one mesh whose corners coincide where the boxes meet (as a
+    room modelled in one piece arrives): one island."""
+    return joined(*[box_mesh(f"w{i}", lo, hi) for i, (lo, hi) in enumerate(walls)], name=name)
+
+
+ROOM_SHELL = (([-2.6, -1.8, 0], [-2.5, 1.8, 2.7]), ([2.5, -1.8, 0], [2.6, 1.8, 2.7]),
+              ([-2.6, 1.8, 0], [2.6, 1.9, 2.7]), ([-2.6, -1.9, 0], [2.6, -1.8, 2.7]),
+              ([-2.6, -1.9, 2.7], [2.6, 1.9, 2.8]))
+
+
+def test_crease_labels_are_a_cubes_faces():
+    cube = box_mesh("c", [0, 0, 0], [1, 2, 3])
+    labels = parts.crease_labels(cube.triangles().astype(float))
+    assert len(set(labels.tolist())) == 6
+    for k in set(labels.tolist()):
+        n = cube.triangles()[labels == k]
+        assert len(n) == 2 and np.ptp(n.reshape(-1, 3), axis=0).min() == 0.0   # one flat face
+
+
+def test_a_room_shell_in_one_piece_is_cut_into_its_walls():
+    """Four walls and a ceiling whose corners meet (one island): each is one flat piece (its
+    faces and edges together), not halves of the shell holding two walls at right angles;
+    a single wall, flat already, stays whole."""
+    shell = _shell(ROOM_SHELL)
+    assert len(parts.islands(shell)) == 1
+    pieces = parts.flat_pieces(parts.islands(shell)[0])
+    assert len(pieces) == 5
+    for p in pieces:
+        extent = np.ptp(p.tris.reshape(-1, 3), axis=0)
+        assert extent.min() <= 0.1 + 1e-9, extent            # one wall's thickness
+    wall = parts.islands(_shell(ROOM_SHELL[:1]))[0]
+    assert len(parts.flat_pieces(wall)) == 1
+    # planned: the shell's pieces are its parts (with spare stacks, the largest is halved)
+    cut = parts.split_parts([shell], from_eye([0.3, -1.0, 1.5]), 8)["Shell"]
+    assert len(cut) >= 5
+    assert all(np.ptp(p.positions, axis=0).min() <= 0.1 + 1e-9 for p in cut)
+
+
+def test_a_faceted_mesh_is_not_cut_by_its_creases():
+    """Past FLAT_MAX_PATCHES patches (a faceted model, not a room) the crease cut is left out."""
+    rng = np.random.default_rng(3)
+    tris = rng.normal(size=(parts.FLAT_MAX_PATCHES + 10, 3, 3))
+    labels = parts.crease_labels(tris)
+    assert labels.max() + 1 > parts.FLAT_MAX_PATCHES
+    assert np.all(parts.flat_groups(tris, labels) == 0)

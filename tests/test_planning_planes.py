@@ -143,3 +143,25 @@ def test_a_side_walls_planes_along_the_wall_beyond_the_search_cap():
     assert planning.flat_normal(pts, vis.mean_direction) @ np.array([-1.0, 0, 0]) > 0.999
     block = box_mesh("block", [0, 0, 0], [0.3, 1, 1]).positions
     assert planning.flat_normal(block, np.array([1.0, 0, 0])) is None
+
+
+def test_boxes_spread_on_a_floor_are_not_flat():
+    """Twenty 0.4 m boxes spread over 9 m × 6 m of floor in front of the camera, as one slab
+    stack plans them (their boxes, grouping.group_proxy): as thin for their width as a wall,
+    but most of their area is their sides, which planes along the thin (vertical) axis see
+    edge-on, and lose (a crowd's reflections were mostly missing). Planned, the stack's planes
+    stay near R̄ (they were horizontal); a wall as thin is still flat."""
+    from core.planning.grouping import group_proxy
+    boxes = [box_mesh(f"b{i}{j}", [-5 + 2 * i, -6 + 1.8 * j, 0], [-4.6 + 2 * i, -5.6 + 1.8 * j, 0.4])
+             for i in range(5) for j in range(4)]
+    proxy = group_proxy("group", boxes)
+    pts = planning.extent_points(proxy)
+    up = np.array([0.0, 0.0, 1.0])
+    assert planning.flat_normal(pts, up) is not None                 # thin: as a wall is
+    assert planning.planes.facing_share(proxy.triangles(), up) < planning.planes.FLAT_FACING
+    assert planning.flat_normal(pts, up, proxy.triangles()) is None
+    wall = box_mesh("wall", [-5, 0, 0], [5, 0.4, 10])
+    assert planning.flat_normal(planning.extent_points(wall), np.array([0.0, -1, 0]), wall.triangles()) is not None
+    cam = look_at([0, -12, 4], [0, 0, 0], 128, 128)
+    tp = planning.plan_target(proxy, [floor_mesh(40.0)], cam, planning.Settings(), 0.01)
+    assert tp.direction[2] < 0.8, tp.direction                      # not the vertical

@@ -90,3 +90,42 @@ def test_array_modifier_columns_are_planned_apart(addon, tmp_path):
     print("colonnade FLIP", flip)
     # Measured at 96², 256 spp: FLIP 0.022; one stack for the whole object: 0.034.
     assert flip < 0.03, flip
+
+
+
+def test_parts_of_one_floor_leave_no_crack(addon):
+    """A mirror ball above an 8 m ground plane, which is cut into parts: the ball's lower half
+    shows the ground, smoothly. A ray along the seam between two parts used to read each
+    part's border texel half empty and let the world through: one column of the ball a line
+    brighter than its neighbours (0.009 above their mean, averaged down the column, at
+    128²; a smooth reflection stays under 0.0015)."""
+    import bpy
+    from glossy_planes.operators.scene_builders import camera, constant_world, finish, principled_material
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=64, ring_count=32, radius=0.8, location=(0, 0, 0.8))
+    bpy.ops.object.shade_smooth()
+    ball = bpy.context.active_object
+    ball.data.materials.append(principled_material("Ball", (0.9, 0.9, 0.9), 0.12, 1.0))
+    ball.glossy_planes.role = "REFLECTOR"
+    bpy.ops.mesh.primitive_plane_add(size=8, location=(0, 0, 0))
+    bpy.context.active_object.name = "Ground"
+    bpy.context.active_object.data.materials.append(principled_material("Ground", (0.3, 0.3, 0.3)))
+    camera(scene, (0.4, -4.5, 1.6), (0.0, 0.0, 0.7), lens=40.0)
+    constant_world(scene, (0.35, 0.4, 0.5))
+    scene.glossy_planes.lighting = "UNLIT"
+    finish(scene, (128, 128))
+    _, stats = render()
+    parts = [t["name"] for t in stats["targets"] if not t["skipped"]]
+    assert len(parts) >= 4 and all(p.startswith("Ground/part ") for p in parts), parts
+    img, mask = render_masked()
+    rows = np.flatnonzero(mask.any(axis=1))
+    lower = slice(rows[0] + len(rows) // 2 + 2, rows[-1] - 2)      # below the ball's horizon
+    grey = img[lower].mean(axis=2)
+    inside = mask[lower]
+    bump = grey[:, 1:-1] - 0.5 * (grey[:, :-2] + grey[:, 2:])      # a line one column wide
+    whole = inside[:, 1:-1] & inside[:, :-2] & inside[:, 2:]
+    counted = whole.sum(axis=0) >= 8
+    line = np.abs(np.where(whole, bump, 0.0).sum(axis=0)[counted] / whole.sum(axis=0)[counted])
+    print("seam line", float(line.max()))
+    assert line.max() < 0.004, (float(line.max()), int(np.argmax(line)))

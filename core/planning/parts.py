@@ -34,6 +34,17 @@ PART_RADIUS_FRACTION = 0.5
 MAX_PARTS_PER_MESH = 64
 #: Triangles of a patch are split (each into four) at most this many times before bisection.
 MAX_SPLIT_LEVELS = 6
+#: A sibling part within this fraction of a part's box diagonal is its neighbour (neighbours).
+NEIGHBOUR_MARGIN = 0.02
+#: Faces meeting at more than this angle (radians) bound the patches a large island is
+#: first cut into (crease_labels; flat_groups merges them into flat pieces).
+CREASE_ANGLE = np.radians(30.0)
+#: A flat piece's thickness along its normal, at most this fraction of its half diagonal
+#: (flat_groups).
+FLAT_FRACTION = 0.1
+#: More crease patches than this (a faceted model, not a room) are not merged into flat
+#: pieces: such an island is bisected as it is.
+FLAT_MAX_PATCHES = 256
 #: Corners closer than this fraction of the mesh's size are one vertex (welding for islands).
 WELD_FRACTION = 1e-7
 
@@ -47,15 +58,12 @@ def welded_ids(positions: np.ndarray) -> np.ndarray:
     return ids.ravel()
 
 
-def connected_components(corner_ids: np.ndarray) -> np.ndarray:
-    """(T,) a label per triangle of (T, 3) corner ids: triangles sharing a corner share a
-    label (vectorised union-find: hook roots onto the smaller root, then compress)."""
-    if len(corner_ids) == 0:
-        return np.zeros(0, np.int64)
-    parent = np.arange(int(corner_ids.max()) + 1)
-    u = np.concatenate([corner_ids[:, 0], corner_ids[:, 0]])
-    v = np.concatenate([corner_ids[:, 1], corner_ids[:, 2]])
-    while True:
+def union_labels(n: int, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(n,) a label per element 0..n-1, equal for elements joined by the pairs (u[k], v[k]),
+    numbered 0.. in order of each label's smallest element (vectorised union-find: hook roots
+    onto the smaller root, then compress)."""
+    parent = np.arange(n)
+    while len(u):
         pu, pv = parent[u], parent[v]
         differ = pu != pv
         if not differ.any():
@@ -66,8 +74,43 @@ def connected_components(corner_ids: np.ndarray) -> np.ndarray:
             if np.array_equal(nxt, parent):
                 break
             parent = nxt
-    _, labels = np.unique(parent[corner_ids[:, 0]], return_inverse=True)
+    _, labels = np.unique(parent, return_inverse=True)
     return labels.ravel()
+
+
+def connected_components(corner_ids: np.ndarray) -> np.ndarray:
+    """(T,) a label per triangle of (T, 3) corner ids: triangles sharing a corner share a
+    label."""
+    if len(corner_ids) == 0:
+        return np.zeros(0, np.int64)
+    u = np.concatenate([corner_ids[:, 0], corner_ids[:, 0]])
+    v = np.concatenate([corner_ids[:, 1], corner_ids[:, 2]])
+    corner = union_labels(int(corner_ids.max()) + 1, u, v)
+    _, labels = np.unique(corner[corner_ids[:, 0]], return_inverse=True)
+    return labels.ravel()
+
+
+def crease_labels(tris: np.ndarray) -> np.ndarray:
+    """(T,) a label per triangle of (T, 3, 3) corners: triangles sharing an edge share a label
+    where their faces meet at less than CREASE_ANGLE (either side up: imports flip faces);
+    degenerate triangles join any neighbour."""
+    t = len(tris)
+    if t == 0:
+        return np.zeros(0, np.int64)
+    ids = welded_ids(tris.reshape(-1, 3)).reshape(-1, 3)
+    a, b = ids, np.roll(ids, -1, axis=1)
+    edges = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=-1).reshape(-1, 2)
+    _, edge = np.unique(edges, axis=0, return_inverse=True)
+    edge = edge.ravel()
+    owner = np.repeat(np.arange(t), 3)
+    order = np.argsort(edge, kind="stable")
+    same = edge[order][1:] == edge[order][:-1]            # consecutive owners of one edge
+    u, v = owner[order][:-1][same], owner[order][1:][same]
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    length = np.linalg.norm(n, axis=1)
+    n = n / np.maximum(length, 1e-300)[:, None]
+    flat = (np.abs(np.sum(n[u] * n[v], axis=1)) >= np.cos(CREASE_ANGLE)) | (length[u] == 0) | (length[v] == 0)
+    return union_labels(t, u[flat], v[flat])
 
 
 def box_excess(lo: np.ndarray, hi: np.ndarray, distance: Distance) -> float:
@@ -158,20 +201,86 @@ class Piece:
         return Piece(self.source, [a[index] for a in self.arrays()])
 
 
-def islands(mesh: MeshArrays) -> List[Piece]:
-    """The mesh's islands, at most MAX_PARTS_PER_MESH (more are clustered by their boxes)."""
+def _pieces_of(piece: Piece, labels: np.ndarray) -> List[Piece]:
+    """The piece's triangles by label, at most MAX_PARTS_PER_MESH (more are clustered by
+    their boxes)."""
     from .grouping import group_targets
-    whole = Piece(mesh)
-    labels = connected_components(welded_ids(mesh.positions).reshape(-1, 3))
     order = np.argsort(labels, kind="stable")
     cuts = np.flatnonzero(np.diff(labels[order])) + 1
     members = np.split(order, cuts)
     if len(members) > MAX_PARTS_PER_MESH:
-        t = whole.tris
+        t = piece.tris
         bounds = [(t[m].reshape(-1, 3).min(axis=0), t[m].reshape(-1, 3).max(axis=0)) for m in members]
         members = [np.concatenate([members[i] for i in g])
                    for g in group_targets(bounds, MAX_PARTS_PER_MESH)]
-    return [whole.select(np.sort(m)) for m in members]
+    return [piece.select(np.sort(m)) for m in members]
+
+
+def islands(mesh: MeshArrays) -> List[Piece]:
+    """The mesh's islands, at most MAX_PARTS_PER_MESH (more are clustered by their boxes)."""
+    return _pieces_of(Piece(mesh), connected_components(welded_ids(mesh.positions).reshape(-1, 3)))
+
+
+def flat_groups(tris: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """(T,) a group per triangle: the patches of `labels` merged into flat pieces. In order of
+    area, each patch not yet taken seeds a group and takes the patches touching the group
+    (sharing a corner) while the group stays within FLAT_FRACTION of its box's half diagonal
+    along the seed's normal: a wall's two faces and its edges are one group, two walls at an
+    angle are two."""
+    k = int(labels.max()) + 1
+    if k == 1 or k > FLAT_MAX_PATCHES:
+        return np.zeros(len(tris), np.int64)
+    ids = welded_ids(tris.reshape(-1, 3)).reshape(-1, 3)
+    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    patch_area = np.bincount(labels, area, minlength=k)
+    members = [np.flatnonzero(labels == i) for i in range(k)]
+    points = [tris[m].reshape(-1, 3) for m in members]
+    # the seed's normal: its largest triangle's (a patch is flat to CREASE_ANGLE)
+    normal = [cross[m[np.argmax(area[m])]] / max(2.0 * area[m].max(), 1e-300) for m in members]
+    # patches touching: sharing a corner
+    pairs = np.unique(np.stack([ids.ravel(), np.repeat(labels, 3)], axis=1), axis=0)
+    same = pairs[1:, 0] == pairs[:-1, 0]
+    touch = np.unique(np.stack([pairs[:-1, 1][same], pairs[1:, 1][same]], axis=1), axis=0)
+    touching = [[] for _ in range(k)]
+    for a, b in touch.tolist():
+        touching[a].append(b)
+        touching[b].append(a)
+    group = np.full(k, -1)
+    for seed in np.argsort(-patch_area, kind="stable"):
+        if group[seed] >= 0:
+            continue
+        group[seed] = seed
+        n = normal[seed]
+        lo, hi = points[seed].min(axis=0), points[seed].max(axis=0)
+        d = points[seed] @ n
+        dlo, dhi = float(d.min()), float(d.max())
+        frontier = [seed]
+        while frontier:
+            nxt = []
+            for i in frontier:
+                for j in touching[i]:
+                    if group[j] >= 0:
+                        continue
+                    dj = points[j] @ n
+                    a, b = min(dlo, float(dj.min())), max(dhi, float(dj.max()))
+                    glo, ghi = np.minimum(lo, points[j].min(axis=0)), np.maximum(hi, points[j].max(axis=0))
+                    if b - a <= FLAT_FRACTION * 0.5 * float(np.linalg.norm(ghi - glo)):
+                        group[j] = seed
+                        dlo, dhi, lo, hi = a, b, glo, ghi
+                        nxt.append(j)
+            frontier = nxt
+    _, out = np.unique(group[labels], return_inverse=True)
+    return out.ravel()
+
+
+def flat_pieces(piece: Piece) -> List[Piece]:
+    """The piece as flat pieces (its crease patches merged by flat_groups), at most
+    MAX_PARTS_PER_MESH: a room modelled as one connected shell is its walls and its ceiling,
+    each planned with planes along itself, not halves of the shell holding two walls at right
+    angles. A piece that is flat already (a wall) stays whole."""
+    tris = piece.tris
+    return _pieces_of(piece, flat_groups(tris, crease_labels(tris)))
 
 
 def bisect(piece: Piece) -> Optional[List[Piece]]:
@@ -190,11 +299,16 @@ def bisect(piece: Piece) -> Optional[List[Piece]]:
 
 
 def cut_targets(meshes: List[MeshArrays], distance: Distance, stacks: int) -> List[Piece]:
-    """Every target as pieces: a compact mesh whole, any other by its islands; then, while
-    there are fewer pieces than `stacks`, the least compact piece (if not compact) bisected."""
+    """Every target as pieces: a compact mesh whole, any other by its islands, and an island
+    that is not compact by its flat patches; then, while there are fewer pieces than
+    `stacks`, the least compact piece (if not compact) bisected."""
     pieces: List[Piece] = []
     for m, e in zip(meshes, whole_excess(meshes, distance)):
-        pieces += [Piece(m)] if e <= 1.0 else islands(m)
+        if e <= 1.0:
+            pieces.append(Piece(m))
+            continue
+        for island in islands(m):
+            pieces += flat_pieces(island) if island.excess(distance) > 1.0 else [island]
     tried = set()
     while len(pieces) < stacks:
         scores = [(-p.excess(distance), i) for i, p in enumerate(pieces) if id(p) not in tried]
@@ -231,6 +345,26 @@ def as_meshes(pieces: List[Piece]) -> dict:
                 uvs=p.arrays()[3].reshape(-1, 2).astype(np.float32) if src.uvs is not None else None,
                 texture=src.texture, texture_name=src.texture_name, tint=src.tint, shine=src.shine))
         out[name] = parts
+    return out
+
+
+def neighbours(parts: dict) -> dict:
+    """{part name: the names of its sibling parts (the same mesh's) whose boxes touch or
+    overlap its own, grown by NEIGHBOUR_MARGIN of its size}. A part's sample textures show
+    these too, so that a texel on its border is covered where the mesh goes on (the
+    bilinear read there would otherwise fade to empty, and a ray along the seam between
+    two parts would pass through both: a crack of the world's colour)."""
+    out = {}
+    for ps in parts.values():
+        boxes = [p.bounds() for p in ps]
+        ok = [b is not None and np.all(np.isfinite(b[0])) and np.all(np.isfinite(b[1])) for b in boxes]
+        for i, (p, b) in enumerate(zip(ps, boxes)):
+            if not ok[i]:
+                continue
+            grow = NEIGHBOUR_MARGIN * float(np.linalg.norm(b[1] - b[0]))
+            lo, hi = b[0] - grow, b[1] + grow
+            out[p.name] = [q.name for j, q in enumerate(ps) if j != i and ok[j]
+                           and np.all(boxes[j][0] <= hi) and np.all(boxes[j][1] >= lo)]
     return out
 
 

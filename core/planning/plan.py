@@ -11,7 +11,7 @@ from ..camera import apparent_distance, orthonormal_basis
 from ..scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays, finite_bounds
 from .grouping import black_occluder, group_proxy, group_targets
 from .memo import PlanMemo
-from .parts import split_parts
+from .parts import neighbours, split_parts
 from .planes import extent_points, mesh_span, plane_normal, plane_spacing
 from .rays import (SAMPLINGS, LobeSamples, RaySet, lobe_sample_count, ray_spacing, sample_rays,
                    settings_half_angle)
@@ -29,6 +29,8 @@ class TargetPlan:
     skipped: bool
     reason: str = ""
     members: List[str] = field(default_factory=list)  # meshes drawn into its slabs (a group's)
+    # sibling parts of a cut mesh drawn into its slabs too, for its border texels (parts.neighbours)
+    neighbours: List[str] = field(default_factory=list)
     reflector: str = ""                      # the reflector whose mirror rays placed its planes
     visible_triangles: int = 0
     center: Optional[np.ndarray] = None
@@ -129,7 +131,8 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     if tp.reason:
         return tp
     tp.o_bar = vis.mean_point
-    tp.direction = plane_normal(vis.rays, vis.weights, extent_points(target), vis.mean_direction)
+    tp.direction = plane_normal(vis.rays, vis.weights, extent_points(target), vis.mean_direction,
+                                target.triangles())
     tp.axis_u, tp.axis_v = orthonormal_basis(tp.direction)
     # the rays' spread around the normal: their mirror directions', and the widest lobe's
     tp.ray_spread = ray_spread(vis.rays, vis.weights, tp.direction) + widest_lobe(reflectors, settings)
@@ -244,6 +247,10 @@ def plan_scene(scene: SceneArrays, settings: Settings, memo: Optional[PlanMemo] 
         plan.targets += targets
         if note:
             plan.notes.append(note)
+    if plan.parts:
+        near = neighbours(plan.parts)
+        for t in plan.targets:
+            t.neighbours = sorted({n for m in t.members for n in near.get(m, ())} - set(t.members))
     given_up = fit_texture_budget(plan.targets, settings.texture_budget_mb)
     if given_up:
         plan.notes.append(f"to fit the sample textures in {settings.texture_budget_mb:g} MB: "

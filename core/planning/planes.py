@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from ..camera import pixel_footprint
@@ -60,10 +61,34 @@ def extent_points(mesh) -> np.ndarray:
 FLAT_RATIO = 0.05
 
 
-def flat_normal(points: np.ndarray, towards: np.ndarray):
+#: ... and when at least this share of its area faces along that axis (within
+#: FLAT_FACING_ANGLE): a wall's two faces do, a row of boxes on a floor, as low as a wall is
+#: thin, does not (its sides would be edge-on to planes along the axis, and vanish).
+FLAT_FACING = 0.5
+FLAT_FACING_ANGLE = math.radians(30.0)
+#: Triangles sampled (evenly) for that share.
+FLAT_FACING_TRIANGLES = 4096
+
+
+def facing_share(tris: np.ndarray, axis: np.ndarray) -> float:
+    """The share of the (T, 3, 3) triangles' area whose normal lies within FLAT_FACING_ANGLE
+    of ±axis (an even subsample of FLAT_FACING_TRIANGLES of them); 1 for no area."""
+    if len(tris) > FLAT_FACING_TRIANGLES:
+        tris = tris[np.linspace(0, len(tris) - 1, FLAT_FACING_TRIANGLES).astype(int)]
+    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    area = np.linalg.norm(cross, axis=1)
+    total = float(area.sum())
+    if not total > 0:
+        return 1.0
+    facing = np.abs(cross @ axis) >= math.cos(FLAT_FACING_ANGLE) * area
+    return float(area[facing].sum()) / total
+
+
+def flat_normal(points: np.ndarray, towards: np.ndarray, tris: Optional[np.ndarray] = None):
     """A flat target's own normal, on the side of `towards`: the points' thinnest axis (their
     covariance's smallest eigenvector) where their extent along it is at most FLAT_RATIO of
-    their extent along the widest; None for a target that is not flat."""
+    their extent along the widest, and where given, at least FLAT_FACING of the triangles'
+    area faces along it; None for a target that is not flat."""
     if len(points) < 3:
         return None
     centred = points - points.mean(axis=0)
@@ -72,19 +97,23 @@ def flat_normal(points: np.ndarray, towards: np.ndarray):
     if not extent[2] > 0 or extent[0] > FLAT_RATIO * extent[2]:
         return None
     axis = vecs[:, 0]
+    if tris is not None and facing_share(tris, axis) < FLAT_FACING:
+        return None
     return axis if float(axis @ towards) >= 0 else -axis
 
 
-def plane_normal(rays: np.ndarray, weights: np.ndarray, points: np.ndarray, r_bar: np.ndarray) -> np.ndarray:
+def plane_normal(rays: np.ndarray, weights: np.ndarray, points: np.ndarray, r_bar: np.ndarray,
+                 tris: Optional[np.ndarray] = None) -> np.ndarray:
     """The planes' normal: of the directions near R̄, and a flat target's own normal, the one
     with the least parallax over the target, (its extent along the normal) × (the weighted
     mean tan of the rays' angles from it). A ray read at a slab's middle is off by d·tan Θ
     sideways, and the slab thickness d, at a given plane count, follows the extent; R̄ alone
     ignores the extent, so a thin target seen at an angle (a box turned towards a convex
     mirror) got deep stacks. A flat target's normal may lie beyond the search's cap: a wall
-    that the floor's rays reach at a slant is one slab along its own normal."""
+    that the floor's rays reach at a slant is one slab along its own normal (`tris`, the
+    target's triangles, say whether its surface is flat: flat_normal)."""
     cands = cap_directions(r_bar, NORMAL_SEARCH_ANGLE, NORMAL_CANDIDATES)
-    flat = flat_normal(points, r_bar)
+    flat = flat_normal(points, r_bar, tris)
     if flat is not None:
         cands = np.concatenate([cands, flat[None]])
     if len(rays) > NORMAL_RAYS:
