@@ -550,7 +550,7 @@ void main()
   vec3 lobe = reflector_lobe(N, V, F);
   float m = principled.x;
   vec3 diffuse, spec;
-  surface_light(wpos, N, reflect(V, N), principled.w, m < 1.0, true, diffuse, spec);
+  surface_light(wpos, N, vec3(0.0), reflect(V, N), principled.w, m < 1.0, true, diffuse, spec);
   fragColor = vec4(lobe * spec + (1.0 - m) * (1.0 - F) * tint.rgb * diffuse, 1.0);
 }
 """
@@ -805,7 +805,7 @@ float light_scale(int i, int kind, vec3 p, out vec3 l, out float dist)
  * `spec` (a reflector's, with want_spec) = each light in its lobe, pi x colour x
  * (shine + 1) / (2 pi) max(r . l, 0)^shine x falloff x visibility, r the mirror direction
  * (lights whose highlight is off give none). */
-void surface_light(vec3 p, vec3 n, vec3 r, float shine, bool want_diffuse, bool want_spec,
+void surface_light(vec3 p, vec3 n, vec3 ng, vec3 r, float shine, bool want_diffuse, bool want_spec,
                    out vec3 diffuse, out vec3 spec)
 {
   diffuse = ambient_at(n);
@@ -830,18 +830,34 @@ void surface_light(vec3 p, vec3 n, vec3 r, float shine, bool want_diffuse, bool 
     if (gd <= 0.0 && gs <= 0.0) {
       continue;
     }
-    float v = visibility(i, kind, p, n, dist, cos_l);
+    /* A light below the facet itself (ng, the face's own normal; zero where unknown) is
+     * hidden by the mesh, as the ground truth's shadow ray from the facet finds: a smooth
+     * sphere's terminator follows its facets. */
+    float v = LIGHT(i, LIGHT_HEAD).y != 0.0 && dot(ng, l) < 0.0 ? 0.0 : visibility(i, kind, p, n, dist, cos_l);
     diffuse += LIGHT(i, LIGHT_COLOR).rgb * (gd * v);
     spec += LIGHT(i, LIGHT_COLOR).rgb * (gs * v);
   }
 }
 
 /* A target's: ambient + sum of colour x n.l x falloff x visibility. */
-vec3 direct_light(vec3 p, vec3 n)
+vec3 direct_light(vec3 p, vec3 n, vec3 ng)
 {
   vec3 diffuse, spec;
-  surface_light(p, n, n, 0.0, true, false, diffuse, spec);
+  surface_light(p, n, ng, n, 0.0, true, false, diffuse, spec);
   return diffuse;
+}
+
+/* The face's own normal at p (a fragment's position), on the side of the shading normal n;
+ * zero where the derivatives give none. */
+vec3 face_normal(vec3 p, vec3 n)
+{
+  vec3 g = cross(dFdx(p), dFdy(p));
+  float len = length(g);
+  if (!(len > 0.0) || dot(n, n) == 0.0) {
+    return vec3(0.0);
+  }
+  g /= len;
+  return dot(g, n) < 0.0 ? -g : g;
 }
 """
 
@@ -875,9 +891,11 @@ void main()
     c *= textureLod(image, (fract(v_uv) * (size - 2.0) + 1.0) / size, 0.0).rgb;
   }
 #ifdef USE_LIGHTS
+  float ln = length(v_nrm);
+  vec3 n = ln > 0.0 ? v_nrm / ln : vec3(0.0);
+  vec3 ng = face_normal(v_pos, n);       /* outside the branch: derivatives need all lanes */
   if (lit != 0) {
-    float ln = length(v_nrm);
-    c *= direct_light(v_pos, ln > 0.0 ? v_nrm / ln : vec3(0.0));
+    c *= direct_light(v_pos, n, ng);
   }
 #endif
   fragColor = vec4(c, 1.0);

@@ -429,3 +429,39 @@ def test_lit_demo_matches_its_ground_truth(bpy_empty, tmp_path):
     print(f"lit demo FLIP {flip:.4f}, shadows off {flat_flip:.4f}")
     assert flip < LIT_DEMO_FLIP, flip
     assert flat_flip > LIT_DEMO_FLIP, flat_flip
+
+
+def test_a_smooth_spheres_terminator_follows_its_facets(bpy_empty, tmp_path):
+    """A smooth-shaded 12 × 6 sphere lit from its side by a sun, no world: near the
+    terminator its shading normals face the sun where its facets do not, and the ground
+    truth's shadow ray from such a facet runs into the sphere (dark, in steps). The shadow map
+    cannot see that (its lookup is offset along the normal), so the light is dropped where the
+    face's own normal turns from it. Measured at 96², 64 spp: mean error on the sphere 0.0048;
+    0.0072 lit by the shading normal alone."""
+    import bpy
+    from blender_helpers import render_masked
+    from glossy_planes.operators.scene_builders import camera, constant_world, finish, principled_material
+    scene = bpy.context.scene
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=12, ring_count=6, radius=1.0, location=(0, 0, 0))
+    bpy.ops.object.shade_smooth()
+    ball = bpy.context.active_object
+    ball.data.materials.append(principled_material("Ball", (0.8, 0.8, 0.8)))
+    ball.glossy_planes.role = "TARGET"
+    bpy.ops.mesh.primitive_plane_add(size=0.5, location=(0, 0, -3))      # a reflector out of view
+    card = bpy.context.active_object
+    card.data.materials.append(principled_material("Card", (0.9, 0.9, 0.9), 0.2, 1.0))
+    card.glossy_planes.role = "REFLECTOR"
+    sun = bpy.data.lights.new("Sun", "SUN")
+    sun.energy, sun.angle = 3.0, 0.0
+    lamp = bpy.data.objects.new("Sun", sun)
+    scene.collection.objects.link(lamp)
+    lamp.rotation_euler = (0.0, math.radians(80), 0.3)
+    camera(scene, (0, -5, 0), (0, 0, 0), 50.0)
+    constant_world(scene, (0.0, 0.0, 0.0))
+    finish(scene, (96, 96))
+    img, _ = render_masked()
+    ref = _ground_truth(tmp_path / "gt", spp=64)
+    sphere = (ref.max(axis=2) > 0) | (img.max(axis=2) > 0)
+    err = float(np.abs(img - ref).mean(axis=2)[sphere].mean())
+    print("terminator: mean error on the sphere", err)
+    assert err < 0.006, err
