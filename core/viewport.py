@@ -123,7 +123,8 @@ def mirror_distance(plan: Plan, camera: CameraArrays, boxes: np.ndarray) -> floa
 def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[[str], bool],
                       tolerance: float = R_BAR_TOLERANCE) -> PlanReuse:
     """Replace, in `plan`, each active target's plan by its `previous` one where it holds the
-    same meshes (a group's members, a part) and each is `unchanged` (by mesh name), the
+    same meshes (a group's members, a part, and a part's neighbours) and each is
+    `unchanged` (by mesh name), the
     settings and footprint are the same, and R̄ turned by less than `tolerance`. The
     reflectors' rays stay the new plan's."""
     reuse = PlanReuse()
@@ -135,7 +136,7 @@ def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[
             continue
         old = before.get(t.name)
         if not same_settings or old is None or old.skipped or old.members != t.members \
-                or not all(unchanged(m) for m in t.members):
+                or old.neighbours != t.neighbours or not all(unchanged(m) for m in t.members + t.neighbours):
             reuse.replanned.append(t.name)
             continue
         angle = r_bar_angle(t, old)

@@ -104,7 +104,8 @@ def test_plan_scene_plans_the_parts_and_draws_them_in_place():
 
 def test_neighbours_are_the_touching_parts_of_the_same_mesh():
     """A 20 m wall in four parts side by side: each part's neighbours are the parts beside it
-    (drawn at its border); the six columns of a colonnade, 1.8 m apart, have none."""
+    (drawn at its border) and no others; the six columns of a colonnade, 1.8 m apart, have
+    none."""
     eye = from_eye([0.0, -3.0, 1.0])
     wall = MeshArrays("Wall", "TARGET", np.array([[-10, 0, 0], [10, 0, 0], [10, 0, 3],
                                                   [-10, 0, 0], [10, 0, 3], [-10, 0, 3]], float),
@@ -114,8 +115,7 @@ def test_neighbours_are_the_touching_parts_of_the_same_mesh():
     order = sorted(cut["Wall"], key=lambda p: p.positions[:, 0].mean())
     for k, p in enumerate(order):
         beside = {q.name for q in order[max(k - 1, 0):k + 2] if q is not p}
-        assert beside <= set(near[p.name]), (p.name, near[p.name])
-    assert all(len(near[p.name]) >= 1 for p in order)
+        assert beside == set(near[p.name]), (p.name, near[p.name])
     cols = [box_mesh(f"c{i}", [-6 + 2.2 * i, 0, 0], [-5.6 + 2.2 * i, 0.4, 3]) for i in range(6)]
     colonnade = parts.split_parts([joined(*cols, name="Colonnade")], from_eye([0.0, -6.0, 1.5]), 8)
     assert all(v == [] for v in parts.neighbours(colonnade).values())
@@ -167,3 +167,14 @@ def test_a_faceted_mesh_is_not_cut_by_its_creases():
     labels = parts.crease_labels(tris)
     assert labels.max() + 1 > parts.FLAT_MAX_PATCHES
     assert np.all(parts.flat_groups(tris, labels) == 0)
+
+
+def test_a_sliver_on_a_corner_does_not_join_two_walls():
+    """Two walls at right angles sharing an edge, and a zero-area triangle on that edge (an
+    n-gon's collinear corners, triangulated): the walls stay two crease patches."""
+    a = np.array([[[0, 0, 0], [4, 0, 0], [4, 0, 3]], [[0, 0, 0], [4, 0, 3], [0, 0, 3]]], float)
+    b = np.array([[[0, 0, 0], [0, 0, 3], [0, 4, 3]], [[0, 0, 0], [0, 4, 3], [0, 4, 0]]], float)
+    sliver = np.array([[[0, 0, 0], [0, 0, 1.5], [0, 0, 3]]], float)
+    labels = parts.crease_labels(np.concatenate([a, b, sliver]))
+    assert labels[0] == labels[1] != labels[2] == labels[3]
+    assert labels[4] in (labels[0], labels[2])

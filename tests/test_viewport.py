@@ -48,6 +48,28 @@ def test_camera_from_view_inverts_the_camera_matrices():
         cm.camera_from_view(view, oblique, 200, 120)
 
 
+def test_a_part_whose_neighbours_changed_is_planned_again():
+    """core.viewport.keep_target_plans keeps a target's plan only where its meshes are the
+    same, a part's neighbours (drawn at its border) included: a new sibling part beside it
+    (the mesh edited) must reach its slabs, and so must a changed one."""
+    from core.planning import Plan, Settings, TargetPlan
+    from core.viewport import keep_target_plans
+
+    def plan(neighbours):
+        t = TargetPlan("Wall/part 1", skipped=False, members=["Wall/part 1"], neighbours=neighbours,
+                       direction=np.array([0.0, 1.0, 0.0]))
+        return Plan([t], [], Settings(), 0.01)
+
+    old = plan(["Wall/part 2"])
+    reuse = keep_target_plans(plan(["Wall/part 2"]), old, lambda name: True)
+    assert reuse.kept == ["Wall/part 1"]
+    new = plan(["Wall/part 2", "Wall/part 3"])
+    reuse = keep_target_plans(new, old, lambda name: True)
+    assert reuse.replanned == ["Wall/part 1"] and new.targets[0].neighbours == ["Wall/part 2", "Wall/part 3"]
+    reuse = keep_target_plans(plan(["Wall/part 2"]), old, lambda name: name != "Wall/part 2")
+    assert reuse.replanned == ["Wall/part 1"]
+
+
 def test_view_keeps_plan_closed_form():
     """core.viewport.view_keeps_plan: a draft's plan holds while the view turns less than the
     tolerance and the eye moves less than sin(tolerance) of what lies between it and the

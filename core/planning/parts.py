@@ -4,7 +4,9 @@ own planes and textures (sized to itself) and then grouped into slab stacks as s
 objects are.
 
 The cut, for a mesh that is not compact: first its islands (triangles connected through
-shared corners: the columns of an Array, the walls of an unwelded import). Then, while the
+shared corners: the columns of an Array, the walls of an unwelded import); an island that is
+still not compact, by its flat pieces (a room modelled as one shell: its walls, its ceiling;
+flat_pieces). Then, while the
 reflector pass has slab stacks to spare, the least compact part of all is bisected in space
 (at the median of its triangles along its box's longest axis, its large triangles split
 first so that a wall of two triangles can be bisected too). Parts beyond the stacks a pass
@@ -90,10 +92,33 @@ def connected_components(corner_ids: np.ndarray) -> np.ndarray:
     return labels.ravel()
 
 
+#: sharing_pairs pairs an owner with at most this many of the next ones under its key.
+SHARING_REACH = 8
+
+
+def sharing_pairs(keys: np.ndarray, owners: np.ndarray):
+    """(u, v): the pairs of owners listed under one key, every pair where a key has up to
+    SHARING_REACH + 1 owners (an edge of three faces, a corner of several patches), each with
+    its next SHARING_REACH beyond that (a degenerate fan)."""
+    order = np.argsort(keys, kind="stable")
+    k, o = keys[order], owners[order]
+    us, vs = [], []
+    for step in range(1, min(len(k), SHARING_REACH + 1)):
+        same = k[step:] == k[:-step]
+        if not same.any():
+            break
+        us.append(o[:-step][same])
+        vs.append(o[step:][same])
+    if not us:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(us), np.concatenate(vs)
+
+
 def crease_labels(tris: np.ndarray) -> np.ndarray:
     """(T,) a label per triangle of (T, 3, 3) corners: triangles sharing an edge share a label
-    where their faces meet at less than CREASE_ANGLE (either side up: imports flip faces);
-    degenerate triangles join any neighbour."""
+    where their faces meet at CREASE_ANGLE or less (either side up: imports flip faces). A
+    degenerate triangle (a sliver where an n-gon's collinear corners were triangulated) joins
+    one neighbour, so that it never bridges two walls."""
     t = len(tris)
     if t == 0:
         return np.zeros(0, np.int64)
@@ -101,16 +126,17 @@ def crease_labels(tris: np.ndarray) -> np.ndarray:
     a, b = ids, np.roll(ids, -1, axis=1)
     edges = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=-1).reshape(-1, 2)
     _, edge = np.unique(edges, axis=0, return_inverse=True)
-    edge = edge.ravel()
-    owner = np.repeat(np.arange(t), 3)
-    order = np.argsort(edge, kind="stable")
-    same = edge[order][1:] == edge[order][:-1]            # consecutive owners of one edge
-    u, v = owner[order][:-1][same], owner[order][1:][same]
+    u, v = sharing_pairs(edge.ravel(), np.repeat(np.arange(t), 3))
     n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     length = np.linalg.norm(n, axis=1)
     n = n / np.maximum(length, 1e-300)[:, None]
-    flat = (np.abs(np.sum(n[u] * n[v], axis=1)) >= np.cos(CREASE_ANGLE)) | (length[u] == 0) | (length[v] == 0)
-    return union_labels(t, u[flat], v[flat])
+    deg_u, deg_v = length[u] == 0, length[v] == 0
+    flat = ~deg_u & ~deg_v & (np.abs(np.sum(n[u] * n[v], axis=1)) >= np.cos(CREASE_ANGLE))
+    # each degenerate triangle with its first proper neighbour
+    one = deg_u ^ deg_v
+    sliver, proper = np.where(deg_u, u, v)[one], np.where(deg_u, v, u)[one]
+    _, first = np.unique(sliver, return_index=True)
+    return union_labels(t, np.concatenate([u[flat], sliver[first]]), np.concatenate([v[flat], proper[first]]))
 
 
 def box_excess(lo: np.ndarray, hi: np.ndarray, distance: Distance) -> float:
@@ -234,27 +260,30 @@ def flat_groups(tris: np.ndarray, labels: np.ndarray) -> np.ndarray:
     cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     area = 0.5 * np.linalg.norm(cross, axis=1)
     patch_area = np.bincount(labels, area, minlength=k)
-    members = [np.flatnonzero(labels == i) for i in range(k)]
+    order = np.argsort(labels, kind="stable")
+    members = np.split(order, np.flatnonzero(np.diff(labels[order])) + 1)
     points = [tris[m].reshape(-1, 3) for m in members]
-    # the seed's normal: its largest triangle's (a patch is flat to CREASE_ANGLE)
+    box_lo = np.array([p.min(axis=0) for p in points])
+    box_hi = np.array([p.max(axis=0) for p in points])
+    # the seed's normal: its largest triangle's (faces within CREASE_ANGLE of their neighbours)
     normal = [cross[m[np.argmax(area[m])]] / max(2.0 * area[m].max(), 1e-300) for m in members]
     # patches touching: sharing a corner
     pairs = np.unique(np.stack([ids.ravel(), np.repeat(labels, 3)], axis=1), axis=0)
-    same = pairs[1:, 0] == pairs[:-1, 0]
-    touch = np.unique(np.stack([pairs[:-1, 1][same], pairs[1:, 1][same]], axis=1), axis=0)
+    a, b = sharing_pairs(pairs[:, 0], pairs[:, 1])
     touching = [[] for _ in range(k)]
-    for a, b in touch.tolist():
-        touching[a].append(b)
-        touching[b].append(a)
+    for i, j in np.unique(np.stack([a, b], axis=1), axis=0).tolist() if len(a) else []:
+        touching[i].append(j)
+        touching[j].append(i)
     group = np.full(k, -1)
     for seed in np.argsort(-patch_area, kind="stable"):
         if group[seed] >= 0:
             continue
         group[seed] = seed
         n = normal[seed]
-        lo, hi = points[seed].min(axis=0), points[seed].max(axis=0)
+        lo, hi = box_lo[seed], box_hi[seed]
         d = points[seed] @ n
         dlo, dhi = float(d.min()), float(d.max())
+        along = {}                       # each patch's (min, max) along n, once per seed
         frontier = [seed]
         while frontier:
             nxt = []
@@ -262,9 +291,11 @@ def flat_groups(tris: np.ndarray, labels: np.ndarray) -> np.ndarray:
                 for j in touching[i]:
                     if group[j] >= 0:
                         continue
-                    dj = points[j] @ n
-                    a, b = min(dlo, float(dj.min())), max(dhi, float(dj.max()))
-                    glo, ghi = np.minimum(lo, points[j].min(axis=0)), np.maximum(hi, points[j].max(axis=0))
+                    if j not in along:
+                        dj = points[j] @ n
+                        along[j] = (float(dj.min()), float(dj.max()))
+                    a, b = min(dlo, along[j][0]), max(dhi, along[j][1])
+                    glo, ghi = np.minimum(lo, box_lo[j]), np.maximum(hi, box_hi[j])
                     if b - a <= FLAT_FRACTION * 0.5 * float(np.linalg.norm(ghi - glo)):
                         group[j] = seed
                         dlo, dhi, lo, hi = a, b, glo, ghi
@@ -357,14 +388,18 @@ def neighbours(parts: dict) -> dict:
     out = {}
     for ps in parts.values():
         boxes = [p.bounds() for p in ps]
-        ok = [b is not None and np.all(np.isfinite(b[0])) and np.all(np.isfinite(b[1])) for b in boxes]
-        for i, (p, b) in enumerate(zip(ps, boxes)):
-            if not ok[i]:
-                continue
-            grow = NEIGHBOUR_MARGIN * float(np.linalg.norm(b[1] - b[0]))
-            lo, hi = b[0] - grow, b[1] + grow
-            out[p.name] = [q.name for j, q in enumerate(ps) if j != i and ok[j]
-                           and np.all(boxes[j][0] <= hi) and np.all(boxes[j][1] >= lo)]
+        ok = np.array([b is not None and bool(np.all(np.isfinite(b[0])) and np.all(np.isfinite(b[1])))
+                       for b in boxes])
+        lo = np.array([b[0] if k else np.zeros(3) for b, k in zip(boxes, ok)], float).reshape(-1, 3)
+        hi = np.array([b[1] if k else np.zeros(3) for b, k in zip(boxes, ok)], float).reshape(-1, 3)
+        grow = NEIGHBOUR_MARGIN * np.linalg.norm(hi - lo, axis=1)[:, None]
+        touch = np.all(lo[None] <= (hi + grow)[:, None], axis=2) & \
+            np.all(hi[None] >= (lo - grow)[:, None], axis=2)            # [i, j]: j near i's box
+        touch &= ok[:, None] & ok[None, :]
+        np.fill_diagonal(touch, False)
+        for i, p in enumerate(ps):
+            if ok[i]:
+                out[p.name] = [ps[j].name for j in np.flatnonzero(touch[i])]
     return out
 
 

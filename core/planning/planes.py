@@ -66,15 +66,18 @@ FLAT_RATIO = 0.05
 #: thin, does not (its sides would be edge-on to planes along the axis, and vanish).
 FLAT_FACING = 0.5
 FLAT_FACING_ANGLE = math.radians(30.0)
-#: Triangles sampled (evenly) for that share.
+#: Triangles sampled for that share.
 FLAT_FACING_TRIANGLES = 4096
 
 
 def facing_share(tris: np.ndarray, axis: np.ndarray) -> float:
     """The share of the (T, 3, 3) triangles' area whose normal lies within FLAT_FACING_ANGLE
-    of ±axis (an even subsample of FLAT_FACING_TRIANGLES of them); 1 for no area."""
+    of ±axis (a fixed subsample of FLAT_FACING_TRIANGLES of them); 1 for no area."""
     if len(tris) > FLAT_FACING_TRIANGLES:
-        tris = tris[np.linspace(0, len(tris) - 1, FLAT_FACING_TRIANGLES).astype(int)]
+        # a fixed random subsample: an even step can alias with a repeating mesh (the 12
+        # triangles of each box of a group's proxy)
+        pick = np.random.default_rng(0).choice(len(tris), FLAT_FACING_TRIANGLES, replace=False)
+        tris = tris[np.sort(pick)]
     cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     area = np.linalg.norm(cross, axis=1)
     total = float(area.sum())
