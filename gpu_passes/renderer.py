@@ -835,7 +835,8 @@ REFLECTOR_LIGHT_RATE = 2
 
 def pass_reflector_light(frame: Frame):
     """A lit scene's reflectors' own light (their highlights and diffuse part, shaders.
-    REFLECTOR_LIGHT_FRAG) at REFLECTOR_LIGHT_RATE² samples per output pixel, fewer than the
+    REFLECTOR_LIGHT_FRAG) at REFLECTOR_LIGHT_RATE² samples per output pixel (one where every
+    reflector is a metal, whose light is its highlights alone), fewer than the
     composite's antialiasing samples, which read it bilinearly: it is smooth across a pixel
     but for shadow edges. Shading it at every sample took most of a lit frame's composite on llvmpipe,
     which runs the shadow lookups whatever branch a light takes (docs/measurements.md)."""
@@ -843,7 +844,10 @@ def pass_reflector_light(frame: Frame):
         return
     # never more samples than the composite takes (a draft's one per pixel)
     samples = antialias.Lattice.for_supersample(frame.supersample, 1, 1).samples
-    rate = REFLECTOR_LIGHT_RATE if samples > REFLECTOR_LIGHT_RATE ** 2 else 1
+    # a metal's light is its highlights alone, smooth across a pixel: one sample (the rate
+    # is for a diffuse part's shadow edges, docs/tuning.md)
+    metal = all(r.principled[0] >= 1.0 for r in frame.reflectors)
+    rate = REFLECTOR_LIGHT_RATE if samples > REFLECTOR_LIGHT_RATE ** 2 and not metal else 1
     limit = gpu.capabilities.max_texture_size_get()
     if rate * max(frame.width, frame.height) > limit:
         rate = 1
