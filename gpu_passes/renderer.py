@@ -852,13 +852,14 @@ def pass_reflector_light(frame: Frame):
     if rate * max(frame.width, frame.height) > limit:
         rate = 1
     block = _composite_block(frame.view_proj_np, frame)
-    with _reflector_target(frame, 1, (frame.width * rate, frame.height * rate)) as (_, (light,)):
+    with _reflector_target(frame, 1, (frame.width * rate, frame.height * rate)) as (fb, (light,)):
         sh = shaders.get(frame.gscene.shadows.variant("reflector_light")).bind()
         sh.set(composite_c=block, lights_c=frame.gscene.shadows.block,
                shadow_atlas=frame.gscene.shadows.atlas)
         for r in frame.reflectors:
             sh.set(tint=r.tint, principled=r.principled)
             sh.draw(r.batch)
+        _sync(fb)       # its time is its own, not the composite's (which reads back first)
     gpu.state.depth_test_set("NONE")
     frame.reflector_light = light
 
