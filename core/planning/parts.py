@@ -227,13 +227,17 @@ class Piece:
         return Piece(self.source, [a[index] for a in self.arrays()])
 
 
+def _members(labels: np.ndarray) -> List[np.ndarray]:
+    """The indices of each label's elements, labels in increasing order."""
+    order = np.argsort(labels, kind="stable")
+    return np.split(order, np.flatnonzero(np.diff(labels[order])) + 1)
+
+
 def _pieces_of(piece: Piece, labels: np.ndarray) -> List[Piece]:
     """The piece's triangles by label, at most MAX_PARTS_PER_MESH (more are clustered by
     their boxes)."""
     from .grouping import group_targets
-    order = np.argsort(labels, kind="stable")
-    cuts = np.flatnonzero(np.diff(labels[order])) + 1
-    members = np.split(order, cuts)
+    members = _members(labels)
     if len(members) > MAX_PARTS_PER_MESH:
         t = piece.tris
         bounds = [(t[m].reshape(-1, 3).min(axis=0), t[m].reshape(-1, 3).max(axis=0)) for m in members]
@@ -260,8 +264,7 @@ def flat_groups(tris: np.ndarray, labels: np.ndarray) -> np.ndarray:
     cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     area = 0.5 * np.linalg.norm(cross, axis=1)
     patch_area = np.bincount(labels, area, minlength=k)
-    order = np.argsort(labels, kind="stable")
-    members = np.split(order, np.flatnonzero(np.diff(labels[order])) + 1)
+    members = _members(labels)
     points = [tris[m].reshape(-1, 3) for m in members]
     box_lo = np.array([p.min(axis=0) for p in points])
     box_hi = np.array([p.max(axis=0) for p in points])
