@@ -893,6 +893,9 @@ void main()
 #ifdef USE_LIGHTS
   float ln = length(v_nrm);
   vec3 n = ln > 0.0 ? v_nrm / ln : vec3(0.0);
+  /* seen from behind (inside a closed target, where a slab cuts it): lit as the side facing
+   * the view; a projection that mirrors (a positive determinant) swaps what is front */
+  n = gl_FrontFacing == (determinant(view_proj) < 0.0) ? n : -n;
   vec3 ng = face_normal(v_pos, n);       /* outside the branch: derivatives need all lanes */
   if (lit != 0) {
     c *= direct_light(v_pos, n, ng);

@@ -465,3 +465,40 @@ def test_a_smooth_spheres_terminator_follows_its_facets(bpy_empty, tmp_path):
     err = float(np.abs(img - ref).mean(axis=2)[sphere].mean())
     print("terminator: mean error on the sphere", err)
     assert err < 0.006, err
+
+
+
+def test_a_cut_lit_box_shows_no_light_from_inside(bpy_empty, tmp_path):
+    """A box and a post on a metal floor, the sun behind them: the faces the floor mirrors are
+    in their own shade, the faces behind lit. A slab cutting a target shows the inside of
+    those lit faces where a ray's lookup at the slab's middle misses the front face; lit as
+    their outside they drew bright streaks through the reflection, lit as the side the slab's
+    view sees they shade as the front faces do. Measured at 192², 256 spp: FLIP 0.0047; 0.0060
+    lit as the outside."""
+    import bpy
+    from blender_helpers import render_masked
+    from glossy_planes.core import metrics
+    from glossy_planes.operators.scene_builders import (camera, constant_world, finish,
+                                                        principled_material, target_box)
+    scene = bpy.context.scene
+    bpy.ops.mesh.primitive_plane_add(size=8, location=(0, 1, 0))
+    floor = bpy.context.active_object
+    floor.data.materials.append(principled_material("Floor", (0.85, 0.85, 0.85), 0.2, 1.0))
+    floor.glossy_planes.role = "REFLECTOR"
+    target_box("Crate", (-0.6, 0.8, 0.5), (1.0, 1.0, 1.0), (0.8, 0.5, 0.2), rotation_z=0.3)
+    bpy.ops.mesh.primitive_cylinder_add(vertices=32, radius=0.25, depth=1.6, location=(0.4, 1.6, 0.8))
+    post = bpy.context.active_object
+    post.data.materials.append(principled_material("Post", (0.3, 0.5, 0.85)))
+    post.glossy_planes.role = "TARGET"
+    sun = bpy.data.lights.new("Sun", "SUN")
+    sun.energy, sun.angle = 3.5, 0.0
+    lamp = bpy.data.objects.new("Sun", sun)
+    scene.collection.objects.link(lamp)
+    lamp.rotation_euler = (0.9, 0.2, 2.3)
+    camera(scene, (1.6, -3.4, 1.8), (0, 1, 0.4), 35.0)
+    constant_world(scene, (0.1, 0.12, 0.16))
+    finish(scene, (192, 192))
+    img, _ = render_masked()
+    flip = metrics.flip(img, _ground_truth(tmp_path / "gt", spp=256))[0]
+    print("cut lit box: FLIP", flip)
+    assert flip < 0.0053, flip
