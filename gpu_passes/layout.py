@@ -52,7 +52,7 @@ TARGETS = DataTable("TARGET", ("HEAD", "CENTER", "AXIS_R", "AXIS_U", "AXIS_V", "
 
 # one row per sample texture (slab), front to back within each target
 LAYERS = DataTable("LAYER", ("RANGE", "RECT"), (
-    "(near offset, far offset, resolution in texels, 0)",
+    "(near offset, far offset, resolution in texels, offset where its rays are read: planning.SlabContents.depths)",
     "uv rectangle of the slab's content (one texel wider), so empty space costs no read",
 ))
 

@@ -587,7 +587,8 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
                         frame.gscene.draw_appearances(t.members + t.neighbours, _matrix(m),
                                                       depth_first=True)
             layers[keys[j]].append(layer)
-            L.set(layer_rows, layer, "RANGE", (near, far, res))
+            depth = 0.5 * (near + far) if t.content_depths is None else float(t.content_depths[index])
+            L.set(layer_rows, layer, "RANGE", (near, far, res, depth))
             # one texel wider than the triangles: bilinear reads reach that far
             rect = np.clip(t.content_rects[index] + np.array([-1.0, -1.0, 1.0, 1.0]) / res, 0.0, 1.0)
             L.set(layer_rows, layer, "RECT", rect)

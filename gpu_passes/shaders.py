@@ -124,7 +124,8 @@ vec4 sample_slab(vec2 uv, float layer, float res, float lod)
 }
 
 /* Front-to-back "over" of target j's slabs along the ray P + t q. Each slab's sample
- * texture is read where the ray crosses the slab's middle, at the mip level where the ray's
+ * texture is read where the ray crosses the depth of the slab's content (LAYER_RANGE.w: its
+ * middle, or a flat face lying in it), at the mip level where the ray's
  * cone (angular diameter `cone`, radians) covers one texel. Returns premultiplied RGBA
  * and, in t_hit, the distance to the first slab with coverage. */
 vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
@@ -174,7 +175,7 @@ vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
   int last = first + int(head.y);
   for (int l = first; l < last; l++) {
     slab_steps += 1.0;
-    vec4 slab = LAYER(l, LAYER_RANGE); /* near, far, resolution */
+    vec4 slab = LAYER(l, LAYER_RANGE); /* near, far, resolution, its content's depth */
     float t1 = (slab.y - sp) * inv_qd;
     if (t1 <= 0.0 || t1 < t_in) {
       continue; /* slab behind the surface point, or before the ray reaches the content */
@@ -183,13 +184,15 @@ vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
     if (t0 > t_out) {
       break; /* the ray has left the content's rectangle for good */
     }
-    vec2 uv = puv + (0.5 * (t0 + t1)) * quv;
+    /* read where the ray crosses the slab's content (its middle, or a flat face in it) */
+    float tc = clamp((slab.w - sp) * inv_qd, t0, t1);
+    vec2 uv = puv + tc * quv;
     vec4 rect = LAYER(l, LAYER_RECT);
     if (any(lessThan(uv, rect.xy)) || any(greaterThan(uv, rect.zw))) {
       continue;
     }
 #ifdef USE_MIP
-    float texels = cone * 0.5 * (t0 + t1) * head.z * slab.z;
+    float texels = cone * tc * head.z * slab.z;
     float lod = clamp(log2(max(texels, 1.0)), 0.0, float(mip_levels - 1));
     vec4 s = sample_slab(uv, float(l), slab.z, lod);
     slab_reads += 2.0;

@@ -108,7 +108,7 @@ def test_plane_normal_turns_towards_a_thin_targets_normal():
     jitter = rng.normal(0, math.radians(5), (200, 2))
     rays = r_bar + jitter[:, :1] * np.array([-r_bar[1], r_bar[0], 0]) + jitter[:, 1:] * np.array([0, 0, 1.0])
     plate = box_mesh("plate", [0, -1, -1], [0.02, 1, 1]).positions
-    n = planning.plane_normal(rays, np.full(200, 1 / 200), plate, r_bar)
+    n = planning.plane_normal(rays, np.full(200, 1 / 200), plate, r_bar, planning.flat_normal(plate, r_bar))
     angle_to_plate = math.degrees(math.acos(abs(n[0])))
     assert angle_to_plate < 20.0, (n, angle_to_plate)
     cost = lambda d: np.ptp(plate @ d) * np.mean(np.tan(np.arccos(np.clip(

@@ -84,6 +84,33 @@ def test_merge_slab_pairs_keeps_contents_and_the_finer_texture():
     assert np.allclose(t.content_rects[0], [0.0, 0.2, 0.6, 0.6])     # the union of slabs 0 and 1
 
 
+def test_a_wall_slab_is_read_at_its_face():
+    """A wall 0.1 m thick, 4 m long and 3 m high, its planes along its face: the slab holding
+    its inner face is read at that face (the 0.1 m edge strips, 1.4 m² spread evenly through
+    the wall's depth, pull it by their share), the slab holding only the strips at its middle."""
+    wall = box_mesh("wall", [-0.05, -2.0, -1.5], [0.05, 2.0, 1.5])
+    bv = planning.bounding_volume(wall)
+    offsets = np.array([-0.05, -0.007, 0.036, 0.05])
+    c = planning.slab_contents(wall, bv, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]),
+                               np.array([0, 0, 1.0]), offsets, at_faces=True)
+    strips = 1.4 * 0.043 / 0.1                  # the strips' area inside slab 0
+    assert np.isclose(c.depths[0], (12.0 * -0.05 + strips * -0.0285) / (12.0 + strips))
+    assert np.isclose(c.depths[1], 0.5 * (-0.007 + 0.036))
+    assert np.isclose(c.areas[1], 1.4 * 0.043 / 0.1)
+    assert c.depths[2] > 0.049 and np.isclose(c.areas.sum(), 25.4)   # the box's whole area
+    # not along a flat target's face (a box's): every slab read at its middle
+    c = planning.slab_contents(wall, bv, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]),
+                               np.array([0, 0, 1.0]), offsets)
+    assert np.allclose(c.depths, 0.5 * (offsets[:-1] + offsets[1:]))
+
+
+def test_merged_slabs_are_read_at_their_contents_mean_depth():
+    t = _stack("t", 2, 64)
+    t.content_depths, t.content_areas = np.array([0.1, 0.9]), np.array([3.0, 1.0])
+    planning.textures.merge_slab_pairs(t)
+    assert np.allclose(t.content_depths, [0.3]) and np.allclose(t.content_areas, [4.0])
+
+
 def test_a_budget_that_cannot_be_met_stops():
     t = _stack("t", 4, 8)
     planning.fit_texture_budget([t], budget_mb=1e-9)

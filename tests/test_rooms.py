@@ -129,3 +129,38 @@ def test_parts_of_one_floor_leave_no_crack(addon):
     line = np.abs(np.where(whole, bump, 0.0).sum(axis=0)[counted] / whole.sum(axis=0)[counted])
     print("seam line", float(line.max()))
     assert line.max() < 0.004, (float(line.max()), int(np.argmax(line)))
+
+
+def test_thick_walls_are_read_at_their_faces(bpy_empty, tmp_path):
+    """A room of 10 cm walls, as users model them, seen from near the left wall: each wall is
+    flat, so its planes run along it, and the slab holding its inner face is 2–4 cm thick.
+    The floor's rays meet the walls at a slant: read at the slab's middle they were tan θ ×
+    that sideways, and the red wall's reflection ended short of the reference's. Read at
+    the content's depth (planning.SlabContents), they meet the face. Measured at 192²,
+    256 spp: FLIP 0.0072, floor error 0.0029; read at the slabs' middles 0.0147, 0.0047."""
+    import bpy
+    from glossy_planes.core import metrics
+    from glossy_planes.operators import compare_run
+    from glossy_planes.operators.scene_builders import (camera, constant_world, finish,
+                                                        principled_material, target_box)
+    scene = bpy.context.scene
+    bpy.ops.mesh.primitive_plane_add(size=1, location=(0, 0, 0))
+    floor = bpy.context.active_object
+    floor.scale = (5, 3.6, 1)
+    floor.data.materials.append(principled_material("Floor", (0.9, 0.9, 0.9), 0.2, 1.0))
+    floor.glossy_planes.role = "REFLECTOR"
+    for name, loc, size, rgb in (("WallL", (-2.55, 0, 1.35), (0.1, 3.6, 2.7), (0.8, 0.2, 0.15)),
+                                 ("WallR", (2.55, 0, 1.35), (0.1, 3.6, 2.7), (0.2, 0.7, 0.25)),
+                                 ("WallB", (0, 1.85, 1.35), (5.2, 0.1, 2.7), (0.8, 0.8, 0.75)),
+                                 ("Ceil", (0, 0, 2.75), (5.2, 3.8, 0.1), (0.9, 0.9, 0.9))):
+        target_box(name, loc, size, rgb)
+    camera(scene, (0.8, -1.5, 1.6), (-0.3, 1.2, 0.6), 18.0)
+    constant_world(scene, (0.0, 0.0, 0.0))
+    finish(scene, (192, 192))
+    compare_run.export(scene, bpy.context.evaluated_depsgraph_get(), str(tmp_path))
+    ref = compare_run.preflight()[0].render_reference(str(tmp_path), SPP, seed=2)
+    img, mask = render_masked()
+    flip, err = metrics.flip(img, ref)[0], masked_error(img, ref, mask)
+    print("thick walls: FLIP", flip, "floor error", err)
+    assert flip < 0.0105, flip
+    assert err < 0.0037, err

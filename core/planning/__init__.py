@@ -21,7 +21,7 @@ from .planes import (FLAT_RATIO, NORMAL_SEARCH_ANGLE, PARALLAX_REFERENCE_ANGLE, 
                      distance_to_plane, extent_points, flat_normal, mesh_span, plane_extent,
                      plane_normal, plane_spacing, spread_factor)
 from .textures import (SAMPLE_TEXEL_BYTES, default_psi, fit_texture_budget, next_pow2,  # noqa: F401
-                       occupied_slabs, sample_texture_megabytes, slab_content_rects,
+                       occupied_slabs, sample_texture_megabytes, slab_contents, SlabContents,
                        texel_footprint, texture_resolutions)
 from .rays import (SAMPLINGS, LobeSamples, RaySet, band_log_weights, lobe_half_angle,  # noqa: F401
                    lobe_sample_count, ray_spacing, ring_pattern, sample_rays, settings_half_angle)

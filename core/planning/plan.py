@@ -12,12 +12,12 @@ from ..scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays, finite_bound
 from .grouping import black_occluder, group_proxy, group_targets
 from .memo import PlanMemo
 from .parts import neighbours, split_parts
-from .planes import extent_points, mesh_span, plane_normal, plane_spacing
+from .planes import extent_points, flat_normal, mesh_span, plane_normal, plane_spacing
 from .rays import (SAMPLINGS, LobeSamples, RaySet, lobe_sample_count, ray_spacing, sample_rays,
                    settings_half_angle)
 from .refinement import per_vertex_edge_angle, refine_for_per_vertex
 from .settings import Settings
-from .textures import default_psi, fit_texture_budget, occupied_slabs, slab_content_rects, texture_resolutions
+from .textures import default_psi, fit_texture_budget, occupied_slabs, slab_contents, texture_resolutions
 from .visibility import (SampleCache, Visibility, bounding_volume, box_volume, boxes_met, ray_spread,
                          sample_size, visible_reflector_triangles)
 
@@ -42,6 +42,8 @@ class TargetPlan:
     offsets: Optional[np.ndarray] = None     # plane offsets along R̄ from c
     resolutions: List[int] = field(default_factory=list)  # per slab; 0 = empty slab, no texture
     content_rects: Optional[np.ndarray] = None  # (slabs, 4) uv bounds (umin, vmin, umax, vmax) of what a slab holds
+    content_depths: Optional[np.ndarray] = None  # (slabs,) offset along R̄ where a slab's rays are read (textures.SlabContents)
+    content_areas: Optional[np.ndarray] = None   # (slabs,) the triangles' area behind that depth's mean
     planes_capped: bool = False
     texture_clamped: bool = False
     empty_slabs: int = 0
@@ -131,8 +133,11 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     if tp.reason:
         return tp
     tp.o_bar = vis.mean_point
-    tp.direction = plane_normal(vis.rays, vis.weights, extent_points(target), vis.mean_direction,
-                                target.triangles())
+    points, tris = extent_points(target), target.triangles()
+    flat = flat_normal(points, vis.mean_direction, tris)
+    tp.direction = plane_normal(vis.rays, vis.weights, points, vis.mean_direction, flat=flat)
+    # planes along a flat target's face: its slabs are read at the face (SlabContents)
+    along_face = flat is not None and abs(float(tp.direction @ flat)) > 1.0 - 1e-9
     tp.axis_u, tp.axis_v = orthonormal_basis(tp.direction)
     # the rays' spread around the normal: their mirror directions', and the widest lobe's
     tp.ray_spread = ray_spread(vis.rays, vis.weights, tp.direction) + widest_lobe(reflectors, settings)
@@ -143,8 +148,9 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
                                                   psi, settings.max_texture_size)
     occ = occupied_slabs(target, bv, tp.direction, planes.offsets)
     tp.resolutions = [r if o else 0 for r, o in zip(res, occ)]
-    tp.content_rects = slab_content_rects(target, bv, tp.direction, tp.axis_u, tp.axis_v,
-                                          planes.offsets)
+    contents = slab_contents(target, bv, tp.direction, tp.axis_u, tp.axis_v, planes.offsets,
+                             at_faces=along_face)
+    tp.content_rects, tp.content_depths, tp.content_areas = contents.rects, contents.depths, contents.areas
     tp.empty_slabs = int((~occ).sum())
     if not any(tp.resolutions):
         tp.reason = "every slab is empty"

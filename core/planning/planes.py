@@ -106,17 +106,16 @@ def flat_normal(points: np.ndarray, towards: np.ndarray, tris: Optional[np.ndarr
 
 
 def plane_normal(rays: np.ndarray, weights: np.ndarray, points: np.ndarray, r_bar: np.ndarray,
-                 tris: Optional[np.ndarray] = None) -> np.ndarray:
+                 flat: Optional[np.ndarray] = None) -> np.ndarray:
     """The planes' normal: of the directions near R̄, and a flat target's own normal, the one
     with the least parallax over the target, (its extent along the normal) × (the weighted
     mean tan of the rays' angles from it). A ray read at a slab's middle is off by d·tan Θ
     sideways, and the slab thickness d, at a given plane count, follows the extent; R̄ alone
     ignores the extent, so a thin target seen at an angle (a box turned towards a convex
     mirror) got deep stacks. A flat target's normal may lie beyond the search's cap: a wall
-    that the floor's rays reach at a slant is one slab along its own normal (`tris`, the
-    target's triangles, say whether its surface is flat: flat_normal)."""
+    that the floor's rays reach at a slant is one slab along its own normal (`flat`: a flat
+    target's own normal, flat_normal)."""
     cands = cap_directions(r_bar, NORMAL_SEARCH_ANGLE, NORMAL_CANDIDATES)
-    flat = flat_normal(points, r_bar, tris)
     if flat is not None:
         cands = np.concatenate([cands, flat[None]])
     if len(rays) > NORMAL_RAYS:

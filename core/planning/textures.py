@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, List
 
 import numpy as np
@@ -45,10 +46,24 @@ def texture_resolutions(cam, o_bar, bv, direction, offsets, psi, max_size):
 
 
 
-def slab_content_rects(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_v,
-                       offsets) -> np.ndarray:
-    """Per slab, the uv rectangle (in the planes' [0,1]² square) of the triangles that reach
-    it: conservative, so a ray whose crossing lies outside it sees nothing in that slab."""
+@dataclass
+class SlabContents:
+    """What each slab of a stack holds, from the triangles that reach it."""
+    rects: np.ndarray      # (slabs, 4) uv rectangle (umin, vmin, umax, vmax) in the planes' [0,1]² square
+    depths: np.ndarray     # (slabs,) offset along R̄ where its rays are read: its middle, or with
+    #                        at_faces the area-weighted mean depth of the triangles' parts inside it
+    areas: np.ndarray      # (slabs,) the weight of that mean: the triangles' area inside it
+
+
+def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_v,
+                  offsets, at_faces: bool = False) -> SlabContents:
+    """Per slab, the uv rectangle of the triangles that reach it (conservative, so a ray whose
+    crossing lies outside it sees nothing in that slab) and the depth where a ray reads it.
+    With `at_faces` (planes along a flat target's face) that is the depth of what it holds,
+    the face itself: a wall's slab is thin, but the floor's rays meet it at a slant, and half
+    the slab off is tan θ times that sideways. Otherwise its middle: a box's faces along the
+    planes would be read exactly, and its sides, edge-on in every slab's texture, vanish;
+    read at the middle, each face's image stands in for the sides half a slab deep."""
     tris = mesh.triangles()
     tris = tris[np.all(np.isfinite(tris), axis=(1, 2))]
     rel = tris - bv.center
@@ -59,13 +74,15 @@ def slab_content_rects(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, 
     pad = 1e-6 * bv.radius
     n = len(offsets) - 1
     rects = np.tile(np.array([1.0, 1.0, 0.0, 0.0]), (n, 1))   # empty: min > max
+    depths = 0.5 * (offsets[:-1] + offsets[1:])
+    areas = np.zeros(n)
     # each triangle's run of slabs [first, last]: it reaches slab i where it ends after the
     # slab's near plane and starts before its far one
     first = np.searchsorted(offsets[1:] + pad, smin, side="left")
     last = np.minimum(np.searchsorted(offsets[:-1] - pad, smax, side="right") - 1, n - 1)
     counts = np.maximum(last - first + 1, 0)
     if counts.sum() == 0:
-        return rects
+        return SlabContents(rects, depths, areas)
     tri = np.repeat(np.arange(len(first)), counts)
     slab = first[tri] + np.arange(len(tri)) - np.repeat(np.cumsum(counts) - counts, counts)
     order = np.argsort(slab, kind="stable")
@@ -76,7 +93,20 @@ def slab_content_rects(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, 
     rects[rows, 1] = np.minimum.reduceat(v.min(axis=1)[tri], starts)
     rects[rows, 2] = np.maximum.reduceat(u.max(axis=1)[tri], starts)
     rects[rows, 3] = np.maximum.reduceat(v.max(axis=1)[tri], starts)
-    return np.clip(rects, 0.0, 1.0)
+    # a triangle's share of its area inside the slab: the share of its depth range there
+    # (exact for area spread evenly over the range; all of it for one parallel to the planes)
+    lo = np.maximum(smin[tri], offsets[slab])
+    hi = np.minimum(smax[tri], offsets[slab + 1])
+    span = smax[tri] - smin[tri]
+    share = np.where(span > pad, np.clip(hi - lo, 0.0, None) / np.maximum(span, pad), 1.0)
+    area = 0.5 * np.linalg.norm(np.cross(rel[:, 1] - rel[:, 0], rel[:, 2] - rel[:, 0]), axis=1)
+    w = area[tri] * share
+    mid = np.clip(0.5 * (lo + hi), offsets[slab], offsets[slab + 1])
+    areas[rows] = np.add.reduceat(w, starts)
+    weighted = np.add.reduceat(w * mid, starts)
+    held = (areas[rows] > 0) & at_faces
+    depths[rows[held]] = weighted[held] / areas[rows[held]]
+    return SlabContents(np.clip(rects, 0.0, 1.0), depths, areas)
 
 
 def occupied_slabs(mesh: MeshArrays, bv: BoundingVolume, direction, offsets) -> np.ndarray:
@@ -123,6 +153,14 @@ def merge_slab_pairs(t: "TargetPlan") -> None:
     rects = t.content_rects
     merged = np.array([[rects[i:i + 2, 0].min(), rects[i:i + 2, 1].min(),
                         rects[i:i + 2, 2].max(), rects[i:i + 2, 3].max()] for i in range(0, n, 2)])
+    if t.content_depths is not None:
+        # the pair's content depth: the mean of both, by the area each holds
+        d, a = t.content_depths, t.content_areas
+        pairs = [slice(i, i + 2) for i in range(0, n, 2)]
+        t.content_areas = np.array([a[p].sum() for p in pairs])
+        t.content_depths = np.array([(d[p] * a[p]).sum() / a[p].sum() if a[p].sum() > 0
+                                     else 0.5 * (t.offsets[p.start] + t.offsets[min(p.stop, n)])
+                                     for p in pairs])
     t.offsets = t.offsets[keep]
     t.resolutions, t.content_rects = res, merged
     t.empty_slabs = sum(1 for r in res if r == 0)
