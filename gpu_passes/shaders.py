@@ -17,7 +17,7 @@ from ..core import lights
 from ..core.envmap import GLSL_ENVMAP_UV
 from . import layout
 
-MAX_TARGETS = 8
+MAX_TARGETS = 16
 MIP_LEVELS = 6
 # The resolve averages neighbours whose distance from the eye differs by less than
 # RESOLVE_DEPTH of the pixel's own, weighted by a Gaussian in the angle between their mirror

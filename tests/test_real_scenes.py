@@ -107,8 +107,9 @@ def test_256_objects_render_within_the_memory_budget(addon):
     default texture_budget_mb of 512 MB caps any frame); every object's stack is reflected."""
     bench_scenes.build_floor_objects(256, (96, 96))
     img, stats = render()
+    from glossy_planes.gpu_passes.shaders import MAX_TARGETS
     active = [t for t in stats["targets"] if not t["skipped"]]
-    assert len(active) <= 8
+    assert len(active) <= MAX_TARGETS
     drawn = sum(len(t.get("members", [t["name"]])) for t in active)
     # none lost: a group no coarse sample triangle sees whole is counted by its corners
     # (planning.visible_reflector_triangles); before that, 38 of the 256 were skipped
@@ -121,10 +122,10 @@ def test_256_objects_render_within_the_memory_budget(addon):
 
 
 def _edit_scene(bpy):
-    """Ten emissive boxes on a mirror floor: more than one pass's eight slab stacks."""
+    """Eighteen emissive boxes on a mirror floor: more than one pass's sixteen slab stacks."""
     oh.floor_mirror(size=10.0)
-    boxes = [oh.box(f"B{i}", (-2.0 + 0.9 * (i % 5), 0.3 + 1.1 * (i // 5), 0.3), (0.35, 0.35, 0.6),
-                    bench_scenes._colour(i), role="AUTO") for i in range(10)]
+    boxes = [oh.box(f"B{i}", (-2.5 + 0.9 * (i % 6), 0.3 + 1.1 * (i // 6), 0.3), (0.35, 0.35, 0.6),
+                    bench_scenes._colour(i), role="AUTO") for i in range(18)]
     oh.constant_world((0.05, 0.05, 0.05))
     oh.camera((0.0, -5.0, 2.2), (0.0, 1.0, 0.0), size=(96, 64))
     bpy.context.view_layer.update()

@@ -34,6 +34,10 @@ PART_RADIUS_FRACTION = 0.5
 #: At most this many islands of one mesh are parts of their own; more are clustered into
 #: this many (an import of thousands of pebbles).
 MAX_PARTS_PER_MESH = 64
+#: Pieces that are not compact are bisected to fill at most this many of a reflector pass's
+#: slab stacks (more pass stacks serve crowds of separate objects: every part is one more
+#: target for each ray to test, and planning time; docs/tuning.md).
+BISECT_STACKS = 8
 #: Triangles of a patch are split (each into four) at most this many times before bisection.
 MAX_SPLIT_LEVELS = 6
 #: A sibling part within this fraction of a part's box diagonal is its neighbour (neighbours).
@@ -335,7 +339,7 @@ def bisect(piece: Piece) -> Optional[List[Piece]]:
 def cut_targets(meshes: List[MeshArrays], distance: Distance, stacks: int) -> List[Piece]:
     """Every target as pieces: a compact mesh whole, any other by its islands, and an island
     that is not compact by its flat patches; then, while there are fewer pieces than
-    `stacks`, the least compact piece (if not compact) bisected."""
+    `stacks` (at most BISECT_STACKS), the least compact piece (if not compact) bisected."""
     pieces: List[Piece] = []
     for m, e in zip(meshes, whole_excess(meshes, distance)):
         if e <= 1.0:
@@ -344,7 +348,7 @@ def cut_targets(meshes: List[MeshArrays], distance: Distance, stacks: int) -> Li
         for island in islands(m):
             pieces += flat_pieces(island) if island.excess(distance) > 1.0 else [island]
     tried = set()
-    while len(pieces) < stacks:
+    while len(pieces) < min(stacks, BISECT_STACKS):
         scores = [(-p.excess(distance), i) for i, p in enumerate(pieces) if id(p) not in tried]
         if not scores or -min(scores)[0] <= 1.0:
             break
