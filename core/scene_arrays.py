@@ -92,6 +92,12 @@ def fingerprint(*arrays) -> str:
     return h.hexdigest()
 
 
+def face_cross(tris: np.ndarray) -> np.ndarray:
+    """(T, 3) for (T, 3, 3) triangles: each one's edge cross product (b - a) × (c - a), along
+    its face normal by the corners' winding and twice its area long."""
+    return np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+
+
 def box_distance(point: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """The distance from `point` to the boxes [lo, hi] ((3,) or (n, 3) each; 0 inside)."""
     gap = np.maximum(np.maximum(np.asarray(lo) - point, np.asarray(point) - hi), 0.0)

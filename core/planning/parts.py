@@ -23,7 +23,7 @@ from typing import Callable, List, Optional
 
 import numpy as np
 
-from ..scene_arrays import MeshArrays
+from ..scene_arrays import MeshArrays, face_cross
 
 #: (N,3) centres → (N,) how far each looks (core/camera.apparent_distance for one camera).
 Distance = Callable[[np.ndarray], np.ndarray]
@@ -118,20 +118,21 @@ def sharing_pairs(keys: np.ndarray, owners: np.ndarray):
     return np.concatenate(us), np.concatenate(vs)
 
 
-def crease_labels(tris: np.ndarray) -> np.ndarray:
+def crease_labels(tris: np.ndarray, ids: Optional[np.ndarray] = None) -> np.ndarray:
     """(T,) a label per triangle of (T, 3, 3) corners: triangles sharing an edge share a label
     where their faces meet at CREASE_ANGLE or less (either side up: imports flip faces). A
     degenerate triangle (a sliver where an n-gon's collinear corners were triangulated) joins
-    one neighbour, so that it never bridges two walls."""
+    one neighbour, so that it never bridges two walls. `ids`: the corners' welded_ids, (T, 3),
+    where the caller has them."""
     t = len(tris)
     if t == 0:
         return np.zeros(0, np.int64)
-    ids = welded_ids(tris.reshape(-1, 3)).reshape(-1, 3)
+    ids = welded_ids(tris.reshape(-1, 3)).reshape(-1, 3) if ids is None else ids
     a, b = ids, np.roll(ids, -1, axis=1)
     edges = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=-1).reshape(-1, 2)
     _, edge = np.unique(edges, axis=0, return_inverse=True)
     u, v = sharing_pairs(edge.ravel(), np.repeat(np.arange(t), 3))
-    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    n = face_cross(tris)
     length = np.linalg.norm(n, axis=1)
     n = n / np.maximum(length, 1e-300)[:, None]
     deg_u, deg_v = length[u] == 0, length[v] == 0
@@ -255,17 +256,17 @@ def islands(mesh: MeshArrays) -> List[Piece]:
     return _pieces_of(Piece(mesh), connected_components(welded_ids(mesh.positions).reshape(-1, 3)))
 
 
-def flat_groups(tris: np.ndarray, labels: np.ndarray) -> np.ndarray:
+def flat_groups(tris: np.ndarray, labels: np.ndarray, ids: Optional[np.ndarray] = None) -> np.ndarray:
     """(T,) a group per triangle: the patches of `labels` merged into flat pieces. In order of
     area, each patch not yet taken seeds a group and takes the patches touching the group
     (sharing a corner) while the group stays within FLAT_FRACTION of its box's half diagonal
     along the seed's normal: a wall's two faces and its edges are one group, two walls at an
-    angle are two."""
+    angle are two. `ids` as for crease_labels."""
     k = int(labels.max()) + 1
     if k == 1 or k > FLAT_MAX_PATCHES:
         return np.zeros(len(tris), np.int64)
-    ids = welded_ids(tris.reshape(-1, 3)).reshape(-1, 3)
-    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    ids = welded_ids(tris.reshape(-1, 3)).reshape(-1, 3) if ids is None else ids
+    cross = face_cross(tris)
     area = 0.5 * np.linalg.norm(cross, axis=1)
     patch_area = np.bincount(labels, area, minlength=k)
     members = _members(labels)
@@ -318,7 +319,8 @@ def flat_pieces(piece: Piece) -> List[Piece]:
     each planned with planes along itself, not halves of the shell holding two walls at right
     angles. A piece that is flat already (a wall) stays whole."""
     tris = piece.tris
-    return _pieces_of(piece, flat_groups(tris, crease_labels(tris)))
+    ids = welded_ids(tris.reshape(-1, 3)).reshape(-1, 3)      # once for both steps
+    return _pieces_of(piece, flat_groups(tris, crease_labels(tris, ids), ids))
 
 
 def bisect(piece: Piece) -> Optional[List[Piece]]:

@@ -7,7 +7,7 @@ from typing import Optional
 
 import numpy as np
 from ..camera import pixel_footprint
-from ..scene_arrays import CameraArrays
+from ..scene_arrays import CameraArrays, face_cross
 from .settings import Settings
 from .visibility import BoundingVolume
 
@@ -78,7 +78,7 @@ def facing_share(tris: np.ndarray, axis: np.ndarray) -> float:
         # triangles of each box of a group's proxy)
         pick = np.random.default_rng(0).choice(len(tris), FLAT_FACING_TRIANGLES, replace=False)
         tris = tris[np.sort(pick)]
-    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    cross = face_cross(tris)
     area = np.linalg.norm(cross, axis=1)
     total = float(area.sum())
     if not total > 0:

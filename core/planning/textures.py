@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, List
 
 import numpy as np
 from ..camera import ray_footprint
-from ..scene_arrays import CameraArrays, MeshArrays
+from ..scene_arrays import CameraArrays, MeshArrays, face_cross
 from .planes import distance_to_plane
 from .settings import EPS
 from .visibility import BoundingVolume
@@ -99,7 +99,7 @@ def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_
     hi = np.minimum(smax[tri], offsets[slab + 1])
     span = smax[tri] - smin[tri]
     share = np.where(span > pad, np.clip(hi - lo, 0.0, None) / np.maximum(span, pad), 1.0)
-    area = 0.5 * np.linalg.norm(np.cross(rel[:, 1] - rel[:, 0], rel[:, 2] - rel[:, 0]), axis=1)
+    area = 0.5 * np.linalg.norm(face_cross(rel), axis=1)
     w = area[tri] * share
     mid = np.clip(0.5 * (lo + hi), offsets[slab], offsets[slab + 1])
     areas[rows] = np.add.reduceat(w, starts)

@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import numpy as np
 from ..camera import toward_eye, triangles_in_frustum
-from ..scene_arrays import CameraArrays, MeshArrays
+from ..scene_arrays import CameraArrays, MeshArrays, face_cross
 from .settings import EPS, Settings
 
 
@@ -48,7 +48,7 @@ def reflector_corner_rays(reflector: MeshArrays):
     """Per-corner geometry of a reflector: (tris (T,3,3), normals (T,3,3), face normals (T,3)).
     Zero-length or NaN corner normals fall back to the face normal."""
     tris = reflector.triangles().astype(np.float64)
-    fn = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    fn = face_cross(tris)
     fl = np.linalg.norm(fn, axis=1, keepdims=True)
     fn = np.where(fl > 0, fn / np.maximum(fl, EPS), 0.0)
     cn = reflector.normals.reshape(-1, 3, 3).astype(np.float64)
