@@ -230,7 +230,15 @@ int lobe_targets(vec3 P, vec3 R)
 }
 
 /* All targets of `live` along one ray, nearest first, so a nearer target hides a farther
- * one; in t_near the distance to the nearest covered slab (1e30 where none is). */
+ * one; in t_near the distance to the nearest covered slab (1e30 where none is). Only the
+ * targets a ray hits need ordering, and a ray hits one or two: the three nearest hits are
+ * kept in order in registers (a dynamically indexed array of every target was most of the
+ * pass on llvmpipe), and a fourth composites the farthest two into one. */
+vec4 over(vec4 front, vec4 back)
+{
+  return front + (1.0 - front.a) * back;
+}
+
 vec4 trace_all(vec3 P, vec3 q, float cone, int live, out float t_near)
 {
   t_near = 1e30;
@@ -238,34 +246,38 @@ vec4 trace_all(vec3 P, vec3 q, float cone, int live, out float t_near)
     /* one target in reach (most pixels): no ordering to do */
     return trace_target(findLSB(live), P, q, cone, t_near);
   }
-  vec4 col[MAX_TARGETS];
-  float dist[MAX_TARGETS];
-  int n = min(target_count, MAX_TARGETS);
-  for (int j = 0; j < n; j++) {
-    col[j] = vec4(0.0);
-    dist[j] = 1e30;
-    if ((live & (1 << j)) != 0) {
-      col[j] = trace_target(j, P, q, cone, dist[j]);
+  vec4 c0 = vec4(0.0), c1 = vec4(0.0), c2 = vec4(0.0);
+  float d0 = 1e30, d1 = 1e30, d2 = 1e30;
+  for (int rest = live & ((1 << min(target_count, MAX_TARGETS)) - 1); rest != 0; rest &= rest - 1) {
+    float d;
+    vec4 c = trace_target(findLSB(rest), P, q, cone, d);
+    if (c.a <= 0.0) {
+      continue;
     }
-  }
-  vec4 acc = vec4(0.0);
-  for (int k = 0; k < n; k++) {
-    int best = -1;
-    float best_d = 2e30;
-    for (int j = 0; j < n; j++) {
-      if (dist[j] < best_d) {
-        best_d = dist[j];
-        best = j;
+    if (d < d1) {
+      c2 = over(c1, c2);
+      d2 = d1;
+      if (d < d0) {
+        c1 = c0;
+        d1 = d0;
+        c0 = c;
+        d0 = d;
+      }
+      else {
+        c1 = c;
+        d1 = d;
       }
     }
-    if (best < 0) {
-      break;
+    else if (d < d2) {
+      c2 = over(c, c2);
+      d2 = d;
     }
-    t_near = min(t_near, best_d);
-    acc += (1.0 - acc.a) * col[best];
-    dist[best] = 3e30;
+    else {
+      c2 = over(c2, c);
+    }
   }
-  return acc;
+  t_near = d0;
+  return over(c0, over(c1, c2));
 }
 
 /* Lobe frame and the fragment's validity test shared by the fused and multi-pass shaders.
