@@ -218,11 +218,15 @@ int lobe_targets(vec3 P, vec3 R)
 {
   int mask = 0;
   int n = min(target_count, MAX_TARGETS);
+  /* angle(R, d) <= lobe_half + asin(λ/|d|), as cos(angle) >= cos of that sum, times |d|:
+   * no inverse trigonometry per target */
+  float ch = cos(lobe_half);
+  float sh = sin(lobe_half);
   for (int j = 0; j < n; j++) {
     float lam = 0.5 / TARGET(j, TARGET_HEAD).z;
     vec3 d = TARGET(j, TARGET_CENTER).xyz - P;
-    float dist = length(d);
-    if (dist <= lam || acos(clamp(dot(R, d) / dist, -1.0, 1.0)) <= lobe_half + asin(lam / dist)) {
+    float d2 = dot(d, d);
+    if (d2 <= lam * lam || dot(R, d) >= ch * sqrt(d2 - lam * lam) - sh * lam) {
       mask |= 1 << j;
     }
   }
