@@ -28,9 +28,9 @@ class Preset(NamedTuple):
 PRESETS: Dict[str, Preset] = {
     "draft":   Preset(16.0, 4.0, 5, 8, "FUSED", False, 2),
     "low":     Preset(8.0, 2.0, 8, 16, "FUSED", False, 2),
-    "default": Preset(8.0, 1.0, 13, 32, "FUSED", False, 3),
+    "default": Preset(8.0, 1.0, 20, 32, "FUSED", False, 3),
     "high":    Preset(2.0, 0.5, 32, 64, "FUSED", False, 4),
-    "multipass": Preset(8.0, 1.0, 13, 32, "MULTIPASS", False, 3),
+    "multipass": Preset(8.0, 1.0, 20, 32, "MULTIPASS", False, 3),
     "paper_per_vertex": Preset(4.0, 1.0, 64, 32, "MULTIPASS", True, 3),
 }
 # What a new scene starts with (properties.py): the default preset.
