@@ -17,6 +17,8 @@ from ..core import lights
 from ..core.envmap import GLSL_ENVMAP_UV
 from . import layout
 
+# Slab stacks one reflector pass takes (docs/tuning.md); at most 30: a pixel's targets in
+# reach are the bits of an int (lobe_targets, trace_all).
 MAX_TARGETS = 16
 MIP_LEVELS = 6
 # The resolve averages neighbours whose distance from the eye differs by less than

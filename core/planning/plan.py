@@ -42,7 +42,9 @@ class TargetPlan:
     offsets: Optional[np.ndarray] = None     # plane offsets along R̄ from c
     resolutions: List[int] = field(default_factory=list)  # per slab; 0 = empty slab, no texture
     content_rects: Optional[np.ndarray] = None  # (slabs, 4) uv bounds (umin, vmin, umax, vmax) of what a slab holds
-    content_depths: Optional[np.ndarray] = None  # (slabs,) offset along R̄ where a slab's rays are read (textures.SlabContents)
+    # (slabs,) offset along R̄ where a slab's rays are read, for planes along a flat target's
+    # face (textures.SlabContents); None: at the slabs' middles
+    content_depths: Optional[np.ndarray] = None
     content_areas: Optional[np.ndarray] = None   # (slabs,) the triangles' area behind that depth's mean
     planes_capped: bool = False
     texture_clamped: bool = False
@@ -150,7 +152,9 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     tp.resolutions = [r if o else 0 for r, o in zip(res, occ)]
     contents = slab_contents(target, bv, tp.direction, tp.axis_u, tp.axis_v, planes.offsets,
                              at_faces=along_face)
-    tp.content_rects, tp.content_depths, tp.content_areas = contents.rects, contents.depths, contents.areas
+    tp.content_rects = contents.rects
+    if along_face:
+        tp.content_depths, tp.content_areas = contents.depths, contents.areas
     tp.empty_slabs = int((~occ).sum())
     if not any(tp.resolutions):
         tp.reason = "every slab is empty"

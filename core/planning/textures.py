@@ -52,7 +52,7 @@ class SlabContents:
     rects: np.ndarray      # (slabs, 4) uv rectangle (umin, vmin, umax, vmax) in the planes' [0,1]² square
     depths: np.ndarray     # (slabs,) offset along R̄ where its rays are read: its middle, or with
     #                        at_faces the area-weighted mean depth of the triangles' parts inside it
-    areas: np.ndarray      # (slabs,) the weight of that mean: the triangles' area inside it
+    areas: np.ndarray      # (slabs,) the weight of that mean: the triangles' area inside it (0 without at_faces)
 
 
 def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_v,
@@ -93,6 +93,8 @@ def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_
     rects[rows, 1] = np.minimum.reduceat(v.min(axis=1)[tri], starts)
     rects[rows, 2] = np.maximum.reduceat(u.max(axis=1)[tri], starts)
     rects[rows, 3] = np.maximum.reduceat(v.max(axis=1)[tri], starts)
+    if not at_faces:
+        return SlabContents(np.clip(rects, 0.0, 1.0), depths, areas)
     # a triangle's share of its area inside the slab: the share of its depth range there
     # (exact for area spread evenly over the range; all of it for one parallel to the planes)
     lo = np.maximum(smin[tri], offsets[slab])
@@ -104,7 +106,7 @@ def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_
     mid = np.clip(0.5 * (lo + hi), offsets[slab], offsets[slab + 1])
     areas[rows] = np.add.reduceat(w, starts)
     weighted = np.add.reduceat(w * mid, starts)
-    held = (areas[rows] > 0) & at_faces
+    held = areas[rows] > 0
     depths[rows[held]] = weighted[held] / areas[rows[held]]
     return SlabContents(np.clip(rects, 0.0, 1.0), depths, areas)
 
