@@ -298,7 +298,10 @@ class GpuScene:
             variant = self.shadows.variant("appearance_lit") if lit else "appearance"
             if variant != current:
                 sh = shaders.get(variant).bind()
-                sh.set(view_proj=view_proj, lights_c=self.shadows.block, shadow_atlas=self.shadows.atlas)
+                # a view that mirrors (positive determinant: a GL projection's is negative)
+                # swaps front and back faces for the lit shading's facing test
+                sh.set(view_proj=view_proj, mirrored=int(view_proj.determinant() > 0),
+                       lights_c=self.shadows.block, shadow_atlas=self.shadows.atlas)
                 current, look = variant, None
             if look != (id(image), lit):
                 sh.set(use_image=int(image is not None), image=image if image is not None else self.white,

@@ -915,8 +915,8 @@ void main()
   float ln = length(v_nrm);
   vec3 n = ln > 0.0 ? v_nrm / ln : vec3(0.0);
   /* seen from behind (inside a closed target, where a slab cuts it): lit as the side facing
-   * the view; a projection that mirrors (a positive determinant) swaps what is front */
-  n = gl_FrontFacing == (determinant(view_proj) < 0.0) ? n : -n;
+   * the view; a projection that mirrors swaps what is front */
+  n = gl_FrontFacing == (mirrored == 0) ? n : -n;
   vec3 ng = face_normal(v_pos, n);       /* outside the branch: derivatives need all lanes */
   if (lit != 0) {
     c *= direct_light(v_pos, n, ng);
@@ -1130,7 +1130,7 @@ _QUAD_VERT = "void main()\n{\n  gl_Position = vec4(pos, 0.0, 1.0);\n}\n"
 SPECS: Dict[str, ShaderSpec] = {
     "appearance": ShaderSpec(
         (("VEC3", "pos"), ("VEC3", "col"), ("VEC2", "uv"), ("VEC3", "nrm")),
-        (("MAT4", "view_proj"), ("INT", "use_image"), ("INT", "lit")),
+        (("MAT4", "view_proj"), ("INT", "mirrored"), ("INT", "use_image"), ("INT", "lit")),
         (("FLOAT_2D", "image"), ("FLOAT_2D", "shadow_atlas")),
         APPEARANCE_VERT, LIGHTS_BLOCK_ALIASES + LIGHTING + APPEARANCE_FRAG,
         (("VEC3", "v_color"), ("VEC2", "v_uv"), ("VEC3", "v_pos"), ("VEC3", "v_nrm")),

@@ -245,7 +245,7 @@ MUTATIONS = [
              [("slab_contents", "w = area[tri] * share", "w = share")],
              ["tests/test_planning_textures.py", "-k", "wall_slab"]),
     Mutation("inside lit as outside", "a face seen from behind in a slab is lit by its outward normal",
-             [("APPEARANCE_FRAG/main", "n = gl_FrontFacing == (determinant(view_proj) < 0.0) ? n : -n;", "")],
+             [("APPEARANCE_FRAG/main", "n = gl_FrontFacing == (mirrored == 0) ? n : -n;", "")],
              ["tests/test_agreement.py", "-k", "cut_lit"]),
     Mutation("sliver joins both walls", "a zero-area triangle joins every neighbour across its edges",
              [("crease_labels", "    _, first = np.unique(sliver, return_index=True)\n",
