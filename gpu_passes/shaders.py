@@ -125,41 +125,67 @@ vec4 sample_slab(vec2 uv, float layer, float res, float lod)
   return mix(sample_level(m, uv, layer, res), sample_level(m1, uv, layer, res), lod - float(m));
 }
 
-/* Front-to-back "over" of target j's slabs along the ray P + t q. Each slab's sample
+/* What the slab walk of target j needs from a surface point P and not from the ray: its
+ * rows read and P's place in its frame once per pixel, not once per ray (the rows are
+ * dynamically indexed uniform reads, which llvmpipe gathers lane by lane). */
+struct TargetView {
+  vec4 head;      /* TARGET_HEAD: first layer, layers, 1 / 2λ */
+  vec3 d;         /* P - c */
+  float dd;       /* |d|² */
+  vec4 r4;        /* TARGET_AXIS_R: R̄, first plane's offset */
+  vec4 u4;        /* TARGET_AXIS_U: u, last plane's offset */
+  vec3 v;
+  vec4 box;       /* TARGET_UNION_RECT */
+  float sp;       /* P's offset along R̄ from c */
+  vec2 puv;       /* P in the planes' uv square */
+};
+
+TargetView target_view(int j, vec3 P)
+{
+  TargetView tv;
+  tv.head = TARGET(j, TARGET_HEAD);
+  tv.d = P - TARGET(j, TARGET_CENTER).xyz;
+  tv.dd = dot(tv.d, tv.d);
+  tv.r4 = TARGET(j, TARGET_AXIS_R);
+  tv.u4 = TARGET(j, TARGET_AXIS_U);
+  tv.v = TARGET(j, TARGET_AXIS_V).xyz;
+  tv.box = TARGET(j, TARGET_UNION_RECT);
+  tv.sp = dot(tv.d, tv.r4.xyz);
+  tv.puv = vec2(dot(tv.d, tv.u4.xyz), dot(tv.d, tv.v)) * tv.head.z + 0.5;
+  return tv;
+}
+
+/* Front-to-back "over" of a target's slabs (seen from P: target_view) along the ray
+ * P + t q. Each slab's sample
  * texture is read where the ray crosses the depth of the slab's content (LAYER_RANGE.w: its
  * middle, or a flat face lying in it), at the mip level where the ray's
  * cone (angular diameter `cone`, radians) covers one texel. Returns premultiplied RGBA
  * and, in t_hit, the distance to the first slab with coverage. */
-vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
+vec4 trace_view(TargetView tv, vec3 q, float cone, out float t_hit)
 {
   t_hit = 1e30;
-  vec4 head = TARGET(j, TARGET_HEAD);
-  vec3 c = TARGET(j, TARGET_CENTER).xyz;
-  vec3 d = P - c;
+  vec4 head = tv.head;
   float lam = 0.5 / head.z;
-  float b = -dot(d, q); /* the ray's closest approach to c, along the ray */
-  if (b < -lam || dot(d, d) - b * b > lam * lam) {
+  float b = -dot(tv.d, q); /* the ray's closest approach to c, along the ray */
+  if (b < -lam || tv.dd - b * b > lam * lam) {
     return vec4(0.0); /* the ray misses the target's bounding sphere */
   }
-  vec4 r4 = TARGET(j, TARGET_AXIS_R);
-  float qd = dot(q, r4.xyz);
+  float qd = dot(q, tv.r4.xyz);
   if (qd <= 1e-6) {
     return vec4(0.0); /* parallel to or away from the planes: they are never reached */
   }
-  vec4 u4 = TARGET(j, TARGET_AXIS_U);
-  vec3 v = TARGET(j, TARGET_AXIS_V).xyz;
-  float sp = dot(d, r4.xyz);
+  float sp = tv.sp;
   float inv_qd = 1.0 / qd;
-  float ta = max((r4.w - sp) * inv_qd, 0.0);
-  float tb = (u4.w - sp) * inv_qd;
+  float ta = max((tv.r4.w - sp) * inv_qd, 0.0);
+  float tb = (tv.u4.w - sp) * inv_qd;
   if (tb <= 0.0) {
     return vec4(0.0); /* the whole target lies behind the surface point */
   }
-  vec2 puv = vec2(dot(d, u4.xyz), dot(d, v)) * head.z + 0.5;
-  vec2 quv = vec2(dot(q, u4.xyz), dot(q, v)) * head.z;
+  vec2 puv = tv.puv;
+  vec2 quv = vec2(dot(q, tv.u4.xyz), dot(q, tv.v)) * head.z;
   vec2 ua = puv + ta * quv;
   vec2 ub = puv + tb * quv;
-  vec4 box = TARGET(j, TARGET_UNION_RECT);
+  vec4 box = tv.box;
   if (any(lessThan(max(ua, ub), box.xy)) || any(greaterThan(min(ua, ub), box.zw))) {
     return vec4(0.0); /* the ray passes beside everything the target's slabs hold */
   }
@@ -212,6 +238,11 @@ vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
     }
   }
   return acc;
+}
+
+vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
+{
+  return trace_view(target_view(j, P), q, cone, t_hit);
 }
 
 /* The targets whose bounding sphere the lobe's cone (half-angle lobe_half around R) can
@@ -373,6 +404,13 @@ void main()
   vec3 sum = vec3(0.0);
   float t_min = 1e30;
   int live = lobe_targets(P, R);
+  /* one target in reach (most pixels): its rows and P's place in its frame once, for
+   * every ray */
+  bool single = bitCount(live) == 1;
+  TargetView view;
+  if (single) {
+    view = target_view(findLSB(live), P);
+  }
 #ifdef USE_LOBE
   if (live == 0 && use_envmap == 0 && dot(R, N) > sin(lobe_half)) {
     /* No target in reach and the whole cone above the horizon: every ray sees the constant
@@ -388,7 +426,13 @@ void main()
     if (dot(q, N) <= 0.0) {
       continue;
     }
-    vec4 hit = trace_all(P, q, cone, live, t_near);
+    vec4 hit;
+    if (single) {
+      hit = trace_view(view, q, cone, t_near);
+    }
+    else {
+      hit = trace_all(P, q, cone, live, t_near);
+    }
     sum += k * (hit.rgb + (1.0 - hit.a) * world_radiance(q));
     if (hit.a > 0.0) {
       t_min = min(t_min, t_near);

@@ -164,7 +164,6 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     return tp
 
 
-# RGBA16F is 8 bytes a texel, and the level-0 array plus the 2S × S mip atlas make it 24.
 CANDIDATES_PER_GROUP = 4
 
 

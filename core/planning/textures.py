@@ -124,6 +124,10 @@ def occupied_slabs(mesh: MeshArrays, bv: BoundingVolume, direction, offsets) -> 
     return (ends_before + starts_after) < len(tmin)
 
 
+# Bytes a texel counts against the budget: the RGBA16F level-0 array (8) and the 2S × S
+# RGBA16F mip atlas (16), which is built only with mip-mapped lookups. Without them the GPU
+# holds a third of the count; counting 8 there made every layer of a scene with one large
+# flat target 1024² and its frame slower (docs/measurements.md, ninth session).
 SAMPLE_TEXEL_BYTES = 24
 
 
