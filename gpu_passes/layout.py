@@ -50,10 +50,12 @@ TARGETS = DataTable("TARGET", ("HEAD", "CENTER", "AXIS_R", "AXIS_U", "AXIS_V", "
     "uv rectangle (umin, vmin, umax, vmax) of everything the target's slabs hold",
 ))
 
-# one row per sample texture (slab), front to back within each target
-LAYERS = DataTable("LAYER", ("RANGE", "RECT"), (
+# one row per sample texture (slab), front to back within each target; several slabs may share
+# an array layer (TILE)
+LAYERS = DataTable("LAYER", ("RANGE", "RECT", "TILE"), (
     "(near offset, far offset, resolution in texels, offset where its rays are read: planning.SlabContents.depths)",
     "uv rectangle of the slab's content (one texel wider), so empty space costs no read",
+    "(array layer, x, y of its square's corner in texels, 0): planning.pack_slabs",
 ))
 
 # one row per sample ray of the ring pattern

@@ -34,6 +34,7 @@ from gpu_extras.batch import batch_for_shader
 
 from ..core import antialias, camera as cam_math
 from ..core.stats import ReadCount
+from ..core import planning
 from ..core.planning import Plan
 from ..core.scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays
 from . import compat, layout, pool, shaders, shadows, slab_cache
@@ -331,14 +332,14 @@ class SlabSet:
     layer_rows: np.ndarray        # layout.LAYERS rows
     target_rows: np.ndarray       # layout.TARGETS rows
     layer_size: int               # side of every array layer (the largest slab)
-    resolutions: List[int]        # per layer
-    order: List[Tuple[int, int]]  # (layer, target) back to front, for per-vertex mode
+    resolutions: List[int]        # per slab (a layer table row)
+    order: List[Tuple[int, int]]  # (slab row, target) back to front, for per-vertex mode
     key: str                      # what the textures depend on (the cache key)
     reused: bool                  # taken from the last render's cache
     level0: object = None         # the slab renders (None when reused)
     atlas: object = None          # the mip atlas the reflection reads (level 0 alone: S wide)
     levels: int = 1
-    layers: Dict[str, List[int]] = field(default_factory=dict)   # target key → its layers
+    layers: Dict[str, List[planning.Tile]] = field(default_factory=dict)   # target key → its slabs' tiles
     drawn: List[str] = field(default_factory=list)   # targets drawn from their meshes, not copied
 
     @property
@@ -534,17 +535,29 @@ def pass_sample_textures(frame: Frame):
     frame.slabs = _sample_textures(frame, key, draw=not reuse, keys=keys)
 
 
+@dataclass
+class _SlabDraw:
+    """One slab to draw: its tile, its projection, who is drawn, or the cached tile to copy."""
+    tile: planning.Tile
+    res: int
+    matrix: np.ndarray
+    names: List[str]
+    source: Optional[Tuple[object, planning.Tile]] = None   # (cached level 0, its tile there)
+
+
 def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> SlabSet:
     plan, scope, origin = frame.plan, frame.scope, frame.origin
     active = plan.active_targets
     slabs = [(t, s) for t in active for s in t.slabs()]
-    layer_size = max([res for _, (_, _, _, res) in slabs], default=8)
+    packing = planning.pack_slabs([res for _, (_, _, _, res) in slabs],
+                                  tiled=not plan.settings.use_mipmaps)
+    layer_size = packing.layer_size
     max_layers = getattr(gpu.capabilities, "max_texture_layers_get", lambda: 256)()
-    if len(slabs) > min(max_layers, shaders.MAX_LAYERS):
-        limit = (f"this GPU's {max_layers} array layers" if max_layers <= shaders.MAX_LAYERS
+    if len(slabs) > shaders.MAX_LAYERS or packing.layers > max_layers:
+        limit = (f"this GPU's {max_layers} array layers" if packing.layers > max_layers
                  else f"the renderer's table of {shaders.MAX_LAYERS}")
         raise RenderError(f"{len(slabs)} sample textures exceed {limit}; lower max_planes or raise d_pix")
-    n_layers = max(len(slabs), 1)
+    n_layers = max(packing.layers, 1)
     target = None
     try:
         if draw:
@@ -553,20 +566,20 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
     except Exception as exc:
         raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {layer_size}² ({exc})") from exc
     L, T = layout.LAYERS, layout.TARGETS
-    layer_rows = L.rows(n_layers)
+    layer_rows = L.rows(len(slabs))
     target_rows = T.rows(len(active))
-    order = []                                    # (distance from Ō, layer) for per-vertex mode
+    order = []                                    # (distance from Ō, row) for per-vertex mode
     resolutions = []
-    layer = 0
-    layers: Dict[str, List[int]] = {}
+    row = 0
+    layers: Dict[str, List[planning.Tile]] = {}
     drawn: List[str] = []
-    copier = slab_cache.LayerCopier(scope.keep) if draw else None
+    jobs: List[_SlabDraw] = []
     for j, t in enumerate(active):
         source = _slab_cache.layers_of(keys[j]) if draw else None
         if draw and source is None:
             drawn.append(t.name)
         layers[keys[j]] = []
-        T.set(target_rows, j, "HEAD", (layer, sum(1 for _ in t.slabs()), 1.0 / (2.0 * t.radius)))
+        T.set(target_rows, j, "HEAD", (row, sum(1 for _ in t.slabs()), 1.0 / (2.0 * t.radius)))
         T.set(target_rows, j, "CENTER", t.center - origin)
         T.set(target_rows, j, "AXIS_R", (*t.direction, t.offsets[0]))
         T.set(target_rows, j, "AXIS_U", (*t.axis_u, t.offsets[-1]))
@@ -574,40 +587,59 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
         union = np.array([1.0, 1.0, 0.0, 0.0])
         base = float((t.center - t.o_bar) @ t.direction)
         for index, near, far, res in t.slabs():
-            pad = 1e-5 * t.radius
-            m = _slab_matrix(t.center, t.axis_u, t.axis_v, t.direction, near - pad, far + pad,
-                             t.radius, origin)
+            tile = packing.tiles[row]
             if draw:
-                with target.layer(layer) as fb:
-                    fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-                    if source is not None:
-                        copier.copy(source[0], source[1][len(layers[keys[j]])], res)
-                    else:
-                        gpu.state.viewport_set(0, 0, res, res)
-                        gpu.state.depth_test_set("LESS_EQUAL")
-                        gpu.state.depth_mask_set(True)
-                        # a group's slab holds all its members (and a part's its neighbours)
-                        frame.gscene.draw_appearances(t.members + t.neighbours, _matrix(m),
-                                                      depth_first=True)
-            layers[keys[j]].append(layer)
+                pad = 1e-5 * t.radius
+                jobs.append(_SlabDraw(tile, res, _slab_matrix(t.center, t.axis_u, t.axis_v, t.direction,
+                                                              near - pad, far + pad, t.radius, origin),
+                                      t.members + t.neighbours,
+                                      None if source is None else (source[0], source[1][len(layers[keys[j]])])))
+            layers[keys[j]].append(tile)
             depth = 0.5 * (near + far) if t.content_depths is None else float(t.content_depths[index])
-            L.set(layer_rows, layer, "RANGE", (near, far, res, depth))
+            L.set(layer_rows, row, "RANGE", (near, far, res, depth))
             # one texel wider than the triangles: bilinear reads reach that far
             rect = np.clip(t.content_rects[index] + np.array([-1.0, -1.0, 1.0, 1.0]) / res, 0.0, 1.0)
-            L.set(layer_rows, layer, "RECT", rect)
+            L.set(layer_rows, row, "RECT", rect)
+            L.set(layer_rows, row, "TILE", (tile.layer, tile.x, tile.y))
             union = np.concatenate([np.minimum(union[:2], rect[:2]), np.maximum(union[2:], rect[2:])])
             T.set(target_rows, j, "UNION_RECT", union)
-            order.append((base + 0.5 * (near + far), layer, j))
+            order.append((base + 0.5 * (near + far), row, j))
             resolutions.append(int(res))
-            layer += 1
-            if frame.progress:
-                frame.progress("sample textures", layer / max(len(slabs), 1))
+            row += 1
+    if draw:
+        _draw_slabs(frame, target, jobs, len(slabs))
     gpu.state.depth_test_set("NONE")
     gpu.state.depth_mask_set(False)
     slab_order = [(l, j) for _, l, j in sorted(order, reverse=True)]   # back to front
     return SlabSet(layer_rows, target_rows, layer_size, resolutions, slab_order, key,
                    reused=not draw, level0=target.finish() if target is not None else None,
                    layers=layers, drawn=drawn)
+
+
+def _draw_slabs(frame: Frame, target, jobs: List[_SlabDraw], total: int):
+    """Each slab into its tile, layer by layer (the 4.5 path reads each layer back once),
+    every tile scissored: its clear and its triangles stay inside it."""
+    copier = slab_cache.LayerCopier(frame.scope.keep)
+    done = 0
+    for layer in sorted({job.tile.layer for job in jobs}):
+        with target.layer(layer) as fb:
+            for job in (j for j in jobs if j.tile.layer == layer):
+                x, y, res = job.tile.x, job.tile.y, job.res
+                gpu.state.scissor_test_set(True)
+                gpu.state.scissor_set(x, y, res, res)
+                gpu.state.viewport_set(x, y, res, res)
+                fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+                if job.source is not None:
+                    copier.copy(job.source[0], job.source[1], job.tile, res)
+                else:
+                    gpu.state.depth_test_set("LESS_EQUAL")
+                    gpu.state.depth_mask_set(True)
+                    # a group's slab holds all its members (and a part's its neighbours)
+                    frame.gscene.draw_appearances(job.names, _matrix(job.matrix), depth_first=True)
+                gpu.state.scissor_test_set(False)
+                done += 1
+                if frame.progress:
+                    frame.progress("sample textures", done / max(total, 1))
 
 
 # ------------------------------------------------------------------ pass: mip pyramid

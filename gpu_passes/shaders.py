@@ -222,11 +222,12 @@ vec4 trace_view(TargetView tv, vec3 q, float cone, out float t_hit)
 #ifdef USE_MIP
     float texels = cone * tc * head.z * slab.z;
     float lod = clamp(log2(max(texels, 1.0)), 0.0, float(mip_levels - 1));
-    vec4 s = sample_slab(uv, float(l), slab.z, lod);
+    vec4 s = sample_slab(uv, LAYER(l, LAYER_TILE).x, slab.z, lod);  /* one slab a layer */
     slab_reads += 2.0;
 #else
     vec2 tt = clamp(uv, vec2(0.5 / slab.z), vec2(1.0 - 0.5 / slab.z)) * slab.z;
-    vec4 s = textureLod(slabs, vec3(tt.x / atlas_width, tt.y / layer_size, float(l)), 0.0);
+    vec4 tile = LAYER(l, LAYER_TILE); /* its array layer and square (planning.pack_slabs) */
+    vec4 s = textureLod(slabs, vec3((tile.y + tt.x) / atlas_width, (tile.z + tt.y) / layer_size, tile.x), 0.0);
     slab_reads += 1.0;
 #endif
     if (s.a > 0.0 && t_hit > 1e29) {
@@ -539,7 +540,8 @@ void main()
   }
   float res = LAYER(layer_index, LAYER_RANGE).z;
   vec2 t = clamp(slab_uv, vec2(0.5 / res), vec2(1.0 - 0.5 / res)) * res;
-  fragColor = textureLod(slabs, vec3(t.x / atlas_width, t.y / layer_size, float(layer_index)), 0.0);
+  vec4 tile = LAYER(layer_index, LAYER_TILE);
+  fragColor = textureLod(slabs, vec3((tile.y + t.x) / atlas_width, (tile.z + t.y) / layer_size, tile.x), 0.0);
 }
 """
 
@@ -1071,7 +1073,7 @@ TRACE_SAMPLERS = (("FLOAT_2D_ARRAY", "slabs"), ("FLOAT_2D", "rays"), ("FLOAT_2D"
 # a data texture, and the walk makes two per slab step. The constants keep their usual names
 # through defines; only the per-reflector and per-ray values stay push constants.
 FRAME_BLOCK = ("FrameConstants", "frame_c")
-# Sample textures one render can hold: the block's layer table. The block is then 33 KiB,
+# Sample textures one render can hold: the block's layer table. The block is then 50 KiB,
 # over OpenGL's 16 KiB minimum for a uniform block but within the 64 KiB that NVIDIA, AMD,
 # Intel and Mesa's llvmpipe drivers give; the renderer names this limit when a plan exceeds it.
 MAX_LAYERS = 1024

@@ -21,7 +21,7 @@ import gpu
 import numpy as np
 from gpu_extras.batch import batch_for_shader
 
-from ..core.planning import Plan, TargetPlan
+from ..core.planning import Plan, TargetPlan, Tile
 from ..core.scene_arrays import SceneArrays
 from . import shaders
 
@@ -84,7 +84,7 @@ class CachedSlabs:
     key: str
     atlas: object                          # what the reflection reads
     level0: object                         # the slab renders (the atlas itself without mips)
-    layers: Dict[str, List[int]]           # target key → its layers in level0, in slab order
+    layers: Dict[str, List[Tile]]          # target key → its slabs' tiles in level0, in slab order
     allocations: List[Tuple[object, object]] = field(default_factory=list)   # (pool key, array)
 
 
@@ -109,8 +109,8 @@ class SlabCache:
         while len(self.entries) > self.limit:
             self.on_drop(self.entries.popitem(last=False)[1])
 
-    def layers_of(self, tkey: str) -> Optional[Tuple[object, List[int]]]:
-        """(level-0 texture, layers) of a target in the most recent set that holds it."""
+    def layers_of(self, tkey: str) -> Optional[Tuple[object, List[Tile]]]:
+        """(level-0 texture, its slabs' tiles) of a target in the most recent set that holds it."""
         for entry in reversed(self.entries.values()):
             if tkey in entry.layers:
                 return entry.level0, entry.layers[tkey]
@@ -123,17 +123,19 @@ class SlabCache:
 
 
 class LayerCopier:
-    """Copies one layer of a cached level-0 texture into the bound layer, texel for texel
-    (the mip shader's level-0 path is a texelFetch)."""
+    """Copies one slab's square of a cached level-0 texture into the bound layer, texel for
+    texel (the mip shader's level-0 path is a texelFetch)."""
 
     def __init__(self, keep):
         self.shader = shaders.get("downsample")
         self.quad = keep(batch_for_shader(self.shader.gpu, "TRI_STRIP",
                                           {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
 
-    def copy(self, src, layer: int, res: int):
+    def copy(self, src, tile, to, res: int):
+        """The res² square of `tile` (planning.Tile) in `src` into the bound layer's square
+        at `to` (the viewport must be that square)."""
         gpu.state.depth_test_set("NONE")
         gpu.state.depth_mask_set(False)
-        gpu.state.viewport_set(0, 0, res, res)
-        self.shader.bind().set(src_size=float(res), layer=layer, region=(0.0, 0.0, 1.0, 0.0), src=src)
+        self.shader.bind().set(src_size=float(res), layer=tile.layer,
+                               region=(float(to.x - tile.x), float(to.y - tile.y), 1.0, 0.0), src=src)
         self.shader.draw(self.quad)

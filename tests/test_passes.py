@@ -126,3 +126,32 @@ def test_rotated_lobe_pattern_leaves_no_structured_error(demo):
     assert _residual_structure(img["rotated"], ref) < 0.5 * _residual_structure(img["fixed"], ref)
     rms = {k: float(np.sqrt(np.mean((v[..., :3] - ref[..., :3]) ** 2))) for k, v in img.items()}
     assert rms["rotated"] < 0.8 * rms["unresolved"], rms
+
+
+def test_packed_slabs_render_as_one_slab_a_layer(demo, monkeypatch):
+    """Smaller slabs share array layers (planning.pack_slabs): the fused and per-vertex
+    passes read each slab in its own square, so the image is the one a slab a layer gives,
+    from fewer layers."""
+    from glossy_planes.core import planning
+    from glossy_planes.gpu_passes import renderer
+    from glossy_planes.operators.scene_builders import target_box
+    # a long low wall across the floor: textures of its own, larger than the boxes'
+    target_box("Wall", (0.0, 3.5, 0.3), (6.0, 0.2, 0.6), (0.2, 0.8, 0.3))
+    settings = demo.glossy_planes
+    images = {}
+    pack = planning.pack_slabs
+    for tiled in (True, False):
+        monkeypatch.setattr(planning, "pack_slabs",
+                            lambda res, tiled=True, t=tiled: pack(res, tiled=t and tiled))
+        for mode, per_vertex in (("FUSED", False), ("MULTIPASS", True)):
+            settings.mode, settings.per_vertex = mode, per_vertex
+            renderer.free_caches()
+            images[tiled, mode], stats = render()
+            res = [r for t in stats["targets"] if not t["skipped"] for r in t["resolutions"] if r]
+            layers = pack(res, tiled).layers
+            assert (layers < len(res)) == tiled, (tiled, layers, sorted(set(res)))
+    for mode in ("FUSED", "MULTIPASS"):
+        # a texture coordinate offset to its square rounds differently: bilinear weights
+        # move by about 1e-4 of a texel
+        diff = np.abs(images[True, mode] - images[False, mode])
+        assert diff.max() < 1e-4 and diff.mean() < 1e-6, (mode, diff.max(), diff.mean())

@@ -71,7 +71,7 @@ def test_plan_scene_groups_many_targets():
     skipped = [m for t in plan.targets if t.skipped for m in t.members]
     assert sorted(drawn + skipped) == sorted(b.name for b in boxes)
     assert len(drawn) > 200                   # the floor sees nearly all of them
-    assert planning.sample_texture_megabytes(plan.targets) <= settings.texture_budget_mb
+    assert planning.sample_texture_megabytes(plan.targets, settings.use_mipmaps) <= settings.texture_budget_mb
     # a group's planes cover all its members: the slab content reaches every member's top
     for t in active:
         if len(t.members) > 1:

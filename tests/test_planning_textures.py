@@ -47,11 +47,46 @@ def _stack(name, slabs, res):
     return t
 
 
+def test_pack_slabs_puts_smaller_slabs_several_to_a_layer():
+    """Layers of the largest side (512): one 512² slab a layer, sixteen 128² ones in rows,
+    each resolution in layers of its own, a slab without texture nowhere."""
+    res = [128] * 17 + [512, 0, 256]
+    p = planning.pack_slabs(res)
+    assert p.layer_size == 512 and p.layers == 1 + 1 + 2      # 512, 256, 128 ×16, 128 ×1
+    assert p.tiles[17] == planning.Tile(0, 0, 0)
+    assert p.tiles[19] == planning.Tile(1, 0, 0)
+    assert p.tiles[0] == planning.Tile(2, 0, 0) and p.tiles[1] == planning.Tile(2, 128, 0)
+    assert p.tiles[4] == planning.Tile(2, 0, 128) and p.tiles[15] == planning.Tile(2, 384, 384)
+    assert p.tiles[16] == planning.Tile(3, 0, 0) and p.tiles[18] is None
+    # no two slabs share texels
+    texels = set()
+    for r, tile in zip(res, p.tiles):
+        if tile is None:
+            continue
+        square = {(tile.layer, tile.x + i, tile.y + j) for i in range(0, r, 8) for j in range(0, r, 8)}
+        assert not square & texels and tile.x + r <= 512 and tile.y + r <= 512
+        texels |= square
+    # with mip levels, one slab a layer (the atlas builds each layer's levels from its corner)
+    flat = planning.pack_slabs(res, tiled=False)
+    assert flat.layers == 19 and all(t.x == t.y == 0 for t in flat.tiles if t is not None)
+
+
+def test_texture_memory_is_the_packed_array():
+    """One 512² slab and sixteen 128² slabs: two RGBA16F layers of 512² (4 MB); with mip levels,
+    17 layers and their atlas (24 bytes a texel: 102 MB)."""
+    t = _stack("t", 17, 128)
+    t.resolutions = [512] + [128] * 16
+    assert planning.sample_texture_megabytes([t], use_mipmaps=False) == 4.0
+    assert planning.sample_texture_megabytes([t], use_mipmaps=True) == 17 * 512 * 512 * 24 / 2 ** 20
+    assert planning.fit_texture_budget([t], budget_mb=8.0, use_mipmaps=False) == []
+    assert t.resolutions == [512] + [128] * 16
+
+
 def test_texture_budget_halves_the_finest_textures_of_a_shallow_stack():
     t = _stack("t", 2, 2048)
     t.resolutions = [2048, 1024]
-    given_up = planning.fit_texture_budget([t], budget_mb=16.0)
-    assert planning.sample_texture_megabytes([t]) <= 16.0 and t.slab_count == 2
+    given_up = planning.fit_texture_budget([t], budget_mb=16.0, use_mipmaps=True)
+    assert planning.sample_texture_megabytes([t], use_mipmaps=True) <= 16.0 and t.slab_count == 2
     assert t.texture_clamped and given_up == [f"t: textures 2048 → {max(t.resolutions)} px"]
 
 
@@ -61,17 +96,17 @@ def test_texture_budget_merges_the_planes_of_a_deep_stack():
     planes halved (27 MB) costs as much (a merge counts MERGE_COST = 2) and keeps more, so it
     is taken; the shallow stack keeps its textures."""
     deep, shallow = _stack("deep", 32, 512), _stack("shallow", 2, 256)
-    given_up = planning.fit_texture_budget([deep, shallow], budget_mb=30.0)
+    given_up = planning.fit_texture_budget([deep, shallow], budget_mb=30.0, use_mipmaps=True)
     assert deep.slab_count == 16 and deep.resolutions == [256] * 16
     assert shallow.resolutions == [256, 256] and shallow.given_up == []
     assert given_up == ["deep: textures 512 → 256 px, planes 32 → 16"]
-    assert 25.0 < planning.sample_texture_megabytes([deep, shallow]) <= 30.0
+    assert 25.0 < planning.sample_texture_megabytes([deep, shallow], use_mipmaps=True) <= 30.0
 
 
 def test_texture_budget_prefers_halving_where_it_costs_less():
     """The same stacks in 110 MB: one halving (51 MB) costs less than one merge (108 MB)."""
     deep, shallow = _stack("deep", 32, 512), _stack("shallow", 2, 256)
-    assert planning.fit_texture_budget([deep, shallow], budget_mb=110.0) == ["deep: textures 512 → 256 px"]
+    assert planning.fit_texture_budget([deep, shallow], budget_mb=110.0, use_mipmaps=True) == ["deep: textures 512 → 256 px"]
     assert deep.slab_count == 32
 
 
@@ -113,5 +148,5 @@ def test_merged_slabs_are_read_at_their_contents_mean_depth():
 
 def test_a_budget_that_cannot_be_met_stops():
     t = _stack("t", 4, 8)
-    planning.fit_texture_budget([t], budget_mb=1e-9)
+    planning.fit_texture_budget([t], budget_mb=1e-9, use_mipmaps=True)
     assert t.slab_count == planning.textures.MIN_BUDGET_PLANES and max(t.resolutions) == 8

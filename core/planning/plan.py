@@ -260,7 +260,7 @@ def plan_scene(scene: SceneArrays, settings: Settings, memo: Optional[PlanMemo] 
         near = neighbours(plan.parts)
         for t in plan.targets:
             t.neighbours = sorted({n for m in t.members for n in near.get(m, ())} - set(t.members))
-    given_up = fit_texture_budget(plan.targets, settings.texture_budget_mb)
+    given_up = fit_texture_budget(plan.targets, settings.texture_budget_mb, settings.use_mipmaps)
     if given_up:
         plan.notes.append(f"to fit the sample textures in {settings.texture_budget_mb:g} MB: "
                           + "; ".join(given_up))

@@ -124,30 +124,78 @@ def occupied_slabs(mesh: MeshArrays, bv: BoundingVolume, direction, offsets) -> 
     return (ends_before + starts_after) < len(tmin)
 
 
-# Bytes a texel counts against the budget: the RGBA16F level-0 array (8) and the 2S × S
-# RGBA16F mip atlas (16), which is built only with mip-mapped lookups. Without them the GPU
-# holds a third of the count; counting 8 there made every layer of a scene with one large
-# flat target 1024² and its frame slower (docs/measurements.md, ninth session).
-SAMPLE_TEXEL_BYTES = 24
+@dataclass(frozen=True)
+class Tile:
+    """Where one slab's texture lies in the sample-texture array: its layer and the texel
+    offset of its res × res square in that layer."""
+    layer: int
+    x: int
+    y: int
 
 
-def sample_texture_megabytes(targets: List[TargetPlan]) -> float:
-    """GPU memory of all sample textures: every slab shares one texture array whose layers
-    have the largest slab's size."""
-    live = [t for t in targets if not t.skipped]
-    if not live:
+@dataclass
+class SlabPacking:
+    """The slabs' squares packed into one texture array of `layers` layers of
+    layer_size² (the largest slab's side): a layer holds (layer_size / res)² slabs of one
+    resolution, so the array's memory follows the texels the slabs have, not the slab count
+    times the largest (tiles[i] is slab i's place, in the order given)."""
+    layer_size: int
+    layers: int
+    tiles: List[Tile]
+
+
+def pack_slabs(resolutions: List[int], tiled: bool = True) -> SlabPacking:
+    """Pack slabs of these resolutions (powers of two, 0 = no texture: no tile, None) into
+    layers of the largest: largest first, each resolution's slabs filling rows of
+    consecutive layers of their own. `tiled` False: one slab per layer (the mip atlas
+    builds each layer's levels from its corner)."""
+    side = max([r for r in resolutions if r], default=8)
+    tiles: List = [None] * len(resolutions)
+    layer = 0
+    by_size = sorted({r for r in resolutions if r}, reverse=True)
+    for res in by_size:
+        per_row = side // res if tiled else 1
+        per_layer = per_row * per_row
+        slot = 0
+        for i, r in enumerate(resolutions):
+            if r != res:
+                continue
+            if slot == per_layer:
+                layer, slot = layer + 1, 0
+            tiles[i] = Tile(layer, (slot % per_row) * res, (slot // per_row) * res)
+            slot += 1
+        layer += 1
+    return SlabPacking(side, layer, tiles)
+
+
+def slab_resolutions(targets: List[TargetPlan]) -> List[int]:
+    """Every drawn slab's texture side, target by target, in slab order (the renderer's
+    layer table)."""
+    return [r for t in targets if not t.skipped for r in t.resolutions if r]
+
+
+#: GPU bytes per texel: the RGBA16F array the slabs are drawn into (gpu_passes/compat.FORMAT);
+#: with mip-mapped lookups also its 2S × S RGBA16F atlas of levels, one slab a layer.
+LEVEL0_TEXEL_BYTES = 8
+MIP_TEXEL_BYTES = 24
+
+
+def _array_megabytes(resolutions: List[int], use_mipmaps: bool) -> float:
+    if not any(resolutions):
         return 0.0
-    layers = sum(1 for t in live for r in t.resolutions if r)
-    side = max(max(t.resolutions) for t in live)
-    return layers * side * side * SAMPLE_TEXEL_BYTES / 2 ** 20
+    p = pack_slabs(resolutions, tiled=not use_mipmaps)
+    per_texel = MIP_TEXEL_BYTES if use_mipmaps else LEVEL0_TEXEL_BYTES
+    return p.layers * p.layer_size * p.layer_size * per_texel / 2 ** 20
+
+
+def sample_texture_megabytes(targets: List[TargetPlan], use_mipmaps: bool) -> float:
+    """GPU memory of all sample textures: the slabs packed into one texture array
+    (pack_slabs; with mip-mapped lookups one slab a layer, and the atlas of their levels)."""
+    return _array_megabytes(slab_resolutions(targets), use_mipmaps)
 
 
 #: Budget fitting merges a stack's slabs down to this many planes at the fewest.
 MIN_BUDGET_PLANES = 4
-
-
-def _megabytes(layers: int, side: int) -> float:
-    return layers * side * side * SAMPLE_TEXEL_BYTES / 2 ** 20
 
 
 def merge_slab_pairs(t: "TargetPlan") -> None:
@@ -194,7 +242,7 @@ def _merged_pairs(res: List[int]) -> List[int]:
     return [max(res[i:i + 2]) for i in range(0, len(res), 2)]
 
 
-def _plan_fit(stacks: List[List[int]], budget_mb: float, halvings: int):
+def _plan_fit(stacks: List[List[int]], budget_mb: float, halvings: int, use_mipmaps: bool):
     """(max doublings, memory, order of merged stacks) for `halvings` of the finest
     textures, then the deepest stack merged until the budget holds; None if it cannot."""
     trial = [list(r) for r in stacks]
@@ -203,7 +251,7 @@ def _plan_fit(stacks: List[List[int]], budget_mb: float, halvings: int):
             return None
     merges = [0] * len(trial)
     order = []
-    mb = lambda: _megabytes(sum(1 for r in trial for x in r if x), max(max(r) for r in trial if r))
+    mb = lambda: _array_megabytes([x for r in trial for x in r if x], use_mipmaps)
     while mb() > budget_mb:
         deep = max(range(len(trial)), key=lambda i: len(trial[i]))
         if len(trial[deep]) <= MIN_BUDGET_PLANES:
@@ -214,9 +262,9 @@ def _plan_fit(stacks: List[List[int]], budget_mb: float, halvings: int):
     return max([halvings] + [MERGE_COST * m for m in merges]), mb(), order
 
 
-def fit_texture_budget(targets: List["TargetPlan"], budget_mb: float) -> List[str]:
-    """Make all sample textures fit `budget_mb`. Two things can give: the finest textures
-    halved (every layer of the shared array has the largest slab's size) or a stack's every
+def fit_texture_budget(targets: List["TargetPlan"], budget_mb: float, use_mipmaps: bool) -> List[str]:
+    """Make all sample textures (sample_texture_megabytes) fit `budget_mb`. Two things can
+    give: the finest textures halved (the array's layers have the largest slab's size) or a stack's every
     other plane dropped (its slabs merged in pairs). Each doubles an error in image pixels,
     the texel or the slab thickness that parallax reads across, so of every number of
     halvings, each followed by merging the deepest stack until the budget holds, the plan
@@ -224,11 +272,11 @@ def fit_texture_budget(targets: List["TargetPlan"], budget_mb: float) -> List[st
     more memory).
     Returns what was given up, one line per target, and records it (TargetPlan.given_up)."""
     live = [t for t in targets if not t.skipped]
-    if not live or sample_texture_megabytes(live) <= budget_mb:
+    if not live or sample_texture_megabytes(live, use_mipmaps) <= budget_mb:
         return []
     stacks = [list(t.resolutions) for t in live]
     plans = [(p, k) for k in range(MAX_BUDGET_HALVINGS + 1)
-             for p in [_plan_fit(stacks, budget_mb, k)] if p is not None]
+             for p in [_plan_fit(stacks, budget_mb, k, use_mipmaps)] if p is not None]
     if not plans:
         return []
     (_, _, order), halvings = min(plans, key=lambda pk: (pk[0][0], -pk[0][1]))
