@@ -617,18 +617,21 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
 
 
 def _draw_slabs(frame: Frame, target, jobs: List[_SlabDraw], total: int):
-    """Each slab into its tile, layer by layer (the 4.5 path reads each layer back once),
-    every tile scissored: its clear and its triangles stay inside it."""
+    """Each slab into its tile, layer by layer (the 4.5 path reads each layer back once):
+    a layer's colour cleared once, the depth before each tile, and each tile's triangles
+    scissored to it (bpy 4.5 clears the whole framebuffer whatever the scissor)."""
     copier = slab_cache.LayerCopier(frame.scope.keep)
     done = 0
     for layer in sorted({job.tile.layer for job in jobs}):
         with target.layer(layer) as fb:
-            for job in (j for j in jobs if j.tile.layer == layer):
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            for k, job in enumerate(j for j in jobs if j.tile.layer == layer):
                 x, y, res = job.tile.x, job.tile.y, job.res
+                if k:
+                    fb.clear(depth=1.0)
                 gpu.state.scissor_test_set(True)
                 gpu.state.scissor_set(x, y, res, res)
                 gpu.state.viewport_set(x, y, res, res)
-                fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
                 if job.source is not None:
                     copier.copy(job.source[0], job.source[1], job.tile, res)
                 else:

@@ -110,6 +110,26 @@ for shine in (30.0, 3000.0):
     buried = next(t for t in stats["targets"] if t["name"] == "Buried")
     checks[f"buried_skipped_{int(shine)}"] = bool(buried["skipped"] and "planes" not in buried)
 checks["sharper"] = widths[3000.0] < widths[30.0]
+# Slabs of several sizes packed several to a layer (on 4.5 through the scratch texture read
+# back per layer, compat.LayeredTarget) render as with one slab a layer.
+from bl_ext.user_default.glossy_planes.core import planning  # noqa: E402
+from bl_ext.user_default.glossy_planes.operators.scene_builders import target_box  # noqa: E402
+
+from bl_ext.user_default.glossy_planes.gpu_passes import renderer  # noqa: E402
+
+target_box("Wall", (0.0, 3.5, 0.3), (6.0, 0.2, 0.6), (0.2, 0.8, 0.3))
+renderer.free_caches()
+bpy.ops.glossy_planes.render()
+packed, packed_stats = pixels(), json.loads(scene.glossy_planes.last_stats_json)
+pack = planning.pack_slabs
+planning.pack_slabs = lambda res, tiled=True: pack(res, tiled=False)
+renderer.free_caches()      # a cached set is packed as its key says: draw this one afresh
+bpy.ops.glossy_planes.render()
+planning.pack_slabs = pack
+result["packed"] = (packed_stats["sample_texture_array_layers"], packed_stats["sample_texture_layers"],
+                    float(np.abs(packed - pixels()).max()))
+checks["packed_slabs_match"] = result["packed"][0] < result["packed"][1] and result["packed"][2] < 1e-4
+bpy.data.objects.remove(bpy.data.objects["Wall"])
 # A sun: the lit model's shaders, shadow maps and Principled floor on this release (the
 # demo is set to the paper's Unlit; Automatic takes the sun).
 scene.glossy_planes.lighting = "AUTO"

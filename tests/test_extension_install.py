@@ -96,8 +96,8 @@ def test_installed_zip_runs_every_operator(bpy_version, linux_zip, checkout_rend
     assert all(not t["skipped"] for t in res["stats"]["targets"])
     assert (tmp_path / "mitsuba" / "scene.xml").exists()
     failed = [k for k, ok in res["checks"].items() if not ok]
-    assert not failed, (failed, res["edge_widths"])
-    assert len(res["checks"]) == 11        # with the lit render's two
+    assert not failed, (failed, res["edge_widths"], res.get("packed"))
+    assert len(res["checks"]) == 12        # with the lit render's two and the packed slabs
     # The comparison with the Mitsuba and FLIP wheels that the zip brought.
     assert res["compare"] == ["FINISHED"], res["compare"]
     report = json.loads((tmp_path / "compare" / "report.json").read_text())

@@ -155,3 +155,16 @@ def test_packed_slabs_render_as_one_slab_a_layer(demo, monkeypatch):
         # move by about 1e-4 of a texel
         diff = np.abs(images[True, mode] - images[False, mode])
         assert diff.max() < 1e-4 and diff.mean() < 1e-6, (mode, diff.max(), diff.mean())
+    # a moved target is drawn again, the others copied from the cached set, square to square
+    # (the wall's planes change, and so where the others' squares fall)
+    import bpy
+    monkeypatch.setattr(planning, "pack_slabs", pack)
+    settings.mode, settings.per_vertex = "FUSED", False
+    render()
+    wall = bpy.data.objects["Wall"]
+    wall.scale.z, wall.location.z = 1.0, 0.5
+    copied, stats = render()
+    assert stats["sample_textures_drawn"] == ["Wall"], stats["sample_textures_drawn"]
+    renderer.free_caches()
+    fresh, _ = render()
+    assert np.abs(copied - fresh).max() < 1e-6
