@@ -618,8 +618,8 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
 
 def _draw_slabs(frame: Frame, target, jobs: List[_SlabDraw], total: int):
     """Each slab into its tile, layer by layer (the 4.5 path reads each layer back once):
-    a layer's colour cleared once, the depth before each tile, and each tile's triangles
-    scissored to it (bpy 4.5 clears the whole framebuffer whatever the scissor)."""
+    a layer cleared once, the depth before each tile, and each tile's triangles scissored to
+    it, so a triangle beyond its square's edge cannot reach a neighbour's."""
     copier = slab_cache.LayerCopier(frame.scope.keep)
     done = 0
     for layer in sorted({job.tile.layer for job in jobs}):
