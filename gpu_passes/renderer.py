@@ -545,26 +545,41 @@ class _SlabDraw:
     source: Optional[Tuple[object, planning.Tile]] = None   # (cached level 0, its tile there)
 
 
+def _slab_array(scope: _Scope, packing: planning.SlabPacking, slab_count: int, draw: bool):
+    """The layered target the slabs are drawn into (None where a cached set is reused),
+    after the layer table's and the GPU's limits are checked."""
+    max_layers = getattr(gpu.capabilities, "max_texture_layers_get", lambda: 256)()
+    if slab_count > shaders.MAX_LAYERS or packing.layers > max_layers:
+        limit = (f"this GPU's {max_layers} array layers" if packing.layers > max_layers
+                 else f"the renderer's table of {shaders.MAX_LAYERS}")
+        raise RenderError(f"{slab_count} sample textures exceed {limit}; lower max_planes or raise d_pix")
+    if not draw:
+        return None
+    size, n_layers = packing.layer_size, max(packing.layers, 1)
+    try:
+        depth = scope.texture(size, size, "DEPTH_COMPONENT32F")
+        return compat.LayeredTarget(size, size, n_layers, scope.keep, scope.array, depth)
+    except Exception as exc:
+        raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {size}² ({exc})") from exc
+
+
+def _set_target_head(rows: np.ndarray, j: int, t, first_row: int, origin: np.ndarray):
+    """Target j's rows of layout.TARGETS but its UNION_RECT: its slabs from `first_row` on."""
+    T = layout.TARGETS
+    T.set(rows, j, "HEAD", (first_row, sum(1 for _ in t.slabs()), 1.0 / (2.0 * t.radius)))
+    T.set(rows, j, "CENTER", t.center - origin)
+    T.set(rows, j, "AXIS_R", (*t.direction, t.offsets[0]))
+    T.set(rows, j, "AXIS_U", (*t.axis_u, t.offsets[-1]))
+    T.set(rows, j, "AXIS_V", t.axis_v)
+
+
 def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> SlabSet:
-    plan, scope, origin = frame.plan, frame.scope, frame.origin
+    plan, origin = frame.plan, frame.origin
     active = plan.active_targets
     slabs = [(t, s) for t in active for s in t.slabs()]
     packing = planning.pack_slabs([res for _, (_, _, _, res) in slabs],
                                   tiled=not plan.settings.use_mipmaps)
-    layer_size = packing.layer_size
-    max_layers = getattr(gpu.capabilities, "max_texture_layers_get", lambda: 256)()
-    if len(slabs) > shaders.MAX_LAYERS or packing.layers > max_layers:
-        limit = (f"this GPU's {max_layers} array layers" if packing.layers > max_layers
-                 else f"the renderer's table of {shaders.MAX_LAYERS}")
-        raise RenderError(f"{len(slabs)} sample textures exceed {limit}; lower max_planes or raise d_pix")
-    n_layers = max(packing.layers, 1)
-    target = None
-    try:
-        if draw:
-            depth = scope.texture(layer_size, layer_size, "DEPTH_COMPONENT32F")
-            target = compat.LayeredTarget(layer_size, layer_size, n_layers, scope.keep, scope.array, depth)
-    except Exception as exc:
-        raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {layer_size}² ({exc})") from exc
+    target = _slab_array(frame.scope, packing, len(slabs), draw)
     L, T = layout.LAYERS, layout.TARGETS
     layer_rows = L.rows(len(slabs))
     target_rows = T.rows(len(active))
@@ -579,11 +594,7 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
         if draw and source is None:
             drawn.append(t.name)
         layers[keys[j]] = []
-        T.set(target_rows, j, "HEAD", (row, sum(1 for _ in t.slabs()), 1.0 / (2.0 * t.radius)))
-        T.set(target_rows, j, "CENTER", t.center - origin)
-        T.set(target_rows, j, "AXIS_R", (*t.direction, t.offsets[0]))
-        T.set(target_rows, j, "AXIS_U", (*t.axis_u, t.offsets[-1]))
-        T.set(target_rows, j, "AXIS_V", t.axis_v)
+        _set_target_head(target_rows, j, t, row, origin)
         union = np.array([1.0, 1.0, 0.0, 0.0])
         base = float((t.center - t.o_bar) @ t.direction)
         for index, near, far, res in t.slabs():
@@ -611,7 +622,7 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
     gpu.state.depth_test_set("NONE")
     gpu.state.depth_mask_set(False)
     slab_order = [(l, j) for _, l, j in sorted(order, reverse=True)]   # back to front
-    return SlabSet(layer_rows, target_rows, layer_size, resolutions, slab_order, key,
+    return SlabSet(layer_rows, target_rows, packing.layer_size, resolutions, slab_order, key,
                    reused=not draw, level0=target.finish() if target is not None else None,
                    layers=layers, drawn=drawn)
 

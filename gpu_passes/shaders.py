@@ -199,8 +199,23 @@ vec4 trace_view(TargetView tv, vec3 q, float cone, out float t_hit)
   float t_in = max(max(tmin.x, tmin.y), ta);
   float t_out = min(min(tmax.x, tmax.y), tb);
   vec4 acc = vec4(0.0);
+  int last = int(head.x) + int(head.y);
+  /* the first slab whose far plane lies past where the ray meets the content rectangle:
+   * a binary search over the slabs' far offsets (increasing along R̄), not a walk past
+   * every slab in front of it (a crowd's stacks hold 30) */
+  float s_in = sp + t_in * qd;
+  /* less a margin for the rounding of s_in: the loop's own test below decides at the edge */
+  float s_skip = s_in - 1e-4 * (abs(sp) + t_in * qd + lam);
   int first = int(head.x);
-  int last = first + int(head.y);
+  for (int hi = last; first < hi;) {
+    int mid = (first + hi) / 2;
+    if (LAYER(mid, LAYER_RANGE).y < s_skip) {
+      first = mid + 1;
+    }
+    else {
+      hi = mid;
+    }
+  }
   for (int l = first; l < last; l++) {
     slab_steps += 1.0;
     vec4 slab = LAYER(l, LAYER_RANGE); /* near, far, resolution, its content's depth */

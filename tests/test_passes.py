@@ -168,3 +168,14 @@ def test_packed_slabs_render_as_one_slab_a_layer(demo, monkeypatch):
     renderer.free_caches()
     fresh, _ = render()
     assert np.abs(copied - fresh).max() < 1e-6
+
+
+def test_more_slabs_than_the_layer_table_is_a_clear_error(demo):
+    """Two boxes of 1024 planes each: 2048 slabs, over the renderer's table of 1024 rows
+    (shaders.MAX_LAYERS), though their packed array would fit: the render says so and what
+    to change, and draws nothing."""
+    import bpy
+    settings = demo.glossy_planes
+    settings.max_planes, settings.d_pix = 1024, 1e-3
+    with pytest.raises(RuntimeError, match="exceed the renderer's table of 1024; lower max_planes"):
+        bpy.ops.glossy_planes.render()
