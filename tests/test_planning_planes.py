@@ -33,6 +33,21 @@ def test_plane_spacing_eq_1_3():
     assert not ps.capped
 
 
+def test_planes_of_a_tall_image_are_those_of_the_reference_height():
+    """d_pix counts pixels of an image up to PLANE_REFERENCE_HEIGHT high: the same view at
+    twice that height gets the same planes, and at the reference height and below, as many
+    more as it has pixels."""
+    h = planning.PLANE_REFERENCE_HEIGHT
+    bv = planning.bounding_volume(box_mesh("t", [-0.5, 0.5, 0], [0.5, 1.5, 1]))
+    r, o = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+    s = planning.Settings(d_pix=2.0, max_planes=1000)
+    spacing = {n: planning.plane_spacing(look_at([0, -4, 2], [0, 1, 0], n, n, math.radians(60)), o, bv, r, s)
+               for n in (h // 2, h, 2 * h)}
+    assert np.allclose(spacing[2 * h].offsets, spacing[h].offsets)
+    first = {n: p.offsets[1] - p.offsets[0] for n, p in spacing.items()}
+    assert first[h // 2] == pytest.approx(2.0 * first[h])
+
+
 def test_wide_ray_spread_gets_finer_planes():
     """Rays straying Θ from R̄ cross a slab sideways by d·tan Θ: past the reference angle the
     spacing shrinks by tan(reference) / tan Θ, so that error stays what d_pix allows."""

@@ -17,8 +17,8 @@ from .visibility import (MAX_SAMPLE_TRIANGLES, BoundingVolume, MirrorSamples, Vi
                          bounding_volume, longest_edges, mirror, mirror_samples,
                          reflector_corner_rays, sample_size, subdivide_large,
                          visible_reflector_triangles)
-from .planes import (FLAT_RATIO, NORMAL_SEARCH_ANGLE, PARALLAX_REFERENCE_ANGLE, PlaneSet,  # noqa: F401
-                     distance_to_plane, extent_points, flat_normal, mesh_span, plane_extent,
+from .planes import (FLAT_RATIO, NORMAL_SEARCH_ANGLE, PARALLAX_REFERENCE_ANGLE, PLANE_REFERENCE_HEIGHT,  # noqa: F401
+                     PlaneSet, distance_to_plane, extent_points, flat_normal, image_size_factor, mesh_span, plane_extent,
                      plane_normal, plane_spacing, spread_factor)
 from .textures import (LEVEL0_TEXEL_BYTES, MIP_TEXEL_BYTES, SlabPacking, Tile, default_psi,  # noqa: F401
                        fit_texture_budget, next_pow2, occupied_slabs, pack_slabs, sample_texture_megabytes,

@@ -161,6 +161,17 @@ def distance_to_plane(o_bar, bv, direction, offset) -> float:
 PARALLAX_REFERENCE_ANGLE = math.radians(25.0)
 
 
+#: d_pix is in pixels of an image up to this many pixels high, and in this share of the
+#: height above: a 1080-pixel frame takes the planes a 512-pixel one would, not twice as many
+#: for about 1 % less FLIP at up to 1.4 times the time (docs/tuning.md).
+PLANE_REFERENCE_HEIGHT = 512
+
+
+def image_size_factor(cam: CameraArrays) -> float:
+    """The plane spacing's factor for an image taller than PLANE_REFERENCE_HEIGHT (1 up to it)."""
+    return max(1.0, float(cam.height) / PLANE_REFERENCE_HEIGHT)
+
+
 def spread_factor(spread: float) -> float:
     """The plane spacing's factor for rays spreading `spread` radians from R̄ (1 within the
     reference angle)."""
@@ -171,14 +182,15 @@ def spread_factor(spread: float) -> float:
 def plane_spacing(cam: CameraArrays, o_bar, bv, direction, settings: Settings,
                   spread: float = 0.0, span=None) -> PlaneSet:
     """Eq. 1-3: d_i = d_pix · y_i / y_pix with y_i = 2 l_i tan(θ/2), l_i = l_eo + l_osi
-    (camera.pixel_footprint; an orthographic pixel's width at any l_i); finer by spread_factor(spread) for rays spreading wider than the reference angle. The
+    (camera.pixel_footprint; an orthographic pixel's width at any l_i); finer by spread_factor(spread) for rays spreading wider than the reference angle,
+    and coarser by image_size_factor for an image taller than PLANE_REFERENCE_HEIGHT. The
     planes run over `span` (first, last offset from c), by default B's corners' extent."""
     s_first, s_last = plane_extent(bv, direction) if span is None else span
     s_d = s_last - s_first
     if s_d <= 1e-9 * bv.radius:
         return PlaneSet(np.array([s_first, s_last]), False)
     l_eo = float(np.linalg.norm(cam.eye - o_bar))
-    scale = max(settings.d_pix, 1e-12) * spread_factor(spread)
+    scale = max(settings.d_pix, 1e-12) * spread_factor(spread) * image_size_factor(cam)
     offsets = [s_first]
     s = s_first
     while s < s_last and len(offsets) <= settings.max_planes:
