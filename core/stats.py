@@ -72,7 +72,7 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str,
             "sample_texture_layers": layers,
             # the texture array they are packed into (planning.pack_slabs)
             "sample_texture_array_layers": pack_slabs(slab_resolutions(plan.targets),
-                                                      tiled=not plan.settings.use_mipmaps).layers if layers else 0,
+                                                      tiled=not plan.settings.use_mipmaps).layers,
             "sample_texture_megabytes": round(sample_texture_megabytes(plan.targets, plan.settings.use_mipmaps), 3),
             "passes": {k: round(v, 6) for k, v in timings.items()}, "total_seconds": round(total, 6),
             # None where the mode does not count them (multi-pass per-fragment)

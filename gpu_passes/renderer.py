@@ -632,11 +632,14 @@ def _draw_slabs(frame: Frame, target, jobs: List[_SlabDraw], total: int):
     a layer cleared once, the depth before each tile, and each tile's triangles scissored to
     it, so a triangle beyond its square's edge cannot reach a neighbour's."""
     copier = slab_cache.LayerCopier(frame.scope.keep)
+    by_layer: Dict[int, List[_SlabDraw]] = {}
+    for job in jobs:
+        by_layer.setdefault(job.tile.layer, []).append(job)
     done = 0
-    for layer in sorted({job.tile.layer for job in jobs}):
+    for layer in sorted(by_layer):
         with target.layer(layer) as fb:
             fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-            for k, job in enumerate(j for j in jobs if j.tile.layer == layer):
+            for k, job in enumerate(by_layer[layer]):
                 x, y, res = job.tile.x, job.tile.y, job.res
                 if k:
                     fb.clear(depth=1.0)

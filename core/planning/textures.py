@@ -181,8 +181,6 @@ MIP_TEXEL_BYTES = 24
 
 
 def _array_megabytes(resolutions: List[int], use_mipmaps: bool) -> float:
-    if not any(resolutions):
-        return 0.0
     p = pack_slabs(resolutions, tiled=not use_mipmaps)
     per_texel = MIP_TEXEL_BYTES if use_mipmaps else LEVEL0_TEXEL_BYTES
     return p.layers * p.layer_size * p.layer_size * per_texel / 2 ** 20
