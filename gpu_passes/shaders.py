@@ -39,6 +39,9 @@ RESOLVE_RADIUS = 2
 # RESOLVE_FOOTPRINT_RANGE (measurements: docs/tuning.md).
 RESOLVE_FOOTPRINT = 0.7
 RESOLVE_FOOTPRINT_RANGE = 2.0
+# ...and a neighbour whose own footprint is under a RESOLVE_NEIGHBOUR_RATIO-th of the
+# pixel's counts only within its own (measurements: docs/tuning.md).
+RESOLVE_NEIGHBOUR_RATIO = 4.0
 # Fraction of a ray's cone (spacing δ times distance) that picks its mip level (RINGS
 # sampling; measurements: docs/tuning.md).
 MIP_FOOTPRINT = 0.25
@@ -657,9 +660,20 @@ void main()
 # 25× as many directions where that blurs the reflection by less than the lobe does (a flat
 # floor), and to nothing where the reflection changes fast across pixels (a small convex
 # mirror) or at a depth edge. With `use_footprint` (the fused mode's hit distances) the
-# kernel is also a Gaussian of a fraction of the lobe's blur on the image; without, the
-# neighbours must be near the pixel's colour.
+# kernel is also a Gaussian of a fraction of the lobe's blur on the image (a much sharper
+# neighbour's own); without, the neighbours must be near the pixel's colour.
 RESOLVE_FRAG = """
+/* 1/s² of the footprint kernel at a pixel whose guide is g and whose rays' nearest hit lies
+ * at t: s is RESOLVE_FOOTPRINT of the lobe's own blur on the image, in pixels (one σ =
+ * 1/√shine of angle, at distance t, seen from the eye across d + t, or by parallel rays for
+ * an orthographic camera, whose pixel_size is its pixel's width). */
+float footprint_inv2(float t, vec4 g)
+{
+  float footprint = t / ((pixel_size + (g.w + t) * pixel_angle) * max(length(g.xyz), 1e-6));
+  float s = max(RESOLVE_FOOTPRINT * footprint, 1e-3);
+  return 1.0 / (s * s);
+}
+
 void main()
 {
   ivec2 p = ivec2(gl_FragCoord.xy);
@@ -676,15 +690,9 @@ void main()
   float range_scale = scale;
   if (use_footprint != 0) {
     range_scale *= RESOLVE_FOOTPRINT_RANGE;
-    /* The lobe's own blur on the image, in pixels (one σ = 1/√shine of angle, at the
-     * distance t of the nearest thing the rays hit, seen from the eye across d + t, or
-     * by parallel rays for an orthographic camera, whose pixel_size is its pixel's width): the
-     * kernel stays a fraction of it, so it adds little blur where the reflection is sharp
-     * (contact) and averages widely in a soft tail. */
-    float t = texelFetch(hit_tex, p, 0).w;
-    float footprint = t / ((pixel_size + (g.w + t) * pixel_angle) * length(g.xyz));
-    float s = max(RESOLVE_FOOTPRINT * footprint, 1e-3);
-    inv_s2 = 1.0 / (s * s);
+    /* the kernel stays a fraction of the lobe's blur, so it adds little blur where the
+     * reflection is sharp (contact) and averages widely in a soft tail */
+    inv_s2 = footprint_inv2(texelFetch(hit_tex, p, 0).w, g);
   }
   vec3 sum = vec3(0.0);
   float wsum = 0.0;
@@ -702,7 +710,16 @@ void main()
        * the rotated pattern's noise is averaged away, a real edge of the reflection (sharp
        * where a target touches the reflector) is kept */
       vec3 dc = (cn - c0) / range_scale;
-      w *= exp(-0.5 * float(x * x + y * y) * inv_s2 - 0.5 * dot(dc, dc));
+      /* ...and within the neighbour's own footprint where that is under a
+       * RESOLVE_NEIGHBOUR_RATIO-th of the pixel's: among many objects a neighbour whose rays
+       * meet a much nearer one has a sharp reflection, which the pixel's wide kernel would
+       * smear into the gap */
+      float inv_q2 = inv_s2;
+      if (use_footprint != 0) {
+        float inv_n2 = footprint_inv2(texelFetch(hit_tex, q, 0).w, gq);
+        inv_q2 = inv_n2 > RESOLVE_NEIGHBOUR_RATIO * RESOLVE_NEIGHBOUR_RATIO * inv_s2 ? inv_n2 : inv_s2;
+      }
+      w *= exp(-0.5 * float(x * x + y * y) * inv_q2 - 0.5 * dot(dc, dc));
       sum += w * cn;
       wsum += w;
     }
@@ -1274,7 +1291,8 @@ _COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)),
                    ("REFLECTOR_ALPHA", repr(REFLECTOR_ALPHA)),
                    ("RESOLVE_RADIUS", str(RESOLVE_RADIUS)),
                    ("RESOLVE_FOOTPRINT", repr(RESOLVE_FOOTPRINT)),
-                   ("RESOLVE_FOOTPRINT_RANGE", repr(RESOLVE_FOOTPRINT_RANGE))) + \
+                   ("RESOLVE_FOOTPRINT_RANGE", repr(RESOLVE_FOOTPRINT_RANGE)),
+                   ("RESOLVE_NEIGHBOUR_RATIO", repr(RESOLVE_NEIGHBOUR_RATIO))) + \
     tuple(layout.defines().items())
 
 

@@ -179,3 +179,44 @@ def test_more_slabs_than_the_layer_table_is_a_clear_error(demo):
     settings.max_planes, settings.d_pix = 1024, 1e-3
     with pytest.raises(RuntimeError, match="exceed the renderer's table of 1024; lower max_planes"):
         bpy.ops.glossy_planes.render()
+
+
+def _resolve_edge(demo, t_left: float, t_right: float) -> np.ndarray:
+    """The resolve shader on a 16 × 16 reflection whose left half is 1.0 and right half 0.6,
+    on one flat surface (equal guides), with the rays' nearest hit at t_left and t_right:
+    one row of the result."""
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+    from glossy_planes.gpu_passes import renderer, shaders
+    render()                                   # a GPU context exists from here on
+    n = 16
+    src = np.ones((n, n, 4), np.float32)
+    src[:, n // 2:, :3] = 0.6
+    guide = np.zeros((n, n, 4), np.float32)
+    guide[..., 2], guide[..., 3] = 1.0, 1.0    # one mirror direction, at distance 1
+    hits = np.zeros((n, n, 4), np.float32)
+    hits[:, : n // 2, 3], hits[:, n // 2:, 3] = t_left, t_right
+    tex = [renderer._data_texture(a) for a in (src, guide, hits)]
+    out = gpu.types.GPUTexture((n, n), format="RGBA32F")
+    fb = gpu.types.GPUFrameBuffer(color_slots=(out,))
+    sh = shaders.get("resolve")
+    with fb.bind():
+        gpu.state.viewport_set(0, 0, n, n)
+        sh.bind().set(resolve_depth=shaders.RESOLVE_DEPTH, resolve_sigma=shaders.RESOLVE_SIGMA,
+                      resolve_range=1.0, src=tex[0], guide_tex=tex[1], use_footprint=1,
+                      hit_tex=tex[2], pixel_angle=0.01, pixel_size=0.0)
+        sh.draw(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
+        img = renderer.read_rgba(fb, n, n)
+    return img[n // 2, :, 0]
+
+
+def test_resolve_keeps_a_sharp_neighbour_out_of_a_soft_pixel(demo):
+    """Among many objects a pixel whose rays meet only far things (a wide kernel) lies next
+    to one whose rays meet a near object (a sharp reflection, a narrow kernel): the wide one
+    may borrow from the sharp one only as far as the sharp one's own footprint reaches, so
+    the near object's reflection is not smeared into its neighbours (the crowd's tails)."""
+    row = _resolve_edge(demo, t_left=0.001, t_right=10.0)     # left sharp, right soft
+    assert abs(row[8] - 0.6) < 0.01 and abs(row[7] - 1.0) < 0.01, row
+    # control: both halves soft, so the kernel does blend across the edge here
+    soft = _resolve_edge(demo, t_left=10.0, t_right=10.0)
+    assert soft[8] > 0.65 and soft[7] < 0.95, soft
