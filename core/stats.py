@@ -8,7 +8,7 @@ from typing import Dict, Optional
 import numpy as np
 
 from .lights import AREA_SAMPLES_PER_SIDE, MAX_LIGHTS
-from .planning import Plan, pack_slabs, sample_texture_megabytes, slab_resolutions
+from .planning import Plan, sample_texture_megabytes, slab_packing, slab_resolutions
 
 
 @dataclass
@@ -70,9 +70,9 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str,
     layers = sum(1 for t in plan.active_targets for r in t.resolutions if r)
     return {"mode": mode, "psi": plan.psi, "targets": targets, "reflectors": reflectors,
             "sample_texture_layers": layers,
-            # the texture array they are packed into (planning.pack_slabs)
-            "sample_texture_array_layers": pack_slabs(slab_resolutions(plan.targets),
-                                                      tiled=not plan.settings.use_mipmaps).layers,
+            # the texture array they are packed into
+            "sample_texture_array_layers": slab_packing(slab_resolutions(plan.targets),
+                                                        plan.settings.use_mipmaps).layers,
             "sample_texture_megabytes": round(sample_texture_megabytes(plan.targets, plan.settings.use_mipmaps), 3),
             "passes": {k: round(v, 6) for k, v in timings.items()}, "total_seconds": round(total, 6),
             # None where the mode does not count them (multi-pass per-fragment)

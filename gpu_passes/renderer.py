@@ -577,8 +577,7 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
     plan, origin = frame.plan, frame.origin
     active = plan.active_targets
     slabs = [(t, s) for t in active for s in t.slabs()]
-    packing = planning.pack_slabs([res for _, (_, _, _, res) in slabs],
-                                  tiled=not plan.settings.use_mipmaps)
+    packing = planning.slab_packing([res for _, (_, _, _, res) in slabs], plan.settings.use_mipmaps)
     target = _slab_array(frame.scope, packing, len(slabs), draw)
     L, T = layout.LAYERS, layout.TARGETS
     layer_rows = L.rows(len(slabs))

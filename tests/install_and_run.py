@@ -121,11 +121,11 @@ target_box("Wall", (0.0, 3.5, 0.3), (6.0, 0.2, 0.6), (0.2, 0.8, 0.3))
 renderer.free_caches()
 bpy.ops.glossy_planes.render()
 packed, packed_stats = pixels(), json.loads(scene.glossy_planes.last_stats_json)
-pack = planning.pack_slabs
-planning.pack_slabs = lambda res, tiled=True: pack(res, tiled=False)
+packing = planning.slab_packing
+planning.slab_packing = lambda res, use_mipmaps: planning.pack_slabs(res, tiled=False)
 renderer.free_caches()      # a cached set is packed as its key says: draw this one afresh
 bpy.ops.glossy_planes.render()
-planning.pack_slabs = pack
+planning.slab_packing = packing
 result["packed"] = (packed_stats["sample_texture_array_layers"], packed_stats["sample_texture_layers"],
                     float(np.abs(packed - pixels()).max()))
 checks["packed_slabs_match"] = result["packed"][0] < result["packed"][1] and result["packed"][2] < 1e-4

@@ -139,10 +139,10 @@ def test_packed_slabs_render_as_one_slab_a_layer(demo, monkeypatch):
     target_box("Wall", (0.0, 3.5, 0.3), (6.0, 0.2, 0.6), (0.2, 0.8, 0.3))
     settings = demo.glossy_planes
     images = {}
-    pack = planning.pack_slabs
+    pack, packing = planning.pack_slabs, planning.slab_packing
     for tiled in (True, False):
-        monkeypatch.setattr(planning, "pack_slabs",
-                            lambda res, tiled=True, t=tiled: pack(res, tiled=t and tiled))
+        monkeypatch.setattr(planning, "slab_packing",
+                            lambda res, use_mipmaps, t=tiled: pack(res, tiled=t and not use_mipmaps))
         for mode, per_vertex in (("FUSED", False), ("MULTIPASS", True)):
             settings.mode, settings.per_vertex = mode, per_vertex
             renderer.free_caches()
@@ -158,7 +158,7 @@ def test_packed_slabs_render_as_one_slab_a_layer(demo, monkeypatch):
     # a moved target is drawn again, the others copied from the cached set, square to square
     # (the wall's planes change, and so where the others' squares fall)
     import bpy
-    monkeypatch.setattr(planning, "pack_slabs", pack)
+    monkeypatch.setattr(planning, "slab_packing", packing)
     settings.mode, settings.per_vertex = "FUSED", False
     render()
     wall = bpy.data.objects["Wall"]

@@ -22,7 +22,7 @@ from .planes import (FLAT_RATIO, NORMAL_SEARCH_ANGLE, PARALLAX_REFERENCE_ANGLE, 
                      plane_normal, plane_spacing, spread_factor)
 from .textures import (LEVEL0_TEXEL_BYTES, MIP_TEXEL_BYTES, SlabPacking, Tile, default_psi,  # noqa: F401
                        fit_texture_budget, next_pow2, occupied_slabs, pack_slabs, sample_texture_megabytes,
-                       slab_contents, slab_resolutions, SlabContents,
+                       slab_contents, slab_packing, slab_resolutions, SlabContents,
                        texel_footprint, texture_resolutions)
 from .rays import (SAMPLINGS, LobeSamples, RaySet, band_log_weights, lobe_half_angle,  # noqa: F401
                    lobe_sample_count, ray_spacing, ring_pattern, sample_rays, settings_half_angle)

@@ -168,6 +168,13 @@ def pack_slabs(resolutions: List[int], tiled: bool = True) -> SlabPacking:
     return SlabPacking(side, layer, tiles)
 
 
+def slab_packing(resolutions: List[int], use_mipmaps: bool) -> SlabPacking:
+    """How the renderer packs these slabs: several to a layer, or with mip-mapped lookups one
+    a layer (the atlas builds each layer's levels from its corner). The one place that
+    decides, for the renderer, the stats and the texture budget alike."""
+    return pack_slabs(resolutions, tiled=not use_mipmaps)
+
+
 def slab_resolutions(targets: List[TargetPlan]) -> List[int]:
     """Every drawn slab's texture side, target by target, in slab order (the renderer's
     layer table)."""
@@ -181,14 +188,14 @@ MIP_TEXEL_BYTES = 24
 
 
 def _array_megabytes(resolutions: List[int], use_mipmaps: bool) -> float:
-    p = pack_slabs(resolutions, tiled=not use_mipmaps)
+    p = slab_packing(resolutions, use_mipmaps)
     per_texel = MIP_TEXEL_BYTES if use_mipmaps else LEVEL0_TEXEL_BYTES
     return p.layers * p.layer_size * p.layer_size * per_texel / 2 ** 20
 
 
 def sample_texture_megabytes(targets: List[TargetPlan], use_mipmaps: bool) -> float:
     """GPU memory of all sample textures: the slabs packed into one texture array
-    (pack_slabs; with mip-mapped lookups one slab a layer, and the atlas of their levels)."""
+    (slab_packing; with mip-mapped lookups one slab a layer, and the atlas of their levels)."""
     return _array_megabytes(slab_resolutions(targets), use_mipmaps)
 
 
