@@ -253,12 +253,14 @@ class GpuScene:
         app = shaders.get("appearance_lit").gpu      # every attribute; the unlit one uses fewer
         refl = shaders.get("fused").gpu
         self.appearance, self.reflectors, self.images = {}, {}, {}
+        self.bounds = {}            # world AABB (lo, hi) of every mesh drawn
         lit = scene.lighting is not None
         self.lit = set()            # meshes the lights shade (not emitters)
         self.shadows: Optional[shadows.ShadowSet] = None    # set by _frame
         for mesh in scene.meshes:
             if mesh.triangle_count == 0:
                 continue
+            self.bounds[mesh.name] = mesh.bounds()
             if mesh.role == ROLE_REFLECTOR:
                 self.reflectors[mesh.name] = _batch_cache.batch(mesh, origin, lambda: batch_for_shader(
                     refl, "TRIS", {"pos": _finite32(mesh.positions - origin), "nrm": _finite32(mesh.normals)}))
@@ -545,6 +547,29 @@ class _SlabDraw:
     source: Optional[Tuple[object, planning.Tile]] = None   # (cached level 0, its tile there)
 
 
+class _StackReach:
+    """The extents along a stack's axis of the meshes its slabs draw (their world boxes
+    projected), so that a slab draws only those that reach it: the others lie wholly beyond
+    its near or far plane, where its projection clips them anyway. A group of many objects
+    has each in one or two of its slabs, not in all."""
+
+    def __init__(self, gscene: GpuScene, names: List[str], center: np.ndarray, direction: np.ndarray):
+        self.names = names
+        box = [gscene.bounds.get(n) for n in names]
+        known = np.array([b is not None for b in box])
+        lo = np.array([b[0] if b is not None else center for b in box], np.float64).reshape(-1, 3)
+        hi = np.array([b[1] if b is not None else center for b in box], np.float64).reshape(-1, 3)
+        mid = 0.5 * (lo + hi) - center
+        s, r = mid @ direction, 0.5 * (hi - lo) @ np.abs(direction)
+        # a mesh without bounds here (none drawn) reaches every slab, as before
+        self.lo = np.where(known, s - r, -np.inf)
+        self.hi = np.where(known, s + r, np.inf)
+
+    def reaching(self, near: float, far: float) -> List[str]:
+        keep = (self.hi >= near) & (self.lo <= far)
+        return [n for n, k in zip(self.names, keep) if k]
+
+
 def _slab_array(scope: _Scope, packing: planning.SlabPacking, slab_count: int, draw: bool):
     """The layered target the slabs are drawn into (None where a cached set is reused),
     after the layer table's and the GPU's limits are checked."""
@@ -596,13 +621,15 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
         _set_target_head(target_rows, j, t, row, origin)
         union = np.array([1.0, 1.0, 0.0, 0.0])
         base = float((t.center - t.o_bar) @ t.direction)
+        reach = _StackReach(frame.gscene, t.members + t.neighbours, t.center, t.direction) \
+            if draw and source is None else None
         for index, near, far, res in t.slabs():
             tile = packing.tiles[row]
             if draw:
                 pad = 1e-5 * t.radius
                 jobs.append(_SlabDraw(tile, res, _slab_matrix(t.center, t.axis_u, t.axis_v, t.direction,
                                                               near - pad, far + pad, t.radius, origin),
-                                      t.members + t.neighbours,
+                                      reach.reaching(near - 2 * pad, far + 2 * pad) if reach else [],
                                       None if source is None else (source[0], source[1][len(layers[keys[j]])])))
             layers[keys[j]].append(tile)
             depth = 0.5 * (near + far) if t.content_depths is None else float(t.content_depths[index])
@@ -628,8 +655,10 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
 
 def _draw_slabs(frame: Frame, target, jobs: List[_SlabDraw], total: int):
     """Each slab into its tile, layer by layer (the 4.5 path reads each layer back once):
-    a layer cleared once, the depth before each tile, and each tile's triangles scissored to
-    it, so a triangle beyond its square's edge cannot reach a neighbour's."""
+    a layer cleared once, colour and depth, and each tile's triangles scissored to it, so a
+    triangle beyond its square's edge cannot reach a neighbour's, nor its depth another
+    tile's (no clear per tile: a scissored clear cost more on llvmpipe than the whole
+    layer's)."""
     copier = slab_cache.LayerCopier(frame.scope.keep)
     by_layer: Dict[int, List[_SlabDraw]] = {}
     for job in jobs:
@@ -638,10 +667,8 @@ def _draw_slabs(frame: Frame, target, jobs: List[_SlabDraw], total: int):
     for layer in sorted(by_layer):
         with target.layer(layer) as fb:
             fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-            for k, job in enumerate(by_layer[layer]):
+            for job in by_layer[layer]:
                 x, y, res = job.tile.x, job.tile.y, job.res
-                if k:
-                    fb.clear(depth=1.0)
                 gpu.state.scissor_test_set(True)
                 gpu.state.scissor_set(x, y, res, res)
                 gpu.state.viewport_set(x, y, res, res)

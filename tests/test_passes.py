@@ -220,3 +220,22 @@ def test_resolve_keeps_a_sharp_neighbour_out_of_a_soft_pixel(demo):
     # control: both halves soft, so the kernel does blend across the edge here
     soft = _resolve_edge(demo, t_left=10.0, t_right=10.0)
     assert soft[8] > 0.65 and soft[7] < 0.95, soft
+
+
+def test_a_slab_draws_only_the_meshes_that_reach_it(addon):
+    """A stack's slab draws the meshes whose box meets its depth range along the stack's
+    axis (the rest its projection clips), and a mesh whose box it does not know in all."""
+    from types import SimpleNamespace
+    from glossy_planes.gpu_passes.renderer import _StackReach
+    boxes = {"near": (np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0])),
+             "far": (np.array([0.0, 0.0, 4.0]), np.array([1.0, 1.0, 5.0])),
+             "long": (np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 5.0]))}
+    d = np.array([0.0, 0.6, 0.8])            # depth = 0.6 y + 0.8 z about the centre
+    reach = _StackReach(SimpleNamespace(bounds=boxes), ["near", "far", "long", "unknown"],
+                        np.array([0.5, 0.5, 2.5]), d)
+    # on d about the centre: near spans [-2.3, -0.9], far [0.9, 2.3], long [-2.3, 2.3]
+    assert reach.reaching(-3.0, -2.4) == ["unknown"]
+    assert reach.reaching(-1.0, -0.5) == ["near", "long", "unknown"]
+    assert reach.reaching(-0.8, 0.8) == ["long", "unknown"]
+    assert reach.reaching(2.0, 3.0) == ["far", "long", "unknown"]
+    assert reach.reaching(2.4, 3.0) == ["unknown"]
