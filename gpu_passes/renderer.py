@@ -556,12 +556,15 @@ class _StackReach:
     def __init__(self, gscene: GpuScene, names: List[str], center: np.ndarray, direction: np.ndarray):
         self.names = names
         box = [gscene.bounds.get(n) for n in names]
-        known = np.array([b is not None for b in box])
+        # a mesh whose box is not known here, or not finite (its batch moves the non-finite
+        # corners: _finite32), reaches every slab, as before
+        box = [b if b is not None and np.isfinite(b[0]).all() and np.isfinite(b[1]).all() else None
+               for b in box]
+        known = np.array([b is not None for b in box], bool)
         lo = np.array([b[0] if b is not None else center for b in box], np.float64).reshape(-1, 3)
         hi = np.array([b[1] if b is not None else center for b in box], np.float64).reshape(-1, 3)
         mid = 0.5 * (lo + hi) - center
         s, r = mid @ direction, 0.5 * (hi - lo) @ np.abs(direction)
-        # a mesh without bounds here (none drawn) reaches every slab, as before
         self.lo = np.where(known, s - r, -np.inf)
         self.hi = np.where(known, s + r, np.inf)
 

@@ -229,13 +229,15 @@ def test_a_slab_draws_only_the_meshes_that_reach_it(addon):
     from glossy_planes.gpu_passes.renderer import _StackReach
     boxes = {"near": (np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0])),
              "far": (np.array([0.0, 0.0, 4.0]), np.array([1.0, 1.0, 5.0])),
-             "long": (np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 5.0]))}
+             "long": (np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 5.0])),
+             "broken": (np.array([0.0, np.nan, 0.0]), np.array([1.0, 1.0, 1.0]))}
     d = np.array([0.0, 0.6, 0.8])            # depth = 0.6 y + 0.8 z about the centre
-    reach = _StackReach(SimpleNamespace(bounds=boxes), ["near", "far", "long", "unknown"],
+    reach = _StackReach(SimpleNamespace(bounds=boxes), ["near", "far", "long", "unknown", "broken"],
                         np.array([0.5, 0.5, 2.5]), d)
-    # on d about the centre: near spans [-2.3, -0.9], far [0.9, 2.3], long [-2.3, 2.3]
-    assert reach.reaching(-3.0, -2.4) == ["unknown"]
-    assert reach.reaching(-1.0, -0.5) == ["near", "long", "unknown"]
-    assert reach.reaching(-0.8, 0.8) == ["long", "unknown"]
-    assert reach.reaching(2.0, 3.0) == ["far", "long", "unknown"]
-    assert reach.reaching(2.4, 3.0) == ["unknown"]
+    # on d about the centre: near spans [-2.3, -0.9], far [0.9, 2.3], long [-2.3, 2.3];
+    # unknown and broken (a non-finite corner) reach every slab
+    assert reach.reaching(-3.0, -2.4) == ["unknown", "broken"]
+    assert reach.reaching(-1.0, -0.5) == ["near", "long", "unknown", "broken"]
+    assert reach.reaching(-0.8, 0.8) == ["long", "unknown", "broken"]
+    assert reach.reaching(2.0, 3.0) == ["far", "long", "unknown", "broken"]
+    assert reach.reaching(2.4, 3.0) == ["unknown", "broken"]
