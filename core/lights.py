@@ -379,12 +379,20 @@ def plane_of(positions: np.ndarray):
 
 def sun_casters(to_sun: np.ndarray, boxes, planes) -> list:
     """Indices of the meshes that can shade another part of the scene from a sun lying
-    along `to_sun`. An orthographic shadow falls only within its caster's own footprint,
-    so the sun's shadow map needs to cover only these. A plane (planes[i] = (point, normal),
-    or None for other meshes) casts only onto what lies on its far side from the sun, and
-    never onto itself: a floor with the whole scene above it is left out, which would
-    otherwise spread the map's texels over all its area. boxes[i] = (lo, hi)."""
-    d = np.asarray(to_sun, np.float64)
+    along `to_sun` (light_casters). An orthographic shadow falls only within its caster's
+    own footprint, so the sun's shadow map needs to cover only these: a floor with the whole
+    scene above it is left out, which would otherwise spread the map's texels over all its
+    area."""
+    return light_casters(to_sun, boxes, planes, directional=True)
+
+
+def light_casters(light_at: np.ndarray, boxes, planes, directional: bool) -> list:
+    """Indices of the meshes that can shade another part of the scene (or themselves) from
+    a light: a sun lying along `light_at` (`directional`), or a light at the point
+    `light_at`. A plane (planes[i] = (point, normal), or None for other meshes) casts only
+    onto what lies on its far side from the light, and never onto itself; a light in a
+    plane's own plane lights both its sides, so that plane is kept. boxes[i] = (lo, hi)."""
+    at = np.asarray(light_at, np.float64)
     keep = []
     if any(plane is not None for plane in planes):
         corners = np.array([box_corners(*b) for b in boxes])        # (N, 8, 3)
@@ -393,8 +401,12 @@ def sun_casters(to_sun: np.ndarray, boxes, planes) -> list:
             keep.append(i)
             continue
         point, n = plane
-        n = n if float(n @ d) >= 0.0 else -n            # the plane's sunlit side
         size = max(float(np.max(boxes[i][1] - boxes[i][0])), 1e-9)
+        side = float(n @ at) if directional else float(n @ (at - point))
+        if not directional and abs(side) <= PLANAR_TOLERANCE * size:
+            keep.append(i)
+            continue
+        n = n if side >= 0.0 else -n                    # the plane's lit side
         depth = (corners - point) @ n                   # (N, 8): every box's corners
         depth[i] = 0.0                                  # not itself
         if float(depth.min()) < -PLANAR_TOLERANCE * size:

@@ -482,8 +482,8 @@ def _frame(scene: SceneArrays, plan: Plan, mode: str, supersample: int, scope: _
     gscene = GpuScene(scene, scope, origin)
     t_upload = time.perf_counter() - t0
     lit_key = slab_cache.lighting_key(scene)      # the shadow maps' and the slabs' keys share it
-    gscene.shadows = shadows.shadow_set(scope, scene, origin, list(gscene.appearance.values())
-                                        + list(gscene.reflectors.values()), _float_buffer, _shadow_cache,
+    gscene.shadows = shadows.shadow_set(scope, scene, origin, {**gscene.appearance, **gscene.reflectors},
+                                        _float_buffer, _shadow_cache,
                                         shadow_tile, lit_key)
     frame = Frame(scene, plan, mode, width, height, max(int(supersample), 1), origin,
                   _matrix(vp), _matrix(np.linalg.inv(vp)), scope, gscene,

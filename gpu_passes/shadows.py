@@ -7,8 +7,10 @@ to the meshes that can cast a shadow (core/lights.sun_casters); a spot one, a pe
 view of its cone (up to SPOT_VIEW_MAX_HALF_ANGLE); a point light, a wider spot or each of
 an area light's samples (core/lights.light_samples) six, the faces of a cube around it. Each texel
 holds the light-space distance of the nearest surface (along the sun's direction, or from the
-light), which shaders.LIGHTING compares with the shading point's. Every mesh casts, the
-reflectors included. An unlit scene gets an empty block and a 1 × 1 atlas, so the appearance
+light), which shaders.LIGHTING compares with the shading point's. Every mesh that can
+shade something from a light casts into its tiles, the reflectors included; a plane with
+the whole scene on its lit side (a floor under everything) does not (core/lights.
+light_casters). An unlit scene gets an empty block and a 1 × 1 atlas, so the appearance
 shader binds the same resources either way.
 
 A sun's distances are measured from an anchor, the centre of the meshes' boxes, not from the
@@ -247,10 +249,12 @@ def block_rows(scene: SceneArrays, origin: np.ndarray, boxes, planes=None,
 def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, float_buffer,
                cache: Optional[ShadowCache] = None, tile: int = shaders.SHADOW_MAP_SIZE,
                lit_key: Optional[bytes] = None) -> ShadowSet:
-    """The lights' block and atlas of `tile`² tiles: every batch in `casters` drawn into each
-    shadowed light's tiles, or the `cache`'s atlas where it holds this scene's (`lit_key`:
-    slab_cache.lighting_key(scene), where already computed). `frame_scope` is the render's
-    renderer._Scope (it owns what is made here, but for an atlas the cache keeps)."""
+    """The lights' block and atlas of `tile`² tiles: the batches of `casters` (mesh name →
+    batch) that can shade something from a light (core/lights.light_casters: not a floor
+    with the whole scene on its lit side) drawn into that shadowed light's tiles, or the
+    `cache`'s atlas where it holds this scene's (`lit_key`: slab_cache.lighting_key(scene),
+    where already computed). `frame_scope` is the render's renderer._Scope (it owns what is
+    made here, but for an atlas the cache keeps)."""
     if scene.lighting is None:
         block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(
             np.zeros(shaders.LIGHTS_BLOCK_HEAD_FLOATS + layout.LIGHTS.width * 4 * light_model.MAX_LIGHTS,
@@ -259,7 +263,7 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
     meshes = [m for m in scene.meshes if m.triangle_count]
     boxes = [(m.bounds()[0] - origin, m.bounds()[1] - origin) for m in meshes]
     planes = None
-    if scene.lighting.shadows and any(lt.kind == light_model.KIND_SUN and lt.shadow for lt in scene.lighting.lights):
+    if scene.lighting.shadows and any(lt.shadow for lt in scene.lighting.lights):
         planes = [_shifted(light_model.plane_of(m.positions), origin) for m in meshes]
     data, faces, columns = block_rows(scene, origin, boxes, planes, tile)
     block = frame_scope.keep(gpu.types.GPUUniformBuf(float_buffer(data)))
@@ -288,12 +292,16 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
         gpu.state.depth_mask_set(True)
         sh.bind()
         for lt in faces:
+            sun = lt.light.kind == light_model.KIND_SUN
+            drawn = [casters[meshes[i].name] for i in light_model.light_casters(
+                lt.light.direction if sun else np.asarray(lt.ref[:3]), boxes, planes, directional=sun)
+                if meshes[i].name in casters] if lt.mats else []
             for f, m in enumerate(lt.mats):
                 k = lt.first + f
                 gpu.state.viewport_set((k % columns) * size, (k // columns) * size, size, size)
                 sh.set(view_proj=_as_matrix(m), light_ref=lt.ref,
                        light_dir=tuple(float(c) for c in lt.light.direction))
-                for batch in casters:
+                for batch in drawn:
                     sh.draw(batch)
         gpu.state.depth_test_set("NONE")
         gpu.state.depth_mask_set(False)

@@ -63,6 +63,24 @@ def test_a_plane_with_something_behind_it_casts():
     assert lights.sun_casters(TO_SUN, boxes, planes) == [0, 1, 2, 3]
 
 
+def test_a_point_light_over_a_floor_needs_no_floor_in_its_map():
+    """From a point light, a plane casts only onto what lies on its far side: a floor under
+    everything, with the light above it, is left out of the light's map; with the light
+    below it, or a box below it, it is kept; a light in the floor's own plane keeps it."""
+    floor = _quad()
+    boxes = [_bounds(floor), _box((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))]
+    planes = [lights.plane_of(floor), None]
+    above, below = np.array([1.0, 2.0, 3.0]), np.array([1.0, 2.0, -3.0])
+    assert lights.light_casters(above, boxes, planes, directional=False) == [1]
+    assert lights.light_casters(below, boxes, planes, directional=False) == [0, 1]
+    assert lights.light_casters(np.array([1.0, 2.0, 0.0]), boxes, planes, directional=False) == [0, 1]
+    boxes.append(_box((2.0, 2.0, -2.0), (3.0, 3.0, -1.0)))
+    planes.append(None)
+    assert lights.light_casters(above, boxes, planes, directional=False) == [0, 1, 2]
+    # a sun's test is the same with its direction: sun_casters is light_casters(directional)
+    assert lights.light_casters(TO_SUN, boxes[:2], planes[:2], directional=True) == [1]
+
+
 def test_sun_map_holds_the_casters_only(addon):
     """The sun's view fitted to its casters: the box's corners project inside the map, its
     texel is the box's extent over the tile (not the 10 m floor's), and a floor that is
