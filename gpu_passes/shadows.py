@@ -292,10 +292,7 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
         gpu.state.depth_mask_set(True)
         sh.bind()
         for lt in faces:
-            sun = lt.light.kind == light_model.KIND_SUN
-            drawn = [casters[meshes[i].name] for i in light_model.light_casters(
-                lt.light.direction if sun else np.asarray(lt.ref[:3]), boxes, planes, directional=sun)
-                if meshes[i].name in casters] if lt.mats else []
+            drawn = _light_casters(lt, meshes, boxes, planes, casters) if lt.mats else []
             for f, m in enumerate(lt.mats):
                 k = lt.first + f
                 gpu.state.viewport_set((k % columns) * size, (k // columns) * size, size, size)
@@ -306,6 +303,16 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
         gpu.state.depth_test_set("NONE")
         gpu.state.depth_mask_set(False)
     return ShadowSet(block, atlas, True, soft=soft)
+
+
+def _light_casters(lt: LightTiles, meshes, boxes, planes, casters) -> list:
+    """The batches of `casters` (mesh name → batch) of the meshes that can shade something
+    from this light (core/lights.light_casters): from its direction for a sun, from its
+    origin-relative position (its light_ref) otherwise."""
+    sun = lt.light.kind == light_model.KIND_SUN
+    at = lt.light.direction if sun else np.asarray(lt.ref[:3])
+    keep = light_model.light_casters(at, boxes, planes, directional=sun)
+    return [casters[meshes[i].name] for i in keep if meshes[i].name in casters]
 
 
 def _shifted(plane, origin):

@@ -293,7 +293,7 @@ MUTATIONS = [
              [("light_casters", "if float(depth.min()) < -PLANAR_TOLERANCE * size:", "if True:")],
              ["tests/test_lights.py"]),
     Mutation("a light's casters not drawn", "a shadowed light's tiles hold none of the meshes that can cast",
-             [("shadow_set", "if meshes[i].name in casters]", "if meshes[i].name not in casters]")],
+             [("_light_casters", "if meshes[i].name in casters]", "if meshes[i].name not in casters]")],
              ["tests/test_cycles_oracle.py", "-k", "lights_and_shadows"]),
     Mutation("spot view narrower than its cone", "the spot's one view spans 0.9 of its half angle",
              [("spot_matrix", "math.tan(half_angle)", "math.tan(0.9 * half_angle)")],
