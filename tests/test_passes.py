@@ -224,7 +224,8 @@ def test_resolve_keeps_a_sharp_neighbour_out_of_a_soft_pixel(demo):
 
 def test_a_slab_draws_only_the_meshes_that_reach_it(addon):
     """A stack's slab draws the meshes whose box meets its depth range along the stack's
-    axis (the rest its projection clips), and a mesh whose box it does not know in all."""
+    axis (the rest its projection clips); a mesh whose box is unknown or not finite is
+    drawn into every slab."""
     from types import SimpleNamespace
     from glossy_planes.gpu_passes.renderer import _StackReach
     boxes = {"near": (np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0])),
