@@ -104,7 +104,7 @@ def test_room_of_twenty_objects_agrees_with_mitsuba(addon, tmp_path):
 def test_256_objects_render_within_the_memory_budget(addon):
     """256 objects on a floor: at most one pass's slab stacks, and sample textures (the GPU
     memory the method adds) within a stated budget: 32 MB at 96² (measured 2.7 MB; the
-    default texture_budget_mb of 512 MB caps any frame); every object's stack is reflected."""
+    default texture_budget_mb of 1024 MB caps any frame); every object's stack is reflected."""
     bench_scenes.build_floor_objects(256, (96, 96))
     img, stats = render()
     from glossy_planes.gpu_passes.shaders import MAX_TARGETS

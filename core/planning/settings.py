@@ -20,7 +20,7 @@ class Settings:
     max_rays: int = DEFAULT.max_rays
     per_vertex: bool = DEFAULT.per_vertex   # the paper's per-vertex texture coordinates (multi-pass)
     max_texture_size: int = 16384  # the GPU's limit; the glue passes the real one
-    texture_budget_mb: float = 512.0  # all sample textures of one render together
+    texture_budget_mb: float = 1024.0  # all sample textures of one render together (docs/tuning.md)
     # Look sample textures up at the level of each ray's footprint. Off by default: with LOBE
     # sampling it costs more reads for no lower error (docs/tuning.md); RINGS needs it.
     use_mipmaps: bool = False
