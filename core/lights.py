@@ -358,8 +358,14 @@ def envmap_mean(envmap: np.ndarray) -> np.ndarray:
 PLANAR_TOLERANCE = 1e-5
 
 
+# Which of (lo, hi) each of a box's 8 corners takes per axis: x slowest, z fastest.
+_CORNER_PICK = np.array([[(i >> 2) & 1, (i >> 1) & 1, i & 1] for i in range(8)], bool)
+
+
 def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    """(8, 3) the corners of the box [lo, hi], or (N, 8, 3) of N boxes' (lo, hi (N, 3))."""
+    lo, hi = np.asarray(lo), np.asarray(hi)
+    return np.where(_CORNER_PICK, hi[..., None, :], lo[..., None, :])
 
 
 def plane_of(positions: np.ndarray):
@@ -395,7 +401,7 @@ def light_casters(light_at: np.ndarray, boxes, planes, directional: bool) -> lis
     at = np.asarray(light_at, np.float64)
     keep = []
     if any(plane is not None for plane in planes):
-        corners = np.array([box_corners(*b) for b in boxes])        # (N, 8, 3)
+        corners = box_corners(np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes]))  # (N, 8, 3)
     for i, plane in enumerate(planes):
         if plane is None:
             keep.append(i)
