@@ -113,9 +113,8 @@ checks["sharper"] = widths[3000.0] < widths[30.0]
 # Slabs of several sizes packed several to a layer (on 4.5 through the scratch texture read
 # back per layer, compat.LayeredTarget) render as with one slab a layer.
 from bl_ext.user_default.glossy_planes.core import planning  # noqa: E402
-from bl_ext.user_default.glossy_planes.operators.scene_builders import target_box  # noqa: E402
-
 from bl_ext.user_default.glossy_planes.gpu_passes import renderer  # noqa: E402
+from bl_ext.user_default.glossy_planes.operators.scene_builders import target_box  # noqa: E402
 
 target_box("Wall", (0.0, 3.5, 0.3), (6.0, 0.2, 0.6), (0.2, 0.8, 0.3))
 renderer.free_caches()
