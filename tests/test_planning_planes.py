@@ -66,6 +66,23 @@ def test_wide_ray_spread_gets_finer_planes():
     assert planning.spread_factor(0.0) == 1.0 and 0 < planning.spread_factor(math.radians(89.9)) < 0.01
 
 
+def test_planes_along_a_flat_targets_face_are_finer():
+    """Along a flat target's face the spacing is FLAT_SPACING of d_pix's, so a 10 cm wall's
+    two faces, read at the depth of what their slab holds, each get a slab of their own."""
+    cam = look_at([0, -4, 2], [0, 1, 0], 384, 384, math.radians(60))
+    wall = box_mesh("wall", [-2.0, 1.0, 0.0], [2.0, 1.1, 2.6])
+    bv = planning.bounding_volume(wall)
+    r, o = np.array([0.0, 1.0, 0.0]), np.zeros(3)
+    s = planning.Settings(d_pix=8.0, max_planes=1000)
+    span = planning.mesh_span(wall, bv, r)
+    box = planning.plane_spacing(cam, o, bv, r, s, span=span)
+    flat = planning.plane_spacing(cam, o, bv, r, s, span=span, along_face=True)
+    finer = planning.plane_spacing(cam, o, bv, r, planning.Settings(d_pix=8.0 * planning.FLAT_SPACING,
+                                                                    max_planes=1000), span=span)
+    assert np.allclose(flat.offsets, finer.offsets)
+    assert len(box.offsets) == 2 and len(flat.offsets) >= 3     # one slab, then one a face
+
+
 def test_ray_spread_of_a_convex_mirror_is_wide():
     """A target seen in a ball: its mirror rays leave the ball in many directions (the plan
     records the spread and refines its planes); seen in a floor they run nearly parallel."""
@@ -133,13 +150,14 @@ def test_plane_normal_turns_towards_a_thin_targets_normal():
 
 def test_plan_target_puts_a_walls_planes_along_the_wall():
     """The back wall of a room (4 m × 2.6 m × 2 cm) seen in the floor from inside: the floor's
-    rays rise at it, but planes along the wall hold it in one or two slabs."""
+    rays rise at it, but planes along the wall hold it in a few slabs (a face or two each,
+    planning.FLAT_SPACING), not a stack through its height."""
     cam = look_at([0.3, -1.8, 1.5], [-0.1, 1.2, 0.5], 128, 128, math.radians(84))
     wall = box_mesh("back", [-2, 1.99, 0], [2, 2.01, 2.6])
     tp = planning.plan_target(wall, [floor_mesh(4.0)], cam, planning.Settings(), 0.01)
     vis = planning.visible_reflector_triangles([floor_mesh(4.0)], cam, planning.bounding_volume(wall))
     assert vis.mean_direction[2] > 0.2                # R̄ rises from the floor
-    assert abs(tp.direction[1]) > 0.95 and tp.slab_count <= 2, (tp.direction, tp.slab_count)
+    assert abs(tp.direction[1]) > 0.95 and tp.slab_count <= 4, (tp.direction, tp.slab_count)
 
 
 def test_a_side_walls_planes_along_the_wall_beyond_the_search_cap():
@@ -153,7 +171,7 @@ def test_a_side_walls_planes_along_the_wall_beyond_the_search_cap():
     vis = planning.visible_reflector_triangles([floor], cam, planning.bounding_volume(wall))
     assert math.degrees(math.acos(abs(vis.mean_direction[0]))) > math.degrees(planning.NORMAL_SEARCH_ANGLE)
     tp = planning.plan_target(wall, [floor], cam, planning.Settings(), 0.01)
-    assert abs(tp.direction[0]) > 0.999 and tp.slab_count <= 2, (tp.direction, tp.slab_count)
+    assert abs(tp.direction[0]) > 0.999 and tp.slab_count <= 4, (tp.direction, tp.slab_count)
     pts = planning.extent_points(wall)
     assert planning.flat_normal(pts, vis.mean_direction) @ np.array([-1.0, 0, 0]) > 0.999
     block = box_mesh("block", [0, 0, 0], [0.3, 1, 1]).positions

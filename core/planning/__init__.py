@@ -17,7 +17,7 @@ from .visibility import (MAX_SAMPLE_TRIANGLES, BoundingVolume, MirrorSamples, Vi
                          bounding_volume, longest_edges, mirror, mirror_samples,
                          reflector_corner_rays, sample_size, subdivide_large,
                          visible_reflector_triangles)
-from .planes import (FLAT_RATIO, NORMAL_SEARCH_ANGLE, PARALLAX_REFERENCE_ANGLE, PLANE_REFERENCE_HEIGHT,  # noqa: F401
+from .planes import (FLAT_RATIO, FLAT_SPACING, NORMAL_SEARCH_ANGLE, PARALLAX_REFERENCE_ANGLE, PLANE_REFERENCE_HEIGHT,  # noqa: F401
                      PlaneSet, distance_to_plane, extent_points, flat_normal, image_size_factor, mesh_span, plane_extent,
                      plane_normal, plane_spacing, spread_factor)
 from .textures import (LEVEL0_TEXEL_BYTES, MIP_TEXEL_BYTES, SlabPacking, Tile, default_psi,  # noqa: F401

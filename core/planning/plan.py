@@ -144,7 +144,7 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     # the rays' spread around the normal: their mirror directions', and the widest lobe's
     tp.ray_spread = ray_spread(vis.rays, vis.weights, tp.direction) + widest_lobe(reflectors, settings)
     planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings, tp.ray_spread,
-                           mesh_span(target, bv, tp.direction))
+                           mesh_span(target, bv, tp.direction), along_face)
     tp.offsets, tp.planes_capped = planes.offsets, planes.capped
     res, tp.texture_clamped = texture_resolutions(cam, tp.o_bar, bv, tp.direction, planes.offsets,
                                                   psi, settings.max_texture_size)

@@ -167,6 +167,13 @@ PARALLAX_REFERENCE_ANGLE = math.radians(25.0)
 PLANE_REFERENCE_HEIGHT = 512
 
 
+#: Planes along a flat target's face are this much finer than d_pix asks. Its slabs are read
+#: at the depth of what they hold (textures.SlabContents), and one slab holding both faces of
+#: a 10 cm wall is read between them; finer, each face has its own (docs/tuning.md). A flat
+#: target is thin along its planes' normal, so they are few even so.
+FLAT_SPACING = 0.25
+
+
 def image_size_factor(cam: CameraArrays) -> float:
     """The plane spacing's factor for an image taller than PLANE_REFERENCE_HEIGHT (1 up to it)."""
     return max(1.0, float(cam.height) / PLANE_REFERENCE_HEIGHT)
@@ -180,17 +187,20 @@ def spread_factor(spread: float) -> float:
 
 
 def plane_spacing(cam: CameraArrays, o_bar, bv, direction, settings: Settings,
-                  spread: float = 0.0, span=None) -> PlaneSet:
+                  spread: float = 0.0, span=None, along_face: bool = False) -> PlaneSet:
     """Eq. 1-3: d_i = d_pix · y_i / y_pix with y_i = 2 l_i tan(θ/2), l_i = l_eo + l_osi
     (camera.pixel_footprint; an orthographic pixel's width at any l_i); finer by spread_factor(spread) for rays spreading wider than the reference angle,
-    and coarser by image_size_factor for an image taller than PLANE_REFERENCE_HEIGHT. The
-    planes run over `span` (first, last offset from c), by default B's corners' extent."""
+    and coarser by image_size_factor for an image taller than PLANE_REFERENCE_HEIGHT; finer by
+    FLAT_SPACING `along_face` of a flat target. The planes run over `span` (first, last offset
+    from c), by default B's corners' extent."""
     s_first, s_last = plane_extent(bv, direction) if span is None else span
     s_d = s_last - s_first
     if s_d <= 1e-9 * bv.radius:
         return PlaneSet(np.array([s_first, s_last]), False)
     l_eo = float(np.linalg.norm(cam.eye - o_bar))
     scale = max(settings.d_pix, 1e-12) * spread_factor(spread) * image_size_factor(cam)
+    if along_face:
+        scale *= FLAT_SPACING
     offsets = [s_first]
     s = s_first
     while s < s_last and len(offsets) <= settings.max_planes:
