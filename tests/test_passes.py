@@ -160,6 +160,8 @@ def test_packed_slabs_render_as_one_slab_a_layer(demo, monkeypatch):
     import bpy
     monkeypatch.setattr(planning, "slab_packing", packing)
     settings.mode, settings.per_vertex = "FUSED", False
+    # the cached set was laid out by the patched packing, which the real one does not match
+    renderer.free_caches()
     render()
     wall = bpy.data.objects["Wall"]
     wall.scale.z, wall.location.z = 1.0, 0.5
