@@ -55,6 +55,8 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str,
                 "given_up": list(t.given_up),       # what the texture budget took
                 "ray_spacing": float(t.spacing) if t.spacing != float("inf") else None,
                 "rays": rays_of.get(t.reflector, rays),
+                # where its slabs were drawn from (planning/projection.py)
+                "slab_view": "mirrored eye" if t.eye is not None else "along R̄",
             })
         targets.append(entry)
     reflectors = [{"name": r.name, "rays": int(r.ray_count),
@@ -95,7 +97,8 @@ def summary_lines(stats: dict):
             cap = " (plane cap)" if t["planes_capped"] else ""
             clamp = " (clamped)" if t["texture_clamped"] else ""
             budget = f" (budget: {', '.join(t['given_up'])})" if t.get("given_up") else ""
-            lines.append(f"{t['name']}: {t['planes']} planes{cap}, {t['textures']} textures "
+            view = " from the mirrored eye" if t.get("slab_view") == "mirrored eye" else ""
+            lines.append(f"{t['name']}: {t['planes']} planes{cap}{view}, {t['textures']} textures "
                          f"{'/'.join(map(str, res))}px{clamp}{budget}")
     for r in stats.get("reflectors", []):
         cap = " (ray cap)" if r["rays_capped"] else ""

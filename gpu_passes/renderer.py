@@ -313,20 +313,6 @@ class GpuScene:
             sh.draw(batch)
 
 
-def _slab_matrix(center, u, v, r, near, far, radius, origin) -> np.ndarray:
-    """Orthographic camera on the plane: clip x, y = (x - c)·u/λ, (x - c)·v/λ; depth maps
-    [near, far] along R̄ (nearest to the reflector first) onto [-1, 1]."""
-    c = center - origin
-    depth = max(far - near, 1e-12)
-    m = np.zeros((4, 4))
-    m[0, :3], m[0, 3] = u / radius, -(u @ c) / radius
-    m[1, :3], m[1, 3] = v / radius, -(v @ c) / radius
-    m[2, :3] = 2.0 * r / depth
-    m[2, 3] = -2.0 * (r @ c) / depth - 2.0 * near / depth - 1.0
-    m[3, 3] = 1.0
-    return m
-
-
 
 @dataclass
 class SlabSet:
@@ -628,14 +614,15 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
             if draw and source is None else None
         for index, near, far, res in t.slabs():
             tile = packing.tiles[row]
+            depth = 0.5 * (near + far) if t.content_depths is None else float(t.content_depths[index])
             if draw:
                 pad = 1e-5 * t.radius
-                jobs.append(_SlabDraw(tile, res, _slab_matrix(t.center, t.axis_u, t.axis_v, t.direction,
-                                                              near - pad, far + pad, t.radius, origin),
+                matrix = planning.slab_matrix(t.center - origin, t.axis_u, t.axis_v, t.direction, near - pad,
+                                              far + pad, depth, t.radius, None if t.eye is None else t.eye - origin)
+                jobs.append(_SlabDraw(tile, res, matrix,
                                       reach.reaching(near - 2 * pad, far + 2 * pad) if reach else [],
                                       None if source is None else (source[0], source[1][len(layers[keys[j]])])))
             layers[keys[j]].append(tile)
-            depth = 0.5 * (near + far) if t.content_depths is None else float(t.content_depths[index])
             L.set(layer_rows, row, "RANGE", (near, far, res, depth))
             # one texel wider than the triangles: bilinear reads reach that far
             rect = np.clip(t.content_rects[index] + np.array([-1.0, -1.0, 1.0, 1.0]) / res, 0.0, 1.0)

@@ -60,6 +60,8 @@ def target_key(scene: SceneArrays, t: TargetPlan, lit: bytes = b"") -> str:
                  .encode() + name.encode() + b"\0")
     for a in (t.center, t.direction, t.axis_u, t.axis_v, t.offsets, np.asarray(t.resolutions), t.radius):
         h.update(np.ascontiguousarray(a).tobytes())
+    # drawn in perspective from E' (a camera move changes it) or along R̄
+    h.update(b"-" if t.eye is None else np.ascontiguousarray(t.eye, np.float64).tobytes())
     h.update((t.name + "\0" + t.reflector).encode())
     return h.hexdigest()
 

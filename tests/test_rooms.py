@@ -46,8 +46,9 @@ def test_box_room_reflects_every_wall(room_reference, one_mesh):
     flip, _ = metrics.flip(img[..., :3], room_reference)
     err, mask = _floor_error(room_reference)
     print("box room", "one mesh" if one_mesh else "objects", "FLIP", flip, "floor error", err)
-    # Measured at 96², 256 spp: FLIP 0.022 (both), floor error 0.0077; the reference's own
-    # noise (a second seed) is FLIP 0.007. Bounds: FLIP 0.035, floor error 0.015.
+    # Measured at 96², 256 spp: FLIP 0.012, floor error 0.0044 (both; 0.016 and 0.0057 with
+    # slabs along R̄); the reference's own noise (a second seed) is FLIP 0.007. Bounds:
+    # FLIP 0.035, floor error 0.015.
     assert flip < 0.035, flip
     assert err < 0.015, err
     if one_mesh:
@@ -88,7 +89,8 @@ def test_array_modifier_columns_are_planned_apart(addon, tmp_path):
     ref = compare_run.preflight()[0].render_reference(str(tmp_path / "gt"), SPP, seed=2)
     flip, _ = metrics.flip(img[..., :3], ref)
     print("colonnade FLIP", flip)
-    # Measured at 96², 256 spp: FLIP 0.022; one stack for the whole object: 0.034.
+    # Measured at 96², 256 spp: FLIP 0.018 (0.022 with slabs along R̄); one stack for the
+    # whole object: 0.034.
     assert flip < 0.03, flip
 
 
@@ -164,3 +166,22 @@ def test_thick_walls_are_read_at_their_faces(bpy_empty, tmp_path):
     print("thick walls: FLIP", flip, "floor error", err)
     assert flip < 0.0105, flip
     assert err < 0.0037, err
+
+
+def test_slabs_drawn_from_the_mirrored_eye(room_reference, monkeypatch):
+    """The floor's mirror rays all leave E', the eye mirrored in it: slabs drawn in
+    perspective from E' (planning.projection) show each wall and box where those rays meet
+    it, whatever the slab's thickness. Drawn along R̄ instead (the paper's), the same room is
+    further from Mitsuba."""
+    from glossy_planes.core import metrics, planning
+    bench_scenes.build_box_room(SIZE)
+    img, stats = render()
+    flip = metrics.flip(img[..., :3], room_reference)[0]
+    views = {t["slab_view"] for t in stats["targets"] if not t["skipped"]}
+    assert views == {"mirrored eye"}, views
+    monkeypatch.setattr(planning.plan, "mirrored_eye", lambda reflectors, cam: None)
+    along, stats = render()
+    assert {t["slab_view"] for t in stats["targets"] if not t["skipped"]} == {"along R̄"}
+    flip_along = metrics.flip(along[..., :3], room_reference)[0]
+    print("box room FLIP from E'", flip, "along R̄", flip_along)
+    assert flip < 0.9 * flip_along, (flip, flip_along)

@@ -41,9 +41,10 @@ class PlanMemo:
         self.hits = self.misses = 0      # target plans taken from the memo, and made, this plan
 
     def start(self, scene: SceneArrays, settings: Settings, psi: float) -> SampleCache:
-        """Begin a plan: the samples of this view, kept when the camera, the settings and
-        every reflector (positions, normals, shine) are as they were, else new."""
-        view = (value_key(scene.camera), value_key(settings), float(psi),
+        """Begin a plan: the samples of this view, kept when the camera, the settings, whether
+        the scene is lit (projection.py) and every reflector (positions, normals, shine) are
+        as they were, else new."""
+        view = (value_key(scene.camera), value_key(settings), float(psi), scene.lighting is None,
                 tuple((r.name, r.digest("positions", "normals"), float(r.shine))
                       for r in scene.reflectors))
         if view != self.view:

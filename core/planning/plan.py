@@ -13,6 +13,7 @@ from .grouping import black_occluder, group_proxy, group_targets
 from .memo import PlanMemo
 from .parts import neighbours, split_parts
 from .planes import extent_points, flat_normal, mesh_span, plane_normal, plane_spacing
+from .projection import EYE_MAX_LOBE, mirrored_eye, slab_eye
 from .rays import (SAMPLINGS, LobeSamples, RaySet, lobe_sample_count, ray_spacing, sample_rays,
                    settings_half_angle)
 from .refinement import per_vertex_edge_angle, refine_for_per_vertex
@@ -46,6 +47,8 @@ class TargetPlan:
     # face (textures.SlabContents); None: at the slabs' middles
     content_depths: Optional[np.ndarray] = None
     content_areas: Optional[np.ndarray] = None   # (slabs,) the triangles' area behind that depth's mean
+    # E', where its slabs are drawn from in perspective (projection.py); None: along R̄
+    eye: Optional[np.ndarray] = None
     planes_capped: bool = False
     texture_clamped: bool = False
     empty_slabs: int = 0
@@ -119,7 +122,10 @@ def skip_reason(vis: Visibility) -> str:
 
 
 def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: float,
-                members: Optional[List[str]] = None, cache: Optional[SampleCache] = None) -> TargetPlan:
+                members: Optional[List[str]] = None, cache: Optional[SampleCache] = None,
+                eye: Optional[np.ndarray] = None) -> TargetPlan:
+    """One target's plan for `reflectors`; its slabs drawn from `eye` (E', where
+    projection.slab_eye allows) or along R̄."""
     tp = TargetPlan(target.name, skipped=True, members=list(members or [target.name]))
     if target.triangle_count == 0:
         tp.reason = "empty mesh"
@@ -150,8 +156,9 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
                                                   psi, settings.max_texture_size)
     occ = occupied_slabs(target, bv, tp.direction, planes.offsets)
     tp.resolutions = [r if o else 0 for r, o in zip(res, occ)]
+    tp.eye = slab_eye(eye, bv.center, tp.direction, float(planes.offsets[0]), bv.radius)
     contents = slab_contents(target, bv, tp.direction, tp.axis_u, tp.axis_v, planes.offsets,
-                             at_faces=along_face)
+                             at_faces=along_face, eye=tp.eye)
     tp.content_rects = contents.rects
     if along_face:
         tp.content_depths, tp.content_areas = contents.depths, contents.areas
@@ -167,11 +174,11 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
 CANDIDATES_PER_GROUP = 4
 
 
-def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, psi, cache):
+def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, psi, cache, eye):
     if len(meshes) == 1:
-        return plan_target(meshes[0], reflectors, cam, settings, psi, cache=cache)
+        return plan_target(meshes[0], reflectors, cam, settings, psi, cache=cache, eye=eye)
     return plan_target(group_proxy(name, meshes), reflectors, cam, settings, psi,
-                       [m.name for m in meshes], cache)
+                       [m.name for m in meshes], cache, eye)
 
 
 def _remembered(memo: Optional[PlanMemo], reflectors, name: str, meshes: List[MeshArrays], make):
@@ -182,14 +189,14 @@ def _remembered(memo: Optional[PlanMemo], reflectors, name: str, meshes: List[Me
 
 
 def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, psi: float,
-                 cache: SampleCache, limit: int, memo: Optional[PlanMemo] = None):
+                 cache: SampleCache, limit: int, memo: Optional[PlanMemo] = None, eye=None):
     """The targets' plans for the given reflectors, and a note when they were grouped: each
     target alone while `limit` slab stacks take them all, else grouped (group_targets)."""
     limit = max(int(limit), 1)
 
     def alone(t: MeshArrays) -> TargetPlan:
         return _remembered(memo, reflectors, t.name, [t],
-                           partial(plan_target, t, reflectors, cam, settings, psi, cache=cache))
+                           partial(plan_target, t, reflectors, cam, settings, psi, cache=cache, eye=eye))
 
     if len(meshes) <= limit:
         return [alone(t) for t in meshes], None
@@ -214,7 +221,7 @@ def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, 
         members = [meshes[live[i]] for c in gg for i in seen[c]]
         name = f"group {k + 1} ({len(members)} objects)"
         targets.append(_remembered(memo, reflectors, name, members, partial(
-            _plan_group, members, name, reflectors, cam, settings, psi, cache)))
+            _plan_group, members, name, reflectors, cam, settings, psi, cache, eye)))
     note = (f"{len(meshes)} targets: {sum(len(g) for g in seen)} in view of "
             f"{reflectors[0].name if len(reflectors) == 1 else 'a reflector'}, grouped into "
             f"{len(stacks)} slab stacks (one reflector pass takes {limit})")
@@ -248,9 +255,14 @@ def plan_scene(scene: SceneArrays, settings: Settings, memo: Optional[PlanMemo] 
         # Mitsuba's max_depth = 2 renders it), and it hides what lies behind it.
         others = [black_occluder(o) for o in scene.reflectors if o is not refl and o.triangle_count]
         limit = max(int(settings.max_target_groups) - len(others), 1)
-        targets, note = plan_targets(targets_in_parts, [refl], cam, settings, psi, cache, limit, memo)
+        # Drawn from E' only where the lobe is narrow and the scene unlit: a lobe ray strays
+        # from its mirror ray, and E''s images of a curved target's slabs then leave rings and
+        # a box's grazing side (lit unlike its front) is lost (docs/measurements.md).
+        narrow = widest_lobe([refl], settings) < EYE_MAX_LOBE
+        eye = mirrored_eye([refl], cam) if scene.lighting is None and narrow else None
+        targets, note = plan_targets(targets_in_parts, [refl], cam, settings, psi, cache, limit, memo, eye)
         targets += [_remembered(memo, [refl], o.name, [o], partial(
-            plan_target, o, [refl], cam, settings, psi, cache=cache)) for o in others]
+            plan_target, o, [refl], cam, settings, psi, cache=cache, eye=eye)) for o in others]
         for t in targets:
             t.reflector = refl.name
         plan.targets += targets

@@ -9,6 +9,7 @@ import numpy as np
 from ..camera import ray_footprint
 from ..scene_arrays import CameraArrays, MeshArrays, face_cross
 from .planes import distance_to_plane
+from .projection import projected_uv
 from .settings import EPS
 from .visibility import BoundingVolume
 
@@ -56,20 +57,20 @@ class SlabContents:
 
 
 def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_v,
-                  offsets, at_faces: bool = False) -> SlabContents:
+                  offsets, at_faces: bool = False, eye=None) -> SlabContents:
     """Per slab, the uv rectangle of the triangles that reach it (conservative, so a ray whose
     crossing lies outside it sees nothing in that slab) and the depth where a ray reads it.
     With `at_faces` (planes along a flat target's face) that is the depth of what it holds,
     the face itself: a wall's slab is thin, but the floor's rays meet it at a slant, and half
     the slab off is tan θ times that sideways. Otherwise its middle: a box's faces along the
     planes would be read exactly, and its sides, edge-on in every slab's texture, vanish;
-    read at the middle, each face's image stands in for the sides half a slab deep."""
+    read at the middle, each face's image stands in for the sides half a slab deep. The
+    rectangles are of the slab's texture: projected from `eye` (E', projection.slab_eye) onto
+    the plane at that depth, or along R̄."""
     tris = mesh.triangles()
     tris = tris[np.all(np.isfinite(tris), axis=(1, 2))]
     rel = tris - bv.center
     s = rel @ direction
-    u = rel @ axis_u / (2 * bv.radius) + 0.5
-    v = rel @ axis_v / (2 * bv.radius) + 0.5
     smin, smax = s.min(axis=1), s.max(axis=1)
     pad = 1e-6 * bv.radius
     n = len(offsets) - 1
@@ -89,12 +90,25 @@ def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_
     slab, tri = slab[order], tri[order]
     starts = np.flatnonzero(np.r_[True, np.diff(slab) > 0])
     rows = slab[starts]
-    rects[rows, 0] = np.minimum.reduceat(u.min(axis=1)[tri], starts)
-    rects[rows, 1] = np.minimum.reduceat(v.min(axis=1)[tri], starts)
-    rects[rows, 2] = np.maximum.reduceat(u.max(axis=1)[tri], starts)
-    rects[rows, 3] = np.maximum.reduceat(v.max(axis=1)[tri], starts)
-    if not at_faces:
-        return SlabContents(np.clip(rects, 0.0, 1.0), depths, areas)
+    if at_faces:
+        _face_depths(rel, smin, smax, tri, slab, starts, rows, offsets, pad, depths, areas)
+    # the slab's texture holds its triangles' parts projected onto its read depth (in
+    # perspective a triangle's corners bound its image: w > 0 over the whole target)
+    eye_rel = None if eye is None else np.asarray(eye, np.float64) - bv.center
+    if eye_rel is None:
+        uv = projected_uv(rel, None, axis_u, axis_v, direction, 0.0, bv.radius)[tri]
+    else:
+        uv = projected_uv(rel[tri], eye_rel, axis_u, axis_v, direction, depths[slab][:, None], bv.radius)
+    rects[rows, 0] = np.minimum.reduceat(uv[..., 0].min(axis=1), starts)
+    rects[rows, 1] = np.minimum.reduceat(uv[..., 1].min(axis=1), starts)
+    rects[rows, 2] = np.maximum.reduceat(uv[..., 0].max(axis=1), starts)
+    rects[rows, 3] = np.maximum.reduceat(uv[..., 1].max(axis=1), starts)
+    return SlabContents(np.clip(rects, 0.0, 1.0), depths, areas)
+
+
+def _face_depths(rel, smin, smax, tri, slab, starts, rows, offsets, pad, depths, areas):
+    """slab_contents' at_faces depths (filled in place): per slab the area-weighted mean depth
+    of its triangles' parts inside it."""
     # a triangle's share of its area inside the slab: the share of its depth range there
     # (exact for area spread evenly over the range; all of it for one parallel to the planes)
     lo = np.maximum(smin[tri], offsets[slab])
@@ -108,7 +122,6 @@ def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_
     weighted = np.add.reduceat(w * mid, starts)
     held = areas[rows] > 0
     depths[rows[held]] = weighted[held] / areas[rows[held]]
-    return SlabContents(np.clip(rects, 0.0, 1.0), depths, areas)
 
 
 def occupied_slabs(mesh: MeshArrays, bv: BoundingVolume, direction, offsets) -> np.ndarray:
@@ -212,6 +225,10 @@ def merge_slab_pairs(t: "TargetPlan") -> None:
     rects = t.content_rects
     merged = np.array([[rects[i:i + 2, 0].min(), rects[i:i + 2, 1].min(),
                         rects[i:i + 2, 2].max(), rects[i:i + 2, 3].max()] for i in range(0, n, 2)])
+    if t.eye is not None:
+        # projected from E' onto each slab's own depth, the pair's rectangles do not bound
+        # the merged slab's image: the whole square (the walk reads it wherever a ray crosses)
+        merged[:] = (0.0, 0.0, 1.0, 1.0)
     if t.content_depths is not None:
         # the pair's content depth: the mean of both, by the area each holds
         d, a = t.content_depths, t.content_areas
