@@ -88,6 +88,9 @@ def test_a_box_seen_in_a_floor_is_planned_from_the_mirrored_eye():
     _assert_rects_hold_the_triangles(tp, box)
     ortho = planning.plan_target(box, [floor], cam, planning.Settings(), 0.004)
     assert ortho.eye is None and not np.allclose(ortho.content_rects, tp.content_rects)
+    # from E' the planes answer the lobe's spread alone: the mirror rays' is what E' removes
+    lobe = planning.settings_half_angle(planning.Settings(), floor.shine)
+    assert tp.ray_spread == pytest.approx(lobe) and ortho.ray_spread > lobe + math.radians(1)
     # The texture budget's merged pairs (textures.merge_slab_pairs) still hold theirs: here a
     # wide plate on the floor under a post, whose pair is read deeper than the plate's slab,
     # where E' projects the plate wider than its own slab's rectangle.

@@ -53,7 +53,7 @@ class TargetPlan:
     texture_clamped: bool = False
     empty_slabs: int = 0
     spacing: float = 0.0                     # δ this target asks of the rays
-    ray_spread: float = 0.0                  # radians: how far its rays stray from R̄ (planes)
+    ray_spread: float = 0.0                  # radians: how far its rays stray from what its slabs serve (planes)
     given_up: List[str] = field(default_factory=list)  # what the texture budget took from it
 
     @property
@@ -147,16 +147,18 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     # planes along a flat target's face: its slabs are read at the face (SlabContents)
     along_face = flat is not None and abs(float(tp.direction @ flat)) > 1.0 - 1e-9
     tp.axis_u, tp.axis_v = orthonormal_basis(tp.direction)
-    # the rays' spread around the normal: their mirror directions', and the widest lobe's
-    tp.ray_spread = ray_spread(vis.rays, vis.weights, tp.direction) + widest_lobe(reflectors, settings)
-    planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings, tp.ray_spread,
-                           mesh_span(target, bv, tp.direction), along_face)
+    span = mesh_span(target, bv, tp.direction)
+    tp.eye = slab_eye(eye, bv.center, tp.direction, float(span[0]), bv.radius)
+    # The rays' spread around the normal, which finer planes answer: their mirror directions'
+    # and the widest lobe's; drawn from E', which the mirror rays leave, the lobe's alone.
+    lobe = widest_lobe(reflectors, settings)
+    tp.ray_spread = lobe if tp.eye is not None else ray_spread(vis.rays, vis.weights, tp.direction) + lobe
+    planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings, tp.ray_spread, span, along_face)
     tp.offsets, tp.planes_capped = planes.offsets, planes.capped
     res, tp.texture_clamped = texture_resolutions(cam, tp.o_bar, bv, tp.direction, planes.offsets,
                                                   psi, settings.max_texture_size)
     occ = occupied_slabs(target, bv, tp.direction, planes.offsets)
     tp.resolutions = [r if o else 0 for r, o in zip(res, occ)]
-    tp.eye = slab_eye(eye, bv.center, tp.direction, float(planes.offsets[0]), bv.radius)
     contents = slab_contents(target, bv, tp.direction, tp.axis_u, tp.axis_v, planes.offsets,
                              at_faces=along_face, eye=tp.eye)
     tp.content_rects = contents.rects
