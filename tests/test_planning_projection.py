@@ -27,6 +27,30 @@ def test_the_eye_mirrored_in_a_plane_reflector_only():
     assert planning.reflector_plane(box_mesh("b", [0, 0, 0], [1, 1, 1], role="REFLECTOR")) is None
 
 
+def test_the_apex_of_a_plane_mirrors_rays_is_the_mirrored_eye():
+    """ray_apex: the floor's mirror rays meet at E' exactly; parallel rays have no apex; a
+    ball's rays towards a small box pass near one point inside the ball (the eye's virtual
+    image), closer than they stray from their mean."""
+    cam = look_at([0.5, -4.0, 2.0], [0, 0, 0.5])
+    box = box_mesh("box", [-0.3, 1.0, 0.0], [0.3, 1.6, 0.8])
+    bv = planning.bounding_volume(box)
+    vis = planning.visible_reflector_triangles([floor_mesh(8.0)], cam, bv)
+    apex, miss = planning.ray_apex(vis.points, vis.rays, vis.weights, bv.center)
+    assert np.allclose(apex, [0.5, -4.0, -2.0], atol=1e-6) and miss < 1e-6
+    flat = np.tile([0.0, 0.0, 1.0], (5, 1))
+    assert planning.ray_apex(np.random.default_rng(0).normal(size=(5, 3)), flat, np.full(5, 0.2), bv.center)[0] is None
+    ball = sphere_mesh((0.0, 0.0, 1.0), 0.5)
+    side = box_mesh("side", [1.0, -0.2, 0.8], [1.3, 0.1, 1.1])
+    bv = planning.bounding_volume(side)
+    vis = planning.visible_reflector_triangles([ball], cam, bv)
+    apex, miss = planning.ray_apex(vis.points, vis.rays, vis.weights, bv.center)
+    assert np.linalg.norm(apex - [0.0, 0.0, 1.0]) < 0.5                # inside the ball
+    assert miss < vis.spread
+    tp = planning.plan_target(side, [ball], cam, planning.Settings(), 0.004, apex=True)
+    assert tp.eye is not None and np.allclose(tp.eye, apex)
+    assert planning.plan_target(side, [ball], cam, planning.Settings(), 0.004).eye is None
+
+
 def _frame(seed=0):
     rng = np.random.default_rng(seed)
     r = rng.normal(size=3)

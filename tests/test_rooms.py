@@ -1,6 +1,8 @@
 """Rooms and imported models: a closed box room built by code (a glossy floor, four walls on
 its edges, a ceiling, two boxes), as separate objects and as one joined mesh, against Mitsuba;
 every wall's reflection is on the floor, and leaving any one out must fail the same bound."""
+import math
+
 import numpy as np
 import pytest
 
@@ -180,6 +182,7 @@ def test_slabs_drawn_from_the_mirrored_eye(room_reference, monkeypatch):
     views = {t["slab_view"] for t in stats["targets"] if not t["skipped"]}
     assert views == {"mirrored eye"}, views
     monkeypatch.setattr(planning.plan, "mirrored_eye", lambda reflectors, cam: None)
+    monkeypatch.setattr(planning.plan, "ray_apex", lambda *a: (None, math.inf))
     along, stats = render()
     assert {t["slab_view"] for t in stats["targets"] if not t["skipped"]} == {"along R̄"}
     flip_along = metrics.flip(along[..., :3], room_reference)[0]

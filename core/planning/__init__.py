@@ -21,8 +21,8 @@ from .visibility import (MAX_SAMPLE_TRIANGLES, BoundingVolume, MirrorSamples, Vi
 from .planes import (FLAT_RATIO, FLAT_SPACING, NORMAL_SEARCH_ANGLE, PARALLAX_REFERENCE_ANGLE, PLANE_REFERENCE_HEIGHT,  # noqa: F401
                      PlaneSet, distance_to_plane, extent_points, flat_normal, image_size_factor, mesh_span, plane_extent,
                      plane_normal, plane_spacing, spread_factor)
-from .projection import (EYE_MARGIN, EYE_MAX_LOBE, PLANAR_TOLERANCE, mirrored_eye, projected_uv,  # noqa: F401
-                         reflector_plane, slab_eye, slab_matrix)
+from .projection import (APEX_MAX_CONDITION, EYE_MARGIN, EYE_MAX_LOBE, PLANAR_TOLERANCE,  # noqa: F401
+                         mirrored_eye, projected_uv, ray_apex, reflector_plane, slab_eye, slab_matrix)
 from .textures import (LEVEL0_TEXEL_BYTES, MIP_TEXEL_BYTES, SlabPacking, Tile, default_psi,  # noqa: F401
                        fit_texture_budget, next_pow2, occupied_slabs, pack_slabs, sample_texture_megabytes,
                        slab_contents, slab_packing, slab_resolutions, SlabContents,

@@ -13,7 +13,7 @@ from .grouping import black_occluder, group_proxy, group_targets
 from .memo import PlanMemo
 from .parts import neighbours, split_parts
 from .planes import extent_points, flat_normal, mesh_span, plane_normal, plane_spacing
-from .projection import EYE_MAX_LOBE, mirrored_eye, slab_eye
+from .projection import EYE_MAX_LOBE, mirrored_eye, ray_apex, slab_eye
 from .rays import (SAMPLINGS, LobeSamples, RaySet, lobe_sample_count, ray_spacing, sample_rays,
                    settings_half_angle)
 from .refinement import per_vertex_edge_angle, refine_for_per_vertex
@@ -123,9 +123,10 @@ def skip_reason(vis: Visibility) -> str:
 
 def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: float,
                 members: Optional[List[str]] = None, cache: Optional[SampleCache] = None,
-                eye: Optional[np.ndarray] = None) -> TargetPlan:
-    """One target's plan for `reflectors`; its slabs drawn from `eye` (E', where
-    projection.slab_eye allows) or along R̄."""
+                eye: Optional[np.ndarray] = None, apex: bool = False) -> TargetPlan:
+    """One target's plan for `reflectors`; its slabs drawn from `eye` (E'), or with `apex`
+    from its mirror rays' apex where they pass it closer than they stray from R̄, where
+    projection.slab_eye allows; else along R̄."""
     tp = TargetPlan(target.name, skipped=True, members=list(members or [target.name]))
     if target.triangle_count == 0:
         tp.reason = "empty mesh"
@@ -148,11 +149,16 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     along_face = flat is not None and abs(float(tp.direction @ flat)) > 1.0 - 1e-9
     tp.axis_u, tp.axis_v = orthonormal_basis(tp.direction)
     span = mesh_span(target, bv, tp.direction)
-    tp.eye = slab_eye(eye, bv.center, tp.direction, float(span[0]), bv.radius)
     # The rays' spread around the normal, which finer planes answer: their mirror directions'
-    # and the widest lobe's; drawn from E', which the mirror rays leave, the lobe's alone.
-    lobe = widest_lobe(reflectors, settings)
-    tp.ray_spread = lobe if tp.eye is not None else ray_spread(vis.rays, vis.weights, tp.direction) + lobe
+    # and the widest lobe's. Drawn from a plane's E', which every mirror ray leaves, the
+    # lobe's alone; from a curved mirror's apex, which they only pass near, both.
+    spread = ray_spread(vis.rays, vis.weights, tp.direction)
+    from_plane = eye is not None
+    if eye is None and apex:
+        eye, miss = ray_apex(vis.points, vis.rays, vis.weights, bv.center)
+        eye = eye if miss < spread else None
+    tp.eye = slab_eye(eye, bv.center, tp.direction, float(span[0]), bv.radius)
+    tp.ray_spread = widest_lobe(reflectors, settings) + (0.0 if from_plane and tp.eye is not None else spread)
     planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings, tp.ray_spread, span, along_face)
     tp.offsets, tp.planes_capped = planes.offsets, planes.capped
     res, tp.texture_clamped = texture_resolutions(cam, tp.o_bar, bv, tp.direction, planes.offsets,
@@ -176,11 +182,11 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
 CANDIDATES_PER_GROUP = 4
 
 
-def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, psi, cache, eye):
+def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, psi, cache, eye, apex):
     if len(meshes) == 1:
-        return plan_target(meshes[0], reflectors, cam, settings, psi, cache=cache, eye=eye)
+        return plan_target(meshes[0], reflectors, cam, settings, psi, cache=cache, eye=eye, apex=apex)
     return plan_target(group_proxy(name, meshes), reflectors, cam, settings, psi,
-                       [m.name for m in meshes], cache, eye)
+                       [m.name for m in meshes], cache, eye, apex)
 
 
 def _remembered(memo: Optional[PlanMemo], reflectors, name: str, meshes: List[MeshArrays], make):
@@ -191,14 +197,15 @@ def _remembered(memo: Optional[PlanMemo], reflectors, name: str, meshes: List[Me
 
 
 def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, psi: float,
-                 cache: SampleCache, limit: int, memo: Optional[PlanMemo] = None, eye=None):
+                 cache: SampleCache, limit: int, memo: Optional[PlanMemo] = None, eye=None,
+                 apex: bool = False):
     """The targets' plans for the given reflectors, and a note when they were grouped: each
     target alone while `limit` slab stacks take them all, else grouped (group_targets)."""
     limit = max(int(limit), 1)
 
     def alone(t: MeshArrays) -> TargetPlan:
         return _remembered(memo, reflectors, t.name, [t],
-                           partial(plan_target, t, reflectors, cam, settings, psi, cache=cache, eye=eye))
+                           partial(plan_target, t, reflectors, cam, settings, psi, cache=cache, eye=eye, apex=apex))
 
     if len(meshes) <= limit:
         return [alone(t) for t in meshes], None
@@ -223,7 +230,7 @@ def plan_targets(meshes: List[MeshArrays], reflectors, cam, settings: Settings, 
         members = [meshes[live[i]] for c in gg for i in seen[c]]
         name = f"group {k + 1} ({len(members)} objects)"
         targets.append(_remembered(memo, reflectors, name, members, partial(
-            _plan_group, members, name, reflectors, cam, settings, psi, cache, eye)))
+            _plan_group, members, name, reflectors, cam, settings, psi, cache, eye, apex)))
     note = (f"{len(meshes)} targets: {sum(len(g) for g in seen)} in view of "
             f"{reflectors[0].name if len(reflectors) == 1 else 'a reflector'}, grouped into "
             f"{len(stacks)} slab stacks (one reflector pass takes {limit})")
@@ -257,14 +264,15 @@ def plan_scene(scene: SceneArrays, settings: Settings, memo: Optional[PlanMemo] 
         # Mitsuba's max_depth = 2 renders it), and it hides what lies behind it.
         others = [black_occluder(o) for o in scene.reflectors if o is not refl and o.triangle_count]
         limit = max(int(settings.max_target_groups) - len(others), 1)
-        # Drawn from E' only where the lobe is narrow and the scene unlit: a lobe ray strays
-        # from its mirror ray, and E''s images of a curved target's slabs then leave rings and
-        # a box's grazing side (lit unlike its front) is lost (docs/measurements.md).
-        narrow = widest_lobe([refl], settings) < EYE_MAX_LOBE
-        eye = mirrored_eye([refl], cam) if scene.lighting is None and narrow else None
-        targets, note = plan_targets(targets_in_parts, [refl], cam, settings, psi, cache, limit, memo, eye)
+        # Drawn from the mirror rays' eye (E' of a plane, else each target's apex) only where
+        # the lobe is narrow and the scene unlit: a lobe ray strays from its mirror ray, and
+        # the eye's images of a curved target's slabs then leave rings and a box's grazing
+        # side (lit unlike its front) is lost (docs/measurements.md).
+        apex = scene.lighting is None and widest_lobe([refl], settings) < EYE_MAX_LOBE
+        eye = mirrored_eye([refl], cam) if apex else None
+        targets, note = plan_targets(targets_in_parts, [refl], cam, settings, psi, cache, limit, memo, eye, apex)
         targets += [_remembered(memo, [refl], o.name, [o], partial(
-            plan_target, o, [refl], cam, settings, psi, cache=cache, eye=eye)) for o in others]
+            plan_target, o, [refl], cam, settings, psi, cache=cache, eye=eye, apex=apex)) for o in others]
         for t in targets:
             t.reflector = refl.name
         plan.targets += targets

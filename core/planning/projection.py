@@ -10,9 +10,14 @@ thickness, and a box's sides are as wide as the mirror shows them. Only a lobe r
 from its pixel's mirror ray is left to parallax. The reads are unchanged: a point of the read
 plane projects onto itself.
 
-Every point of a target must lie in front of E' along R̄ (the projection's w > 0). Where
-not (or for a curved reflector, several reflectors, or an orthographic camera) the slab is
-drawn along R̄ as the paper does.
+A curved reflector's mirror rays that reach one target leave nearly one point too, the
+eye's virtual image in that part of the mirror (inside a convex one): their least-squares
+apex (ray_apex). Its slabs are drawn from there where the rays pass it closer, as seen from
+the target, than they stray from R̄.
+
+Every point of a target must lie in front of the eye along R̄ (the projection's w > 0).
+Where not (or for an orthographic camera's plane reflector, whose rays are parallel) the
+slab is drawn along R̄ as the paper does.
 """
 from __future__ import annotations
 
@@ -29,6 +34,9 @@ PLANAR_TOLERANCE = 1e-6
 #: Slabs are drawn from E' only for a lobe narrower than this half-angle (to the cutoff):
 #: wider, its rays stray too far from the mirror rays E' serves (docs/tuning.md).
 EYE_MAX_LOBE = math.radians(20.0)
+#: ray_apex's lines are parallel (an orthographic camera over a plane) past this condition
+#: number of their normal-plane projectors' sum.
+APEX_MAX_CONDITION = 1e8
 #: E' must lie this share of the target's radius behind its first plane: a projection centre
 #: on the slabs would magnify the nearest ones without bound.
 EYE_MARGIN = 0.05
@@ -69,6 +77,21 @@ def mirrored_eye(reflectors, cam: CameraArrays) -> Optional[np.ndarray]:
     p, n = plane
     eye = np.asarray(cam.eye, np.float64)
     return eye - 2.0 * float((eye - p) @ n) * n
+
+
+def ray_apex(points: np.ndarray, rays: np.ndarray, weights: np.ndarray, center):
+    """(x, residual) for the lines points + t rays ((N, 3) each) weighted by `weights` (sum
+    1): x the point nearest them all in the least-squares sense, residual the weighted RMS of
+    each line's distance from x over |center - x| (radians: how far the line from x to a point
+    at `center` strays from the ray). (None, inf) where the lines are (nearly) parallel."""
+    d = rays / np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-12)
+    proj = np.eye(3)[None] - d[:, :, None] * d[:, None, :]   # onto each line's normal plane
+    a = np.einsum("i,ijk->jk", weights, proj)
+    if np.linalg.cond(a) > APEX_MAX_CONDITION:
+        return None, math.inf
+    x = np.linalg.solve(a, np.einsum("i,ijk,ik->j", weights, proj, points))
+    off = np.linalg.norm(np.einsum("ijk,ik->ij", proj, x - points), axis=1)
+    return x, float(np.sqrt(weights @ off ** 2)) / max(float(np.linalg.norm(center - x)), 1e-12)
 
 
 def slab_eye(eye: Optional[np.ndarray], center, direction, first_offset: float,

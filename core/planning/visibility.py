@@ -108,6 +108,7 @@ class Visibility:
     spread: float = 0.0              # radians: weighted 90th percentile of those rays' angles from R̄
     rays: Optional[np.ndarray] = None     # (N, 3) the counted corners' mirror rays
     weights: Optional[np.ndarray] = None  # (N,) their share of the image (sum 1)
+    points: Optional[np.ndarray] = None   # (N, 3) those corners, where the rays start
 
 
 def mirror(v: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -352,7 +353,7 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
         # Reflections from opposite sides cancel: no single plane direction serves them.
         return Visibility(-count, None, None)
     r_bar = r_sum / rn
-    return Visibility(count, o_bar, r_bar, ray_spread(all_dirs, w, r_bar), all_dirs, w)
+    return Visibility(count, o_bar, r_bar, ray_spread(all_dirs, w, r_bar), all_dirs, w, pts)
 
 
 def ray_spread(rays: np.ndarray, weights: np.ndarray, direction: np.ndarray) -> float:
