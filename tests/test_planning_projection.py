@@ -112,6 +112,7 @@ def test_a_box_seen_in_a_floor_is_planned_from_the_mirrored_eye():
     _assert_rects_hold_the_triangles(tp, box)
     ortho = planning.plan_target(box, [floor], cam, planning.Settings(), 0.004)
     assert ortho.eye is None and not np.allclose(ortho.content_rects, tp.content_rects)
+    _assert_rects_hold_the_triangles(ortho, box)
     # from E' the planes answer the lobe's spread alone: the mirror rays' is what E' removes
     lobe = planning.settings_half_angle(planning.Settings(), floor.shine)
     assert tp.ray_spread == pytest.approx(lobe) and ortho.ray_spread > lobe + math.radians(1)
@@ -129,19 +130,33 @@ def test_a_box_seen_in_a_floor_is_planned_from_the_mirrored_eye():
     _assert_rects_hold_the_triangles(tp, both)
 
 
-def _assert_rects_hold_the_triangles(tp, mesh):
+def _assert_rects_hold_the_triangles(tp, mesh, n=24):
+    """Every slab's rectangle holds its triangles' parts inside it (points spread over each
+    triangle, those within the slab, projected as its texture is drawn) and, for a stack of
+    several slabs, is tighter somewhere than the whole triangles' images."""
+    i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1))
+    keep = i + j <= n
+    bary = np.stack([i[keep], j[keep], n - i[keep] - j[keep]], axis=1) / n      # (B, 3)
     tris = mesh.triangles() - tp.center
-    s = tris @ tp.direction
-    for i in range(tp.slab_count):
-        near, far = tp.offsets[i], tp.offsets[i + 1]
-        inside = (s.max(axis=1) >= near) & (s.min(axis=1) <= far)
+    pts = np.einsum("bk,tkd->tbd", bary, tris)                                 # (T, B, 3)
+    s = pts @ tp.direction
+    tighter = False
+    for k in range(tp.slab_count):
+        near, far = tp.offsets[k], tp.offsets[k + 1]
+        inside = (s >= near) & (s <= far)
         if not inside.any():
             continue
-        depth = 0.5 * (near + far) if tp.content_depths is None else tp.content_depths[i]
-        uv = planning.projected_uv(tris[inside], tp.eye - tp.center, tp.axis_u, tp.axis_v,
-                                   tp.direction, depth, tp.radius).reshape(-1, 2)
-        rect = tp.content_rects[i]
-        assert np.all(uv >= rect[:2] - 1e-9) and np.all(uv <= rect[2:] + 1e-9), (i, rect)
+        depth = 0.5 * (near + far) if tp.content_depths is None else tp.content_depths[k]
+        eye = None if tp.eye is None else tp.eye - tp.center
+        uv = planning.projected_uv(pts[inside], eye, tp.axis_u, tp.axis_v, tp.direction, depth, tp.radius)
+        rect = tp.content_rects[k]
+        assert np.all(uv >= rect[:2] - 1e-9) and np.all(uv <= rect[2:] + 1e-9), (k, rect)
+        touched = inside.any(axis=1)
+        whole = planning.projected_uv(tris[touched], eye, tp.axis_u, tp.axis_v, tp.direction,
+                                      depth, tp.radius).reshape(-1, 2)
+        whole = np.clip(np.concatenate([whole.min(axis=0), whole.max(axis=0)]), 0.0, 1.0)
+        tighter |= bool(np.any(np.abs(whole - rect) > 1e-3))
+    assert tighter or tp.slab_count < 3
 
 
 def test_a_lit_scene_or_a_wide_lobe_draws_along_r_bar():

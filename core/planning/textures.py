@@ -92,18 +92,37 @@ def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_
     rows = slab[starts]
     if at_faces:
         _face_depths(rel, smin, smax, tri, slab, starts, rows, offsets, pad, depths, areas)
-    # the slab's texture holds its triangles' parts projected onto its read depth (in
-    # perspective a triangle's corners bound its image: w > 0 over the whole target)
+    # the slab's texture holds its triangles' parts inside it, projected onto its read depth:
+    # each part's corners (in perspective w > 0 over the whole target, so they bound it)
+    corners, inside = _clipped_corners(rel[tri], s[tri], offsets[slab] - 20 * pad, offsets[slab + 1] + 20 * pad)
     eye_rel = None if eye is None else np.asarray(eye, np.float64) - bv.center
-    if eye_rel is None:
-        uv = projected_uv(rel, None, axis_u, axis_v, direction, 0.0, bv.radius)[tri]
-    else:
-        uv = projected_uv(rel[tri], eye_rel, axis_u, axis_v, direction, depths[slab][:, None], bv.radius)
-    rects[rows, 0] = np.minimum.reduceat(uv[..., 0].min(axis=1), starts)
-    rects[rows, 1] = np.minimum.reduceat(uv[..., 1].min(axis=1), starts)
-    rects[rows, 2] = np.maximum.reduceat(uv[..., 0].max(axis=1), starts)
-    rects[rows, 3] = np.maximum.reduceat(uv[..., 1].max(axis=1), starts)
+    uv = projected_uv(corners, eye_rel, axis_u, axis_v, direction, depths[slab][:, None], bv.radius)
+    lo = np.where(inside[..., None], uv, np.inf).min(axis=1)
+    hi = np.where(inside[..., None], uv, -np.inf).max(axis=1)
+    rects[rows, 0] = np.minimum.reduceat(lo[:, 0], starts)
+    rects[rows, 1] = np.minimum.reduceat(lo[:, 1], starts)
+    rects[rows, 2] = np.maximum.reduceat(hi[:, 0], starts)
+    rects[rows, 3] = np.maximum.reduceat(hi[:, 1], starts)
     return SlabContents(np.clip(rects, 0.0, 1.0), depths, areas)
+
+
+#: a triangle's edges, as corner pairs
+_EDGES = np.array([[0, 1], [1, 2], [2, 0]])
+
+
+def _clipped_corners(tris: np.ndarray, s: np.ndarray, near: np.ndarray, far: np.ndarray):
+    """(corners (P, 9, 3), inside (P, 9)) of each triangle's part between offsets near and far
+    along R̄ (s: its corners' offsets, (P, 3)): its corners inside the range, and where each
+    edge crosses either bound. A part wholly inside keeps its three corners."""
+    a, b = tris[:, _EDGES[:, 0]], tris[:, _EDGES[:, 1]]            # (P, 3, 3) edge ends
+    sa, sb = s[:, _EDGES[:, 0]], s[:, _EDGES[:, 1]]
+    points, valid = [tris], [(s >= near[:, None]) & (s <= far[:, None])]
+    for bound in (near, far):
+        ds = sb - sa
+        t = (bound[:, None] - sa) / np.where(np.abs(ds) > 0, ds, np.inf)
+        points.append(a + t[..., None] * (b - a))
+        valid.append((t >= 0.0) & (t <= 1.0) & (np.abs(ds) > 0))
+    return np.concatenate(points, axis=1), np.concatenate(valid, axis=1)
 
 
 def _face_depths(rel, smin, smax, tri, slab, starts, rows, offsets, pad, depths, areas):
