@@ -55,7 +55,8 @@ def plan_stats(plan: Plan, timings: Dict[str, float], total: float, mode: str,
                 "given_up": list(t.given_up),       # what the texture budget took
                 "ray_spacing": float(t.spacing) if t.spacing != float("inf") else None,
                 "rays": rays_of.get(t.reflector, rays),
-                # where its slabs were drawn from (planning/projection.py)
+                # where its slabs were drawn from (planning/projection.py): the eye's image
+                # in the mirror (a plane's E', a curved mirror's apex) or along R̄
                 "slab_view": "mirrored eye" if t.eye is not None else "along R̄",
             })
         targets.append(entry)

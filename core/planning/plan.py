@@ -47,7 +47,8 @@ class TargetPlan:
     # face (textures.SlabContents); None: at the slabs' middles
     content_depths: Optional[np.ndarray] = None
     content_areas: Optional[np.ndarray] = None   # (slabs,) the triangles' area behind that depth's mean
-    # E', where its slabs are drawn from in perspective (projection.py); None: along R̄
+    # where its slabs are drawn from in perspective, E' or its rays' apex (projection.py);
+    # None: along R̄
     eye: Optional[np.ndarray] = None
     planes_capped: bool = False
     texture_clamped: bool = False

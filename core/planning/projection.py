@@ -96,8 +96,8 @@ def ray_apex(points: np.ndarray, rays: np.ndarray, weights: np.ndarray, center):
 
 def slab_eye(eye: Optional[np.ndarray], center, direction, first_offset: float,
              radius: float) -> Optional[np.ndarray]:
-    """E' where the target's slabs can be drawn from it: behind the first plane along R̄ by
-    EYE_MARGIN of the radius; None otherwise (drawn along R̄)."""
+    """`eye` (E' or an apex) where the target's slabs can be drawn from it: behind the first
+    plane along R̄ by EYE_MARGIN of the radius; None otherwise (drawn along R̄)."""
     if eye is None:
         return None
     depth = float((np.asarray(eye) - center) @ direction)
@@ -107,7 +107,7 @@ def slab_eye(eye: Optional[np.ndarray], center, direction, first_offset: float,
 def projected_uv(rel: np.ndarray, eye_rel: Optional[np.ndarray], axis_u, axis_v, direction,
                  depth, radius: float) -> np.ndarray:
     """(..., 2) the planes' uv ([0, 1]² over the 2λ square) of points `rel` (..., 3, relative
-    to the target's centre c) projected from `eye_rel` (E' - c; None: along R̄) onto the plane
+    to the target's centre c) projected from `eye_rel` (the eye - c; None: along R̄) onto the plane
     at offset `depth` (broadcast against rel's leading axes) along R̄."""
     u, v = rel @ axis_u, rel @ axis_v
     if eye_rel is not None:
@@ -123,7 +123,7 @@ def slab_matrix(center, u, v, r, near: float, far: float, depth: float, radius: 
     origin (center and eye relative to it too). Clip x, y: the planes' square ([-1, 1]² over
     2λ) on the plane at offset `depth` along R̄; clip depth maps offsets [near, far] from c
     onto [-1, 1], nearest to the reflector first. Along R̄ (eye None, orthographic) or in
-    perspective from `eye` (E')."""
+    perspective from `eye` (E' or an apex)."""
     c = np.asarray(center, np.float64)
     m = np.zeros((4, 4))
     if eye is None:
@@ -136,7 +136,7 @@ def slab_matrix(center, u, v, r, near: float, far: float, depth: float, radius: 
         return m
     e = np.asarray(eye, np.float64) - c
     e_u, e_v, e_r = float(e @ u), float(e @ v), float(e @ r)
-    h_m, h_n, h_f = depth - e_r, near - e_r, far - e_r      # depths from E' along R̄
+    h_m, h_n, h_f = depth - e_r, near - e_r, far - e_r      # depths from the eye along R̄
     # x (relative to c) projects to e + (x - e) h_m / h(x) with h(x) = x·r - e_r: clip x =
     # (h_m x·u + e_u x·r - e_u depth) / λ over w = h(x)
     m[0, :3], m[0, 3] = (h_m * u + e_u * r) / radius, -(h_m * (u @ c) + e_u * (r @ c) + e_u * depth) / radius

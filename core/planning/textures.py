@@ -58,15 +58,15 @@ class SlabContents:
 
 def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_v,
                   offsets, at_faces: bool = False, eye=None) -> SlabContents:
-    """Per slab, the uv rectangle of the triangles that reach it (conservative, so a ray whose
+    """Per slab, the uv rectangle of the triangles' parts inside it (conservative, so a ray whose
     crossing lies outside it sees nothing in that slab) and the depth where a ray reads it.
     With `at_faces` (planes along a flat target's face) that is the depth of what it holds,
     the face itself: a wall's slab is thin, but the floor's rays meet it at a slant, and half
     the slab off is tan θ times that sideways. Otherwise its middle: a box's faces along the
     planes would be read exactly, and its sides, edge-on in every slab's texture, vanish;
     read at the middle, each face's image stands in for the sides half a slab deep. The
-    rectangles are of the slab's texture: projected from `eye` (E', projection.slab_eye) onto
-    the plane at that depth, or along R̄."""
+    rectangles are of the slab's texture: projected from `eye` (E' or an apex,
+    projection.slab_eye) onto the plane at that depth, or along R̄."""
     tris = mesh.triangles()
     tris = tris[np.all(np.isfinite(tris), axis=(1, 2))]
     rel = tris - bv.center
@@ -93,7 +93,8 @@ def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_
     if at_faces:
         _face_depths(rel, smin, smax, tri, slab, starts, rows, offsets, pad, depths, areas)
     # the slab's texture holds its triangles' parts inside it, projected onto its read depth:
-    # each part's corners (in perspective w > 0 over the whole target, so they bound it)
+    # each part's corners (in perspective w > 0 over the whole target, so they bound it),
+    # clipped a little wider than the range the renderer draws (it pads it by 1e-5 λ)
     corners, inside = _clipped_corners(rel[tri], s[tri], offsets[slab] - 20 * pad, offsets[slab + 1] + 20 * pad)
     eye_rel = None if eye is None else np.asarray(eye, np.float64) - bv.center
     uv = projected_uv(corners, eye_rel, axis_u, axis_v, direction, depths[slab][:, None], bv.radius)
@@ -245,7 +246,7 @@ def merge_slab_pairs(t: "TargetPlan") -> None:
     merged = np.array([[rects[i:i + 2, 0].min(), rects[i:i + 2, 1].min(),
                         rects[i:i + 2, 2].max(), rects[i:i + 2, 3].max()] for i in range(0, n, 2)])
     if t.eye is not None:
-        # projected from E' onto each slab's own depth, the pair's rectangles do not bound
+        # projected from the eye onto each slab's own depth, the pair's rectangles do not bound
         # the merged slab's image: the whole square (the walk reads it wherever a ray crosses)
         merged[:] = (0.0, 0.0, 1.0, 1.0)
     if t.content_depths is not None:
