@@ -165,11 +165,18 @@ def test_packed_slabs_render_as_one_slab_a_layer(demo, monkeypatch):
     render()
     wall = bpy.data.objects["Wall"]
     wall.scale.z, wall.location.z = 1.0, 0.5
+    wall.scale.y = 2.5          # no longer flat: planes along R̄, more of them
     copied, stats = render()
     assert stats["sample_textures_drawn"] == ["Wall"], stats["sample_textures_drawn"]
+    before, after = list(renderer._slab_cache.entries.values())[-2:]
+    moved = [k for k in after.layers if k in before.layers and after.layers[k] != before.layers[k]]
+    assert moved, "no copied target's squares moved: the test would not see a copy's offset"
     renderer.free_caches()
     fresh, _ = render()
-    assert np.abs(copied - fresh).max() < 1e-6
+    # drawn at another square, a slab drawn from E' rasterises its perspective a little
+    # differently (1.7e-5 at most measured); a copy from the wrong square is off by far more
+    diff = np.abs(copied - fresh)
+    assert diff.max() < 1e-4 and diff.mean() < 1e-6, (diff.max(), diff.mean())
 
 
 def test_more_slabs_than_the_layer_table_is_a_clear_error(demo):
