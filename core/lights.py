@@ -368,9 +368,9 @@ def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.where(_CORNER_PICK, hi[..., None, :], lo[..., None, :])
 
 
-def plane_of(positions: np.ndarray):
+def plane_of(positions: np.ndarray, tolerance: float = PLANAR_TOLERANCE):
     """(point, unit normal) of the plane holding every position, or None where they do not
-    lie in one (within PLANAR_TOLERANCE of their extent)."""
+    lie in one (within `tolerance` of their extent; PLANAR_TOLERANCE for shadow casting)."""
     p = np.asarray(positions, np.float64)
     if len(p) < 3:
         return None
@@ -378,7 +378,7 @@ def plane_of(positions: np.ndarray):
     w, v = np.linalg.eigh((p - c).T @ (p - c))
     n = v[:, 0]
     size = float(np.ptp(p, axis=0).max())
-    if not size > 0 or np.abs((p - c) @ n).max() > PLANAR_TOLERANCE * size:
+    if not size > 0 or np.abs((p - c) @ n).max() > tolerance * size:
         return None
     return c, n
 

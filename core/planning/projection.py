@@ -26,7 +26,8 @@ from typing import Optional
 
 import numpy as np
 
-from ..scene_arrays import CameraArrays, MeshArrays, face_cross
+from ..lights import plane_of
+from ..scene_arrays import CameraArrays, MeshArrays
 
 #: A reflector is a plane when its corners lie within this share of its extent of one plane
 #: and its shading normals within this of that plane's normal (1 - cos).
@@ -43,27 +44,18 @@ EYE_MARGIN = 0.05
 
 
 def reflector_plane(refl: MeshArrays):
-    """(point, unit normal) of a reflector whose faces and shading normals all lie in one
-    plane; None otherwise (or for no faces)."""
-    tris = refl.triangles()
-    if len(tris) == 0:
+    """(point, unit normal) of a reflector whose faces (lights.plane_of, to PLANAR_TOLERANCE)
+    and shading normals all lie in one plane; None otherwise (or for no faces)."""
+    plane = plane_of(refl.positions, PLANAR_TOLERANCE)
+    if plane is None:
         return None
-    cross = face_cross(tris)
-    k = int(np.argmax(np.einsum("ij,ij->i", cross, cross)))
-    length = float(np.linalg.norm(cross[k]))
-    if not np.isfinite(length) or length <= 0.0:
-        return None
-    n = cross[k] / length
-    pts = refl.positions
-    extent = float(np.ptp(pts, axis=0).max())
-    if np.abs((pts - pts[0]) @ n).max() > PLANAR_TOLERANCE * max(extent, 1e-12):
-        return None
+    point, n = plane
     nrm = np.asarray(refl.normals, np.float64)
     lengths = np.linalg.norm(nrm, axis=1)
     known = lengths > 0.5                              # zero where the normal is unknown
     if known.any() and (np.abs(nrm[known] @ n) / lengths[known]).min() < 1.0 - PLANAR_TOLERANCE:
         return None
-    return pts[0].astype(np.float64), n
+    return point, n
 
 
 def mirrored_eye(reflectors, cam: CameraArrays) -> Optional[np.ndarray]:
