@@ -368,6 +368,11 @@ def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.where(_CORNER_PICK, hi[..., None, :], lo[..., None, :])
 
 
+def corners_of(boxes) -> np.ndarray:
+    """(N, 8, 3) the corners of each (lo, hi) box of `boxes` (box_corners' order)."""
+    return box_corners(np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes]))
+
+
 def plane_of(positions: np.ndarray, tolerance: float = PLANAR_TOLERANCE):
     """(point, unit normal) of the plane holding every position, or None where they do not
     lie in one (within `tolerance` of their extent; PLANAR_TOLERANCE for shadow casting)."""
@@ -401,7 +406,7 @@ def light_casters(light_at: np.ndarray, boxes, planes, directional: bool) -> lis
     at = np.asarray(light_at, np.float64)
     keep = []
     if any(plane is not None for plane in planes):
-        corners = box_corners(np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes]))  # (N, 8, 3)
+        corners = corners_of(boxes)                                 # (N, 8, 3)
     for i, plane in enumerate(planes):
         if plane is None:
             keep.append(i)

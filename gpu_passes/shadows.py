@@ -126,8 +126,7 @@ def sun_corners(direction: np.ndarray, boxes, planes) -> np.ndarray:
     """(8K, 3) the box corners of the meshes a sun's map must hold (core/lights.sun_casters);
     all of them where none casts."""
     keep = light_model.sun_casters(direction, boxes, planes) or range(len(boxes))
-    return light_model.box_corners(np.array([boxes[i][0] for i in keep]),
-                                   np.array([boxes[i][1] for i in keep])).reshape(-1, 3)
+    return light_model.corners_of([boxes[i] for i in keep]).reshape(-1, 3)
 
 
 CUBE_AXES = np.array([(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)], float)

@@ -117,12 +117,13 @@ def _clipped_corners(tris: np.ndarray, s: np.ndarray, near: np.ndarray, far: np.
     edge crosses either bound. A part wholly inside keeps its three corners."""
     a, b = tris[:, _EDGES[:, 0]], tris[:, _EDGES[:, 1]]            # (P, 3, 3) edge ends
     sa, sb = s[:, _EDGES[:, 0]], s[:, _EDGES[:, 1]]
+    ds = sb - sa
+    crosses = np.abs(ds) > 0
     points, valid = [tris], [(s >= near[:, None]) & (s <= far[:, None])]
     for bound in (near, far):
-        ds = sb - sa
-        t = (bound[:, None] - sa) / np.where(np.abs(ds) > 0, ds, np.inf)
+        t = (bound[:, None] - sa) / np.where(crosses, ds, np.inf)
         points.append(a + t[..., None] * (b - a))
-        valid.append((t >= 0.0) & (t <= 1.0) & (np.abs(ds) > 0))
+        valid.append((t >= 0.0) & (t <= 1.0) & crosses)
     return np.concatenate(points, axis=1), np.concatenate(valid, axis=1)
 
 
