@@ -155,6 +155,27 @@ def test_mirror_samples_lie_in_the_frustum():
     assert len(samples.points) < len(whole)
 
 
+@pytest.mark.parametrize("cap", [64, 4096])
+def test_sample_cache_shares_only_identical_cuts(cap):
+    """SampleCache hands one size's samples to another only where the cut is the same to the
+    bit: each size's samples equal mirror_samples made fresh for it, whatever sizes came first,
+    and sizes that cut differently do not share."""
+    floor = floor_mesh(4.0)
+    sizes = [4.0, 2.0, 1.0, 0.5, 0.25, 0.125, 2.0 ** -5, 2.0 ** -8]
+    for order in (sizes, sizes[::-1]):
+        cache = visibility.SampleCache(cap)
+        got = [cache.samples([floor], CAM, size)[0] for size in order]
+        for size, smp in zip(order, got):
+            fresh = visibility.mirror_samples(floor, CAM, size, cap)
+            for field in ("points", "normals", "rays"):
+                assert np.array_equal(getattr(smp, field), getattr(fresh, field))
+            assert smp.coarse == fresh.coarse
+        made = {id(smp.points) for smp in got}
+        distinct = {len(visibility.mirror_samples(floor, CAM, size, cap).points) for size in sizes}
+        assert len(made) < len(sizes)           # some sizes shared a cut
+        assert len(made) >= len(distinct)       # and no two different cuts were merged
+
+
 def test_bounding_volume():
     bv = planning.bounding_volume(box_mesh("t", [0, 0, 0], [2, 2, 2]))
     assert np.allclose(bv.center, [1, 1, 1])

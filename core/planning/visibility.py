@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import List, Optional
 
 import numpy as np
@@ -73,18 +73,36 @@ def subdivide_large(tris: np.ndarray, nrms: np.ndarray, size: float, max_level: 
                     max_triangles: int = MAX_SAMPLE_TRIANGLES):
     """Split triangles longer than `size` into four, up to max_level times, so the per-vertex
     visibility test of §4.1 also works on a reflector made of a few huge triangles."""
+    return _subdivision(tris, nrms, size, max_level, max_triangles)[:2]
+
+
+def _subdivision(tris, nrms, size, max_level, max_triangles):
+    """subdivide_large's (tris, normals), and the sizes that split alike, as [lo, hi)
+    intervals. A level splits the triangles whose longest edge exceeds the size: any size at
+    least every kept one's edge and below every split one's makes the same cuts. The last
+    level keeps its triangles in order whether none exceeds the size or, past max_triangles
+    (the cap), all do: there a size past its longest edge and one below its shortest agree."""
     out_t, out_n = [], []
+    lo, hi = 0.0, math.inf
+    sizes = None
     for _ in range(max_level):
-        big = longest_edges(tris) > size
+        edges = longest_edges(tris)
+        big = edges > size
         out_t.append(tris[~big])
         out_n.append(nrms[~big])
-        if not big.any():
-            tris = tris[:0]
-            nrms = nrms[:0]
+        split = int(big.sum())
+        if split == 0 or split > max_triangles:
+            top, bottom = (float(edges.max()), float(edges.min())) if len(edges) else (0.0, math.inf)
+            if split in (0, len(tris)):
+                sizes = ((max(lo, top), hi),) + (((lo, min(hi, bottom)),) if len(tris) > max_triangles else ())
+            else:       # capped with some kept: only the same cut keeps that order
+                sizes = ((max(lo, float(edges[~big].max())), min(hi, float(edges[big].min()))),)
+            tris, nrms = tris[big], nrms[big]
             break
+        if split < len(tris):
+            lo = max(lo, float(edges[~big].max()))
+        hi = min(hi, float(edges[big].min()))
         tris, nrms = tris[big], nrms[big]
-        if len(tris) > max_triangles:        # enough samples for Ō and R̄; stop refining
-            break
         mt = (tris + np.roll(tris, -1, axis=1)) / 2        # m01, m12, m20
         mn = nrms + np.roll(nrms, -1, axis=1)
         mn /= np.maximum(np.linalg.norm(mn, axis=2, keepdims=True), EPS)
@@ -97,7 +115,7 @@ def subdivide_large(tris: np.ndarray, nrms: np.ndarray, size: float, max_level: 
         tris, nrms = pick(tris, mt), pick(nrms, mn)
     out_t.append(tris)
     out_n.append(nrms)
-    return np.concatenate(out_t), np.concatenate(out_n)
+    return np.concatenate(out_t), np.concatenate(out_n), sizes or ((lo, hi),)
 
 
 @dataclass
@@ -123,6 +141,15 @@ class MirrorSamples:
     normals: np.ndarray
     rays: np.ndarray
     coarse: bool = False     # the triangle cap stopped the splitting above `size`
+    sizes: tuple = ()        # [lo, hi) intervals: the sizes that cut the reflector into these samples
+    longest: float = 0.0     # the longest edge among them
+
+    def at_size(self, size: float) -> "MirrorSamples":
+        """These samples, as made for another `size` within `sizes` (the same cuts; only
+        whether the cap left them coarser than that size differs). Arrays shared."""
+        out = replace(self, coarse=bool(len(self.points)) and self.longest > size * (1.0 + 1e-9))
+        out._distinct = getattr(self, "_distinct", None)
+        return out
 
     def distinct_corners(self):
         """(points (N, 3), rays (N, 3), corner → its row (3T,)) with each corner once:
@@ -162,7 +189,7 @@ def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float,
     seen = seen_triangles(reflector, cam) if seen is False else seen
     if seen is None:
         return None
-    st, sn = subdivide_large(*seen, size, max_level=8, max_triangles=max_triangles)
+    st, sn, sizes = _subdivision(*seen, size, 8, max_triangles)
     # the frustum test again, on the pieces: a floor's few large triangles reach behind the
     # camera, and their pieces there would send mirror rays to a wall it never shows
     inside = triangles_in_frustum(st, cam)
@@ -171,8 +198,8 @@ def mirror_samples(reflector: MeshArrays, cam: CameraArrays, size: float,
     st, sn = st[inside], sn[inside]
     v = -toward_eye(cam, st.reshape(-1, 3)).reshape(st.shape)
     v /= np.maximum(np.linalg.norm(v, axis=2, keepdims=True), EPS)
-    coarse = bool(len(st)) and bool(longest_edges(st).max() > size * (1.0 + 1e-9))
-    return MirrorSamples(st, sn, mirror(v, sn), coarse=coarse)
+    longest = float(longest_edges(st).max()) if len(st) else 0.0
+    return MirrorSamples(st, sn, mirror(v, sn), sizes=sizes, longest=longest).at_size(size)
 
 
 def sample_size(radius: float) -> float:
@@ -259,13 +286,23 @@ class SampleCache:
         for refl in reflectors:
             key = (refl.name, size)
             if key not in self.entries:
-                if refl.name not in self.seen:
-                    self.seen[refl.name] = seen_triangles(refl, cam)
-                self.entries[key] = mirror_samples(refl, cam, size, self.max_triangles,
-                                                   self.seen[refl.name])
+                self.entries[key] = self._alike(refl.name, size) or self._make(refl, cam, size)
             if self.entries[key] is not None:
                 out.append(self.entries[key])
         return out
+
+    def _alike(self, name: str, size: float) -> Optional[MirrorSamples]:
+        """An entry of this reflector that another size cut exactly as `size` would (a floor
+        of two triangles capped at max_triangles is the same for every small size)."""
+        for (other, _), smp in self.entries.items():
+            if other == name and smp is not None and any(lo <= size < hi for lo, hi in smp.sizes):
+                return smp.at_size(size)
+        return None
+
+    def _make(self, refl: MeshArrays, cam: CameraArrays, size: float) -> Optional[MirrorSamples]:
+        if refl.name not in self.seen:
+            self.seen[refl.name] = seen_triangles(refl, cam)
+        return mirror_samples(refl, cam, size, self.max_triangles, self.seen[refl.name])
 
     def nearest(self, cam: CameraArrays, sizes) -> float:
         """The distance from a perspective camera's eye to the nearest sample corner of the
