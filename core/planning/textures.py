@@ -88,22 +88,21 @@ def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_
     slab = first[tri] + np.arange(len(tri)) - np.repeat(np.cumsum(counts) - counts, counts)
     order = np.argsort(slab, kind="stable")
     slab, tri = slab[order], tri[order]
-    starts = np.flatnonzero(np.r_[True, np.diff(slab) > 0])
-    rows = slab[starts]
     if at_faces:
-        _face_depths(rel, smin, smax, tri, slab, starts, rows, offsets, pad, depths, areas)
+        _face_depths(rel, smin, smax, tri, slab, offsets, pad, depths, areas)
     # the slab's texture holds its triangles' parts inside it, projected onto its read depth:
     # each part's corners (in perspective w > 0 over the whole target, so they bound it),
     # clipped a little wider than the range the renderer draws (it pads it by 1e-5 λ)
     corners, inside = _clipped_corners(rel[tri], s[tri], offsets[slab] - 20 * pad, offsets[slab + 1] + 20 * pad)
-    eye_rel = None if eye is None else np.asarray(eye, np.float64) - bv.center
-    uv = projected_uv(corners, eye_rel, axis_u, axis_v, direction, depths[slab][:, None], bv.radius)
-    lo = np.where(inside[..., None], uv, np.inf).min(axis=1)
-    hi = np.where(inside[..., None], uv, -np.inf).max(axis=1)
-    rects[rows, 0] = np.minimum.reduceat(lo[:, 0], starts)
-    rects[rows, 1] = np.minimum.reduceat(lo[:, 1], starts)
-    rects[rows, 2] = np.maximum.reduceat(hi[:, 0], starts)
-    rects[rows, 3] = np.maximum.reduceat(hi[:, 1], starts)
+    # only the corners that bound a part, each with its slab (in slab order, as the parts are)
+    part, k = np.nonzero(inside)
+    if len(part):
+        at = slab[part]
+        eye_rel = None if eye is None else np.asarray(eye, np.float64) - bv.center
+        uv = projected_uv(corners[part, k], eye_rel, axis_u, axis_v, direction, depths[at], bv.radius)
+        starts, held = _runs(at)
+        rects[held, :2] = np.minimum.reduceat(uv, starts, axis=0)
+        rects[held, 2:] = np.maximum.reduceat(uv, starts, axis=0)
     return SlabContents(np.clip(rects, 0.0, 1.0), depths, areas)
 
 
@@ -127,9 +126,16 @@ def _clipped_corners(tris: np.ndarray, s: np.ndarray, near: np.ndarray, far: np.
     return np.concatenate(points, axis=1), np.concatenate(valid, axis=1)
 
 
-def _face_depths(rel, smin, smax, tri, slab, starts, rows, offsets, pad, depths, areas):
+def _runs(keys: np.ndarray):
+    """(starts, values) of the runs of equal values in sorted `keys`, for ufunc.reduceat."""
+    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    return starts, keys[starts]
+
+
+def _face_depths(rel, smin, smax, tri, slab, offsets, pad, depths, areas):
     """slab_contents' at_faces depths (filled in place): per slab the area-weighted mean depth
-    of its triangles' parts inside it."""
+    of its triangles' parts inside it (tri, slab: the parts, in slab order)."""
+    starts, rows = _runs(slab)
     # a triangle's share of its area inside the slab: the share of its depth range there
     # (exact for area spread evenly over the range; all of it for one parallel to the planes)
     lo = np.maximum(smin[tri], offsets[slab])
