@@ -151,21 +151,27 @@ class MirrorSamples:
         out._distinct = getattr(self, "_distinct", None)
         return out
 
-    def distinct_corners(self):
-        """(points (N, 3), rays (N, 3), corner → its row (3T,)) with each corner once:
-        neighbouring sample triangles share most of theirs (computed once, kept)."""
+    def distinct_corners(self) -> "DistinctCorners":
+        """The sample corners each once (computed once, kept)."""
         if getattr(self, "_distinct", None) is None:
             p, r = self.points.reshape(-1, 3), self.rays.reshape(-1, 3)
             # one float key per corner (a 1-D sort, where rows would need a lexicographic one)
             key = p @ np.array([1.0, 0.7548776662, 0.5698402910]) + r @ np.array([0.4, 0.3, 0.2])
-            _, first, row = np.unique(key, return_index=True, return_inverse=True)
-            self._distinct = (p[first], r[first], row.ravel())
+            _, first, row, count = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
+            self._distinct = DistinctCorners(p[first], r[first], self.normals.reshape(-1, 3)[first],
+                                             row.ravel(), count)
         return self._distinct
 
-    def corner_hits(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """(3T,) whether each corner's mirror ray meets the box: tested once per distinct corner."""
-        p, r, row = self.distinct_corners()
-        return ray_box_hits(p, r, lo, hi)[row]
+
+@dataclass
+class DistinctCorners:
+    """A MirrorSamples' corners each once: neighbouring sample triangles share most of theirs
+    (a corner and its ray make it one; its normal follows from them)."""
+    points: np.ndarray     # (N, 3)
+    rays: np.ndarray       # (N, 3) their mirror rays
+    normals: np.ndarray    # (N, 3)
+    row: np.ndarray        # (3T,) each sample corner's row here
+    count: np.ndarray      # (N,) the sample corners each row stands for
 
 
 def seen_triangles(reflector: MeshArrays, cam: CameraArrays):
@@ -334,8 +340,8 @@ def boxes_met(reflectors: List[MeshArrays], cam: CameraArrays, boxes: List[Bound
         samples = cache.samples(reflectors, cam, size)
         if not samples:
             continue
-        p = np.concatenate([smp.distinct_corners()[0] for smp in samples])
-        r = np.concatenate([smp.distinct_corners()[1] for smp in samples])
+        p = np.concatenate([smp.distinct_corners().points for smp in samples])
+        r = np.concatenate([smp.distinct_corners().rays for smp in samples])
         for chunk in range(0, len(index), BOXES_AT_ONCE):
             g = np.array(index[chunk:chunk + BOXES_AT_ONCE])
             pad = np.array([1e-6 * boxes[k].radius for k in g])[:, None, None]
@@ -363,26 +369,25 @@ def visible_reflector_triangles(reflectors: List[MeshArrays], cam: CameraArrays,
     samples = (SampleCache() if cache is None else cache).samples(reflectors, cam, sample_size(bv.radius))
     if not samples:
         return Visibility(0, None, None)
-    points = [smp.points.reshape(-1, 3) for smp in samples]
-    rays = [smp.rays.reshape(-1, 3) for smp in samples]
+    corners = [smp.distinct_corners() for smp in samples]
     pad = 1e-6 * bv.radius                  # a flat box (a wall) still has an inside
-    hits = [smp.corner_hits(bv.lo - pad, bv.hi + pad) for smp in samples]
+    hits = [ray_box_hits(c.points, c.rays, bv.lo - pad, bv.hi + pad) for c in corners]
     if not any(h.any() for h in hits) and lobe_half_angle > 0:
-        hits = [lobe_reaches_box(p, r, bv, lobe_half_angle) for p, r in zip(points, rays)]
-    count = sum(int(h.reshape(-1, 3).any(axis=1).sum()) for h in hits)
+        hits = [lobe_reaches_box(c.points, c.rays, bv, lobe_half_angle) for c in corners]
+    count = sum(int(h[c.row].reshape(-1, 3).any(axis=1).sum()) for c, h in zip(corners, hits))
     if count == 0:
         return Visibility(0, None, None)
     # Ō and R̄ weighted by the solid angle each sample corner's patch subtends at the eye
     # (cos / distance²; cos alone for an orthographic camera, whose toward_eye is a unit
     # vector): the pixels a reflection covers, not the reflector's area, which on a convex
-    # mirror is mostly its limb, where a wide patch shows the target in few pixels.
-    pts = np.concatenate([p[h] for p, h in zip(points, hits)])
-    all_dirs = np.concatenate([r[h] for r, h in zip(rays, hits)])
-    nrm = np.concatenate([smp.normals.reshape(-1, 3)[h] for smp, h in zip(samples, hits)])
+    # mirror is mostly its limb, where a wide patch shows the target in few pixels. A distinct
+    # corner counts as often as the sample corners it stands for.
+    pts, all_dirs, nrm, many = (np.concatenate([getattr(c, f)[h] for c, h in zip(corners, hits)])
+                                for f in ("points", "rays", "normals", "count"))
     to_eye = toward_eye(cam, pts)
     d2 = np.maximum(np.sum(to_eye * to_eye, axis=1), EPS)
-    w = np.maximum(np.einsum("ij,ij->i", nrm, to_eye), 0.0) / d2 ** 1.5
-    w = w / w.sum() if w.sum() > 0 else np.full(len(pts), 1.0 / len(pts))
+    w = many * np.maximum(np.einsum("ij,ij->i", nrm, to_eye), 0.0) / d2 ** 1.5
+    w = w / w.sum() if w.sum() > 0 else many / many.sum()
     o_bar = w @ pts
     r_sum = w @ all_dirs
     rn = np.linalg.norm(r_sum)
