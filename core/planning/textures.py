@@ -71,7 +71,7 @@ def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_
     tris = tris[np.all(np.isfinite(tris), axis=(1, 2))]
     rel = tris - bv.center
     s = rel @ direction
-    smin, smax = s.min(axis=1), s.max(axis=1)
+    smin, smax = _corner_range(s)
     pad = 1e-6 * bv.radius
     n = len(offsets) - 1
     rects = np.tile(np.array([1.0, 1.0, 0.0, 0.0]), (n, 1))   # empty: min > max
@@ -126,6 +126,13 @@ def _clipped_corners(tris: np.ndarray, s: np.ndarray, near: np.ndarray, far: np.
     return np.concatenate(points, axis=1), np.concatenate(valid, axis=1)
 
 
+def _corner_range(s: np.ndarray):
+    """(min, max) over each triangle's three corners of s (T, 3), by hand: a ufunc's reduce
+    over an axis of 3 is several times slower."""
+    a, b, c = s[:, 0], s[:, 1], s[:, 2]
+    return np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
+
+
 def _runs(keys: np.ndarray):
     """(starts, values) of the runs of equal values in sorted `keys`, for ufunc.reduceat."""
     starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
@@ -155,7 +162,7 @@ def occupied_slabs(mesh: MeshArrays, bv: BoundingVolume, direction, offsets) -> 
     """Which slabs any triangle of the mesh reaches (from the mesh's extent along R̄)."""
     s = ((mesh.triangles() - bv.center) @ direction)
     s = s[np.all(np.isfinite(s), axis=1)]
-    tmin, tmax = np.sort(s.min(axis=1)), np.sort(s.max(axis=1))
+    tmin, tmax = (np.sort(x) for x in _corner_range(s))
     pad = 1e-6 * bv.radius
     near, far = offsets[:-1] - pad, offsets[1:] + pad
     # A slab is occupied unless every triangle ends before it or starts after it.

@@ -223,8 +223,10 @@ def ray_box_hits(points: np.ndarray, rays: np.ndarray, lo: np.ndarray, hi: np.nd
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         inv = 1.0 / rays
         t0, t1 = (lo - points) * inv, (hi - points) * inv
-        t_near = np.fmax.reduce(np.minimum(t0, t1), axis=-1)
-        t_far = np.fmin.reduce(np.maximum(t0, t1), axis=-1)
+        near, far = np.minimum(t0, t1), np.maximum(t0, t1)
+        # the three axes by hand: a ufunc's reduce over an axis of 3 is several times slower
+        t_near = np.fmax(np.fmax(near[..., 0], near[..., 1]), near[..., 2])
+        t_far = np.fmin(np.fmin(far[..., 0], far[..., 1]), far[..., 2])
         # a ray outside a slab it runs parallel to enters at +inf: a miss
         return ~((t_far < np.fmax(t_near, 0.0)) | (t_near == np.inf))
 
