@@ -343,11 +343,17 @@ def object_mesh(ob_eval, matrix_world, role: str, cache: dict) -> ObjectMesh:
     array it needs (core/mesh_batch.py turns many of them into world-space MeshArrays at
     once): UVs only where a slot shows an image, slots only where there are several. A mesh
     object outside Edit Mode is read from its evaluated data as it stands; anything else
-    (curves, text, an edited mesh) through a temporary to_mesh()."""
+    (curves, text, an edited mesh) through a temporary to_mesh(). `cache`: one read's memo of
+    materials and of the meshes several objects show."""
     looks = _looks(ob_eval, cache)
     uvs_wanted, slots = _shows_images(looks), len(looks)
     if ob_eval.type == "MESH" and ob_eval.original.mode != "EDIT":
-        arrays = _copy_arrays(ob_eval.data, uvs_wanted, slots)
+        # linked duplicates without modifiers, and instances, share one evaluated mesh: it
+        # is copied once per read (the arrays are only read from then on)
+        key = ("mesh", ob_eval.data.as_pointer(), uvs_wanted, slots)
+        if key not in cache:
+            cache[key] = _copy_arrays(ob_eval.data, uvs_wanted, slots)
+        arrays = cache[key]
     else:
         me = ob_eval.to_mesh()
         try:

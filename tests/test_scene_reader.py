@@ -126,3 +126,48 @@ def test_area_light_power_follows_normalize_and_exposure(bpy_empty):
                for line in stats.summary_lines({"lighting": lit.stats()}))
     data.normalize, data.exposure = True, 1.0
     assert colour() == pytest.approx(20.0 / math.pi ** 2)
+
+
+def test_linked_duplicates_share_one_copy_and_keep_their_own_geometry(bpy_empty):
+    """Objects sharing one mesh are copied out once per read, and each is still placed by
+    its own matrix; one of them with a modifier (its own evaluated mesh) keeps its own
+    triangles, and one whose object-linked material shows an image gets its UVs."""
+    import bpy
+    from glossy_planes.operators import scene_reader
+    bpy.ops.mesh.primitive_plane_add(size=8.0)
+    bpy.context.active_object.glossy_planes.role = "REFLECTOR"
+    bpy.ops.mesh.primitive_cube_add(size=0.5, location=(0.0, 0.0, 0.5))
+    first = bpy.context.active_object
+    first.name = "A"
+    first.data.materials.append(bpy.data.materials.new("Plain"))
+    copies = []
+    for k, (name, x) in enumerate((("B", 1.5), ("C", -1.5), ("D", 0.0))):
+        ob = first.copy()                      # a linked duplicate: the same mesh data
+        ob.name, ob.location = name, (x, 1.0 + k, 0.5)
+        bpy.context.scene.collection.objects.link(ob)
+        copies.append(ob)
+    array = copies[1].modifiers.new("Array", "ARRAY")
+    array.count = 2
+    image = bpy.data.images.new("Checker", 4, 4)
+    mat = bpy.data.materials.new("Textured")
+    mat.use_nodes = True
+    tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    mat.node_tree.links.new(tex.outputs["Color"], mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
+    copies[2].material_slots[0].link = "OBJECT"
+    copies[2].material_slots[0].material = mat
+    bpy.ops.object.camera_add(location=(0.0, -8.0, 4.0), rotation=(1.1, 0.0, 0.0))
+    bpy.context.scene.camera = bpy.context.active_object
+    bpy.context.view_layer.update()
+    arrays = scene_reader.read_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get())
+    by_name = {m.name.split("/")[0]: m for m in arrays.targets}
+    assert by_name["A"].triangle_count == by_name["B"].triangle_count == 12
+    assert by_name["C"].triangle_count == 24                 # the Array's own mesh
+    for ob in (first, copies[0], copies[1]):
+        mesh = by_name[ob.name]
+        lo, hi = mesh.bounds()
+        want = np.array(ob.matrix_world.translation)
+        if ob is copies[1]:
+            want[0] += 0.25                   # two cubes side by side: their middle
+        assert np.allclose((lo + hi) / 2, want, atol=1e-5), (ob.name, lo, hi)
+    assert by_name["D"].uvs is not None and by_name["A"].uvs is None
