@@ -65,18 +65,23 @@ def _offsets(counts) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 
 
-def _normal_matrices(lin: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) inverse transposes, each divided by its largest entry (normals are unit
-    after the map, and so float32 holds them at any object scale); zero for a singular
-    matrix (its normals are unknown)."""
-    det = np.linalg.det(lin)
-    ok = np.isfinite(det) & (det != 0.0)
-    inv = np.zeros_like(lin)
-    if ok.any():
-        inv[ok] = np.linalg.inv(lin[ok])
+def _cofactors(lin: np.ndarray):
+    """(cofactor matrices (N, 3, 3), determinants (N,)) of (N, 3, 3) matrices in closed form:
+    cof(M)'s columns are the cross products of M's, and cof(M) = det(M) M⁻ᵀ (numpy's batched
+    inv and det factor each 3 x 3 apart, most of reading a thousand objects' matrices)."""
+    a, b, c = lin[:, :, 0], lin[:, :, 1], lin[:, :, 2]
+    cof = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=2)
+    return cof, np.einsum("ij,ij->i", a, cof[:, :, 0])
+
+
+def _normal_matrices(cof: np.ndarray, det: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) inverse transposes (from _cofactors), each divided by its largest entry
+    (normals are unit after the map, and so float32 holds them at any object scale); zero
+    for a singular matrix (its normals are unknown)."""
+    ok = np.isfinite(det) & (det != 0.0) & np.isfinite(cof).all(axis=(1, 2))
+    inv = np.where(ok[:, None, None], cof * np.sign(np.where(ok, det, 1.0))[:, None, None], 0.0)
     peak = np.abs(inv).max(axis=(1, 2), keepdims=True)
-    inv = inv / np.where(peak > 0.0, peak, 1.0)          # a singular matrix's zeros stay zero
-    return np.transpose(inv, (0, 2, 1))
+    return inv / np.where(peak > 0.0, peak, 1.0)          # a singular matrix's zeros stay zero
 
 
 def _mapped(parts: Sequence[np.ndarray], lin: np.ndarray, dtype, shift=None) -> np.ndarray:
@@ -122,12 +127,13 @@ def world_meshes(objects: Sequence[ObjectMesh], textures: Dict[str, np.ndarray]
     m = np.stack([np.asarray(o.matrix, np.float64) for o in objs])
     lin = m[:, :3, :3]
     world_co = _mapped([o.co for o in objs], lin, np.float64, m[:, :3, 3])
-    world_cn = _mapped([o.corner_normals for o in objs], _normal_matrices(lin), np.float32)
+    cof, det = _cofactors(lin)
+    world_cn = _mapped([o.corner_normals for o in objs], _normal_matrices(cof, det), np.float32)
 
     verts = np.concatenate([o.tri_verts for o in objs]) + vert0[corner_owner]
     loops = np.concatenate([o.tri_loops for o in objs]) + loop0[corner_owner]
     # Mirrored objects: keep front faces front by swapping the winding.
-    flipped = (np.linalg.det(lin) < 0)[tri_owner]
+    flipped = (det < 0)[tri_owner]
     if flipped.any():
         order = np.arange(3 * int(tri0[-1])).reshape(-1, 3)
         order[flipped] = order[flipped][:, [0, 2, 1]]

@@ -163,7 +163,7 @@ MUTATIONS = [
                "        fb.clear(depth=1.0)")],
              ["tests/test_render.py", "tests/test_stability.py", "-k", "reuse or black or world or envmap"]),
     Mutation("normals by the matrix", "corner normals mapped by the object's matrix, not its inverse transpose",
-             [("world_meshes", "[o.corner_normals for o in objs], _normal_matrices(lin), np.float32)",
+             [("world_meshes", "[o.corner_normals for o in objs], _normal_matrices(cof, det), np.float32)",
                "[o.corner_normals for o in objs], lin, np.float32)")],
              ["tests/test_scene_reader.py"]),
     Mutation("shared mesh by original", "objects share a copy by their original mesh, a modifier's own mesh ignored",
