@@ -415,4 +415,6 @@ def neighbours(parts: dict) -> dict:
 def split_parts(meshes: List[MeshArrays], distance: Distance, stacks: int) -> dict:
     """The targets that are cut, as {name: parts}; the others are planned whole. The meshes
     themselves are left as they are."""
+    if len(meshes) >= min(stacks, BISECT_STACKS) and not (whole_excess(meshes, distance) > 1.0).any():
+        return {}                 # all compact, and enough of them: cut_targets keeps each whole
     return as_meshes(cut_targets(meshes, distance, stacks))

@@ -216,17 +216,22 @@ def sample_size(radius: float) -> float:
 
 
 def ray_box_hits(points: np.ndarray, rays: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """(N,) whether the ray x = p + t r, t ≥ 0, meets the box [lo, hi] (slab method). A ray
+    """(N,) whether the ray x = p + t r, t ≥ 0, meets the box [lo, hi] (slab method); boxes
+    (B, 1, 3) against rays (N, 3) give (B, N). A ray
     that starts inside the box meets it; a component of r that is 0 keeps the ray inside its
     slab or outside it for good: 1/0 is ±inf, so that slab's interval is all t or none, and
     a point on a face (0 · inf, NaN) lies in that slab: NaN is left out of the max and min."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    t_near = t_far = None
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        inv = 1.0 / rays
-        t0, t1 = (lo - points) * inv, (hi - points) * inv
-        near, far = np.minimum(t0, t1), np.maximum(t0, t1)
-        # the three axes by hand: a ufunc's reduce over an axis of 3 is several times slower
-        t_near = np.fmax(np.fmax(near[..., 0], near[..., 1]), near[..., 2])
-        t_far = np.fmin(np.fmin(far[..., 0], far[..., 1]), far[..., 2])
+        # axis by axis on contiguous arrays of the broadcast shape (many boxes against many
+        # rays is (B, N) each), not on (..., 3) ones reduced over their last axis
+        for k in range(3):
+            p, inv = np.ascontiguousarray(points[..., k]), 1.0 / np.ascontiguousarray(rays[..., k])
+            t0, t1 = (lo[..., k] - p) * inv, (hi[..., k] - p) * inv
+            near, far = np.minimum(t0, t1), np.maximum(t0, t1)
+            t_near = near if t_near is None else np.fmax(t_near, near)
+            t_far = far if t_far is None else np.fmin(t_far, far)
         # a ray outside a slab it runs parallel to enters at +inf: a miss
         return ~((t_far < np.fmax(t_near, 0.0)) | (t_near == np.inf))
 
