@@ -85,17 +85,26 @@ def _normal_matrices(cof: np.ndarray, det: np.ndarray) -> np.ndarray:
 
 
 def _mapped(parts: Sequence[np.ndarray], lin: np.ndarray, dtype, shift=None) -> np.ndarray:
-    """The rows of every parts[j] mapped by lin[j] (plus shift[j]), concatenated: one small
-    matmul per object, cheaper than gathering a 3 x 3 matrix for every row."""
+    """The rows of every parts[j] mapped by lin[j] (plus shift[j]), concatenated: parts of
+    one length (a thousand copies of one mesh) in one batched matmul, any other in a small
+    matmul of its own (cheaper than gathering a 3 x 3 matrix for every row)."""
     out = np.empty((sum(len(p) for p in parts), 3), dtype)
     mats = np.ascontiguousarray(np.transpose(lin, (0, 2, 1)), dtype)
-    start = 0
+    start = _offsets([len(p) for p in parts])
+    by_length: dict = {}
     for j, p in enumerate(parts):
-        end = start + len(p)
-        np.matmul(p.astype(dtype, copy=False), mats[j], out=out[start:end])
+        by_length.setdefault(len(p), []).append(j)
+    for n, js in by_length.items():
+        js = np.asarray(js)
+        if len(js) == 1:
+            rows = slice(start[js[0]], start[js[0]] + n)
+            mapped = parts[js[0]].astype(dtype, copy=False) @ mats[js[0]]
+        else:
+            rows = (start[js][:, None] + np.arange(n)).ravel()
+            mapped = np.matmul(np.stack([parts[j] for j in js]).astype(dtype, copy=False), mats[js])
         if shift is not None:
-            out[start:end] += shift[j]
-        start = end
+            mapped += shift[js][:, None, :] if len(js) > 1 else shift[js[0]]
+        out[rows] = mapped.reshape(-1, 3)
     return out
 
 

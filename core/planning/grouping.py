@@ -38,10 +38,12 @@ def group_targets(bounds: List[tuple], max_groups: int) -> List[List[int]]:
         span = np.maximum(c.max(axis=0) - c.min(axis=0), 1e-12)
         cell = np.maximum(span / np.ceil(GROUPING_UNITS ** (1 / 3)), span.max() * 1e-9)
         _, inverse = np.unique(np.floor((c - c.min(axis=0)) / cell), axis=0, return_inverse=True)
-        inverse = inverse.ravel()
-        groups = [list(np.flatnonzero(inverse == u)) for u in range(inverse.max() + 1)]
-        lo = np.array([lo[g].min(axis=0) for g in groups])
-        hi = np.array([hi[g].max(axis=0) for g in groups])
+        # each cell's members in index order (a stable sort by cell), and its box
+        order = np.argsort(inverse.ravel(), kind="stable")
+        starts = np.flatnonzero(np.r_[True, np.diff(inverse.ravel()[order]) > 0])
+        groups = [list(g) for g in np.split(order, starts[1:])]
+        lo = np.minimum.reduceat(lo[order], starts)
+        hi = np.maximum.reduceat(hi[order], starts)
     m = len(groups)
     alive = np.ones(m, bool)
     cost = _merged_radius(lo[:, None], hi[:, None], lo[None], hi[None])
