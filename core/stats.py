@@ -20,14 +20,20 @@ class ReadCount:
     max: float
     pixels: Optional[int]         # reflector pixels counted (None: the same on every pixel)
     steps_mean: Optional[float] = None   # slab-loop iterations per pixel (read or not)
+    # slab stacks within reach of a pixel's lobe, which its rays test (shaders.lobe_targets)
+    targets_mean: Optional[float] = None
 
     @classmethod
-    def from_counts(cls, counts: np.ndarray, steps: Optional[np.ndarray] = None) -> "ReadCount":
+    def from_counts(cls, counts: np.ndarray, steps: Optional[np.ndarray] = None,
+                    targets: Optional[np.ndarray] = None) -> "ReadCount":
         c = np.asarray(counts, np.float64).ravel()
+
+        def mean(a):
+            return None if a is None else (float(np.mean(a)) if c.size else 0.0)
         if c.size == 0:
-            return cls(0.0, 0.0, 0.0, 0, None if steps is None else 0.0)
+            return cls(0.0, 0.0, 0.0, 0, mean(steps), mean(targets))
         return cls(float(c.mean()), float(np.percentile(c, 99)), float(c.max()), int(c.size),
-                   None if steps is None else float(np.mean(steps)))
+                   mean(steps), mean(targets))
 
     @classmethod
     def uniform(cls, reads: float) -> "ReadCount":

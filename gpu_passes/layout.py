@@ -41,13 +41,16 @@ class DataTable:
 
 
 # one row per target
-TARGETS = DataTable("TARGET", ("HEAD", "CENTER", "AXIS_R", "AXIS_U", "AXIS_V", "UNION_RECT"), (
+TARGETS = DataTable("TARGET", ("HEAD", "CENTER", "AXIS_R", "AXIS_U", "AXIS_V", "UNION_RECT",
+                               "BOX_LO", "BOX_HI"), (
     "(first layer, layer count, 1 / 2λ, 0)",
     "(c - origin, 0)",
     "(R̄, offset of the first plane)",
     "(u axis, offset of the last plane)",
     "(v axis, 0)",
     "uv rectangle (umin, vmin, umax, vmax) of everything the target's slabs hold",
+    "(low corner of its box B - origin, 0)",
+    "(high corner of B - origin, 0)",
 ))
 
 # one row per sample texture (slab), front to back within each target; several slabs may share

@@ -585,6 +585,9 @@ def _set_target_head(rows: np.ndarray, j: int, t, first_row: int, origin: np.nda
     T.set(rows, j, "AXIS_R", (*t.direction, t.offsets[0]))
     T.set(rows, j, "AXIS_U", (*t.axis_u, t.offsets[-1]))
     T.set(rows, j, "AXIS_V", t.axis_v)
+    lo, hi = (t.lo, t.hi) if t.lo is not None else (t.center - t.radius, t.center + t.radius)
+    T.set(rows, j, "BOX_LO", lo - origin)
+    T.set(rows, j, "BOX_HI", hi - origin)
 
 
 def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> SlabSet:
@@ -766,7 +769,8 @@ def _fused(frame: Frame) -> Dict[str, object]:
         counts = read_rgba(fb, *frame.trace_size, slot=1)
     frame.hits = hits
     shaded = counts[..., 1] > 0.5
-    frame.reads = ReadCount.from_counts(counts[..., 0][shaded], counts[..., 2][shaded])
+    frame.reads = ReadCount.from_counts(counts[..., 0][shaded], counts[..., 2][shaded],
+                                        counts[..., 1][shaded] - 1.0)
     return {r.name: color for r in frame.reflectors}
 
 

@@ -8,6 +8,7 @@ it is declared, only unused). The data-texture texel indices come from layout.py
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Callable, Dict, Tuple
 
@@ -20,6 +21,10 @@ from . import layout
 # Slab stacks one reflector pass takes (docs/tuning.md); at most 30: a pixel's targets in
 # reach are the bits of an int (lobe_targets, trace_all).
 MAX_TARGETS = 16
+# A lobe narrower than this half-angle (radians) tests each target's box as well as its
+# sphere (lobe_targets): the box grown by the cone's radius, which a wide cone makes larger
+# than the sphere.
+LOBE_BOX_MAX_HALF = math.radians(45.0)
 MIP_LEVELS = 6
 # The resolve averages neighbours whose distance from the eye differs by less than
 # RESOLVE_DEPTH of the pixel's own, weighted by a Gaussian in the angle between their mirror
@@ -264,8 +269,21 @@ vec4 trace_target(int j, vec3 P, vec3 q, float cone, out float t_hit)
   return trace_view(target_view(j, P), q, cone, t_hit);
 }
 
-/* The targets whose bounding sphere the lobe's cone (half-angle lobe_half around R) can
- * reach from P, as a bit mask: the rays of a pixel skip every other target. */
+/* Whether the ray p + t r, t >= 0, meets the box [lo, hi] (slab method). */
+bool ray_meets_box(vec3 p, vec3 r, vec3 lo, vec3 hi)
+{
+  vec3 inv = 1.0 / max(abs(r), vec3(1e-12)) * sign(r + vec3(1e-30));
+  vec3 t0 = (lo - p) * inv;
+  vec3 t1 = (hi - p) * inv;
+  vec3 tn = min(t0, t1);
+  vec3 tf = max(t0, t1);
+  return min(min(tf.x, tf.y), tf.z) >= max(max(max(tn.x, tn.y), tn.z), 0.0);
+}
+
+/* The targets the lobe's cone (half-angle lobe_half around R) can reach from P, as a bit
+ * mask: the rays of a pixel skip every other target. A target is reached where the cone
+ * meets its bounding sphere and, for a cone narrower than LOBE_BOX_MAX_HALF, its box (a
+ * ground cut into parts has parts whose spheres overlap the whole lobe and boxes it misses). */
 int lobe_targets(vec3 P, vec3 R)
 {
   int mask = 0;
@@ -274,11 +292,19 @@ int lobe_targets(vec3 P, vec3 R)
    * no inverse trigonometry per target */
   float ch = cos(lobe_half);
   float sh = sin(lobe_half);
+  float th = lobe_half < LOBE_BOX_MAX_HALF ? sh / ch : -1.0;
   for (int j = 0; j < n; j++) {
     float lam = 0.5 / TARGET(j, TARGET_HEAD).z;
     vec3 d = TARGET(j, TARGET_CENTER).xyz - P;
     float d2 = dot(d, d);
-    if (d2 <= lam * lam || dot(R, d) >= ch * sqrt(d2 - lam * lam) - sh * lam) {
+    bool reach = d2 <= lam * lam || dot(R, d) >= ch * sqrt(d2 - lam * lam) - sh * lam;
+    if (reach && th >= 0.0) {
+      /* a point of the cone at depth s along R lies within s tan(lobe_half) of the axis:
+       * the axis meets the box grown by that at the box's farthest depth (|d| + λ) */
+      float grow = (sqrt(d2) + lam) * th + 1e-4 * lam;
+      reach = ray_meets_box(P, R, TARGET(j, TARGET_BOX_LO).xyz - grow, TARGET(j, TARGET_BOX_HI).xyz + grow);
+    }
+    if (reach) {
       mask |= 1 << j;
     }
   }
@@ -435,7 +461,7 @@ void main()
     /* No target in reach and the whole cone above the horizon: every ray sees the constant
      * world, and the rays' equal weights sum to one. Most of a large reflector's pixels. */
     fragColor = vec4(world_color.rgb, 1.0);
-    readCount = vec4(0.0, 1.0, 0.0, t_min);
+    readCount = vec4(0.0, 1.0, 0.0, t_min);      /* no target in reach */
     return;
   }
 #endif
@@ -458,8 +484,9 @@ void main()
     }
   }
   fragColor = vec4(sum, 1.0);
-  /* (reads, shaded, steps, distance to the nearest thing a ray hit: the resolve's footprint) */
-  readCount = vec4(slab_reads, 1.0, slab_steps, t_min);
+  /* (reads, 1 + targets in reach: shaded, steps, distance to the nearest thing a ray hit:
+   * the resolve's footprint) */
+  readCount = vec4(slab_reads, 1.0 + float(bitCount(live)), slab_steps, t_min);
 }
 """
 
@@ -1281,7 +1308,7 @@ for _name in ("fused", "reflect", "blend"):
                                                       + ((("USE_MIP", ""),) if _mip else ())
                                                       + ((("USE_LOBE", ""),) if _lobe else ()))
 
-_COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)),
+_COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("LOBE_BOX_MAX_HALF", repr(LOBE_BOX_MAX_HALF)),
                    ("SOFT_MAX_TEXELS", repr(SOFT_MAX_TEXELS)),
                    ("AMBIENT_ROWS", str(lights.AMBIENT_MAP_SHAPE[0])),
                    ("AMBIENT_COLS", str(lights.AMBIENT_MAP_SHAPE[1])), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT)),

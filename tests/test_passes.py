@@ -18,7 +18,7 @@ def test_glsl_reads_data_textures_by_layout_names(addon):
             prefix = {"targets": "TARGET", "layers": "LAYER", "rays": "RAY"}[table]
             assert texel in defines and texel.startswith(prefix + "_"), (name, table, texel)
     assert layout.TARGETS.width == len(layout.TARGETS.doc)
-    assert defines["TARGET_UNION_RECT"] == str(layout.TARGETS.width - 1)
+    assert [defines[f"TARGET_{n}"] for n in layout.TARGETS.texels] == [str(i) for i in range(layout.TARGETS.width)]
 
 
 def test_unknown_uniform_is_an_error(demo):
@@ -251,3 +251,42 @@ def test_a_slab_draws_only_the_meshes_that_reach_it(addon):
     assert reach.reaching(-0.8, 0.8) == ["long", "unknown", "broken"]
     assert reach.reaching(2.0, 3.0) == ["far", "long", "unknown", "broken"]
     assert reach.reaching(2.4, 3.0) == ["unknown", "broken"]
+
+
+def test_rays_test_only_the_stacks_whose_box_the_lobe_reaches(bpy_empty, monkeypatch):
+    """A mirror ball over a ground cut into parts: the parts' bounding spheres hold the
+    narrow lobe of nearly every ball pixel that looks down, their boxes few of them. A
+    pixel's rays test only the stacks whose box, grown by the cone's radius, its lobe's axis
+    meets (shaders.lobe_targets), and the image is the one the spheres alone give: the box
+    test leaves out nothing a ray could hit."""
+    import bpy
+    from glossy_planes.gpu_passes import layout, renderer
+    from glossy_planes.operators.scene_builders import (camera, constant_world, finish,
+                                                        principled_material, target_box)
+    scene = bpy.context.scene
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=48, ring_count=24, radius=0.7, location=(0, 0, 0.7))
+    ball = bpy.context.active_object
+    bpy.ops.object.shade_smooth()
+    ball.data.materials.append(principled_material("Ball", (0.9, 0.9, 0.9), 0.1, 1.0))
+    ball.glossy_planes.role = "REFLECTOR"
+    target_box("Box", (1.2, -0.8, 0.3), (0.6, 0.6, 0.6), (0.15, 0.35, 0.85))
+    target_box("Ground", (0.0, 0.0, -0.01), (6.0, 6.0, 0.02), (0.3, 0.3, 0.3))
+    camera(scene, (0.3, -4.0, 1.5), (0.0, 0.0, 0.6), 45.0)
+    constant_world(scene, (0.35, 0.4, 0.5))
+    finish(scene, (96, 96))
+    scene.glossy_planes.lighting = "UNLIT"
+    boxed, stats = render()
+    assert any(n.startswith("cut into compact parts: Ground") for n in stats["notes"]), stats["notes"]
+    real = renderer._set_target_head
+
+    def spheres_only(rows, j, t, first_row, origin):
+        real(rows, j, t, first_row, origin)
+        layout.TARGETS.set(rows, j, "BOX_LO", np.full(3, -1e30))
+        layout.TARGETS.set(rows, j, "BOX_HI", np.full(3, 1e30))
+    monkeypatch.setattr(renderer, "_set_target_head", spheres_only)
+    spheres, wide = render()
+    # measured: 0 difference but for the order the nearest hits are composited in (1e-7)
+    assert np.abs(boxed - spheres).max() < 1e-5
+    near, far = stats["reads_per_pixel"]["targets_mean"], wide["reads_per_pixel"]["targets_mean"]
+    print("stacks in reach per ball pixel: boxes", near, "spheres", far)
+    assert near < 0.6 * far, (near, far)

@@ -36,6 +36,8 @@ class TargetPlan:
     visible_triangles: int = 0
     center: Optional[np.ndarray] = None
     radius: float = 0.0
+    lo: Optional[np.ndarray] = None          # its box B (bounding_volume): what its slabs hold
+    hi: Optional[np.ndarray] = None
     direction: Optional[np.ndarray] = None   # R̄
     axis_u: Optional[np.ndarray] = None
     axis_v: Optional[np.ndarray] = None
@@ -136,7 +138,7 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     if bv is None:
         tp.reason = "mesh has no finite vertices"
         return tp
-    tp.center, tp.radius = bv.center, bv.radius
+    tp.center, tp.radius, tp.lo, tp.hi = bv.center, bv.radius, bv.lo, bv.hi
     vis = target_visibility(bv, reflectors, cam, settings, cache)
     tp.visible_triangles = abs(vis.count)
     tp.reason = skip_reason(vis)
