@@ -98,6 +98,25 @@ def two_triangle_floor_scene(bpy, shine=200.0, size=96):
     return scene
 
 
+def mirror_ball_scene(bpy, size=160, post=True):
+    """A mirror ball (shine from Roughness 0.1) on a 6 m ground, which the planner cuts into
+    parts, a blue box beside it and, with `post`, a yellow post."""
+    scene = bpy.context.scene
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=64, ring_count=32, radius=0.7, location=(0, 0, 0.7))
+    ball = bpy.context.active_object
+    bpy.ops.object.shade_smooth()
+    ball.data.materials.append(_material(bpy, "Ball", (0.9, 0.9, 0.9), metallic=1.0, roughness=0.1))
+    ball.glossy_planes.role = "REFLECTOR"
+    _box(bpy, "Box", (1.2, -0.8, 0.3), (0.6, 0.6, 0.6), (0.15, 0.35, 0.85))
+    if post:
+        _box(bpy, "Post", (-1.1, -0.5, 0.5), (0.3, 0.3, 1.0), (0.9, 0.7, 0.1))
+    _box(bpy, "Ground", (0.0, 0.0, -0.01), (6.0, 6.0, 0.02), (0.3, 0.3, 0.3))
+    _camera(bpy, scene, (0.3, -4.0, 1.5), (0.0, 0.0, 0.6), 45.0)
+    _world(bpy, scene, (0.35, 0.4, 0.5))
+    _finish(bpy, scene, size)     # unlit (lit: slabs along R̄, projection.py)
+    return scene
+
+
 SCENES = {
     "standing_20": lambda bpy, size=96: contact_scene(bpy, 0.0, 20.0, size),
     "standing_80": lambda bpy, size=96: contact_scene(bpy, 0.0, 80.0, size),

@@ -511,21 +511,8 @@ def test_a_convex_mirror_draws_from_its_rays_apex(bpy_empty, tmp_path, monkeypat
     along R̄ (no apex) the same render is further from the reference."""
     import bpy
     from glossy_planes.core import planning
-    from glossy_planes.operators.scene_builders import (camera, constant_world, finish,
-                                                        principled_material, target_box)
-    scene = bpy.context.scene
-    bpy.ops.mesh.primitive_uv_sphere_add(segments=64, ring_count=32, radius=0.7, location=(0, 0, 0.7))
-    ball = bpy.context.active_object
-    bpy.ops.object.shade_smooth()
-    ball.data.materials.append(principled_material("Ball", (0.9, 0.9, 0.9), 0.1, 1.0))
-    ball.glossy_planes.role = "REFLECTOR"
-    target_box("Box", (1.2, -0.8, 0.3), (0.6, 0.6, 0.6), (0.15, 0.35, 0.85))
-    target_box("Post", (-1.1, -0.5, 0.5), (0.3, 0.3, 1.0), (0.9, 0.7, 0.1))
-    target_box("Ground", (0.0, 0.0, -0.01), (6.0, 6.0, 0.02), (0.3, 0.3, 0.3))
-    camera(scene, (0.3, -4.0, 1.5), (0.0, 0.0, 0.6), 45.0)
-    constant_world(scene, (0.35, 0.4, 0.5))
-    finish(scene, (160, 160))
-    scene.glossy_planes.lighting = "UNLIT"        # the paper's set-up (lit: along R̄, projection.py)
+    from agreement_scenes import mirror_ball_scene
+    mirror_ball_scene(bpy, 160)
     ref = _ground_truth(tmp_path)
     flip, stats = _flip_against(ref)
     views = {t["name"]: t["slab_view"] for t in stats["targets"] if not t["skipped"]}

@@ -261,20 +261,8 @@ def test_rays_test_only_the_stacks_whose_box_the_lobe_reaches(bpy_empty, monkeyp
     test leaves out nothing a ray could hit."""
     import bpy
     from glossy_planes.gpu_passes import layout, renderer
-    from glossy_planes.operators.scene_builders import (camera, constant_world, finish,
-                                                        principled_material, target_box)
-    scene = bpy.context.scene
-    bpy.ops.mesh.primitive_uv_sphere_add(segments=48, ring_count=24, radius=0.7, location=(0, 0, 0.7))
-    ball = bpy.context.active_object
-    bpy.ops.object.shade_smooth()
-    ball.data.materials.append(principled_material("Ball", (0.9, 0.9, 0.9), 0.1, 1.0))
-    ball.glossy_planes.role = "REFLECTOR"
-    target_box("Box", (1.2, -0.8, 0.3), (0.6, 0.6, 0.6), (0.15, 0.35, 0.85))
-    target_box("Ground", (0.0, 0.0, -0.01), (6.0, 6.0, 0.02), (0.3, 0.3, 0.3))
-    camera(scene, (0.3, -4.0, 1.5), (0.0, 0.0, 0.6), 45.0)
-    constant_world(scene, (0.35, 0.4, 0.5))
-    finish(scene, (96, 96))
-    scene.glossy_planes.lighting = "UNLIT"
+    from agreement_scenes import mirror_ball_scene
+    mirror_ball_scene(bpy, 96, post=False)
     boxed, stats = render()
     assert any(n.startswith("cut into compact parts: Ground") for n in stats["notes"]), stats["notes"]
     real = renderer._set_target_head
