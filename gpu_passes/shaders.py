@@ -21,9 +21,9 @@ from . import layout
 # Slab stacks one reflector pass takes (docs/tuning.md); at most 30: a pixel's targets in
 # reach are the bits of an int (lobe_targets, trace_all).
 MAX_TARGETS = 16
-# A lobe narrower than this half-angle (radians) tests each target's box as well as its
-# sphere (lobe_targets): the box grown by the cone's radius, which a wide cone makes larger
-# than the sphere.
+# A lobe narrower than this half-angle tests each target's box as well as its sphere
+# (lobe_targets). The box is grown by (|d| + λ) tan(half), at least |d| from 45° on: the
+# grown box then holds the pixel itself, and the test can leave nothing out.
 LOBE_BOX_MAX_HALF = math.radians(45.0)
 MIP_LEVELS = 6
 # The resolve averages neighbours whose distance from the eye differs by less than
