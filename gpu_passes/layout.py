@@ -41,8 +41,14 @@ class DataTable:
 
 
 # one row per target
+#: A target's union rectangle is cut into SLAB_GRID × SLAB_GRID cells, four to a GRID row:
+#: per cell the run [first, last) of its layer rows whose rectangles reach it, as first +
+#: SLAB_GRID_BASE · last (exact in a float: rows are fewer than shaders.MAX_LAYERS), 0 for none.
+#: A ray walks only the run of the cells its uv crosses (renderer._slab_grid, shaders.trace_view).
+SLAB_GRID = 8
+SLAB_GRID_BASE = 1024
 TARGETS = DataTable("TARGET", ("HEAD", "CENTER", "AXIS_R", "AXIS_U", "AXIS_V", "UNION_RECT",
-                               "BOX_LO", "BOX_HI"), (
+                               "BOX_LO", "BOX_HI") + tuple(f"GRID{k}" for k in range(SLAB_GRID ** 2 // 4)), (
     "(first layer, layer count, 1 / 2λ, 0)",
     "(c - origin, 0)",
     "(R̄, offset of the first plane)",
@@ -51,7 +57,8 @@ TARGETS = DataTable("TARGET", ("HEAD", "CENTER", "AXIS_R", "AXIS_U", "AXIS_V", "
     "uv rectangle (umin, vmin, umax, vmax) of everything the target's slabs hold",
     "(low corner of its box B - origin, 0)",
     "(high corner of B - origin, 0)",
-))
+) + tuple(f"cells {4 * k}..{4 * k + 3} of the slab grid (SLAB_GRID): their runs of layer rows"
+          for k in range(SLAB_GRID ** 2 // 4)))
 
 # one row per sample texture (slab), front to back within each target; several slabs may share
 # an array layer (TILE)

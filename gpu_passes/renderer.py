@@ -590,6 +590,31 @@ def _set_target_head(rows: np.ndarray, j: int, t, first_row: int, origin: np.nda
     T.set(rows, j, "BOX_HI", hi - origin)
 
 
+def _slab_grid(rows: np.ndarray, j: int, union, rects_of):
+    """Target j's GRID rows (layout.SLAB_GRID): per cell of its union rectangle, the run
+    [first, last) of its layer rows whose rectangles (`rects_of`: (row, rectangle)) reach the
+    cell, a little wider for the shader's single precision; 0 where none does."""
+    g = layout.SLAB_GRID
+    cells = np.zeros(g * g)
+    if rects_of:
+        row = np.array([r for r, _ in rects_of])
+        rect = np.array([q for _, q in rects_of])                        # (S, 4)
+        size = np.maximum(np.asarray(union[2:]) - union[:2], 1e-30)
+        slack = 1e-4 * size
+        step = np.arange(g + 1) / g
+        lo = [union[k] + size[k] * step[:-1] - slack[k] for k in (0, 1)]    # (g,) per axis
+        hi = [union[k] + size[k] * step[1:] + slack[k] for k in (0, 1)]
+        # (g, S) per axis: the slab's rectangle reaches the column (row) of cells
+        cover = [(rect[None, :, k] <= hi[k][:, None]) & (rect[None, :, k + 2] >= lo[k][:, None]) for k in (0, 1)]
+        hit = (cover[1][:, None, :] & cover[0][None, :, :]).reshape(g * g, -1)   # (cell y·g+x, S)
+        held = hit.any(axis=1)
+        first = np.where(hit, row[None], np.iinfo(np.int64).max).min(axis=1)
+        last = np.where(hit, row[None], -1).max(axis=1)
+        cells = np.where(held, first + layout.SLAB_GRID_BASE * (last + 1), 0).astype(np.float64)
+    for k in range(g * g // 4):
+        layout.TARGETS.set(rows, j, f"GRID{k}", cells[4 * k:4 * k + 4])
+
+
 def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> SlabSet:
     plan, origin = frame.plan, frame.origin
     active = plan.active_targets
@@ -615,6 +640,7 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
         base = float((t.center - t.o_bar) @ t.direction)
         reach = _StackReach(frame.gscene, t.members + t.neighbours, t.center, t.direction) \
             if draw and source is None else None
+        rects_of = []
         for index, near, far, res in t.slabs():
             tile = packing.tiles[row]
             depth = 0.5 * (near + far) if t.content_depths is None else float(t.content_depths[index])
@@ -633,9 +659,11 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
             L.set(layer_rows, row, "TILE", (tile.layer, tile.x, tile.y))
             union = np.concatenate([np.minimum(union[:2], rect[:2]), np.maximum(union[2:], rect[2:])])
             T.set(target_rows, j, "UNION_RECT", union)
+            rects_of.append((row, rect))
             order.append((base + 0.5 * (near + far), row, j))
             resolutions.append(int(res))
             row += 1
+        _slab_grid(target_rows, j, union, rects_of)
     if draw:
         _draw_slabs(frame, target, jobs, len(slabs))
     gpu.state.depth_test_set("NONE")

@@ -21,6 +21,9 @@ from . import layout
 # Slab stacks one reflector pass takes (docs/tuning.md); at most 30: a pixel's targets in
 # reach are the bits of an int (lobe_targets, trace_all).
 MAX_TARGETS = 16
+# A ray whose uv crosses at most this many cells of a target's slab grid walks only their
+# slabs (layout.SLAB_GRID); one across more walks the target's whole run.
+SLAB_GRID_MAX_CELLS = 4
 # A lobe narrower than this half-angle tests each target's box as well as its sphere
 # (lobe_targets). The box is grown by (|d| + λ) tan(half), at least |d| from 45° on: the
 # grown box then holds the pixel itself, and the test can leave nothing out.
@@ -146,6 +149,7 @@ struct TargetView {
   vec4 box;       /* TARGET_UNION_RECT */
   float sp;       /* P's offset along R̄ from c */
   vec2 puv;       /* P in the planes' uv square */
+  int index;      /* j */
 };
 
 TargetView target_view(int j, vec3 P)
@@ -160,6 +164,7 @@ TargetView target_view(int j, vec3 P)
   tv.box = TARGET(j, TARGET_UNION_RECT);
   tv.sp = dot(tv.d, tv.r4.xyz);
   tv.puv = vec2(dot(tv.d, tv.u4.xyz), dot(tv.d, tv.v)) * tv.head.z + 0.5;
+  tv.index = j;
   return tv;
 }
 
@@ -208,13 +213,43 @@ vec4 trace_view(TargetView tv, vec3 q, float cone, out float t_hit)
   float t_out = min(min(tmax.x, tmax.y), tb);
   vec4 acc = vec4(0.0);
   int last = int(head.x) + int(head.y);
+  int grid_first = 0;
+  {
+    /* the cells of the union rectangle the ray's uv crosses between t_in and t_out: only
+     * the slabs whose rectangles reach them can be read (layout.SLAB_GRID); a ray across
+     * more than SLAB_GRID_MAX_CELLS of them walks them all */
+    vec2 u0 = puv + t_in * quv;
+    vec2 u1 = puv + t_out * quv;
+    vec2 bs = max(box.zw - box.xy, vec2(1e-30)) / float(SLAB_GRID);
+    ivec2 c0 = clamp(ivec2(floor((min(u0, u1) - box.xy) / bs)), ivec2(0), ivec2(SLAB_GRID - 1));
+    ivec2 c1 = clamp(ivec2(floor((max(u0, u1) - box.xy) / bs)), ivec2(0), ivec2(SLAB_GRID - 1));
+    if ((c1.x - c0.x + 1) * (c1.y - c0.y + 1) <= SLAB_GRID_MAX_CELLS) {
+      int lo = 1 << 20;
+      int hi = 0;
+      for (int y = c0.y; y <= c1.y; y++) {
+        for (int x = c0.x; x <= c1.x; x++) {
+          int k = y * SLAB_GRID + x;
+          int v = int(TARGET(tv.index, TARGET_GRID0 + k / 4)[k % 4]);
+          if (v > 0) {
+            lo = min(lo, v % SLAB_GRID_BASE);
+            hi = max(hi, v / SLAB_GRID_BASE);
+          }
+        }
+      }
+      if (hi == 0) {
+        return vec4(0.0);
+      }
+      grid_first = lo;
+      last = min(last, hi);
+    }
+  }
   /* the first slab whose far plane lies past where the ray meets the content rectangle:
    * a binary search over the slabs' far offsets (increasing along R̄), not a walk past
    * every slab in front of it (a crowd's stacks hold 30) */
   float s_in = sp + t_in * qd;
   /* less a margin for the rounding of s_in: the loop's own test below decides at the edge */
   float s_skip = s_in - 1e-4 * (abs(sp) + t_in * qd + lam);
-  int first = int(head.x);
+  int first = max(int(head.x), grid_first);
   for (int hi = last; first < hi;) {
     int mid = (first + hi) / 2;
     if (LAYER(mid, LAYER_RANGE).y < s_skip) {
@@ -1132,10 +1167,11 @@ TRACE_SAMPLERS = (("FLOAT_2D_ARRAY", "slabs"), ("FLOAT_2D", "rays"), ("FLOAT_2D"
 # a data texture, and the walk makes two per slab step. The constants keep their usual names
 # through defines; only the per-reflector and per-ray values stay push constants.
 FRAME_BLOCK = ("FrameConstants", "frame_c")
-# Sample textures one render can hold: the block's layer table. The block is then 50 KiB,
+# Sample textures one render can hold: the block's layer table. The block is then 54 KiB,
 # over OpenGL's 16 KiB minimum for a uniform block but within the 64 KiB that NVIDIA, AMD,
 # Intel and Mesa's llvmpipe drivers give; the renderer names this limit when a plan exceeds it.
 MAX_LAYERS = 1024
+assert MAX_LAYERS <= layout.SLAB_GRID_BASE       # a grid cell's run is first + BASE · last
 FRAME_BLOCK_TYPEDEF = f"""
 struct FrameConstants {{
   mat4 view_proj;
@@ -1308,7 +1344,8 @@ for _name in ("fused", "reflect", "blend"):
                                                       + ((("USE_MIP", ""),) if _mip else ())
                                                       + ((("USE_LOBE", ""),) if _lobe else ()))
 
-_COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("LOBE_BOX_MAX_HALF", repr(LOBE_BOX_MAX_HALF)),
+_COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("SLAB_GRID", str(layout.SLAB_GRID)),
+                   ("SLAB_GRID_BASE", str(layout.SLAB_GRID_BASE)), ("SLAB_GRID_MAX_CELLS", str(SLAB_GRID_MAX_CELLS)), ("LOBE_BOX_MAX_HALF", repr(LOBE_BOX_MAX_HALF)),
                    ("SOFT_MAX_TEXELS", repr(SOFT_MAX_TEXELS)),
                    ("AMBIENT_ROWS", str(lights.AMBIENT_MAP_SHAPE[0])),
                    ("AMBIENT_COLS", str(lights.AMBIENT_MAP_SHAPE[1])), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT)),

@@ -265,16 +265,56 @@ def test_rays_test_only_the_stacks_whose_box_the_lobe_reaches(bpy_empty, monkeyp
     mirror_ball_scene(bpy, 96, post=False)
     boxed, stats = render()
     assert any(n.startswith("cut into compact parts: Ground") for n in stats["notes"]), stats["notes"]
-    real = renderer._set_target_head
 
-    def spheres_only(rows, j, t, first_row, origin):
-        real(rows, j, t, first_row, origin)
-        layout.TARGETS.set(rows, j, "BOX_LO", np.full(3, -1e30))
-        layout.TARGETS.set(rows, j, "BOX_HI", np.full(3, 1e30))
-    monkeypatch.setattr(renderer, "_set_target_head", spheres_only)
-    spheres, wide = render()
+    def spheres_only(real):
+        def head(rows, j, t, first_row, origin):
+            real(rows, j, t, first_row, origin)
+            layout.TARGETS.set(rows, j, "BOX_LO", np.full(3, -1e30))
+            layout.TARGETS.set(rows, j, "BOX_HI", np.full(3, 1e30))
+        return head
     # measured: 0 difference but for the order the nearest hits are composited in (1e-7)
-    assert np.abs(boxed - spheres).max() < 1e-5
-    near, far = stats["reads_per_pixel"]["targets_mean"], wide["reads_per_pixel"]["targets_mean"]
+    near, far = _same_image_less_work(monkeypatch, renderer, "_set_target_head", spheres_only,
+                                      boxed, stats, "targets_mean", 1e-5)
     print("stacks in reach per ball pixel: boxes", near, "spheres", far)
     assert near < 0.6 * far, (near, far)
+
+
+def _same_image_less_work(monkeypatch, module, name, without, image, stats, count, tolerance):
+    """Render again with module.name replaced by without(module.name) (the saving turned
+    off); the image must stay within `tolerance`, and the slab reads with it. Returns the
+    reads_per_pixel `count` with the saving and without."""
+    monkeypatch.setattr(module, name, without(getattr(module, name)))
+    other, plain = render()
+    assert np.abs(image - other).max() < tolerance
+    assert stats["reads_per_pixel"]["mean"] <= plain["reads_per_pixel"]["mean"]
+    return stats["reads_per_pixel"][count], plain["reads_per_pixel"][count]
+
+
+def test_rays_walk_only_the_slabs_their_cells_hold(bpy_empty, monkeypatch):
+    """Thirty-six boxes on a floor share slab stacks (more targets than a pass takes): a
+    stack's slabs each hold a band of its boxes, so a ray's uv, which moves little across
+    the stack, lies in few slabs' rectangles. It walks only the slabs whose rectangles reach
+    the grid cells its uv crosses (layout.SLAB_GRID), and the image is the one the whole
+    run gives: the grid leaves out no slab a ray reads."""
+    import bpy
+    from glossy_planes.gpu_passes import layout, renderer
+    from agreement_scenes import _camera, _finish, _floor, _world
+    from glossy_planes.operators.scene_builders import target_box
+    scene = bpy.context.scene
+    _floor(bpy, 12.0, 200.0)
+    rng = np.random.default_rng(3)
+    for k in range(36):
+        x, y = (k % 6 - 2.5) * 1.1 + rng.uniform(-0.2, 0.2), (k // 6 - 2.0) * 1.1 + rng.uniform(-0.2, 0.2)
+        target_box(f"B{k}", (x, y, 0.15), (0.3, 0.3, 0.3), tuple(rng.uniform(0.2, 0.9, 3)))
+    _camera(bpy, scene, (0.0, -7.0, 2.5), (0.0, 0.5, 0.0), 35.0)
+    _world(bpy, scene, (0.3, 0.35, 0.4))
+    _finish(bpy, scene, 96)
+    gridded, stats = render()
+    assert any("grouped into" in n for n in stats["notes"]), stats["notes"]
+
+    def whole_run(real):           # every slab in every cell
+        return lambda rows, j, union, rects_of: real(rows, j, union, [(r, (0.0, 0.0, 1.0, 1.0)) for r, _ in rects_of])
+    near, far = _same_image_less_work(monkeypatch, renderer, "_slab_grid", whole_run, gridded, stats,
+                                      "steps_mean", 1e-6)
+    print("slab steps per floor pixel: grid", near, "whole run", far)
+    assert near < 0.8 * far, (near, far)
