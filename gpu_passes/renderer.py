@@ -415,7 +415,7 @@ class Frame:
     rgba: Optional[np.ndarray] = None
     mask: Optional[np.ndarray] = None
     reflector_coverage: Optional[np.ndarray] = None   # (H, W) share of reflector samples
-    hits: object = None           # fused: per pixel (reads, shaded, steps, nearest hit distance)
+    hits: object = None           # fused: per pixel (reads, 1 + stacks in reach, steps, nearest hit distance)
     reflector_light: object = None    # lit scenes: the reflectors' own light per pixel (RGBA32F)
     reads: Optional[ReadCount] = None     # slab reads per shaded reflector pixel
     timings: Dict[str, float] = field(default_factory=dict)

@@ -149,7 +149,7 @@ struct TargetView {
   vec4 box;       /* TARGET_UNION_RECT */
   float sp;       /* P's offset along R̄ from c */
   vec2 puv;       /* P in the planes' uv square */
-  int index;      /* j */
+  int index;      /* j: its row of the target table */
 };
 
 TargetView target_view(int j, vec3 P)
@@ -496,7 +496,7 @@ void main()
     /* No target in reach and the whole cone above the horizon: every ray sees the constant
      * world, and the rays' equal weights sum to one. Most of a large reflector's pixels. */
     fragColor = vec4(world_color.rgb, 1.0);
-    readCount = vec4(0.0, 1.0, 0.0, t_min);      /* no target in reach */
+    readCount = vec4(0.0, 1.0, 0.0, t_min);
     return;
   }
 #endif
@@ -1344,8 +1344,9 @@ for _name in ("fused", "reflect", "blend"):
                                                       + ((("USE_MIP", ""),) if _mip else ())
                                                       + ((("USE_LOBE", ""),) if _lobe else ()))
 
-_COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("SLAB_GRID", str(layout.SLAB_GRID)),
-                   ("SLAB_GRID_BASE", str(layout.SLAB_GRID_BASE)), ("SLAB_GRID_MAX_CELLS", str(SLAB_GRID_MAX_CELLS)), ("LOBE_BOX_MAX_HALF", repr(LOBE_BOX_MAX_HALF)),
+_COMMON_DEFINES = (("MAX_TARGETS", str(MAX_TARGETS)), ("LOBE_BOX_MAX_HALF", repr(LOBE_BOX_MAX_HALF)),
+                   ("SLAB_GRID", str(layout.SLAB_GRID)), ("SLAB_GRID_BASE", str(layout.SLAB_GRID_BASE)),
+                   ("SLAB_GRID_MAX_CELLS", str(SLAB_GRID_MAX_CELLS)),
                    ("SOFT_MAX_TEXELS", repr(SOFT_MAX_TEXELS)),
                    ("AMBIENT_ROWS", str(lights.AMBIENT_MAP_SHAPE[0])),
                    ("AMBIENT_COLS", str(lights.AMBIENT_MAP_SHAPE[1])), ("MIP_FOOTPRINT", repr(MIP_FOOTPRINT)),

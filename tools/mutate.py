@@ -46,7 +46,9 @@ MUTATIONS = [
     Mutation("drop a target", "the last target is left out of every reflection ray that reaches several",
              [("TRACE/trace_all", "live & ((1 << min(target_count, MAX_TARGETS)) - 1)",
                "live & ((1 << max(min(target_count, MAX_TARGETS) - 1, 0)) - 1)")],
-             [ORACLE, "-k", "depth_order or aspect"]),
+             # the oracle's two boxes in a mirror are one target a pixel since the lobe tests
+             # boxes; a floor's parts meet at seams that two reach
+             [ORACLE, "tests/test_rooms.py", "-k", "depth_order or aspect or crack"]),
     Mutation("lobe cone ignores the target's size", "a target counts as in a pixel's lobe only where its centre is",
              [("TRACE/lobe_targets", "dot(R, d) >= ch * sqrt(d2 - lam * lam) - sh * lam", "dot(R, d) >= ch * sqrt(d2)")],
              [ORACLE, "-k", "depth_order or aspect or mirror"]),
