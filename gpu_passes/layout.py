@@ -55,7 +55,8 @@ TARGETS = DataTable("TARGET", ("HEAD", "CENTER", "AXIS_R", "AXIS_U", "AXIS_V", "
     "(u axis, offset of the last plane)",
     "(v axis, 0)",
     "uv rectangle (umin, vmin, umax, vmax) of everything the target's slabs hold",
-    "(low corner of its box B - origin, 0)",
+    "(low corner of its box B - origin, how far outside B a lookup may read what its slabs "
+    "hold: planning.read_reach)",
     "(high corner of B - origin, 0)",
 ) + tuple(f"cells {4 * k}..{4 * k + 3} of the slab grid (SLAB_GRID): their runs of layer rows"
           for k in range(SLAB_GRID ** 2 // 4)))

@@ -577,8 +577,9 @@ def _slab_array(scope: _Scope, packing: planning.SlabPacking, slab_count: int, d
         raise RenderError(f"the GPU cannot allocate {n_layers} sample textures of {size}² ({exc})") from exc
 
 
-def _set_target_head(rows: np.ndarray, j: int, t, first_row: int, origin: np.ndarray):
-    """Target j's rows of layout.TARGETS but its UNION_RECT: its slabs from `first_row` on."""
+def _set_target_head(rows: np.ndarray, j: int, t, first_row: int, origin: np.ndarray, mipmapped: bool):
+    """Target j's rows of layout.TARGETS but its UNION_RECT and GRID: its slabs from
+    `first_row` on."""
     T = layout.TARGETS
     T.set(rows, j, "HEAD", (first_row, sum(1 for _ in t.slabs()), 1.0 / (2.0 * t.radius)))
     T.set(rows, j, "CENTER", t.center - origin)
@@ -586,7 +587,7 @@ def _set_target_head(rows: np.ndarray, j: int, t, first_row: int, origin: np.nda
     T.set(rows, j, "AXIS_U", (*t.axis_u, t.offsets[-1]))
     T.set(rows, j, "AXIS_V", t.axis_v)
     lo, hi = (t.lo, t.hi) if t.lo is not None else (t.center - t.radius, t.center + t.radius)
-    T.set(rows, j, "BOX_LO", lo - origin)
+    T.set(rows, j, "BOX_LO", (*(lo - origin), planning.read_reach(t, mipmapped)))
     T.set(rows, j, "BOX_HI", hi - origin)
 
 
@@ -635,7 +636,7 @@ def _sample_textures(frame: Frame, key: str, draw: bool, keys: List[str]) -> Sla
         if draw and source is None:
             drawn.append(t.name)
         layers[keys[j]] = []
-        _set_target_head(target_rows, j, t, row, origin)
+        _set_target_head(target_rows, j, t, row, origin, plan.settings.use_mipmaps)
         union = np.array([1.0, 1.0, 0.0, 0.0])
         base = float((t.center - t.o_bar) @ t.direction)
         reach = _StackReach(frame.gscene, t.members + t.neighbours, t.center, t.direction) \

@@ -25,8 +25,8 @@ MAX_TARGETS = 16
 # slabs (layout.SLAB_GRID); one across more walks the target's whole run.
 SLAB_GRID_MAX_CELLS = 4
 # A lobe narrower than this half-angle tests each target's box as well as its sphere
-# (lobe_targets). The box is grown by (|d| + λ) tan(half), at least |d| from 45° on: the
-# grown box then holds the pixel itself, and the test can leave nothing out.
+# (lobe_targets). The box is grown by at least (|d| + λ) tan(half), at least |d| from 45°
+# on: the grown box then holds the pixel itself, and the test can leave nothing out.
 LOBE_BOX_MAX_HALF = math.radians(45.0)
 MIP_LEVELS = 6
 # The resolve averages neighbours whose distance from the eye differs by less than
@@ -334,10 +334,14 @@ int lobe_targets(vec3 P, vec3 R)
     float d2 = dot(d, d);
     bool reach = d2 <= lam * lam || dot(R, d) >= ch * sqrt(d2 - lam * lam) - sh * lam;
     if (reach && th >= 0.0) {
-      /* a point of the cone at depth s along R lies within s tan(lobe_half) of the axis:
-       * the axis meets the box grown by that at the box's farthest depth (|d| + λ) */
-      float grow = (sqrt(d2) + lam) * th + 1e-4 * lam;
-      reach = ray_meets_box(P, R, TARGET(j, TARGET_BOX_LO).xyz - grow, TARGET(j, TARGET_BOX_HI).xyz + grow);
+      /* A lookup lands within `read` of the box (planning.read_reach), and a point of the
+       * cone at depth s along R lies within s tan(lobe_half) of the axis: the axis meets
+       * the box grown by both at the farthest depth (|d| + λ + read); a margin for the
+       * rounding of coordinates relative to the eye. */
+      vec4 lo = TARGET(j, TARGET_BOX_LO);
+      float dist = sqrt(d2);
+      float grow = (dist + lam + lo.w) * th + lo.w + 1e-4 * lam + 1e-6 * (length(P) + dist);
+      reach = ray_meets_box(P, R, lo.xyz - grow, TARGET(j, TARGET_BOX_HI).xyz + grow);
     }
     if (reach) {
       mask |= 1 << j;

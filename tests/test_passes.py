@@ -267,8 +267,8 @@ def test_rays_test_only_the_stacks_whose_box_the_lobe_reaches(bpy_empty, monkeyp
     assert any(n.startswith("cut into compact parts: Ground") for n in stats["notes"]), stats["notes"]
 
     def spheres_only(real):
-        def head(rows, j, t, first_row, origin):
-            real(rows, j, t, first_row, origin)
+        def head(rows, j, t, *rest):
+            real(rows, j, t, *rest)
             layout.TARGETS.set(rows, j, "BOX_LO", np.full(3, -1e30))
             layout.TARGETS.set(rows, j, "BOX_HI", np.full(3, 1e30))
         return head

@@ -4,6 +4,7 @@ import os
 import sys
 
 import numpy as np
+import pytest
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from core import planning  # noqa: E402
@@ -150,3 +151,21 @@ def test_a_budget_that_cannot_be_met_stops():
     t = _stack("t", 4, 8)
     planning.fit_texture_budget([t], budget_mb=1e-9, use_mipmaps=True)
     assert t.slab_count == planning.textures.MIN_BUDGET_PLANES and max(t.resolutions) == 8
+
+
+def test_read_reach_covers_a_slab_read_away_from_its_content():
+    """How far outside B a lookup can read: the rest of the thickest slab past its read depth
+    (its middle, or a flat face's depth), plus two texels; drawn from an eye, farther by the
+    eye's slant to the square's corners; a mip-mapped lookup the whole square."""
+    t = planning.TargetPlan("t", skipped=False, resolutions=[64, 128, 0],
+                            offsets=np.array([-1.0, -0.2, 0.6, 1.0]))
+    t.center, t.radius = np.zeros(3), 1.0
+    t.direction, t.axis_u, t.axis_v = np.array([0, 0, 1.0]), np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
+    # slabs 0.8 thick read at their middles; the third is empty (no texture)
+    assert planning.read_reach(t, False) == pytest.approx(0.4 + 4.0 / 64)
+    t.content_depths = np.array([-0.9, 0.5, 0.8])          # a face near each slab's near plane
+    assert planning.read_reach(t, False) == pytest.approx(max(0.7 + 4.0 / 64, 0.6 + 4.0 / 128))
+    t.eye = np.array([0.0, 0.0, -5.0])                      # corners at (±1, ±1) seen from 5 away
+    cos = (5.0 - 0.9) / math.sqrt(2.0 + (5.0 - 0.9) ** 2)
+    assert planning.read_reach(t, False) == pytest.approx(0.7 / cos + 4.0 / 64)
+    assert planning.read_reach(t, True) == 2.0

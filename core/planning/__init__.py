@@ -23,7 +23,7 @@ from .planes import (FLAT_RATIO, FLAT_SPACING, NORMAL_SEARCH_ANGLE, PARALLAX_REF
                      plane_normal, plane_spacing, spread_factor)
 from .projection import (APEX_MAX_CONDITION, EYE_MARGIN, EYE_MAX_LOBE, PLANAR_TOLERANCE,  # noqa: F401
                          mirrored_eye, projected_uv, ray_apex, reflector_plane, slab_eye, slab_matrix)
-from .textures import (LEVEL0_TEXEL_BYTES, MIP_TEXEL_BYTES, SlabPacking, Tile, default_psi,  # noqa: F401
+from .textures import (LEVEL0_TEXEL_BYTES, MIP_TEXEL_BYTES, SlabPacking, Tile, default_psi, read_reach,  # noqa: F401
                        fit_texture_budget, next_pow2, occupied_slabs, pack_slabs, sample_texture_megabytes,
                        slab_contents, slab_packing, slab_resolutions, SlabContents,
                        texel_footprint, texture_resolutions)

@@ -106,6 +106,39 @@ def slab_contents(mesh: MeshArrays, bv: BoundingVolume, direction, axis_u, axis_
     return SlabContents(np.clip(rects, 0.0, 1.0), depths, areas)
 
 
+def read_reach(t: "TargetPlan", mipmapped: bool) -> float:
+    """How far outside its box B a ray's lookup in the target's slabs can lie and still read
+    what they hold. A slab is read at one depth, so content up to the rest of its thickness
+    away shows there (drawn from an eye, along the eye's ray through the texel: farther by
+    1 / cos of that ray's angle to R̄), and a bilinear read reaches a texel (2λ / res) round,
+    counted twice; a mip-mapped lookup's footprint may cover the square (2λ)."""
+    if mipmapped:
+        return 2.0 * t.radius
+    reach = 0.0
+    for index, near, far, res in t.slabs():
+        depth = 0.5 * (near + far) if t.content_depths is None else float(t.content_depths[index])
+        along = max(depth - near, far - depth, 0.0)
+        if t.eye is not None:
+            along /= _eye_cos(t, depth)
+        reach = max(reach, along + 4.0 * t.radius / max(res, 1))
+    return reach
+
+
+#: the least cos read_reach divides by (an eye seeing a slab's square edge-on)
+MIN_EYE_COS = 1e-3
+
+
+def _eye_cos(t: "TargetPlan", depth: float) -> float:
+    """The least cos, over the corners of the planes' square at `depth`, of the angle between
+    the eye's ray to the corner and R̄."""
+    lam = t.radius
+    corners = [t.center + depth * t.direction + su * lam * t.axis_u + sv * lam * t.axis_v
+               for su in (-1, 1) for sv in (-1, 1)]
+    to = np.array(corners) - np.asarray(t.eye, np.float64)
+    cos = (to @ t.direction) / np.maximum(np.linalg.norm(to, axis=1), EPS)
+    return max(float(cos.min()), MIN_EYE_COS)
+
+
 #: a triangle's edges, as corner pairs
 _EDGES = np.array([[0, 1], [1, 2], [2, 0]])
 
