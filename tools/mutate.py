@@ -183,7 +183,7 @@ MUTATIONS = [
              [("TRACE/trace_view", "if ((c1.x - c0.x + 1) * (c1.y - c0.y + 1) <= SLAB_GRID_MAX_CELLS) {", "if (false) {")],
              ["tests/test_passes.py", "-k", "cells_hold"]),
     Mutation("read reach without texels", "a lookup's reach outside a target's box leaves out the texels a bilinear read spans",
-             [("read_reach", "reach = max(reach, along + 4.0 * t.radius / max(res, 1))", "reach = max(reach, along)")],
+             [("read_reach", "return float((along + 4.0 * t.radius / np.maximum(res, 1.0)).max())", "return float(along.max())")],
              ["tests/test_planning_textures.py", "-k", "read_reach"]),
     Mutation("shared mesh by original", "objects share a copy by their original mesh, a modifier's own mesh ignored",
              [("object_mesh", 'key = ("mesh", ob_eval.data.as_pointer(), uvs_wanted, slots)',

@@ -114,29 +114,29 @@ def read_reach(t: "TargetPlan", mipmapped: bool) -> float:
     counted twice; a mip-mapped lookup's footprint may cover the square (2λ)."""
     if mipmapped:
         return 2.0 * t.radius
-    reach = 0.0
-    for index, near, far, res in t.slabs():
-        depth = 0.5 * (near + far) if t.content_depths is None else float(t.content_depths[index])
-        along = max(depth - near, far - depth, 0.0)
-        if t.eye is not None:
-            along /= _eye_cos(t, depth)
-        reach = max(reach, along + 4.0 * t.radius / max(res, 1))
-    return reach
+    slabs = list(t.slabs())
+    if not slabs:
+        return 0.0
+    index, near, far, res = (np.array(c, np.float64) for c in zip(*slabs))
+    depth = 0.5 * (near + far) if t.content_depths is None else np.asarray(t.content_depths, np.float64)[index.astype(int)]
+    along = np.maximum(np.maximum(depth - near, far - depth), 0.0)
+    if t.eye is not None:
+        along = along / _eye_cos(t, depth)
+    return float((along + 4.0 * t.radius / np.maximum(res, 1.0)).max())
 
 
 #: the least cos read_reach divides by (an eye seeing a slab's square edge-on)
 MIN_EYE_COS = 1e-3
 
 
-def _eye_cos(t: "TargetPlan", depth: float) -> float:
-    """The least cos, over the corners of the planes' square at `depth`, of the angle between
-    the eye's ray to the corner and R̄."""
+def _eye_cos(t: "TargetPlan", depth: np.ndarray) -> np.ndarray:
+    """(S,) per read depth, the least cos, over the corners of the planes' square there, of
+    the angle between the eye's ray to the corner and R̄."""
     lam = t.radius
-    corners = [t.center + depth * t.direction + su * lam * t.axis_u + sv * lam * t.axis_v
-               for su in (-1, 1) for sv in (-1, 1)]
-    to = np.array(corners) - np.asarray(t.eye, np.float64)
-    cos = (to @ t.direction) / np.maximum(np.linalg.norm(to, axis=1), EPS)
-    return max(float(cos.min()), MIN_EYE_COS)
+    square = np.array([su * lam * t.axis_u + sv * lam * t.axis_v for su in (-1, 1) for sv in (-1, 1)])
+    to = (t.center - np.asarray(t.eye, np.float64) + depth[:, None, None] * t.direction) + square  # (S, 4, 3)
+    cos = (to @ t.direction) / np.maximum(np.linalg.norm(to, axis=2), EPS)
+    return np.maximum(cos.min(axis=1), MIN_EYE_COS)
 
 
 #: a triangle's edges, as corner pairs
