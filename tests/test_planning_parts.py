@@ -31,6 +31,14 @@ def test_connected_components_of_corner_ids():
     assert len(set(labels)) == 3
 
 
+@pytest.mark.parametrize("n, k, high", [(0, 3, 5), (1, 2, 5), (500, 3, 4), (2000, 2, 1 << 40)])
+def test_row_ids_and_unique_rows_number_rows_as_numpy_unique_does(n, k, high):
+    rows = np.random.default_rng(n).integers(-high, high, (n, k))
+    want_rows, want_ids = np.unique(rows, axis=0, return_inverse=True)
+    assert np.array_equal(parts.row_ids(rows), want_ids.ravel())
+    assert np.array_equal(parts.unique_rows(rows), want_rows)
+
+
 def test_welding_joins_corners_of_a_corner_split_cube():
     cube = box_mesh("c", [0, 0, 0], [1, 1, 1])
     ids = parts.welded_ids(cube.positions)

@@ -55,13 +55,38 @@ FLAT_MAX_PATCHES = 256
 WELD_FRACTION = 1e-7
 
 
+def _sorted_rows(rows: np.ndarray):
+    """(order, first): the rows of an (N, k) integer array in lexicographic order, and where
+    each run of equal rows starts in that order. One lexsort: np.unique(axis=0) sorts the
+    rows as opaque bytes, 3× slower on a mesh's corners."""
+    order = np.lexsort(rows.T[::-1])
+    s = rows[order]
+    first = np.ones(len(s), bool)
+    first[1:] = np.any(s[1:] != s[:-1], axis=1)
+    return order, first
+
+
+def row_ids(rows: np.ndarray) -> np.ndarray:
+    """(N,) each row's index among the distinct rows in lexicographic order, as
+    np.unique(rows, axis=0, return_inverse=True) numbers them."""
+    order, first = _sorted_rows(rows)
+    ids = np.empty(len(rows), np.int64)
+    ids[order] = np.cumsum(first) - 1
+    return ids
+
+
+def unique_rows(rows: np.ndarray) -> np.ndarray:
+    """The distinct rows in lexicographic order, as np.unique(rows, axis=0) gives them."""
+    order, first = _sorted_rows(rows)
+    return rows[order[first]]
+
+
 def welded_ids(positions: np.ndarray) -> np.ndarray:
     """(3T,) one id per distinct corner position (within WELD_FRACTION of the mesh's size)."""
     span = float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0
     tol = max(span * WELD_FRACTION, 1e-12)
     q = np.round((positions - positions.min(axis=0)) / tol).astype(np.int64)
-    _, ids = np.unique(q, axis=0, return_inverse=True)
-    return ids.ravel()
+    return row_ids(q)
 
 
 def union_labels(n: int, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -130,8 +155,8 @@ def crease_labels(tris: np.ndarray, ids: Optional[np.ndarray] = None) -> np.ndar
     ids = welded_ids(tris.reshape(-1, 3)).reshape(-1, 3) if ids is None else ids
     a, b = ids, np.roll(ids, -1, axis=1)
     edges = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=-1).reshape(-1, 2)
-    _, edge = np.unique(edges, axis=0, return_inverse=True)
-    u, v = sharing_pairs(edge.ravel(), np.repeat(np.arange(t), 3))
+    edge = row_ids(edges)
+    u, v = sharing_pairs(edge, np.repeat(np.arange(t), 3))
     n = face_cross(tris)
     length = np.linalg.norm(n, axis=1)
     n = n / np.maximum(length, 1e-300)[:, None]
@@ -276,10 +301,10 @@ def flat_groups(tris: np.ndarray, labels: np.ndarray, ids: Optional[np.ndarray] 
     # the seed's normal: its largest triangle's (faces within CREASE_ANGLE of their neighbours)
     normal = [cross[m[np.argmax(area[m])]] / max(2.0 * area[m].max(), 1e-300) for m in members]
     # patches touching: sharing a corner
-    pairs = np.unique(np.stack([ids.ravel(), np.repeat(labels, 3)], axis=1), axis=0)
+    pairs = unique_rows(np.stack([ids.ravel(), np.repeat(labels, 3)], axis=1))
     a, b = sharing_pairs(pairs[:, 0], pairs[:, 1])
     touching = [[] for _ in range(k)]
-    for i, j in np.unique(np.stack([a, b], axis=1), axis=0).tolist() if len(a) else []:
+    for i, j in unique_rows(np.stack([a, b], axis=1)).tolist() if len(a) else []:
         touching[i].append(j)
         touching[j].append(i)
     group = np.full(k, -1)
