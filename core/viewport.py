@@ -1,11 +1,12 @@
 """What the viewport decides without bpy or gpu: which target plans a new view may keep, so
 that the renderer's sample-texture cache hits, and when a draft frame is refined.
 
-A target's sample textures are orthographic slab renders along its R̄; they depend on the
-target's geometry, appearance, planes and texture sizes, not on where the eye is. A view
-that turns R̄ only a little can therefore keep the previous plan of that target: the shader
-intersects each ray with the kept planes, which is the same method with planes whose normal
-is a little off the mean reflection direction. A target whose own arrays changed is always
+A target's sample textures are slab renders along its R̄, or in perspective from its
+projection centre (a plane's mirrored eye E', a curved mirror's apex); they depend on the
+target's geometry, appearance, planes, texture sizes and that centre. A view that turns R̄
+and moves the centre only a little (as seen from the target) can therefore keep the previous
+plan of that target: the shader intersects each ray with the kept planes, which is the same
+method with planes whose normal is a little off the mean reflection direction. A target whose own arrays changed is always
 re-planned (and so re-rendered). A draft after a pure view change keeps even the whole plan,
 unplanned, on the same bound (view_keeps_plan).
 """
@@ -65,15 +66,34 @@ def r_bar_angle(a: TargetPlan, b: TargetPlan) -> float:
     return math.acos(c)
 
 
+def eye_angle(a: TargetPlan, b: TargetPlan) -> float:
+    """Angle between the two plans' projection centres (E' or their rays' apex) seen from the
+    target's centre, radians: 0 where both draw along R̄, π where only one does. Slabs drawn
+    from the old centre show what its rays meet, not the new one's, however little R̄ turned."""
+    if a.eye is None and b.eye is None:
+        return 0.0
+    if a.eye is None or b.eye is None:
+        return math.pi
+    u, v = np.asarray(a.eye, np.float64) - a.center, np.asarray(b.eye, np.float64) - b.center
+    c = float(np.dot(u, v) / max(float(np.linalg.norm(u) * np.linalg.norm(v)), 1e-300))
+    return math.acos(float(np.clip(c, -1.0, 1.0)))
+
+
+def plan_turn(a: TargetPlan, b: TargetPlan) -> float:
+    """How far a target's plan b is from serving a view planned as a: the larger of the turn
+    of R̄ and of its projection centre, radians."""
+    return max(r_bar_angle(a, b), eye_angle(a, b))
+
+
 @dataclass
 class PlanReuse:
     """Which targets kept their previous plan (their sample textures), and by how much R̄
-    had turned for each target that could have kept it. `whole` when the frame kept the
+    and its projection centre had turned for each target that could have kept it. `whole` when the frame kept the
     whole plan, reflectors' rays included, without planning (view_keeps_plan); `remembered`
     how many target plans the planner took from its memo of the same view (PlanMemo)."""
     kept: List[str] = field(default_factory=list)
     replanned: List[str] = field(default_factory=list)
-    angles: Dict[str, float] = field(default_factory=dict)    # radians
+    angles: Dict[str, float] = field(default_factory=dict)    # radians, plan_turn
     whole: bool = False
     remembered: int = 0
 
@@ -125,8 +145,8 @@ def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[
     """Replace, in `plan`, each active target's plan by its `previous` one where it holds the
     same meshes (a group's members, a part, and a part's neighbours) and each is
     `unchanged` (by mesh name), the
-    settings and footprint are the same, and R̄ turned by less than `tolerance`. The
-    reflectors' rays stay the new plan's."""
+    settings and footprint are the same, and R̄ and the slabs' projection centre turned by
+    less than `tolerance` (plan_turn). The reflectors' rays stay the new plan's."""
     reuse = PlanReuse()
     before = {t.name: t for t in previous.targets} if previous is not None else {}
     same_settings = previous is not None and previous.settings == plan.settings and \
@@ -139,7 +159,7 @@ def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[
                 or old.neighbours != t.neighbours or not all(unchanged(m) for m in t.members + t.neighbours):
             reuse.replanned.append(t.name)
             continue
-        angle = r_bar_angle(t, old)
+        angle = plan_turn(t, old)
         reuse.angles[t.name] = angle
         if angle < tolerance:
             plan.targets[i] = old

@@ -70,6 +70,29 @@ def test_a_part_whose_neighbours_changed_is_planned_again():
     assert reuse.replanned == ["Wall/part 1"]
 
 
+def test_a_target_drawn_from_a_moved_eye_is_planned_again():
+    """core.viewport.keep_target_plans: slabs drawn in perspective from E' show what the old
+    E's rays meet, so a plan is kept only while E', seen from the target, turned less than
+    the tolerance, as R̄ must; a plan along R̄ never serves one drawn from an eye."""
+    from core.planning import Plan, Settings, TargetPlan
+    from core.viewport import R_BAR_TOLERANCE, keep_target_plans, plan_turn
+
+    def plan(degrees, along=False):
+        a = math.radians(degrees)
+        eye = None if along else np.array([10.0 * math.sin(a), 0.0, -10.0 * math.cos(a)])
+        t = TargetPlan("Box", skipped=False, members=["Box"], direction=np.array([0.0, 0.0, 1.0]),
+                       center=np.zeros(3), eye=eye)
+        return Plan([t], [], Settings(), 0.01)
+
+    old = plan(0.0)
+    turn = math.degrees(R_BAR_TOLERANCE)
+    assert plan_turn(plan(0.5 * turn).targets[0], old.targets[0]) == pytest.approx(math.radians(0.5 * turn))
+    assert keep_target_plans(plan(0.5 * turn), old, lambda name: True).kept == ["Box"]
+    assert keep_target_plans(plan(1.5 * turn), old, lambda name: True).replanned == ["Box"]
+    assert keep_target_plans(plan(0.0, along=True), old, lambda name: True).replanned == ["Box"]
+    assert keep_target_plans(plan(0.0, along=True), plan(0.0, along=True), lambda name: True).kept == ["Box"]
+
+
 def test_view_keeps_plan_closed_form():
     """core.viewport.view_keeps_plan: a draft's plan holds while the view turns less than the
     tolerance and the eye moves less than sin(tolerance) of what lies between it and the
