@@ -397,15 +397,17 @@ def sun_casters(to_sun: np.ndarray, boxes, planes) -> list:
     return light_casters(to_sun, boxes, planes, directional=True)
 
 
-def light_casters(light_at: np.ndarray, boxes, planes, directional: bool) -> list:
+def light_casters(light_at: np.ndarray, boxes, planes, directional: bool,
+                  corners: Optional[np.ndarray] = None) -> list:
     """Indices of the meshes that can shade another part of the scene (or themselves) from
     a light: a sun lying along `light_at` (`directional`), or a light at the point
     `light_at`. A plane (planes[i] = (point, normal), or None for other meshes) casts only
     onto what lies on its far side from the light, and never onto itself; a light in a
-    plane's own plane lights both its sides, so that plane is kept. boxes[i] = (lo, hi)."""
+    plane's own plane lights both its sides, so that plane is kept. boxes[i] = (lo, hi);
+    `corners` their corners_of where the caller asks for several lights."""
     at = np.asarray(light_at, np.float64)
     keep = []
-    if any(plane is not None for plane in planes):
+    if corners is None and any(plane is not None for plane in planes):
         corners = corners_of(boxes)                                 # (N, 8, 3)
     for i, plane in enumerate(planes):
         if plane is None:

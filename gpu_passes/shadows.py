@@ -291,8 +291,10 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
         sh.bind()
+        # every light's caster test reads the same corners (an area light has many samples)
+        corners = light_model.corners_of(boxes) if planes and any(p is not None for p in planes) else None
         for lt in faces:
-            drawn = _light_casters(lt, meshes, boxes, planes, casters) if lt.mats else []
+            drawn = _light_casters(lt, meshes, boxes, planes, casters, corners) if lt.mats else []
             for f, m in enumerate(lt.mats):
                 k = lt.first + f
                 gpu.state.viewport_set((k % columns) * size, (k // columns) * size, size, size)
@@ -305,13 +307,13 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
     return ShadowSet(block, atlas, True, soft=soft)
 
 
-def _light_casters(lt: LightTiles, meshes, boxes, planes, casters) -> list:
+def _light_casters(lt: LightTiles, meshes, boxes, planes, casters, corners=None) -> list:
     """The batches of `casters` (mesh name → batch) of the meshes that can shade something
     from this light (core/lights.light_casters): from its direction for a sun, from its
     origin-relative position (its light_ref) otherwise."""
     sun = lt.light.kind == light_model.KIND_SUN
     at = lt.light.direction if sun else np.asarray(lt.ref[:3])
-    keep = light_model.light_casters(at, boxes, planes, directional=sun)
+    keep = light_model.light_casters(at, boxes, planes, directional=sun, corners=corners)
     return [casters[meshes[i].name] for i in keep if meshes[i].name in casters]
 
 
