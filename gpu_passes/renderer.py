@@ -917,7 +917,8 @@ def pass_resolve(frame: Frame):
             with ofb.bind():
                 gpu.state.viewport_set(0, 0, w, h)
                 sh.bind().set(resolve_depth=shaders.RESOLVE_DEPTH, resolve_sigma=shaders.RESOLVE_SIGMA,
-                              resolve_range=resolve_range, src=src, guide_tex=guide,
+                              resolve_range=resolve_range, resolve_floor=shaders.RESOLVE_FLOOR,
+                              src=src, guide_tex=guide,
                               use_footprint=int(frame.hits is not None),
                               hit_tex=frame.hits if frame.hits is not None else guide,
                               pixel_angle=0.0 if ortho else cam.pixel_angle * frame.trace_step,

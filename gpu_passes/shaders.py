@@ -35,9 +35,12 @@ MIP_LEVELS = 6
 RESOLVE_DEPTH = 0.02
 RESOLVE_SIGMA = 0.25
 # ...and whose colour lies within about RESOLVE_RANGE_K / sqrt(rays) of the pixel's own,
-# relative to its brightness: the rotated pattern's noise falls as 1/sqrt(rays), a real edge
-# does not (measurements: docs/tuning.md).
+# relative to its brightness plus RESOLVE_FLOOR: the rotated pattern's noise falls as
+# 1/sqrt(rays), a real edge does not. The floor keeps a glossy tail's dark pixels, which
+# few of their rays light, from rejecting their lit neighbours as edges: that left every
+# tail darker than the ground truth (measurements: docs/tuning.md).
 RESOLVE_RANGE_K = 1.4
+RESOLVE_FLOOR = 0.1
 # Neighbours each side of the pixel: 2 is a 5×5 kernel.
 RESOLVE_RADIUS = 2
 # In the fused mode the kernel also knows the lobe's own blur on the image, from the distance
@@ -751,7 +754,7 @@ void main()
   }
   ivec2 size = textureSize(src, 0);
   vec3 c0 = c.rgb / max(c.a, 1e-4);
-  float scale = resolve_range * (max(max(c0.r, c0.g), c0.b) + 0.02);
+  float scale = resolve_range * (max(max(c0.r, c0.g), c0.b) + resolve_floor);
   float inv_s2 = 0.0;
   float range_scale = scale;
   if (use_footprint != 0) {
@@ -1320,7 +1323,8 @@ SPECS: Dict[str, ShaderSpec] = {
                                        ("FLOAT", "shine"), ("FLOAT", "depth_offset")),
                         (), REFLECTOR_VERT, GUIDE_FRAG, REFLECTOR_IFACE, outputs=(("VEC4", "guide"),)),
     "resolve": ShaderSpec(QUAD_IN, (("FLOAT", "resolve_depth"), ("FLOAT", "resolve_sigma"),
-                                    ("FLOAT", "resolve_range"), ("INT", "use_footprint"),
+                                    ("FLOAT", "resolve_range"), ("FLOAT", "resolve_floor"),
+                                    ("INT", "use_footprint"),
                                     ("FLOAT", "pixel_angle"), ("FLOAT", "pixel_size")),
                           (("FLOAT_2D", "src"), ("FLOAT_2D", "guide_tex"), ("FLOAT_2D", "hit_tex")),
                           _QUAD_VERT, RESOLVE_FRAG),

@@ -190,33 +190,62 @@ def test_more_slabs_than_the_layer_table_is_a_clear_error(demo):
         bpy.ops.glossy_planes.render()
 
 
-def _resolve_edge(demo, t_left: float, t_right: float) -> np.ndarray:
-    """The resolve shader on a 16 × 16 reflection whose left half is 1.0 and right half 0.6,
-    on one flat surface (equal guides), with the rays' nearest hit at t_left and t_right:
-    one row of the result."""
+def _resolve(demo, src: np.ndarray, t_hit: np.ndarray, resolve_range: float, floor: float) -> np.ndarray:
+    """The resolve shader on an (n, n, 4) reflection `src` on one flat surface (equal
+    guides), the rays' nearest hit at t_hit (n, n): the resolved (n, n, 4)."""
     import gpu
     from gpu_extras.batch import batch_for_shader
     from glossy_planes.gpu_passes import renderer, shaders
     render()                                   # a GPU context exists from here on
-    n = 16
-    src = np.ones((n, n, 4), np.float32)
-    src[:, n // 2:, :3] = 0.6
+    n = len(src)
     guide = np.zeros((n, n, 4), np.float32)
     guide[..., 2], guide[..., 3] = 1.0, 1.0    # one mirror direction, at distance 1
     hits = np.zeros((n, n, 4), np.float32)
-    hits[:, : n // 2, 3], hits[:, n // 2:, 3] = t_left, t_right
-    tex = [renderer._data_texture(a) for a in (src, guide, hits)]
+    hits[..., 3] = t_hit
+    tex = [renderer._data_texture(np.asarray(a, np.float32)) for a in (src, guide, hits)]
     out = gpu.types.GPUTexture((n, n), format="RGBA32F")
     fb = gpu.types.GPUFrameBuffer(color_slots=(out,))
     sh = shaders.get("resolve")
     with fb.bind():
         gpu.state.viewport_set(0, 0, n, n)
         sh.bind().set(resolve_depth=shaders.RESOLVE_DEPTH, resolve_sigma=shaders.RESOLVE_SIGMA,
-                      resolve_range=1.0, src=tex[0], guide_tex=tex[1], use_footprint=1,
-                      hit_tex=tex[2], pixel_angle=0.01, pixel_size=0.0)
+                      resolve_range=resolve_range, resolve_floor=floor, src=tex[0], guide_tex=tex[1],
+                      use_footprint=1, hit_tex=tex[2], pixel_angle=0.01, pixel_size=0.0)
         sh.draw(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
-        img = renderer.read_rgba(fb, n, n)
-    return img[n // 2, :, 0]
+        return renderer.read_rgba(fb, n, n)
+
+
+def _resolve_edge(demo, t_left: float, t_right: float) -> np.ndarray:
+    """The resolve on a 16 × 16 reflection whose left half is 1.0 and right half 0.6, with
+    the rays' nearest hit at t_left and t_right: one row of the result."""
+    from glossy_planes.gpu_passes import shaders
+    n = 16
+    src = np.ones((n, n, 4), np.float32)
+    src[:, n // 2:, :3] = 0.6
+    t_hit = np.where(np.arange(n) < n // 2, t_left, t_right)[None, :].repeat(n, axis=0)
+    return _resolve(demo, src, t_hit, 1.0, shaders.RESOLVE_FLOOR)[n // 2, :, 0]
+
+
+def test_resolve_keeps_a_glossy_tails_light(demo):
+    """In a glossy tail a few of a pixel's 20 rays reach the object: pixels hold 0, 1/20,
+    2/20 ... of its light at random. The resolve averages that noise (its spread falls) but
+    must keep its mean: a colour term scaled by a dark pixel's own value alone rejects its lit
+    neighbours as edges and darkens every tail (shaders.RESOLVE_FLOOR). Control: the old floor
+    0.02 darkens this one by more than a tenth. (The floor is absolute: an object ten times
+    brighter loses more, docs/tuning.md.)"""
+    from glossy_planes.gpu_passes import shaders
+    n, rays = 32, 20
+    light = 0.25               # the object's light: a mid-grey target's, in scene radiance
+    src = np.ones((n, n, 4), np.float32)
+    src[..., :3] = (light / rays) * np.random.default_rng(3).binomial(rays, 0.12, (n, n))[..., None]
+    resolve_range = shaders.RESOLVE_RANGE_K / np.sqrt(rays)    # as pass_resolve sets it
+    inner = (slice(4, -4), slice(4, -4), 0)
+    mean, spread = float(src[inner].mean()), float(src[inner].std())
+    got = _resolve(demo, src, np.full((n, n), 10.0), resolve_range, shaders.RESOLVE_FLOOR)
+    assert got[inner].mean() > 0.95 * mean, (got[inner].mean(), mean)       # measured 0.966
+    assert got[inner].std() < 0.4 * spread, (got[inner].std(), spread)      # 0.23
+    old = _resolve(demo, src, np.full((n, n), 10.0), resolve_range, 0.02)
+    assert old[inner].mean() < 0.9 * mean, (old[inner].mean(), mean)        # 0.878
 
 
 def test_resolve_keeps_a_sharp_neighbour_out_of_a_soft_pixel(demo):

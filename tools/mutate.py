@@ -158,6 +158,9 @@ MUTATIONS = [
              [("RESOLVE_FRAG/main", "inv_q2 = inv_n2 > RESOLVE_NEIGHBOUR_RATIO * RESOLVE_NEIGHBOUR_RATIO * inv_s2 ? inv_n2 : inv_s2;",
                "inv_q2 = inv_s2;")],
              ["tests/test_passes.py", "-k", "sharp_neighbour"]),
+    Mutation("resolve darkens tails", "the resolve's colour term scales by a dim pixel's own value, floored at 0.02",
+             [("RESOLVE_FRAG/main", "+ resolve_floor);", "+ 0.02);")],
+             ["tests/test_passes.py", "-k", "tails"]),
     Mutation("pooled target not cleared", "the composite draws over what the last render left in its pooled buffer",
              [("pass_composite",
                "        fb.clear(color=(*frame.world_color[:3], 1.0) if constant_world else (0.0, 0.0, 0.0, 0.0),\n"
