@@ -6,9 +6,9 @@ projection centre (a plane's mirrored eye E', a curved mirror's apex); they depe
 target's geometry, appearance, planes, texture sizes and that centre. A view that turns R̄
 and moves the centre only a little (as seen from the target) can therefore keep the previous
 plan of that target: the shader intersects each ray with the kept planes, which is the same
-method with planes whose normal is a little off the mean reflection direction. A target whose own arrays changed is always
-re-planned (and so re-rendered). A draft after a pure view change keeps even the whole plan,
-unplanned, on the same bound (view_keeps_plan).
+method with planes whose normal is a little off the mean reflection direction. A target
+whose own arrays changed is always re-planned (and so re-rendered). A draft after a pure
+view change keeps even the whole plan, unplanned, on the same bound (view_keeps_plan).
 """
 from __future__ import annotations
 
@@ -88,9 +88,10 @@ def plan_turn(a: TargetPlan, b: TargetPlan) -> float:
 @dataclass
 class PlanReuse:
     """Which targets kept their previous plan (their sample textures), and by how much R̄
-    and its projection centre had turned for each target that could have kept it. `whole` when the frame kept the
-    whole plan, reflectors' rays included, without planning (view_keeps_plan); `remembered`
-    how many target plans the planner took from its memo of the same view (PlanMemo)."""
+    and its projection centre had turned for each target that could have kept it. `whole`
+    when the frame kept the whole plan, reflectors' rays included, without planning
+    (view_keeps_plan); `remembered` how many target plans the planner took from its memo of
+    the same view (PlanMemo)."""
     kept: List[str] = field(default_factory=list)
     replanned: List[str] = field(default_factory=list)
     angles: Dict[str, float] = field(default_factory=dict)    # radians, plan_turn
