@@ -373,6 +373,12 @@ def corners_of(boxes) -> np.ndarray:
     return box_corners(np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes]))
 
 
+def caster_corners(boxes, planes) -> Optional[np.ndarray]:
+    """(N, 8, 3) the corners light_casters tests the planes against, or None where no mesh
+    is a plane (it then keeps every mesh)."""
+    return corners_of(boxes) if planes and any(p is not None for p in planes) else None
+
+
 def plane_of(positions: np.ndarray, tolerance: float = PLANAR_TOLERANCE):
     """(point, unit normal) of the plane holding every position, or None where they do not
     lie in one (within `tolerance` of their extent; PLANAR_TOLERANCE for shadow casting)."""
@@ -407,8 +413,7 @@ def light_casters(light_at: np.ndarray, boxes, planes, directional: bool,
     `corners` their corners_of where the caller asks for several lights."""
     at = np.asarray(light_at, np.float64)
     keep = []
-    if corners is None and any(plane is not None for plane in planes):
-        corners = corners_of(boxes)                                 # (N, 8, 3)
+    corners = caster_corners(boxes, planes) if corners is None else corners
     for i, plane in enumerate(planes):
         if plane is None:
             keep.append(i)

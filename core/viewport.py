@@ -22,9 +22,9 @@ import numpy as np
 from .planning import Plan, PlanMemo, Settings, TargetPlan, drawn_scene, plan_scene
 from .scene_arrays import CameraArrays, MeshArrays, SceneArrays, box_distance, finite_bounds
 
-# How far R̄ may turn before a target's planes are placed anew: at 3° the kept planes cost a
-# sixth of what the draft already shows while the view moves (tests/test_viewport.py checks
-# the bound; measurements: docs/tuning.md).
+# How far R̄ (or the rays from the slabs' eye, plan_turn) may turn before a target's planes
+# are placed anew: at 3° the kept planes cost a sixth of what the draft already shows while
+# the view moves (tests/test_viewport.py checks the bound; measurements: docs/tuning.md).
 R_BAR_TOLERANCE = math.radians(3.0)
 
 DRAFT, FINAL = "draft", "final"
@@ -67,31 +67,36 @@ def r_bar_angle(a: TargetPlan, b: TargetPlan) -> float:
 
 
 def eye_angle(a: TargetPlan, b: TargetPlan) -> float:
-    """Angle between the two plans' projection centres (E' or their rays' apex) seen from the
-    target's centre, radians: 0 where both draw along R̄, π where only one does. Slabs drawn
-    from the old centre show what its rays meet, not the new one's, however little R̄ turned."""
+    """How far the rays from the two plans' eyes (the slabs' projection centres, E' or the
+    rays' apex) to a point of the target differ in direction, radians, at most: the angle
+    between the eyes seen from the target's middle, plus the turn a move towards or away
+    from it gives a ray to the edge of its bounding sphere (radius × |1/|u| - 1/|v||, u and v
+    the middle's offsets from the eyes). 0 where both draw along R̄, π where only one does.
+    Slabs drawn from the old eye show what its rays meet, not the new one's, however little
+    R̄ turned."""
     if a.eye is None and b.eye is None:
         return 0.0
     if a.eye is None or b.eye is None:
         return math.pi
     u, v = np.asarray(a.eye, np.float64) - a.center, np.asarray(b.eye, np.float64) - b.center
-    c = float(np.dot(u, v) / max(float(np.linalg.norm(u) * np.linalg.norm(v)), 1e-300))
-    return math.acos(float(np.clip(c, -1.0, 1.0)))
+    lu, lv = max(float(np.linalg.norm(u)), 1e-300), max(float(np.linalg.norm(v)), 1e-300)
+    side = math.acos(float(np.clip(np.dot(u, v) / (lu * lv), -1.0, 1.0)))
+    return side + max(float(a.radius), float(b.radius)) * abs(1.0 / lu - 1.0 / lv)
 
 
 def plan_turn(a: TargetPlan, b: TargetPlan) -> float:
     """How far a target's plan b is from serving a view planned as a: the larger of the turn
-    of R̄ and of its projection centre, radians."""
+    of R̄ and of the rays from its slabs' eye (eye_angle), radians."""
     return max(r_bar_angle(a, b), eye_angle(a, b))
 
 
 @dataclass
 class PlanReuse:
     """Which targets kept their previous plan (their sample textures), and by how much R̄
-    and its projection centre had turned for each target that could have kept it. `whole`
-    when the frame kept the whole plan, reflectors' rays included, without planning
-    (view_keeps_plan); `remembered` how many target plans the planner took from its memo of
-    the same view (PlanMemo)."""
+    and the rays from its slabs' eye had turned (plan_turn) for each target that could have
+    kept it. `whole` when the frame kept the whole plan, reflectors' rays included, without
+    planning (view_keeps_plan); `remembered` how many target plans the planner took from its
+    memo of the same view (PlanMemo)."""
     kept: List[str] = field(default_factory=list)
     replanned: List[str] = field(default_factory=list)
     angles: Dict[str, float] = field(default_factory=dict)    # radians, plan_turn
@@ -144,10 +149,9 @@ def mirror_distance(plan: Plan, camera: CameraArrays, boxes: np.ndarray) -> floa
 def keep_target_plans(plan: Plan, previous: Optional[Plan], unchanged: Callable[[str], bool],
                       tolerance: float = R_BAR_TOLERANCE) -> PlanReuse:
     """Replace, in `plan`, each active target's plan by its `previous` one where it holds the
-    same meshes (a group's members, a part, and a part's neighbours) and each is
-    `unchanged` (by mesh name), the
-    settings and footprint are the same, and R̄ and the slabs' projection centre turned by
-    less than `tolerance` (plan_turn). The reflectors' rays stay the new plan's."""
+    same meshes (a group's members, a part, and a part's neighbours) and each is `unchanged`
+    (by mesh name), the settings and footprint are the same, and R̄ and the rays from the
+    slabs' eye turned by less than `tolerance` (plan_turn). The reflectors' rays stay the new plan's."""
     reuse = PlanReuse()
     before = {t.name: t for t in previous.targets} if previous is not None else {}
     same_settings = previous is not None and previous.settings == plan.settings and \

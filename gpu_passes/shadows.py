@@ -292,7 +292,7 @@ def shadow_set(frame_scope, scene: SceneArrays, origin: np.ndarray, casters, flo
         gpu.state.depth_mask_set(True)
         sh.bind()
         # every light's caster test reads the same corners (an area light has many samples)
-        corners = light_model.corners_of(boxes) if planes and any(p is not None for p in planes) else None
+        corners = light_model.caster_corners(boxes, planes)
         for lt in faces:
             drawn = _light_casters(lt, meshes, boxes, planes, casters, corners) if lt.mats else []
             for f, m in enumerate(lt.mats):

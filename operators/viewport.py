@@ -8,7 +8,8 @@ What a session keeps between frames, and why:
   GeometryCache) until an update changes its geometry, so moving an object re-reads its
   matrix alone;
 - the last plan per quality (core.viewport.PlanCache): a target whose arrays are unchanged
-  and whose R̄ turned by less than core.viewport.R_BAR_TOLERANCE keeps its plan, so the
+  and whose R̄ and slabs' rays (core.viewport.plan_turn) turned by less than
+  core.viewport.R_BAR_TOLERANCE keeps its plan, so the
   renderer's sample-texture cache hits for it; a moved or edited target is re-planned and
   only its own sample textures are drawn again (gpu_passes/slab_cache.py); a draft after
   a pure view change keeps the whole plan, unplanned, while core.viewport.view_keeps_plan

@@ -1,6 +1,6 @@
 """The viewport without a window: frames from view and projection matrices agree with F12,
-a moved target redraws only its own sample textures, a camera move keeps them while R̄ turns
-less than the tolerance, the draft is refined once the view rests, failures are a message
+a moved target redraws only its own sample textures, a camera move keeps them while R̄ and
+the rays from the slabs' eye turn less than the tolerance, the draft is refined once the view rests, failures are a message
 tried once, and many redraws leak no GPU object."""
 import math
 
@@ -77,11 +77,11 @@ def test_a_target_drawn_from_a_moved_eye_is_planned_again():
     from core.planning import Plan, Settings, TargetPlan
     from core.viewport import R_BAR_TOLERANCE, keep_target_plans, plan_turn
 
-    def plan(degrees, along=False):
+    def plan(degrees, along=False, distance=10.0):
         a = math.radians(degrees)
-        eye = None if along else np.array([10.0 * math.sin(a), 0.0, -10.0 * math.cos(a)])
+        eye = None if along else distance * np.array([math.sin(a), 0.0, -math.cos(a)])
         t = TargetPlan("Box", skipped=False, members=["Box"], direction=np.array([0.0, 0.0, 1.0]),
-                       center=np.zeros(3), eye=eye)
+                       center=np.zeros(3), radius=1.0, eye=eye)
         return Plan([t], [], Settings(), 0.01)
 
     old = plan(0.0)
@@ -91,6 +91,11 @@ def test_a_target_drawn_from_a_moved_eye_is_planned_again():
     assert keep_target_plans(plan(1.5 * turn), old, lambda name: True).replanned == ["Box"]
     assert keep_target_plans(plan(0.0, along=True), old, lambda name: True).replanned == ["Box"]
     assert keep_target_plans(plan(0.0, along=True), plan(0.0, along=True), lambda name: True).kept == ["Box"]
+    # E' straight towards the target: a ray to its edge turns by radius × |1/8 - 1/10|
+    # (1.4°, kept), from 10 to 6 by 3.8° (drawn anew), though seen from the middle E' is still
+    assert plan_turn(plan(0.0, distance=8.0).targets[0], old.targets[0]) == pytest.approx(0.025)
+    assert keep_target_plans(plan(0.0, distance=8.0), old, lambda name: True).kept == ["Box"]
+    assert keep_target_plans(plan(0.0, distance=6.0), old, lambda name: True).replanned == ["Box"]
 
 
 def test_view_keeps_plan_closed_form():
@@ -232,8 +237,8 @@ def test_camera_move_reuses_within_tolerance(demo):
     fresh = viewport.render_view(depsgraph, _orbit(demo, 2.5), proj, W, H)
     err = masked_error(near.rgba[..., :3], fresh.rgba[..., :3], mask)
     yardstick = masked_error(fresh.rgba[..., :3], no_reflection, mask)
-    # measured 4.6e-4 against 0.050 at 2.4° here (core/viewport.py has the sweep)
-    print(f"R̄ turned {math.degrees(max(near.reuse.angles.values())):.2f}°: reuse error {err:.2e}, "
+    # measured 4.4e-4 against 0.049, the rays turned 2.72° (core/viewport.py has the sweep)
+    print(f"R̄ or the slabs' rays turned {math.degrees(max(near.reuse.angles.values())):.2f}°: reuse error {err:.2e}, "
           f"no reflection {yardstick:.3f}")
     assert err < yardstick / 40, (err, yardstick)
 

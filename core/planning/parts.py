@@ -58,7 +58,7 @@ WELD_FRACTION = 1e-7
 def _sorted_rows(rows: np.ndarray):
     """(order, first): the rows of an (N, k) integer array in lexicographic order, and where
     each run of equal rows starts in that order. One lexsort: np.unique(axis=0) sorts the
-    rows as opaque bytes, 3× slower on a mesh's corners."""
+    rows as records of a structured dtype, 3× slower on a mesh's corners."""
     order = np.lexsort(rows.T[::-1])
     s = rows[order]
     first = np.ones(len(s), bool)
@@ -304,7 +304,7 @@ def flat_groups(tris: np.ndarray, labels: np.ndarray, ids: Optional[np.ndarray] 
     pairs = unique_rows(np.stack([ids.ravel(), np.repeat(labels, 3)], axis=1))
     a, b = sharing_pairs(pairs[:, 0], pairs[:, 1])
     touching = [[] for _ in range(k)]
-    for i, j in unique_rows(np.stack([a, b], axis=1)).tolist() if len(a) else []:
+    for i, j in unique_rows(np.stack([a, b], axis=1)).tolist():
         touching[i].append(j)
         touching[j].append(i)
     group = np.full(k, -1)
