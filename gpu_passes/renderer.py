@@ -907,7 +907,7 @@ def pass_resolve(frame: Frame):
     quad = _quad(scope, sh)
     resolved = {}
     rays = max([r.ray_count for r in frame.reflectors] + [1])
-    resolve_range = shaders.RESOLVE_RANGE_K / math.sqrt(rays)
+    resolve_range = shaders.resolve_range(rays)
     cam = frame.scene.camera
     ortho = cam.orthographic     # a pixel's footprint: an angle × distance, or a width
     for name, src in frame.reflection.items():

@@ -41,6 +41,13 @@ RESOLVE_SIGMA = 0.25
 # tail darker than the ground truth (measurements: docs/tuning.md).
 RESOLVE_RANGE_K = 1.4
 RESOLVE_FLOOR = 0.1
+
+
+def resolve_range(rays: int) -> float:
+    """The colour term's relative range for `rays` rays a pixel (RESOLVE_RANGE_K / √rays)."""
+    return RESOLVE_RANGE_K / math.sqrt(max(int(rays), 1))
+
+
 # Neighbours each side of the pixel: 2 is a 5×5 kernel.
 RESOLVE_RADIUS = 2
 # In the fused mode the kernel also knows the lobe's own blur on the image, from the distance

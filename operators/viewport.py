@@ -9,9 +9,9 @@ What a session keeps between frames, and why:
   matrix alone;
 - the last plan per quality (core.viewport.PlanCache): a target whose arrays are unchanged
   and whose R̄ and slabs' rays (core.viewport.plan_turn) turned by less than
-  core.viewport.R_BAR_TOLERANCE keeps its plan, so the
-  renderer's sample-texture cache hits for it; a moved or edited target is re-planned and
-  only its own sample textures are drawn again (gpu_passes/slab_cache.py); a draft after
+  core.viewport.R_BAR_TOLERANCE keeps its plan, so the renderer's sample-texture cache hits
+  for it; a moved or edited target is re-planned and only its own sample textures are drawn
+  again (gpu_passes/slab_cache.py); a draft after
   a pure view change keeps the whole plan, unplanned, while core.viewport.view_keeps_plan
   holds for the camera it was made for;
 - the displayed texture (gpu_passes/display.py), freed with the session.

@@ -238,7 +238,7 @@ def test_resolve_keeps_a_glossy_tails_light(demo):
     light = 0.25               # the object's light: a mid-grey target's, in scene radiance
     src = np.ones((n, n, 4), np.float32)
     src[..., :3] = (light / rays) * np.random.default_rng(3).binomial(rays, 0.12, (n, n))[..., None]
-    resolve_range = shaders.RESOLVE_RANGE_K / np.sqrt(rays)    # as pass_resolve sets it
+    resolve_range = shaders.resolve_range(rays)
     inner = (slice(4, -4), slice(4, -4), 0)
     mean, spread = float(src[inner].mean()), float(src[inner].std())
     got = _resolve(demo, src, np.full((n, n), 10.0), resolve_range, shaders.RESOLVE_FLOOR)

@@ -1,7 +1,7 @@
 """The viewport without a window: frames from view and projection matrices agree with F12,
 a moved target redraws only its own sample textures, a camera move keeps them while R̄ and
-the rays from the slabs' eye turn less than the tolerance, the draft is refined once the view rests, failures are a message
-tried once, and many redraws leak no GPU object."""
+the rays from the slabs' eye turn less than the tolerance, the draft is refined once the view
+rests, failures are a message tried once, and many redraws leak no GPU object."""
 import math
 
 import numpy as np

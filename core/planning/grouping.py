@@ -6,6 +6,7 @@ from typing import List
 import numpy as np
 
 from ..scene_arrays import ROLE_TARGET, MeshArrays
+from .parts import row_ids
 
 
 # ------------------------------------------------------------------- grouping of targets
@@ -37,10 +38,10 @@ def group_targets(bounds: List[tuple], max_groups: int) -> List[List[int]]:
         c = (lo + hi) / 2
         span = np.maximum(c.max(axis=0) - c.min(axis=0), 1e-12)
         cell = np.maximum(span / np.ceil(GROUPING_UNITS ** (1 / 3)), span.max() * 1e-9)
-        _, inverse = np.unique(np.floor((c - c.min(axis=0)) / cell), axis=0, return_inverse=True)
+        inverse = row_ids(np.floor((c - c.min(axis=0)) / cell).astype(np.int64))
         # each cell's members in index order (a stable sort by cell), and its box
-        order = np.argsort(inverse.ravel(), kind="stable")
-        starts = np.flatnonzero(np.r_[True, np.diff(inverse.ravel()[order]) > 0])
+        order = np.argsort(inverse, kind="stable")
+        starts = np.flatnonzero(np.r_[True, np.diff(inverse[order]) > 0])
         groups = [list(g) for g in np.split(order, starts[1:])]
         lo = np.minimum.reduceat(lo[order], starts)
         hi = np.maximum.reduceat(hi[order], starts)
