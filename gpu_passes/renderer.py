@@ -969,10 +969,11 @@ def pass_reflector_light(frame: Frame):
 
 def _composite_block(vp: np.ndarray, frame: Frame):
     """shaders.COMPOSITE_BLOCK (std140) for drawing through `vp`."""
-    block = np.zeros(36, np.float32)
+    block = np.zeros(40, np.float32)
     block[:16] = vp.astype(np.float32).T.ravel()    # GLSL: column-major
     block[16:32] = np.asarray(frame.view_proj_np, np.float32).T.ravel()
     block[32:36] = frame.eye
+    block[36] = float(frame.trace_step == 1)
     return frame.scope.keep(gpu.types.GPUUniformBuf(_float_buffer(block)))
 
 

@@ -260,6 +260,46 @@ def test_resolve_keeps_a_sharp_neighbour_out_of_a_soft_pixel(demo):
     assert soft[8] > 0.65 and soft[7] < 0.95, soft
 
 
+def _composite_of_a_checker(demo, monkeypatch, trace_step: int) -> np.ndarray:
+    """The demo composited at antialiasing 3 with its floor's reflection replaced by a
+    one-texel checker of 1 and 0 (alpha 1) at the reflection's own size: the bottom rows,
+    which see only the floor, of the red channel."""
+    import bpy
+    from glossy_planes.core import presets
+    from glossy_planes.gpu_passes import renderer
+    from glossy_planes.operators import pipeline, scene_reader
+    real = renderer.pass_resolve
+
+    def checker(frame):
+        real(frame)
+        w, h = frame.trace_size
+        pix = np.ones((h, w, 4), np.float32)
+        pix[..., :3] = ((np.arange(h)[:, None] + np.arange(w)[None, :]) % 2)[..., None]
+        for name in frame.reflection:
+            frame.reflection[name] = frame.scope.keep(renderer._data_texture(pix))
+    monkeypatch.setattr(renderer, "pass_resolve", checker)
+    pipeline.ensure_gpu_context(demo)
+    arrays = scene_reader.read_scene(demo, bpy.context.evaluated_depsgraph_get())
+    s, mode, _ = presets.preset("default", pipeline.settings_for(demo), arrays.camera.pixel_angle)
+    img, _ = pipeline.render_arrays(arrays, s, mode, supersample=3, trace_step=trace_step)
+    return img[-12:, 8:-8, 0]
+
+
+def test_each_pixel_shows_its_own_reflection(demo, monkeypatch):
+    """The reflection is computed once per pixel; every antialiasing sample of a floor pixel
+    must take that pixel's own value, as Mitsuba's box filter averages the pixel's area alone.
+    Read bilinearly at the samples' positions, a one-pixel checker comes out as grey (a
+    contact's sharp reflection was a pixel wider). Control: a draft's reflection, at one texel
+    per 2 × 2 pixels, is still interpolated."""
+    rows = _composite_of_a_checker(demo, monkeypatch, 1)
+    on = rows[rows > 0.5 * rows.max()]
+    off = rows[rows <= 0.5 * rows.max()]
+    assert on.size and off.size and off.max() < 1e-3 * on.min(), (on.min(), off.max())
+    draft = _composite_of_a_checker(demo, monkeypatch, 2)
+    between = (draft > 0.1 * draft.max()) & (draft < 0.9 * draft.max())
+    assert between.mean() > 0.5, between.mean()
+
+
 def test_a_slab_draws_only_the_meshes_that_reach_it(addon):
     """A stack's slab draws the meshes whose box meets its depth range along the stack's
     axis (the rest its projection clips); a mesh whose box is unknown or not finite is

@@ -161,6 +161,9 @@ MUTATIONS = [
     Mutation("resolve darkens tails", "the resolve's colour term scales by a dim pixel's own value, floored at 0.02",
              [("RESOLVE_FRAG/main", "+ resolve_floor);", "+ 0.02);")],
              ["tests/test_passes.py", "-k", "tails"]),
+    Mutation("reflection read between pixels", "the composite's samples read the reflection bilinearly at their positions",
+             [("_composite_block", "block[36] = float(frame.trace_step == 1)", "block[36] = 0.0")],
+             ["tests/test_passes.py", "-k", "own_reflection"]),
     Mutation("pooled target not cleared", "the composite draws over what the last render left in its pooled buffer",
              [("pass_composite",
                "        fb.clear(color=(*frame.world_color[:3], 1.0) if constant_world else (0.0, 0.0, 0.0, 0.0),\n"
