@@ -121,7 +121,21 @@ vec3 world_radiance(vec3 d)
 }
 """
 
-TRACE = """
+# Where along a ray P + t q (t in [t0, t1] inside the slab; sp: P's offset along R̄, inv_qd:
+# 1 / the ray's rate along R̄) a slab's sample texture is read: where the ray crosses the depth
+# of the slab's content (LAYER_RANGE.w: its middle, or a flat face in it). In a slab that the
+# surface point itself lies in, part of what the texture shows lies behind the point, where
+# the ray never goes: there it is read at the middle of the ray's own part of the slab (read
+# at the content's depth, clamped to the point, the crowd of boxes on a floor, whose every
+# floor point lies in a slab, was 4 % worse: docs/measurements.md).
+SLAB_READ = """
+float slab_read_t(vec4 slab, float sp, float inv_qd, float t0, float t1)
+{
+  return slab.x < sp ? 0.5 * (t0 + t1) : clamp((slab.w - sp) * inv_qd, t0, t1);
+}
+"""
+
+TRACE = SLAB_READ + """
 /* Sample-texture reads of this fragment (the cost the stats report): bilinear reads, two per
  * slab with mip-mapped lookups. */
 float slab_reads = 0.0;
@@ -179,9 +193,7 @@ TargetView target_view(int j, vec3 P)
 }
 
 /* Front-to-back "over" of a target's slabs (seen from P: target_view) along the ray
- * P + t q. Each slab's sample
- * texture is read where the ray crosses the depth of the slab's content (LAYER_RANGE.w: its
- * middle, or a flat face lying in it), at the mip level where the ray's
+ * P + t q. Each slab's sample texture is read where slab_read_t says, at the mip level where the ray's
  * cone (angular diameter `cone`, radians) covers one texel. Returns premultiplied RGBA
  * and, in t_hit, the distance to the first slab with coverage. */
 vec4 trace_view(TargetView tv, vec3 q, float cone, out float t_hit)
@@ -280,8 +292,7 @@ vec4 trace_view(TargetView tv, vec3 q, float cone, out float t_hit)
     if (t0 > t_out) {
       break; /* the ray has left the content's rectangle for good */
     }
-    /* read where the ray crosses the slab's content (its middle, or a flat face in it) */
-    float tc = clamp((slab.w - sp) * inv_qd, t0, t1);
+    float tc = slab_read_t(slab, sp, inv_qd, t0, t1);
     vec2 uv = puv + tc * quv;
     vec4 rect = LAYER(l, LAYER_RECT);
     if (any(lessThan(uv, rect.xy)) || any(greaterThan(uv, rect.zw))) {

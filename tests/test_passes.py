@@ -260,6 +260,50 @@ def test_resolve_keeps_a_sharp_neighbour_out_of_a_soft_pixel(demo):
     assert soft[8] > 0.65 and soft[7] < 0.95, soft
 
 
+def _slab_read_t(monkeypatch, slab, sp, inv_qd, t0, t1) -> float:
+    """shaders.SLAB_READ's slab_read_t on the GPU, for one set of arguments."""
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+    from glossy_planes.gpu_passes import renderer, shaders
+    spec = shaders.ShaderSpec(
+        (("VEC2", "pos"),), (("VEC4", "slab"), ("FLOAT", "sp"), ("FLOAT", "inv_qd"), ("FLOAT", "t0"),
+                             ("FLOAT", "t1")), (),
+        "void main() { gl_Position = vec4(pos, 0.0, 1.0); }",
+        shaders.SLAB_READ + "void main() { fragColor = vec4(slab_read_t(slab, sp, inv_qd, t0, t1)); }")
+    monkeypatch.setitem(shaders.SPECS, "test_slab_read", spec)
+    monkeypatch.delitem(shaders._cache, "test_slab_read", raising=False)
+    out = gpu.types.GPUTexture((1, 1), format="RGBA32F")
+    fb = gpu.types.GPUFrameBuffer(color_slots=(out,))
+    sh = shaders.get("test_slab_read")
+    with fb.bind():
+        gpu.state.viewport_set(0, 0, 1, 1)
+        sh.bind().set(slab=slab, sp=sp, inv_qd=inv_qd, t0=t0, t1=t1)
+        sh.draw(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
+        value = float(renderer.read_rgba(fb, 1, 1)[0, 0, 0])
+    shaders._cache.pop("test_slab_read", None)
+    return value
+
+
+def test_a_slab_is_read_where_the_ray_is(demo, monkeypatch):
+    """A slab ahead of the surface point is read where the ray crosses its content's depth;
+    one the point lies in, at the middle of the ray's own part of it: its texture also shows
+    what lies behind the point, where the ray never goes (a floor among a crowd of boxes lies
+    in their slabs everywhere)."""
+    render()                                   # a GPU context exists from here on
+    # slab [1, 2] along R̄, its content read at 1.5; the ray moves 0.5 along R̄ per unit of t
+    ahead = _slab_read_t(monkeypatch, (1.0, 2.0, 64.0, 1.5), 0.0, 2.0, 2.0, 4.0)
+    assert abs(ahead - 3.0) < 1e-6, ahead
+    face = _slab_read_t(monkeypatch, (1.0, 2.0, 64.0, 1.9), 0.0, 2.0, 2.0, 4.0)   # a face at 1.9
+    assert abs(face - 3.8) < 1e-6, face
+    # the point at 1.2, inside the slab: the ray's part is t in [0, 1.6]; the middle 1.5 lies
+    # ahead of it, at t = 0.6, but the ray's own part's middle is t = 0.8
+    inside = _slab_read_t(monkeypatch, (1.0, 2.0, 64.0, 1.5), 1.2, 2.0, 0.0, 1.6)
+    assert abs(inside - 0.8) < 1e-6, inside
+    # the point at 1.8, past the slab's middle: not at the point itself (t = 0)
+    late = _slab_read_t(monkeypatch, (1.0, 2.0, 64.0, 1.5), 1.8, 2.0, 0.0, 0.4)
+    assert abs(late - 0.2) < 1e-6, late
+
+
 def _composite_of_a_checker(demo, monkeypatch, trace_step: int) -> np.ndarray:
     """The demo composited at antialiasing 3 with its floor's reflection replaced by a
     one-texel checker of 1 and 0 (alpha 1) at the reflection's own size: the bottom rows,

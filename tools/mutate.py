@@ -164,6 +164,10 @@ MUTATIONS = [
     Mutation("reflection read between pixels", "the composite's samples read the reflection bilinearly at their positions",
              [("_composite_block", "block[36] = float(frame.trace_step == 1)", "block[36] = 0.0")],
              ["tests/test_passes.py", "-k", "own_reflection"]),
+    Mutation("slab read behind the point", "a slab the surface point lies in is read at its content's depth, clamped to the point",
+             [("SLAB_READ/slab_read_t", "return slab.x < sp ? 0.5 * (t0 + t1) : clamp((slab.w - sp) * inv_qd, t0, t1);",
+               "return clamp((slab.w - sp) * inv_qd, t0, t1);")],
+             ["tests/test_passes.py", "-k", "where_the_ray_is"]),
     Mutation("pooled target not cleared", "the composite draws over what the last render left in its pooled buffer",
              [("pass_composite",
                "        fb.clear(color=(*frame.world_color[:3], 1.0) if constant_world else (0.0, 0.0, 0.0, 0.0),\n"
