@@ -1001,16 +1001,17 @@ def pass_composite(frame: Frame):
         # A constant world is the clear colour: no background pass over the whole target.
         fb.clear(color=(*frame.world_color[:3], 1.0) if constant_world else (0.0, 0.0, 0.0, 0.0),
                  depth=1.0)
+        # the lattice's rotated frame leaves about a third of the target outside the image:
+        # the background covers the frame alone, and the rest is masked off at the nearest
+        # depth first, so no mesh is shaded there
+        ndc = _frame_corners(to_lattice)
+        _mask_outside(frame.scope, ndc)
         if frame.use_envmap:
             gpu.state.depth_test_set("NONE")
             gpu.state.depth_mask_set(False)
             sh = shaders.get("background").bind()
             sh.set(inv_view_proj=inv_view_proj, eye=frame.eye, world_color=frame.world_color,
                    use_envmap=frame.use_envmap, envmap=frame.envmap)
-            # the frame's own corners, not the whole target: the lattice's rotated frame
-            # leaves about a third of the target outside the image
-            corners = np.array([(-1, -1, 0, 1), (1, -1, 0, 1), (-1, 1, 0, 1), (1, 1, 0, 1)], float)
-            ndc = (corners @ to_lattice.T)[:, :2]
             sh.draw(frame.scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": ndc.astype(np.float32)})))
         gpu.state.depth_test_set("LESS_EQUAL")
         gpu.state.depth_mask_set(True)
@@ -1033,6 +1034,35 @@ def pass_composite(frame: Frame):
     gpu.state.depth_test_set("NONE")
     gpu.state.depth_mask_set(False)
     frame.rgba, frame.reflector_coverage = _downsample(frame, final.texture_color, lattice)
+
+
+def _frame_corners(to_lattice: np.ndarray) -> np.ndarray:
+    """(4, 2) the image's corners in the lattice target's NDC, in triangle-strip order."""
+    corners = np.array([(-1, -1, 0, 1), (1, -1, 0, 1), (-1, 1, 0, 1), (1, 1, 0, 1)], float)
+    return (corners @ to_lattice.T)[:, :2]
+
+
+def _mask_outside(scope: _Scope, ndc: np.ndarray):
+    """Depth 0 (the nearest) and no colour wherever the target lies outside the image whose
+    corners are `ndc` (_frame_corners): one quad over each edge's outer half-plane, whose union
+    is the outside of the convex frame. Later draws fail the depth test there before shading."""
+    ring = ndc[[0, 1, 3, 2]]                       # strip order → around the frame
+    centre = ring.mean(axis=0)
+    quads = []
+    for a, b in zip(ring, np.roll(ring, -1, axis=0)):
+        e = (b - a) / max(np.linalg.norm(b - a), 1e-12)
+        m = np.array([e[1], -e[0]])
+        m = m if m @ (a - centre) > 0 else -m      # outwards
+        far = 8.0                                  # the target is [-1, 1]²: well beyond it
+        p0, p1 = a - far * e, b + far * e
+        quads += [p0, p1, p1 + far * m, p0, p1 + far * m, p0 + far * m]
+    pos = np.concatenate([np.array(quads), np.full((len(quads), 1), -1.0)], axis=1)
+    sh = shaders.get("flat").bind().set(view_proj=_matrix(np.eye(4)), color=(0.0, 0.0, 0.0, 0.0))
+    gpu.state.color_mask_set(False, False, False, False)
+    gpu.state.depth_test_set("ALWAYS")
+    gpu.state.depth_mask_set(True)
+    sh.draw(scope.keep(batch_for_shader(sh.gpu, "TRIS", {"pos": pos.astype(np.float32)})))
+    gpu.state.color_mask_set(True, True, True, True)
 
 
 def _quad(scope: _Scope, sh) -> object:
