@@ -969,11 +969,10 @@ def pass_reflector_light(frame: Frame):
 
 def _composite_block(vp: np.ndarray, frame: Frame):
     """shaders.COMPOSITE_BLOCK (std140) for drawing through `vp`."""
-    block = np.zeros(40, np.float32)
+    block = np.zeros(36, np.float32)
     block[:16] = vp.astype(np.float32).T.ravel()    # GLSL: column-major
     block[16:32] = np.asarray(frame.view_proj_np, np.float32).T.ravel()
     block[32:36] = frame.eye
-    block[36] = float(frame.trace_step == 1)
     return frame.scope.keep(gpu.types.GPUUniformBuf(_float_buffer(block)))
 
 
@@ -1019,8 +1018,10 @@ def pass_composite(frame: Frame):
         light = frame.reflector_light
         sh = shaders.get("accumulate" if light is None else "accumulate_lit").bind()
         sh.set(composite_c=_composite_block(vp, frame))
+        own = frame.trace_step == 1
         for r in frame.reflectors:
             sh.set(tint=r.tint, accum_tex=frame.reflection[r.name], principled=r.principled,
+                   own_pixel=float(own and r.jittered(frame.plan.settings)),
                    light_tex=light if light is not None else frame.reflection[r.name])
             sh.draw(r.batch)
         # A reflector without a reflection (no plan for it) still counts in the mask.

@@ -693,15 +693,17 @@ void main()
     return;
   }
   /* The reflection (and a lit reflector's own light) was computed once per output pixel, the
-   * composite samples several points of a pixel. Each sample takes its own pixel's
-   * reflection, as Mitsuba's box filter averages only the pixel's own area (read bilinearly,
-   * a contact's sharp reflection was a pixel wider: docs/measurements.md). Where the pixel's
-   * centre is not on a reflector, or the reflection has fewer texels than the image (a
-   * draft's), it is read bilinearly at the sample's position and renormalised by its
-   * coverage (alpha 1 on reflector pixels, 0 elsewhere) so no dark fringe bleeds in. */
+   * composite samples several points of a pixel. With own_pixel (a lobe sampled by rays
+   * that differ from pixel to pixel, one reflection texel per pixel) each sample takes its
+   * own pixel's reflection, as Mitsuba's box filter averages the pixel's own area (read
+   * bilinearly, a contact's glossy reflection was a pixel wider: docs/measurements.md).
+   * Otherwise (a mirror's single ray, whose sharp edges the interpolation antialiases; a
+   * draft's coarser reflection), and where the pixel's centre is off the reflector, it is
+   * read bilinearly at the sample's position and renormalised by its coverage (alpha 1 on
+   * reflector pixels, 0 elsewhere) so no dark fringe bleeds in. */
   vec2 at = screen.xy / screen.w * 0.5 + 0.5;
   vec4 c = vec4(0.0);
-  if (reflection_own_pixel) {
+  if (own_pixel != 0.0) {
     ivec2 size = textureSize(accum_tex, 0);
     c = texelFetch(accum_tex, min(ivec2(clamp(at, 0.0, 1.0) * vec2(size)), size - 1), 0);
   }
@@ -1235,12 +1237,11 @@ struct CompositeConstants {
   mat4 view_proj;    /* through the antialiasing lattice (core/antialias.py) */
   mat4 screen_proj;  /* the camera's own */
   vec4 eye;          /* the camera's centre, homogeneous (core/camera.eye_homogeneous) */
-  vec4 reflection;   /* (1 where the reflection has one texel per pixel, else 0; 0, 0, 0) */
 };
 """
 COMPOSITE_BLOCK_ALIASES = "".join(f"#define {a} {b}\n" for a, b in (
     ("view_proj", "(composite_c.view_proj)"), ("screen_proj", "(composite_c.screen_proj)"),
-    ("eye", "(composite_c.eye)"), ("reflection_own_pixel", "(composite_c.reflection.x != 0.0)")))
+    ("eye", "(composite_c.eye)")))
 # The lit model's lights (layout.LIGHTS rows, core/lights.py) and the shadow atlas's tile size.
 LIGHTS_BLOCK = ("LightConstants", "lights_c")
 LIGHTS_BLOCK_TYPEDEF = f"""
@@ -1329,7 +1330,7 @@ SPECS: Dict[str, ShaderSpec] = {
         (("FLOAT_2D", "envmap"),), BACKGROUND_VERT, FRAME + WORLD + BACKGROUND_FRAG,
         (("VEC2", "ndc"),)),
     "accumulate": ShaderSpec(
-        REFLECTOR_IN, (("VEC4", "tint"), ("VEC4", "principled")),
+        REFLECTOR_IN, (("VEC4", "tint"), ("VEC4", "principled"), ("FLOAT", "own_pixel")),
         (("FLOAT_2D", "accum_tex"), ("FLOAT_2D", "light_tex")),
         COMPOSITE_BLOCK_ALIASES + ACCUM_VERT,
         COMPOSITE_BLOCK_ALIASES + REFLECTOR_SURFACE + ACCUM_FRAG,

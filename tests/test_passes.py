@@ -330,11 +330,12 @@ def _composite_of_a_checker(demo, monkeypatch, trace_step: int) -> np.ndarray:
 
 
 def test_each_pixel_shows_its_own_reflection(demo, monkeypatch):
-    """The reflection is computed once per pixel; every antialiasing sample of a floor pixel
-    must take that pixel's own value, as Mitsuba's box filter averages the pixel's area alone.
-    Read bilinearly at the samples' positions, a one-pixel checker comes out as grey (a
-    contact's sharp reflection was a pixel wider). Control: a draft's reflection, at one texel
-    per 2 × 2 pixels, is still interpolated."""
+    """The reflection of a lobe sampled per pixel is computed once per pixel; every
+    antialiasing sample of a floor pixel must take that pixel's own value, as Mitsuba's box
+    filter averages the pixel's area alone. Read bilinearly at the samples' positions, a
+    one-pixel checker comes out as grey (a contact's glossy reflection was a pixel wider).
+    Control: a draft's reflection, at one texel per 2 × 2 pixels, is still interpolated (as a
+    mirror's single ray is: tests/test_cycles_oracle.py)."""
     rows = _composite_of_a_checker(demo, monkeypatch, 1)
     on = rows[rows > 0.5 * rows.max()]
     off = rows[rows <= 0.5 * rows.max()]

@@ -162,7 +162,7 @@ MUTATIONS = [
              [("RESOLVE_FRAG/main", "+ resolve_floor);", "+ 0.02);")],
              ["tests/test_passes.py", "-k", "tails"]),
     Mutation("reflection read between pixels", "the composite's samples read the reflection bilinearly at their positions",
-             [("_composite_block", "block[36] = float(frame.trace_step == 1)", "block[36] = 0.0")],
+             [("pass_composite", "own_pixel=float(own and r.jittered(frame.plan.settings)),", "own_pixel=0.0,")],
              ["tests/test_passes.py", "-k", "own_reflection"]),
     Mutation("slab read behind the point", "a slab the surface point lies in is read at its content's depth, clamped to the point",
              [("SLAB_READ/slab_read_t", "return slab.x < sp ? 0.5 * (t0 + t1) : clamp((slab.w - sp) * inv_qd, t0, t1);",
