@@ -91,3 +91,26 @@ def test_slab_count_grows_slower_than_the_object_count():
         assert slabs[n] <= settings.max_target_groups * settings.max_planes
     exponent = math.log(slabs[256] / slabs[16]) / math.log(16)
     assert exponent < 0.7, (slabs, exponent)
+
+
+def test_a_shared_stack_is_planned_finer():
+    """A slab stack that several boxes share has planes GROUP_FINENESS as far apart and
+    texels as small as the same boxes planned as one target would: objects crowding a floor
+    are seen in it mostly where they touch it. Control: the one target's own plan."""
+    cam = look_at([0, -6, 3], [0, 0, 0], 256, 256)
+    boxes = _boxes_on_floor(64, spacing=0.3, size=0.1, height=0.15)
+    floor = floor_mesh(12.0)
+    settings = planning.Settings(max_target_groups=2, max_planes=256)
+    plan = planning.plan_scene(SceneArrays(cam, WorldArrays(), [floor] + boxes), settings)
+    shared = [t for t in plan.active_targets if len(t.members) > 1]
+    assert shared
+    by_name = {b.name: b for b in boxes}
+    psi = planning.default_psi(cam)
+    for t in shared:
+        proxy = planning.group_proxy(t.name, [by_name[m] for m in t.members])
+        alone = planning.plan_target(proxy, [floor], cam, settings, psi)
+        assert not (t.planes_capped or alone.planes_capped or t.texture_clamped)
+        ratio = t.slab_count / alone.slab_count
+        assert abs(ratio - 1 / planning.GROUP_FINENESS) < 0.25 * ratio, (t.slab_count, alone.slab_count)
+        assert max(t.resolutions) == max(alone.resolutions) / planning.GROUP_FINENESS, \
+            (t.resolutions, alone.resolutions)

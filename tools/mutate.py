@@ -168,6 +168,11 @@ MUTATIONS = [
              [("SLAB_READ/slab_read_t", "return slab.x < sp ? 0.5 * (t0 + t1) : clamp((slab.w - sp) * inv_qd, t0, t1);",
                "return clamp((slab.w - sp) * inv_qd, t0, t1);")],
              ["tests/test_passes.py", "-k", "where_the_ray_is"]),
+    Mutation("shared stack as coarse as one target", "a slab stack several targets share is planned at one target's fineness",
+             [("_plan_group", "finer = replace(settings, d_pix=settings.d_pix * GROUP_FINENESS)\n"
+               "    return plan_target(group_proxy(name, meshes), reflectors, cam, finer, psi * GROUP_FINENESS,",
+               "finer = settings\n    return plan_target(group_proxy(name, meshes), reflectors, cam, finer, psi,")],
+             ["tests/test_planning_grouping.py", "-k", "finer"]),
     Mutation("pooled target not cleared", "the composite draws over what the last render left in its pooled buffer",
              [("pass_composite",
                "        fb.clear(color=(*frame.world_color[:3], 1.0) if constant_world else (0.0, 0.0, 0.0, 0.0),\n"

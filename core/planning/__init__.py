@@ -31,7 +31,7 @@ from .rays import (SAMPLINGS, LobeSamples, RaySet, band_log_weights, lobe_half_a
                    lobe_sample_count, ray_spacing, ring_pattern, sample_rays, settings_half_angle)
 from .refinement import (PER_VERTEX_MAX_LEVELS, PER_VERTEX_MAX_TRIANGLES,  # noqa: F401
                          per_vertex_edge_angle, refine_for_per_vertex)
-from .grouping import GROUPING_UNITS, black_occluder, group_proxy, group_targets  # noqa: F401
+from .grouping import GROUP_FINENESS, GROUPING_UNITS, black_occluder, group_proxy, group_targets  # noqa: F401
 from .parts import MAX_PARTS_PER_MESH, PART_RADIUS_FRACTION, split_parts  # noqa: F401
 from .memo import PlanMemo  # noqa: F401
 from .plan import (CANDIDATES_PER_GROUP, Plan, ReflectorPlan, TargetPlan, drawn_scene,  # noqa: F401

@@ -17,6 +17,13 @@ def _merged_radius(lo_a, hi_a, lo_b, hi_b) -> np.ndarray:
 
 GROUPING_UNITS = 256      # more targets than this are first binned on a grid (the pairwise step is O(n²))
 
+#: A slab stack that several targets share has its planes' spacing and its texels' footprint
+#: this much finer than one target's: its members are small beside the stack, and objects
+#: standing close together on a reflector are seen in it mostly where they touch it, sharp.
+#: At one target's fineness 1,000 boxes on a floor were 12–44 % too bright where their floor
+#: is dim (docs/tuning.md).
+GROUP_FINENESS = 0.5
+
 
 def group_targets(bounds: List[tuple], max_groups: int) -> List[List[int]]:
     """Nearby targets share one bounding volume and one slab stack, so one reflector pass

@@ -9,7 +9,7 @@ from typing import Dict, List, Optional
 import numpy as np
 from ..camera import apparent_distance, orthonormal_basis
 from ..scene_arrays import ROLE_REFLECTOR, MeshArrays, SceneArrays, finite_bounds
-from .grouping import black_occluder, group_proxy, group_targets
+from .grouping import GROUP_FINENESS, black_occluder, group_proxy, group_targets
 from .memo import PlanMemo
 from .parts import neighbours, split_parts
 from .planes import extent_points, flat_normal, mesh_span, plane_normal, plane_spacing
@@ -186,9 +186,11 @@ CANDIDATES_PER_GROUP = 4
 
 
 def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, psi, cache, eye, apex):
+    """One slab stack for `meshes`: one target's plan, or a shared one GROUP_FINENESS finer."""
     if len(meshes) == 1:
         return plan_target(meshes[0], reflectors, cam, settings, psi, cache=cache, eye=eye, apex=apex)
-    return plan_target(group_proxy(name, meshes), reflectors, cam, settings, psi,
+    finer = replace(settings, d_pix=settings.d_pix * GROUP_FINENESS)
+    return plan_target(group_proxy(name, meshes), reflectors, cam, finer, psi * GROUP_FINENESS,
                        [m.name for m in meshes], cache, eye, apex)
 
 
