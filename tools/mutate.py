@@ -285,7 +285,7 @@ MUTATIONS = [
              [("LIGHTING/surface_light", "LIGHT(i, LIGHT_HEAD).y != 0.0 && dot(ng, l) < 0.0", "false")],
              ["tests/test_agreement.py", "-k", "terminator"]),
     Mutation("slabs read at their middle", "a slab's rays read at its middle, not where its content lies",
-             [("TRACE/trace_view", "float tc = clamp((slab.w - sp) * inv_qd, t0, t1);", "float tc = 0.5 * (t0 + t1);")],
+             [("SLAB_READ/slab_read_t", ": clamp((slab.w - sp) * inv_qd, t0, t1);", ": 0.5 * (t0 + t1);")],
              ["tests/test_rooms.py", "-k", "thick"]),
     Mutation("tile offset ignored", "a slab sharing an array layer is read from the layer's corner",
              [("TRACE/trace_view",
