@@ -114,3 +114,5 @@ def test_a_shared_stack_is_planned_finer():
         assert abs(ratio - 1 / planning.GROUP_FINENESS) < 0.25 * ratio, (t.slab_count, alone.slab_count)
         assert max(t.resolutions) == max(alone.resolutions) / planning.GROUP_FINENESS, \
             (t.resolutions, alone.resolutions)
+        # the rays it asks of the reflector stay those of one target's ψ
+        assert abs(t.spacing - alone.spacing) < 0.25 * alone.spacing, (t.spacing, alone.spacing)

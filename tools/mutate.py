@@ -169,9 +169,8 @@ MUTATIONS = [
                "return clamp((slab.w - sp) * inv_qd, t0, t1);")],
              ["tests/test_passes.py", "-k", "where_the_ray_is"]),
     Mutation("shared stack as coarse as one target", "a slab stack several targets share is planned at one target's fineness",
-             [("_plan_group", "finer = replace(settings, d_pix=settings.d_pix * GROUP_FINENESS)\n"
-               "    return plan_target(group_proxy(name, meshes), reflectors, cam, finer, psi * GROUP_FINENESS,",
-               "finer = settings\n    return plan_target(group_proxy(name, meshes), reflectors, cam, finer, psi,")],
+             [("_plan_group", "finer = replace(settings, d_pix=settings.d_pix * GROUP_FINENESS)", "finer = settings"),
+              ("_plan_group", "texel_scale=GROUP_FINENESS", "texel_scale=1.0")],
              ["tests/test_planning_grouping.py", "-k", "finer"]),
     Mutation("pooled target not cleared", "the composite draws over what the last render left in its pooled buffer",
              [("pass_composite",

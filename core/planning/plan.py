@@ -126,10 +126,12 @@ def skip_reason(vis: Visibility) -> str:
 
 def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: float,
                 members: Optional[List[str]] = None, cache: Optional[SampleCache] = None,
-                eye: Optional[np.ndarray] = None, apex: bool = False) -> TargetPlan:
+                eye: Optional[np.ndarray] = None, apex: bool = False,
+                texel_scale: float = 1.0) -> TargetPlan:
     """One target's plan for `reflectors`; its slabs drawn from `eye` (E'), or with `apex`
     from its mirror rays' apex where they pass it closer than they stray from R̄, where
-    projection.slab_eye allows; else along R̄."""
+    projection.slab_eye allows; else along R̄. Its texels `texel_scale` × ψ wide (the rays it
+    asks for keep ψ's spacing)."""
     tp = TargetPlan(target.name, skipped=True, members=list(members or [target.name]))
     if target.triangle_count == 0:
         tp.reason = "empty mesh"
@@ -165,7 +167,7 @@ def plan_target(target: MeshArrays, reflectors, cam, settings: Settings, psi: fl
     planes = plane_spacing(cam, tp.o_bar, bv, tp.direction, settings, tp.ray_spread, span, along_face)
     tp.offsets, tp.planes_capped = planes.offsets, planes.capped
     res, tp.texture_clamped = texture_resolutions(cam, tp.o_bar, bv, tp.direction, planes.offsets,
-                                                  psi, settings.max_texture_size)
+                                                  psi * texel_scale, settings.max_texture_size)
     occ = occupied_slabs(target, bv, tp.direction, planes.offsets)
     tp.resolutions = [r if o else 0 for r, o in zip(res, occ)]
     contents = slab_contents(target, bv, tp.direction, tp.axis_u, tp.axis_v, planes.offsets,
@@ -190,8 +192,8 @@ def _plan_group(meshes: List[MeshArrays], name: str, reflectors, cam, settings, 
     if len(meshes) == 1:
         return plan_target(meshes[0], reflectors, cam, settings, psi, cache=cache, eye=eye, apex=apex)
     finer = replace(settings, d_pix=settings.d_pix * GROUP_FINENESS)
-    return plan_target(group_proxy(name, meshes), reflectors, cam, finer, psi * GROUP_FINENESS,
-                       [m.name for m in meshes], cache, eye, apex)
+    return plan_target(group_proxy(name, meshes), reflectors, cam, finer, psi,
+                       [m.name for m in meshes], cache, eye, apex, texel_scale=GROUP_FINENESS)
 
 
 def _remembered(memo: Optional[PlanMemo], reflectors, name: str, meshes: List[MeshArrays], make):
