@@ -7,7 +7,8 @@
                    multi-pass: one reflect texture per sample ray, then its k-weighted blend
                    with the environment into an accumulator (the paper's structure); with
                    per_vertex, texture coordinates come from the vertices as in the paper.
-                   Both leave the reflected radiance untinted, one texture per reflector
+                   Both leave the reflected radiance untinted (fused: every reflector in
+                   one texture; multi-pass: one accumulator per reflector)
   resolve          the edge-aware average of a per-pixel rotated ray pattern
   composite        through the antialiasing lattice (core/antialias.py): background (only
                    with a world), targets and other meshes, reflectors (their tint is
@@ -1004,7 +1005,8 @@ def pass_composite(frame: Frame):
         # the background covers the frame alone, and the rest is masked off at the nearest
         # depth first, so no mesh is shaded there
         ndc = _frame_corners(to_lattice)
-        _mask_outside(frame.scope, ndc)
+        if lattice.g:                              # one sample a pixel: the frame is the target
+            _mask_outside(frame.scope, ndc)
         if frame.use_envmap:
             gpu.state.depth_test_set("NONE")
             gpu.state.depth_mask_set(False)
@@ -1046,15 +1048,16 @@ def _frame_corners(to_lattice: np.ndarray) -> np.ndarray:
 def _mask_outside(scope: _Scope, ndc: np.ndarray):
     """Depth 0 (the nearest) and no colour wherever the target lies outside the image whose
     corners are `ndc` (_frame_corners): one quad over each edge's outer half-plane, whose union
-    is the outside of the convex frame. Later draws fail the depth test there before shading."""
+    is the outside of the convex frame. Later draws fail the depth test there before shading.
+    Leaves the depth test at ALWAYS with writes on: the caller sets its own next."""
     ring = ndc[[0, 1, 3, 2]]                       # strip order → around the frame
     centre = ring.mean(axis=0)
+    far = 8.0                                      # the target is [-1, 1]²: well beyond it
     quads = []
     for a, b in zip(ring, np.roll(ring, -1, axis=0)):
         e = (b - a) / max(np.linalg.norm(b - a), 1e-12)
         m = np.array([e[1], -e[0]])
         m = m if m @ (a - centre) > 0 else -m      # outwards
-        far = 8.0                                  # the target is [-1, 1]²: well beyond it
         p0, p1 = a - far * e, b + far * e
         quads += [p0, p1, p1 + far * m, p0, p1 + far * m, p0 + far * m]
     pos = np.concatenate([np.array(quads), np.full((len(quads), 1), -1.0)], axis=1)

@@ -127,7 +127,8 @@ vec3 world_radiance(vec3 d)
 # surface point itself lies in, part of what the texture shows lies behind the point, where
 # the ray never goes: there it is read at the middle of the ray's own part of the slab (read
 # at the content's depth, clamped to the point, the crowd of boxes on a floor, whose every
-# floor point lies in a slab, was 4 % worse: docs/measurements.md).
+# floor point lies in a slab, was 4 % worse; at the content's depth where that lies ahead of
+# the point, 2.5 % worse: docs/measurements.md).
 SLAB_READ = """
 float slab_read_t(vec4 slab, float sp, float inv_qd, float t0, float t1)
 {

@@ -1,5 +1,6 @@
 """The renderer's structure: shaders from one spec table that refuse unknown uniform names,
 one data-texture layout shared with the GLSL, the tint applied in one place."""
+import dataclasses
 import re
 
 import numpy as np
@@ -304,10 +305,11 @@ def test_a_slab_is_read_where_the_ray_is(demo, monkeypatch):
     assert abs(late - 0.2) < 1e-6, late
 
 
-def _composite_of_a_checker(demo, monkeypatch, trace_step: int) -> np.ndarray:
+def _composite_of_a_checker(demo, monkeypatch, trace_step: int, rays: int = 0) -> np.ndarray:
     """The demo composited at antialiasing 3 with its floor's reflection replaced by a
-    one-texel checker of 1 and 0 (alpha 1) at the reflection's own size: the bottom rows,
-    which see only the floor, of the red channel."""
+    one-texel checker of 1 and 0 (alpha 1) at the reflection's own size (the pixel (x, y)
+    from the top is on where x + y is odd; `rays` the floor's ray count, 0: the preset's):
+    the bottom rows, which see only the floor, of the red channel, columns 8 on."""
     import bpy
     from glossy_planes.core import presets
     from glossy_planes.gpu_passes import renderer
@@ -318,13 +320,16 @@ def _composite_of_a_checker(demo, monkeypatch, trace_step: int) -> np.ndarray:
         real(frame)
         w, h = frame.trace_size
         pix = np.ones((h, w, 4), np.float32)
-        pix[..., :3] = ((np.arange(h)[:, None] + np.arange(w)[None, :]) % 2)[..., None]
+        on = (np.arange(h)[:, None] + np.arange(w)[None, :]) % 2       # rows from the top
+        pix[..., :3] = on[::-1, :, None]                                 # the texture's from the bottom
         for name in frame.reflection:
             frame.reflection[name] = frame.scope.keep(renderer._data_texture(pix))
     monkeypatch.setattr(renderer, "pass_resolve", checker)
     pipeline.ensure_gpu_context(demo)
     arrays = scene_reader.read_scene(demo, bpy.context.evaluated_depsgraph_get())
     s, mode, _ = presets.preset("default", pipeline.settings_for(demo), arrays.camera.pixel_angle)
+    if rays:
+        s = dataclasses.replace(s, max_rays=rays)
     img, _ = pipeline.render_arrays(arrays, s, mode, supersample=3, trace_step=trace_step)
     return img[-12:, 8:-8, 0]
 
@@ -336,13 +341,18 @@ def test_each_pixel_shows_its_own_reflection(demo, monkeypatch):
     one-pixel checker comes out as grey (a contact's glossy reflection was a pixel wider).
     Control: a draft's reflection, at one texel per 2 × 2 pixels, is still interpolated (as a
     mirror's single ray is: tests/test_cycles_oracle.py)."""
-    rows = _composite_of_a_checker(demo, monkeypatch, 1)
-    on = rows[rows > 0.5 * rows.max()]
-    off = rows[rows <= 0.5 * rows.max()]
-    assert on.size and off.size and off.max() < 1e-3 * on.min(), (on.min(), off.max())
-    draft = _composite_of_a_checker(demo, monkeypatch, 2)
-    between = (draft > 0.1 * draft.max()) & (draft < 0.9 * draft.max())
-    assert between.mean() > 0.5, between.mean()
+    height = demo.render.resolution_y
+
+    def off_over_on(rows):
+        """The pixels the checker has off over those it has on, in its own phase."""
+        y, x = np.mgrid[height - rows.shape[0]:height, 8:8 + rows.shape[1]]
+        on = (x + y) % 2 == 1
+        return rows[~on].max() / rows[on].min()
+    assert off_over_on(_composite_of_a_checker(demo, monkeypatch, 1)) < 1e-3
+    # interpolated, each sample mixes its neighbours: 0.375 / 0.625 of a pixel-wide checker
+    assert off_over_on(_composite_of_a_checker(demo, monkeypatch, 2)) > 0.3
+    # a mirror's single ray is interpolated too: its sharp edges are point samples
+    assert off_over_on(_composite_of_a_checker(demo, monkeypatch, 1, rays=1)) > 0.3
 
 
 def test_a_slab_draws_only_the_meshes_that_reach_it(addon):

@@ -172,6 +172,9 @@ MUTATIONS = [
              [("_plan_group", "finer = replace(settings, d_pix=settings.d_pix * GROUP_FINENESS)", "finer = settings"),
               ("_plan_group", "texel_scale=GROUP_FINENESS", "texel_scale=1.0")],
              ["tests/test_planning_grouping.py", "-k", "finer"]),
+    Mutation("mirror read at its own pixel", "a mirror's single ray is read at each sample's own pixel, not interpolated",
+             [("pass_composite", "own_pixel=float(own and r.jittered(frame.plan.settings)),", "own_pixel=float(own),")],
+             ["tests/test_passes.py", "-k", "own_reflection"]),
     Mutation("pooled target not cleared", "the composite draws over what the last render left in its pooled buffer",
              [("pass_composite",
                "        fb.clear(color=(*frame.world_color[:3], 1.0) if constant_world else (0.0, 0.0, 0.0, 0.0),\n"
