@@ -1041,7 +1041,7 @@ def pass_composite(frame: Frame):
 
 def _frame_corners(to_lattice: np.ndarray) -> np.ndarray:
     """(4, 2) the image's corners in the lattice target's NDC, in triangle-strip order."""
-    corners = np.array([(-1, -1, 0, 1), (1, -1, 0, 1), (-1, 1, 0, 1), (1, 1, 0, 1)], float)
+    corners = np.array([(x, y, 0.0, 1.0) for x, y in shaders.QUAD_STRIP])
     return (corners @ to_lattice.T)[:, :2]
 
 
@@ -1070,7 +1070,7 @@ def _mask_outside(scope: _Scope, ndc: np.ndarray):
 
 
 def _quad(scope: _Scope, sh) -> object:
-    return scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
+    return scope.keep(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": shaders.QUAD_STRIP}))
 
 
 def _downsample(frame: Frame, src, lattice: antialias.Lattice) -> Tuple[np.ndarray, np.ndarray]:

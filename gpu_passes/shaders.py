@@ -1195,6 +1195,8 @@ INT_TYPES = ("INT", "IVEC2", "IVEC3", "IVEC4", "BOOL")
 REFLECTOR_IN = (("VEC3", "pos"), ("VEC3", "nrm"))
 REFLECTOR_IFACE = (("VEC3", "wpos"), ("VEC3", "wnrm"))
 QUAD_IN = (("VEC2", "pos"),)
+#: The full-screen quad's corners in NDC, as a triangle strip (QUAD_IN's `pos`).
+QUAD_STRIP = ((-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0))
 WORLD_UNIFORMS = (("VEC4", "world_color"), ("INT", "use_envmap"))
 # Data textures and slabs of the slab walk; `envmap` last so that every trace shader has
 # the same sampler slots.

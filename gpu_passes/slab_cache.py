@@ -131,7 +131,7 @@ class LayerCopier:
     def __init__(self, keep):
         self.shader = shaders.get("downsample")
         self.quad = keep(batch_for_shader(self.shader.gpu, "TRI_STRIP",
-                                          {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
+                                          {"pos": shaders.QUAD_STRIP}))
 
     def copy(self, src, tile, to, res: int):
         """The res² square of `tile` (planning.Tile) in `src` into the bound layer's square

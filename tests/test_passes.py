@@ -191,11 +191,23 @@ def test_more_slabs_than_the_layer_table_is_a_clear_error(demo):
         bpy.ops.glossy_planes.render()
 
 
+def _draw_quad(sh, n: int, **uniforms) -> np.ndarray:
+    """Shader `sh` (shaders.get) over an n × n RGBA32F target with these uniforms: (n, n, 4)."""
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+    from glossy_planes.gpu_passes import renderer, shaders
+    out = gpu.types.GPUTexture((n, n), format="RGBA32F")
+    fb = gpu.types.GPUFrameBuffer(color_slots=(out,))
+    with fb.bind():
+        gpu.state.viewport_set(0, 0, n, n)
+        sh.bind().set(**uniforms)
+        sh.draw(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": shaders.QUAD_STRIP}))
+        return renderer.read_rgba(fb, n, n)
+
+
 def _resolve(demo, src: np.ndarray, t_hit: np.ndarray, resolve_range: float, floor: float) -> np.ndarray:
     """The resolve shader on an (n, n, 4) reflection `src` on one flat surface (equal
     guides), the rays' nearest hit at t_hit (n, n): the resolved (n, n, 4)."""
-    import gpu
-    from gpu_extras.batch import batch_for_shader
     from glossy_planes.gpu_passes import renderer, shaders
     render()                                   # a GPU context exists from here on
     n = len(src)
@@ -204,16 +216,10 @@ def _resolve(demo, src: np.ndarray, t_hit: np.ndarray, resolve_range: float, flo
     hits = np.zeros((n, n, 4), np.float32)
     hits[..., 3] = t_hit
     tex = [renderer._data_texture(np.asarray(a, np.float32)) for a in (src, guide, hits)]
-    out = gpu.types.GPUTexture((n, n), format="RGBA32F")
-    fb = gpu.types.GPUFrameBuffer(color_slots=(out,))
-    sh = shaders.get("resolve")
-    with fb.bind():
-        gpu.state.viewport_set(0, 0, n, n)
-        sh.bind().set(resolve_depth=shaders.RESOLVE_DEPTH, resolve_sigma=shaders.RESOLVE_SIGMA,
-                      resolve_range=resolve_range, resolve_floor=floor, src=tex[0], guide_tex=tex[1],
-                      use_footprint=1, hit_tex=tex[2], pixel_angle=0.01, pixel_size=0.0)
-        sh.draw(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
-        return renderer.read_rgba(fb, n, n)
+    return _draw_quad(shaders.get("resolve"), n, resolve_depth=shaders.RESOLVE_DEPTH,
+                      resolve_sigma=shaders.RESOLVE_SIGMA, resolve_range=resolve_range,
+                      resolve_floor=floor, src=tex[0], guide_tex=tex[1], use_footprint=1,
+                      hit_tex=tex[2], pixel_angle=0.01, pixel_size=0.0)
 
 
 def _resolve_edge(demo, t_left: float, t_right: float) -> np.ndarray:
@@ -263,9 +269,7 @@ def test_resolve_keeps_a_sharp_neighbour_out_of_a_soft_pixel(demo):
 
 def _slab_read_t(monkeypatch, slab, sp, inv_qd, t0, t1) -> float:
     """shaders.SLAB_READ's slab_read_t on the GPU, for one set of arguments."""
-    import gpu
-    from gpu_extras.batch import batch_for_shader
-    from glossy_planes.gpu_passes import renderer, shaders
+    from glossy_planes.gpu_passes import shaders
     spec = shaders.ShaderSpec(
         (("VEC2", "pos"),), (("VEC4", "slab"), ("FLOAT", "sp"), ("FLOAT", "inv_qd"), ("FLOAT", "t0"),
                              ("FLOAT", "t1")), (),
@@ -273,14 +277,8 @@ def _slab_read_t(monkeypatch, slab, sp, inv_qd, t0, t1) -> float:
         shaders.SLAB_READ + "void main() { fragColor = vec4(slab_read_t(slab, sp, inv_qd, t0, t1)); }")
     monkeypatch.setitem(shaders.SPECS, "test_slab_read", spec)
     monkeypatch.delitem(shaders._cache, "test_slab_read", raising=False)
-    out = gpu.types.GPUTexture((1, 1), format="RGBA32F")
-    fb = gpu.types.GPUFrameBuffer(color_slots=(out,))
-    sh = shaders.get("test_slab_read")
-    with fb.bind():
-        gpu.state.viewport_set(0, 0, 1, 1)
-        sh.bind().set(slab=slab, sp=sp, inv_qd=inv_qd, t0=t0, t1=t1)
-        sh.draw(batch_for_shader(sh.gpu, "TRI_STRIP", {"pos": [(-1, -1), (1, -1), (-1, 1), (1, 1)]}))
-        value = float(renderer.read_rgba(fb, 1, 1)[0, 0, 0])
+    value = float(_draw_quad(shaders.get("test_slab_read"), 1, slab=slab, sp=sp, inv_qd=inv_qd,
+                             t0=t0, t1=t1)[0, 0, 0])
     shaders._cache.pop("test_slab_read", None)
     return value
 
